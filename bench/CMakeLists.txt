@@ -1,0 +1,8 @@
+file(GLOB bench_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+foreach(source ${bench_sources})
+  get_filename_component(name ${source} NAME_WE)
+  add_executable(${name} ${source})
+  target_link_libraries(${name} PRIVATE massreach_core nlohmann_json::nlohmann_json)
+  target_include_directories(${name} PRIVATE ${CMAKE_SOURCE_DIR}/host)
+  target_compile_options(${name} PRIVATE ${massreach_warnings})
+endforeach()

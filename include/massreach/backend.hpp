@@ -1,0 +1,34 @@
+#pragma once
+// The one interface both backends implement: run a chunk of clips of a prepared job.
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string>
+
+#include "massreach/plan.hpp"
+
+namespace massreach {
+
+// Results of one chunk, laid out as in the job's output files (clips in index order, frames in
+// order). The views stay valid until the next call to run() on the same backend.
+struct ChunkResult {
+  std::span<const float> hand;              // 3 per point
+  std::span<const float> joints;            // dofs per point (IK only)
+  std::span<const float> ik_error;          // 1 per point (IK only)
+  std::span<const std::uint8_t> ik_status;  // 1 per point (IK only)
+};
+
+class Backend {
+ public:
+  virtual ~Backend() = default;
+  virtual std::string name() const = 0;         // "vulkan" or "cpu"
+  virtual std::string device_name() const = 0;  // the device it runs on, for reports
+  // The most output points one chunk may hold (device limits, bounded memory).
+  virtual std::uint64_t max_chunk_points(const JobPlan& plan) const = 0;
+  virtual ChunkResult run(const JobPlan& plan, ClipRange clips) = 0;
+};
+
+// The CPU reference: double precision, all cores (threads = 0) or the given number.
+std::unique_ptr<Backend> make_cpu_backend(unsigned threads = 0);
+
+}  // namespace massreach

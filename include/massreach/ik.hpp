@@ -1,0 +1,104 @@
+#pragma once
+// Damped least squares IK for an arm chain (DESIGN.md s.2). Model/Data split: ChainModel is const
+// and shared, IkWorkspace is scratch per thread; the algorithms are free functions.
+#include <cstdint>
+#include <filesystem>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <glm/gtc/quaternion.hpp>
+#include <glm/mat4x4.hpp>
+#include <glm/vec3.hpp>
+
+#include "massreach/skeleton.hpp"
+
+namespace massreach {
+
+inline constexpr std::uint32_t kMaxChainDofs = 16;
+
+// One rotational degree of freedom: translate by `offset` (the joint's BVH offset for its first
+// channel, zero for the others), then rotate about local axis `axis` (0 = X, 1 = Y, 2 = Z).
+struct ChainDof {
+  std::string name;           // "<joint>.<channel>", e.g. "RightArm.Zrotation"
+  int joint = -1;             // skeleton joint index
+  std::uint32_t channel = 0;  // index into a motion frame
+  glm::dvec3 offset{0.0};
+  int axis = 0;
+  double lower = -3.14159265358979;  // radians
+  double upper = 3.14159265358979;
+  double rest = 0.0;
+};
+
+struct ChainModel {
+  std::vector<ChainDof> dofs;
+  glm::dvec3 effector_offset{0.0};  // from the last DOF's frame to the effector point
+  // Transform from the skeleton root's world frame to the frame the first DOF's offset is in,
+  // with every joint outside the chain at the base pose (all channels zero).
+  glm::dmat4 base_in_root{1.0};
+  int base_joint = -1;
+  int effector_joint = -1;
+};
+
+// Builds the chain from `base` to `effector` (joint names). Throws InputError naming `file` and the
+// joint: unknown names (with the nearest names suggested), joints not ancestor and descendant, a
+// chain with no rotation channels or more than kMaxChainDofs.
+ChainModel make_chain(const Skeleton& skeleton, const std::string& file, const std::string& base,
+                      const std::string& effector);
+
+// Sets per-DOF limits and rest values: from a JSON limits file when given, else the human-arm
+// defaults for the known naming schemes. Throws InputError naming the file and the field.
+void apply_limits(ChainModel& chain, const std::filesystem::path& limits_file);
+void apply_default_limits(ChainModel& chain, const Skeleton& skeleton);
+
+// World transform of the root for an actor pose.
+glm::dmat4 actor_root(const glm::dvec3& position, const glm::dquat& orientation);
+
+enum class IkStatus : std::uint8_t {
+  Converged = 0,
+  IterationCap = 1,
+  Unreachable = 2,
+  LimitBound = 3
+};
+const char* to_string(IkStatus status);
+
+struct IkSettings {
+  std::uint32_t max_iterations = 32;
+  double tolerance = 1e-5;        // metres
+  double null_space_gain = 0.05;  // pull toward the rest posture, per iteration
+  double max_step = 0.5;          // radians per iteration and DOF
+};
+
+struct FrameSolve {
+  double error = 0.0;  // metres, |effector - target| after the solve
+  IkStatus status = IkStatus::Converged;
+  std::uint32_t iterations = 0;
+};
+
+struct IkWorkspace {
+  std::vector<glm::dmat4> dof_frames;  // world frame of each DOF after its rotation
+  std::vector<double> jacobian;        // 3 x dofs, row-major
+  std::vector<double> step;
+};
+
+// Effector position for joint values q (radians) with the chain's parent frame at `base`.
+glm::dvec3 effector_position(const ChainModel& chain, const glm::dmat4& base,
+                             std::span<const double> q);
+
+// Analytic position Jacobian (3 x dofs, row-major) at q.
+void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::span<const double> q,
+                       IkWorkspace& ws, std::span<double> jacobian);
+
+// Solves one frame: q holds the warm start on entry and the solution on return.
+FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
+                       const glm::dvec3& target, std::span<double> q, IkWorkspace& ws);
+
+// What the engine needs to run IK on every clip: the chain, the settings, and the world transform
+// of the chain's parent frame in each target situation.
+struct IkPlan {
+  ChainModel chain;
+  IkSettings settings;
+  std::vector<glm::dmat4> target_base;
+};
+
+}  // namespace massreach

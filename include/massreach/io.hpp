@@ -1,0 +1,54 @@
+#pragma once
+// Reading jobs and writing results: massreach JSON inputs, NumPy .npy arrays.
+#include <cstddef>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "massreach/job.hpp"
+
+namespace massreach {
+
+// Read and validate `massreach.demos/1` and `massreach.targets/1` files. Any problem throws
+// InputError naming the file and the field path ("demos[2].time[5]") and what is wrong.
+DemoSet read_demos(const std::filesystem::path& path);
+TargetSet read_targets(const std::filesystem::path& path);
+
+enum class NpyType { Float32, UInt8 };
+
+// Streams a C-order array of a known shape into a NumPy .npy file, chunk by chunk, so a result of
+// any size is written with bounded memory. finish() checks every element arrived.
+class NpyWriter {
+ public:
+  NpyWriter(const std::filesystem::path& path, NpyType type, std::vector<std::uint64_t> shape);
+  ~NpyWriter();
+  NpyWriter(const NpyWriter&) = delete;
+  NpyWriter& operator=(const NpyWriter&) = delete;
+
+  void write(std::span<const float> values);
+  void write(std::span<const std::uint8_t> values);
+  void finish();
+
+ private:
+  void write_bytes(const void* data, std::size_t bytes, std::uint64_t elements);
+  std::filesystem::path path_;
+  NpyType type_;
+  std::uint64_t expected_ = 0;
+  std::uint64_t written_ = 0;
+  std::FILE* file_ = nullptr;
+};
+
+// A whole .npy file in memory (tests and verify).
+struct NpyArray {
+  NpyType type = NpyType::Float32;
+  std::vector<std::uint64_t> shape;
+  std::vector<std::byte> data;
+  std::span<const float> floats() const;
+  std::span<const std::uint8_t> bytes() const;
+};
+NpyArray read_npy(const std::filesystem::path& path);
+
+}  // namespace massreach
