@@ -57,8 +57,10 @@ target_include_directories(massreach_core
   PRIVATE ${CMAKE_SOURCE_DIR}/host ${CMAKE_SOURCE_DIR}/shaders ${CMAKE_BINARY_DIR}/shaders)
 target_compile_definitions(massreach_core PUBLIC GLM_FORCE_XYZW_ONLY
   PRIVATE VULKAN_HPP_NO_CONSTRUCTORS)
+# The Vulkan loader is opened at run time (vk::raii::Context), not linked: without it massreach
+# still starts, says so, and runs the CPU backend.
 target_link_libraries(massreach_core PUBLIC glm::glm Threads::Threads
-  PRIVATE Vulkan::Vulkan nlohmann_json::nlohmann_json)
+  PRIVATE Vulkan::Headers nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
 target_compile_options(massreach_core PRIVATE ${massreach_warnings})
 
 file(GLOB cli_sources CONFIGURE_DEPENDS host/cli/*.cpp)

@@ -53,6 +53,9 @@ struct BvhFile {
 // Reads a BVH file. Throws InputError naming the file and the line on any malformed input.
 BvhFile read_bvh(const std::filesystem::path& path);
 
+// Writes a BVH file that other programs (assimp, Blender) open. Rotations in degrees.
+void write_bvh(const std::filesystem::path& path, const Skeleton& skeleton, const Motion& motion);
+
 // The built-in virtual human (anthropometric segment lengths, metres, +Y up, facing +Z), with both
 // arms. Its right arm chain RightArm:RightHand_end has 7 rotational DOFs.
 Skeleton default_human();
