@@ -34,6 +34,7 @@ RetargetPlan make_retarget_plan(const DemoSet& demos, const std::vector<Situatio
     plan.demo_first_point.push_back(plan.local_points.size());
     plan.demo_flags.push_back(frame.flags);
     plan.demo_frame_time.push_back(demo.time.size() > 1 ? demo.time[1] - demo.time[0] : 0.0);
+    plan.demo_names.push_back(demo.name);
   }
   plan.target_frames.reserve(targets.size());
   for (const Situation& target : targets) {

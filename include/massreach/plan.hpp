@@ -3,6 +3,7 @@
 // each demonstration encoded once in its own frame, each target's frame built once.
 #include <cstdint>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include "massreach/frames.hpp"
@@ -31,6 +32,7 @@ struct RetargetPlan {
   std::vector<std::uint64_t> demo_first_point;  // demo d owns [d], [d+1]) of local_points
   std::vector<std::uint32_t> demo_flags;        // FrameFlag bits of each demo's frame
   std::vector<double> demo_frame_time;          // seconds per frame (first time step)
+  std::vector<std::string> demo_names;
   std::vector<Frame> target_frames;
 
   std::uint64_t demo_count() const { return demo_flags.size(); }

@@ -1,0 +1,75 @@
+#include "massreach/defaults.hpp"
+
+#include <cmath>
+#include <string>
+
+#include <glm/gtc/quaternion.hpp>
+
+namespace massreach {
+
+namespace {
+
+constexpr double kSampleRate = 120.0;
+
+// Position on a minimum-jerk reach from a to b (the speed profile of human point-to-point reaches)
+// that passes through the via point v half-way.
+glm::dvec3 minimum_jerk(const glm::dvec3& a, const glm::dvec3& v, const glm::dvec3& b, double s) {
+  const auto profile = [](double u) { return u * u * u * (10.0 - 15.0 * u + 6.0 * u * u); };
+  // The via point bends the straight reach: its offset from the chord, scaled by a bump that is 1
+  // half-way and has zero value and velocity at both ends.
+  const glm::dvec3 chord = a + (b - a) * profile(s);
+  const glm::dvec3 bend = v - (a + b) * 0.5;
+  const double bump = 16.0 * s * s * (1.0 - s) * (1.0 - s);
+  return chord + bend * bump;
+}
+
+Demo make_reach(const std::string& name, const glm::dvec3& shoulder, const glm::dvec3& start,
+                const glm::dvec3& via, const ObjectPose& object, double duration) {
+  Demo demo;
+  demo.name = name;
+  demo.shoulder = shoulder;
+  demo.object = object;
+  const int samples = static_cast<int>(std::lround(duration * kSampleRate)) + 1;
+  for (int i = 0; i < samples; ++i) {
+    const double t = i / kSampleRate;
+    demo.time.push_back(t);
+    demo.hand.push_back(minimum_jerk(start, via, object.position, t / duration));
+  }
+  return demo;
+}
+
+}  // namespace
+
+DemoSet default_demos() {
+  // The recording actor's right shoulder and relaxed hand, in metres (+Y up, facing +Z).
+  const glm::dvec3 shoulder{-0.19, 1.42, 0.0};
+  const glm::dvec3 rest_hand{-0.21, 0.85, 0.08};
+  const glm::dquat upright{1.0, 0.0, 0.0, 0.0};
+  DemoSet set;
+  set.demos.push_back(make_reach("reach-forward", shoulder, rest_hand, {-0.26, 1.05, 0.30},
+                                 {{-0.12, 1.10, 0.50}, upright}, 1.0));
+  set.demos.push_back(make_reach("reach-high", shoulder, rest_hand, {-0.30, 1.30, 0.25},
+                                 {{-0.20, 1.55, 0.42}, upright}, 1.2));
+  set.demos.push_back(make_reach("reach-across", shoulder, rest_hand, {-0.05, 1.00, 0.28},
+                                 {{0.10, 1.00, 0.40}, glm::angleAxis(0.6, glm::dvec3(0, 1, 0))},
+                                 1.1));
+  return set;
+}
+
+TargetSet default_targets() {
+  TargetSet set;
+  for (int ix = 0; ix < 4; ++ix) {
+    for (int iy = 0; iy < 4; ++iy) {
+      for (int iz = 0; iz < 3; ++iz) {
+        Target target;
+        target.object.position = {-0.45 + 0.15 * ix, 0.95 + 0.17 * iy, 0.35 + 0.1 * iz};
+        target.object.orientation = glm::angleAxis(0.3 * (ix - iy), glm::dvec3(0, 1, 0));
+        target.actor = Actor{};
+        set.targets.push_back(target);
+      }
+    }
+  }
+  return set;
+}
+
+}  // namespace massreach

@@ -1,0 +1,236 @@
+#include "massreach/engine.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <memory>
+#include <optional>
+#include <string>
+#include <system_error>
+
+#include <nlohmann/json.hpp>
+
+#include "massreach/error.hpp"
+#include "massreach/io.hpp"
+
+namespace massreach {
+
+namespace fs = std::filesystem;
+
+std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_points) {
+  std::vector<ClipRange> chunks;
+  ClipRange current;
+  std::uint64_t points = 0;
+  for (std::uint64_t c = 0; c < plan.clip_count(); ++c) {
+    const std::uint64_t frames = plan.clip_frames(c);
+    if (frames > max_points) {
+      throw Error("clip " + std::to_string(c) + " has " + std::to_string(frames) +
+                  " frames, more than one chunk holds (" + std::to_string(max_points) + ")");
+    }
+    if (points + frames > max_points) {
+      chunks.push_back(current);
+      current = ClipRange{c, 0};
+      points = 0;
+    }
+    ++current.count;
+    points += frames;
+  }
+  if (current.count > 0) chunks.push_back(current);
+  return chunks;
+}
+
+namespace {
+
+// The result directory is built under NAME.partial and renamed into place only when complete,
+// so a failed run leaves nothing half-written behind.
+class StagedDirectory {
+ public:
+  explicit StagedDirectory(fs::path target) : target_(std::move(target)) {
+    if (target_.filename().empty()) target_ = target_.parent_path();
+    if (fs::exists(target_) && !(fs::is_directory(target_) &&
+                                 (fs::is_empty(target_) || fs::exists(target_ / "clips.json")))) {
+      throw Error(target_.string() +
+                  ": exists and is not an earlier massreach result; refusing to replace it");
+    }
+    staging_ = target_;
+    staging_ += ".partial";
+    std::error_code ec;
+    fs::remove_all(staging_, ec);
+    fs::create_directories(staging_, ec);
+    if (ec) throw Error(staging_.string() + ": cannot create directory: " + ec.message());
+  }
+  ~StagedDirectory() {
+    if (!committed_) {
+      std::error_code ec;
+      fs::remove_all(staging_, ec);
+    }
+  }
+  StagedDirectory(const StagedDirectory&) = delete;
+  StagedDirectory& operator=(const StagedDirectory&) = delete;
+
+  fs::path path(const std::string& name) const { return staging_ / name; }
+
+  void commit() {
+    std::error_code ec;
+    fs::remove_all(target_, ec);
+    fs::rename(staging_, target_, ec);
+    if (ec) throw Error(target_.string() + ": cannot move the result into place: " + ec.message());
+    committed_ = true;
+  }
+
+ private:
+  fs::path target_;
+  fs::path staging_;
+  bool committed_ = false;
+};
+
+// clips.json is streamed one clip at a time: a job of millions of clips never holds them all.
+class ClipsJsonWriter {
+ public:
+  ClipsJsonWriter(const fs::path& path, const nlohmann::json& job) : path_(path) {
+    file_ = std::fopen(path.string().c_str(), "wb");
+    if (file_ == nullptr) throw Error(path.string() + ": cannot open for writing");
+    std::fprintf(file_, "{\"format\": \"massreach.clips/1\",\n\"job\": %s,\n\"clips\": [\n",
+                 job.dump().c_str());
+  }
+  ~ClipsJsonWriter() {
+    if (file_ != nullptr) std::fclose(file_);
+  }
+  ClipsJsonWriter(const ClipsJsonWriter&) = delete;
+  ClipsJsonWriter& operator=(const ClipsJsonWriter&) = delete;
+
+  void add(const nlohmann::json& clip) {
+    std::fprintf(file_, "%s%s", first_ ? "" : ",\n", clip.dump().c_str());
+    first_ = false;
+  }
+
+  void finish() {
+    std::fprintf(file_, "\n]}\n");
+    const bool failed = std::ferror(file_) != 0;
+    const bool close_failed = std::fclose(file_) != 0;
+    file_ = nullptr;
+    if (failed || close_failed) throw Error(path_.string() + ": write failed");
+  }
+
+ private:
+  fs::path path_;
+  std::FILE* file_ = nullptr;
+  bool first_ = true;
+};
+
+nlohmann::json job_description(const JobPlan& plan, const Backend& backend,
+                               const RunOptions& options) {
+  const RetargetPlan& rp = plan.retarget;
+  nlohmann::json job = {
+      {"frame", to_string(rp.options.frame)},
+      {"axis", to_string(rp.options.axis)},
+      {"scale", rp.options.scale},
+      {"backend", backend.name()},
+      {"device", backend.device_name()},
+      {"demos_file", options.demos_file},
+      {"targets_file", options.targets_file},
+      {"demo_count", rp.demo_count()},
+      {"target_count", rp.target_count},
+      {"clip_count", rp.clip_count()},
+      {"point_count", rp.point_count()},
+      {"clip_index", "demo * target_count + target"},
+  };
+  nlohmann::json files = {{"hand", "hand.npy"}};
+  if (plan.ik) {
+    nlohmann::json dofs = nlohmann::json::array();
+    for (const ChainDof& dof : plan.ik->chain.dofs) dofs.push_back(dof.name);
+    job["dofs"] = dofs;
+    job["ik_status_codes"] = {"converged", "iteration-cap", "unreachable", "limit-bound"};
+    files["joints"] = "joints.npy";
+    files["ik_error"] = "ik_error.npy";
+    files["ik_status"] = "ik_status.npy";
+  }
+  job["files"] = files;
+  return job;
+}
+
+// Which clips the reference recomputes: `wanted` of them, spread evenly over the job.
+bool is_verified(std::uint64_t clip, std::uint64_t clip_count, std::uint64_t wanted) {
+  if (wanted == 0) return false;
+  if (wanted >= clip_count) return true;
+  return clip % (clip_count / wanted) == 0 && clip / (clip_count / wanted) < wanted;
+}
+
+void verify_hand(const RetargetPlan& rp, std::uint64_t clip, const float* hand, VerifyReport& r) {
+  const Frame& frame = rp.target_frames[rp.target_of(clip)];
+  const std::uint64_t local = rp.demo_first_point[rp.demo_of(clip)];
+  for (std::uint32_t f = 0; f < rp.clip_frames(clip); ++f) {
+    const glm::dvec3 p = decode(frame, rp.local_points[local + f]);
+    for (int k = 0; k < 3; ++k) r.hand.add(std::abs(static_cast<double>(hand[3 * f + k]) - p[k]));
+  }
+  ++r.clips;
+  r.points += rp.clip_frames(clip);
+}
+
+}  // namespace
+
+RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options) {
+  const auto start = std::chrono::steady_clock::now();
+  const RetargetPlan& rp = plan.retarget;
+  StagedDirectory dir(options.out_dir);
+  const std::uint64_t points = rp.point_count();
+  const std::uint64_t dofs = plan.ik ? plan.ik->chain.dofs.size() : 0;
+
+  NpyWriter hand(dir.path("hand.npy"), NpyType::Float32, {points, 3});
+  std::optional<NpyWriter> joints, ik_error, ik_status;
+  if (plan.ik) {
+    joints.emplace(dir.path("joints.npy"), NpyType::Float32,
+                   std::vector<std::uint64_t>{points, dofs});
+    ik_error.emplace(dir.path("ik_error.npy"), NpyType::Float32,
+                     std::vector<std::uint64_t>{points});
+    ik_status.emplace(dir.path("ik_status.npy"), NpyType::UInt8,
+                      std::vector<std::uint64_t>{points});
+  }
+  ClipsJsonWriter clips(dir.path("clips.json"), job_description(plan, backend, options));
+
+  std::uint64_t max_points = backend.max_chunk_points(plan);
+  if (options.max_chunk_points != 0) max_points = std::min(max_points, options.max_chunk_points);
+
+  RunSummary summary;
+  summary.clips = rp.clip_count();
+  summary.points = points;
+  for (const ClipRange& range : plan_chunks(rp, max_points)) {
+    const ChunkResult result = backend.run(plan, range);
+    hand.write(result.hand);
+    if (plan.ik) {
+      joints->write(result.joints);
+      ik_error->write(result.ik_error);
+      ik_status->write(result.ik_status);
+    }
+    const std::uint64_t chunk_first = rp.clip_first_point(range.first);
+    for (std::uint64_t c = range.first; c < range.first + range.count; ++c) {
+      const std::uint64_t first = rp.clip_first_point(c);
+      const std::uint32_t flags = rp.clip_flags(c);
+      if (flags != kFrameOk) ++summary.flagged_clips;
+      clips.add({{"index", c},
+                 {"demo", rp.demo_of(c)},
+                 {"demo_name", rp.demo_names[rp.demo_of(c)]},
+                 {"target", rp.target_of(c)},
+                 {"frame_offset", first},
+                 {"frame_count", rp.clip_frames(c)},
+                 {"frame_time", rp.demo_frame_time[rp.demo_of(c)]},
+                 {"flags", frame_flag_names(flags)}});
+      if (is_verified(c, rp.clip_count(), options.verify_clips)) {
+        verify_hand(rp, c, result.hand.data() + (first - chunk_first) * 3, summary.verify);
+      }
+    }
+    ++summary.chunks;
+  }
+  hand.finish();
+  if (plan.ik) {
+    joints->finish();
+    ik_error->finish();
+    ik_status->finish();
+  }
+  clips.finish();
+  dir.commit();
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return summary;
+}
+
+}  // namespace massreach
