@@ -12,6 +12,7 @@
 #include "massreach/engine.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
+#include "massreach/vulkan.hpp"
 
 namespace {
 
@@ -20,6 +21,7 @@ using namespace massreach;
 // Exit codes, documented in README.md.
 constexpr int kExitFailure = 1;
 constexpr int kExitBadInput = 2;
+constexpr int kExitNoVulkan = 3;
 constexpr int kExitVerifyFailed = 4;
 
 struct RetargetArgs {
@@ -40,7 +42,7 @@ struct RetargetArgs {
 
 std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
   if (args.backend == "cpu") return make_cpu_backend(args.threads);
-  throw Error("the Vulkan backend is not built yet; use --backend cpu");
+  return make_vulkan_backend(VulkanOptions{.device = args.device});
 }
 
 int run_retarget(const RetargetArgs& args) {
@@ -131,11 +133,23 @@ int main(int argc, char** argv) {
   retarget->add_option("--chunk-points", args.chunk_points,
                        "Cap on points per chunk (0: the backend's limit)");
 
+  CLI::App* devices = app.add_subcommand(
+      "devices", "List Vulkan devices, their limits, and which one massreach would choose");
+  devices->add_option("--device", args.device, "Device override to evaluate (name or index)");
+
   try {
     app.parse(argc, argv);
     if (retarget->parsed()) return run_retarget(args);
+    if (devices->parsed()) {
+      std::fputs(format_devices(list_vulkan_devices(VulkanOptions{.device = args.device})).c_str(),
+                 stdout);
+    }
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
+  } catch (const VulkanUnavailable& e) {
+    std::fprintf(stderr, "massreach: Vulkan unavailable: %s\n(--backend cpu runs without it)\n",
+                 e.what());
+    return kExitNoVulkan;
   } catch (const InputError& e) {
     std::fprintf(stderr, "massreach: error: %s\n", e.what());
     return kExitBadInput;

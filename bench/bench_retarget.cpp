@@ -1,0 +1,145 @@
+// Decode throughput (points/s) on Vulkan and on the CPU reference (1 thread and all), for 10^4 to
+// 10^8 points, beside this machine's memory-copy bandwidth measured in the same run. Prints JSON.
+//
+//   bench_retarget [--max-points N] [--repeats R]
+//
+// Throughput counts the backend computing every chunk of the job into its output buffers (what
+// `massreach retarget` does before writing to disk); file writing is not included. The memory
+// bound: decode writes 12 bytes per point and reads almost nothing (each demo's points and each
+// target's frame stay in cache), so its ceiling is the rate at which memory absorbs writes;
+// `fraction_of_memcpy` compares its output bytes/s with memcpy's copied bytes/s.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+#include <glm/gtc/quaternion.hpp>
+#include <nlohmann/json.hpp>
+
+#include "cpu/parallel.hpp"
+#include "massreach/backend.hpp"
+#include "massreach/engine.hpp"
+#include "massreach/vulkan.hpp"
+
+using namespace massreach;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+// memcpy of a buffer far larger than the caches, split across `threads`; bytes copied per second.
+double memcpy_bandwidth(unsigned threads, int repeats) {
+  const std::size_t bytes = std::size_t{512} << 20;
+  std::vector<char> src(bytes, 1), dst(bytes, 0);
+  std::vector<double> rates;
+  for (int r = 0; r < repeats; ++r) {
+    const auto start = Clock::now();
+    parallel_for(bytes >> 20, threads, [&](std::uint64_t begin, std::uint64_t end) {
+      std::memcpy(dst.data() + (begin << 20), src.data() + (begin << 20), (end - begin) << 20);
+    });
+    rates.push_back(double(bytes) / std::chrono::duration<double>(Clock::now() - start).count());
+  }
+  return median(rates);
+}
+
+// D demos of 125 frames against as many targets as make `points`.
+JobPlan make_plan(std::uint64_t points) {
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  DemoSet demos;
+  for (int d = 0; d < 4; ++d) {
+    Demo demo;
+    demo.name = "d" + std::to_string(d);
+    demo.shoulder = {u(rng), 1.4, u(rng)};
+    demo.object.position = {u(rng), 1.0, 0.5 + u(rng)};
+    for (int i = 0; i < 125; ++i) {
+      demo.time.push_back(i / 120.0);
+      demo.hand.push_back(demo.shoulder + (demo.object.position - demo.shoulder) * (i / 124.0));
+    }
+    demos.demos.push_back(demo);
+  }
+  std::vector<Situation> targets(std::max<std::uint64_t>(1, points / 500));
+  for (Situation& t : targets) {
+    t.object = {{u(rng), 1.0 + 0.5 * u(rng), 0.5 + u(rng)},
+                glm::angleAxis(u(rng), glm::dvec3(0, 1, 0))};
+    t.shoulder = {u(rng) * 0.3, 1.4, 0.0};
+    t.hand = t.shoulder + glm::dvec3(0, -0.5, 0.1);
+  }
+  JobPlan plan;
+  plan.retarget = make_retarget_plan(demos, targets, {FrameKind::ObjectHand, AxisMode::Up, true});
+  return plan;
+}
+
+double time_job(Backend& backend, const JobPlan& plan, int repeats) {
+  const auto chunks = plan_chunks(plan.retarget, backend.max_chunk_points(plan));
+  std::vector<double> seconds;
+  for (int r = 0; r < repeats; ++r) {
+    const auto start = Clock::now();
+    for (const ClipRange& range : chunks) backend.run(plan, range);
+    seconds.push_back(std::chrono::duration<double>(Clock::now() - start).count());
+  }
+  return median(seconds);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::uint64_t max_points = 100'000'000;
+  int repeats = 3;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (std::strcmp(argv[i], "--max-points") == 0)
+      max_points = std::strtoull(argv[i + 1], nullptr, 10);
+    if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
+  }
+  const unsigned threads = resolve_thread_count(0);
+  const double copy_all = memcpy_bandwidth(threads, 5);
+  const double copy_one = memcpy_bandwidth(1, 5);
+
+  struct Entry {
+    std::string name;
+    std::unique_ptr<Backend> backend;
+  };
+  std::vector<Entry> backends;
+  nlohmann::json report = {
+      {"benchmark", "retarget decode"},
+      {"memcpy_bytes_per_s", {{"all_threads", copy_all}, {"one_thread", copy_one}}},
+      {"threads", threads},
+      {"repeats", repeats}};
+  try {
+    backends.push_back({"vulkan", make_vulkan_backend()});
+  } catch (const std::exception& e) {
+    report["vulkan_unavailable"] = e.what();
+  }
+  backends.push_back({"cpu-1-thread", make_cpu_backend(1)});
+  backends.push_back({"cpu-all-threads", make_cpu_backend(threads)});
+  for (const Entry& e : backends) report["devices"][e.name] = e.backend->device_name();
+
+  for (std::uint64_t points = 10'000; points <= max_points; points *= 10) {
+    const JobPlan plan = make_plan(points);
+    nlohmann::json row = {{"points", plan.retarget.point_count()}};
+    double cpu_one = 0.0;
+    for (const Entry& e : backends) {
+      const double s = time_job(*e.backend, plan, repeats);
+      const double rate = double(plan.retarget.point_count()) / s;
+      if (e.name == "cpu-1-thread") cpu_one = rate;
+      row[e.name] = {
+          {"seconds", s}, {"points_per_s", rate}, {"fraction_of_memcpy", rate * 12.0 / copy_all}};
+    }
+    for (const Entry& e : backends) {
+      row[e.name]["ratio_to_cpu_1_thread"] = row[e.name]["points_per_s"].get<double>() / cpu_one;
+    }
+    report["sizes"].push_back(row);
+    std::fprintf(stderr, "%llu points done\n", static_cast<unsigned long long>(points));
+  }
+  std::printf("%s\n", report.dump(2).c_str());
+  return 0;
+}
