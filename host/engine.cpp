@@ -156,15 +156,35 @@ bool is_verified(std::uint64_t clip, std::uint64_t clip_count, std::uint64_t wan
   return clip % (clip_count / wanted) == 0 && clip / (clip_count / wanted) < wanted;
 }
 
-void verify_hand(const RetargetPlan& rp, std::uint64_t clip, const float* hand, VerifyReport& r) {
-  const Frame& frame = rp.target_frames[rp.target_of(clip)];
-  const std::uint64_t local = rp.demo_first_point[rp.demo_of(clip)];
-  for (std::uint32_t f = 0; f < rp.clip_frames(clip); ++f) {
-    const glm::dvec3 p = decode(frame, rp.local_points[local + f]);
-    for (int k = 0; k < 3; ++k) r.hand.add(std::abs(static_cast<double>(hand[3 * f + k]) - p[k]));
+// Compares one clip of the backend's chunk with the reference computed afresh in double.
+void verify_clip(const JobPlan& plan, std::uint64_t clip, const ChunkResult& result,
+                 std::uint64_t at, IkWorkspace& ws, VerifyReport& r) {
+  ClipReference ref;
+  reference_clip(plan, clip, ws, ref);
+  for (std::size_t f = 0; f < ref.hand.size(); ++f) {
+    for (int k = 0; k < 3; ++k) {
+      r.hand.add(std::abs(static_cast<double>(result.hand[(at + f) * 3 + k]) - ref.hand[f][k]));
+    }
   }
   ++r.clips;
-  r.points += rp.clip_frames(clip);
+  r.points += ref.hand.size();
+  if (!plan.ik) return;
+  const ChainModel& chain = plan.ik->chain;
+  const std::size_t dofs = chain.dofs.size();
+  const glm::dmat4& base = plan.ik->target_base[plan.retarget.target_of(clip)];
+  std::vector<double> q(dofs);
+  for (std::size_t f = 0; f < ref.hand.size(); ++f) {
+    for (std::size_t k = 0; k < dofs; ++k) {
+      q[k] = result.joints[(at + f) * dofs + k];
+      r.joints.add(std::abs(q[k] - ref.joints[f * dofs + k]));
+    }
+    const std::span<const double> ref_q(ref.joints.data() + f * dofs, dofs);
+    r.effector.add(
+        glm::length(effector_position(chain, base, q) - effector_position(chain, base, ref_q)));
+    if (result.ik_status[at + f] == static_cast<std::uint8_t>(ref.ik_status[f])) {
+      ++r.status_matches;
+    }
+  }
 }
 
 }  // namespace
@@ -191,6 +211,7 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
   std::uint64_t max_points = backend.max_chunk_points(plan);
   if (options.max_chunk_points != 0) max_points = std::min(max_points, options.max_chunk_points);
 
+  IkWorkspace ws;
   RunSummary summary;
   summary.clips = rp.clip_count();
   summary.points = points;
@@ -207,16 +228,32 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
       const std::uint64_t first = rp.clip_first_point(c);
       const std::uint32_t flags = rp.clip_flags(c);
       if (flags != kFrameOk) ++summary.flagged_clips;
-      clips.add({{"index", c},
-                 {"demo", rp.demo_of(c)},
-                 {"demo_name", rp.demo_names[rp.demo_of(c)]},
-                 {"target", rp.target_of(c)},
-                 {"frame_offset", first},
-                 {"frame_count", rp.clip_frames(c)},
-                 {"frame_time", rp.demo_frame_time[rp.demo_of(c)]},
-                 {"flags", frame_flag_names(flags)}});
+      nlohmann::json entry = {{"index", c},
+                              {"demo", rp.demo_of(c)},
+                              {"demo_name", rp.demo_names[rp.demo_of(c)]},
+                              {"target", rp.target_of(c)},
+                              {"frame_offset", first},
+                              {"frame_count", rp.clip_frames(c)},
+                              {"frame_time", rp.demo_frame_time[rp.demo_of(c)]},
+                              {"flags", frame_flag_names(flags)}};
+      if (plan.ik) {
+        std::uint64_t counts[4] = {0, 0, 0, 0};
+        float max_error = 0.0f;
+        for (std::uint64_t f = first - chunk_first; f < first - chunk_first + rp.clip_frames(c);
+             ++f) {
+          ++counts[result.ik_status[f] & 3u];
+          max_error = std::max(max_error, result.ik_error[f]);
+        }
+        for (int k = 0; k < 4; ++k) summary.status_counts[k] += counts[k];
+        entry["ik"] = {{"max_error", max_error},
+                       {"converged", counts[0]},
+                       {"iteration_cap", counts[1]},
+                       {"unreachable", counts[2]},
+                       {"limit_bound", counts[3]}};
+      }
+      clips.add(entry);
       if (is_verified(c, rp.clip_count(), options.verify_clips)) {
-        verify_hand(rp, c, result.hand.data() + (first - chunk_first) * 3, summary.verify);
+        verify_clip(plan, c, result, first - chunk_first, ws, summary.verify);
       }
     }
     ++summary.chunks;

@@ -9,6 +9,32 @@
 
 namespace massreach {
 
+void reference_clip(const JobPlan& plan, std::uint64_t clip, IkWorkspace& ws, ClipReference& out) {
+  const RetargetPlan& rp = plan.retarget;
+  const Frame& frame = rp.target_frames[rp.target_of(clip)];
+  const std::uint64_t local = rp.demo_first_point[rp.demo_of(clip)];
+  const std::uint32_t frames = rp.clip_frames(clip);
+  out.hand.resize(frames);
+  for (std::uint32_t f = 0; f < frames; ++f)
+    out.hand[f] = decode(frame, rp.local_points[local + f]);
+  if (!plan.ik) return;
+
+  const ChainModel& chain = plan.ik->chain;
+  const std::size_t dofs = chain.dofs.size();
+  const glm::dmat4& base = plan.ik->target_base[rp.target_of(clip)];
+  std::vector<double> q(dofs);
+  for (std::size_t k = 0; k < dofs; ++k) q[k] = chain.dofs[k].rest;
+  out.joints.resize(std::size_t{frames} * dofs);
+  out.ik_error.resize(frames);
+  out.ik_status.resize(frames);
+  for (std::uint32_t f = 0; f < frames; ++f) {
+    const FrameSolve solve = solve_frame(chain, plan.ik->settings, base, out.hand[f], q, ws);
+    std::copy(q.begin(), q.end(), out.joints.begin() + std::ptrdiff_t(f * dofs));
+    out.ik_error[f] = solve.error;
+    out.ik_status[f] = solve.status;
+  }
+}
+
 namespace {
 
 // Bounded memory: one chunk of output at a time, whatever the job size.
@@ -29,28 +55,43 @@ class CpuBackend final : public Backend {
     const std::uint64_t chunk_first = rp.clip_first_point(clips.first);
     const std::uint64_t last = clips.first + clips.count - 1;
     const std::uint64_t points = rp.clip_first_point(last) + rp.clip_frames(last) - chunk_first;
+    const std::size_t dofs = plan.ik ? plan.ik->chain.dofs.size() : 0;
     hand_.resize(points * 3);
+    joints_.resize(points * dofs);
+    ik_error_.resize(plan.ik ? points : 0);
+    ik_status_.resize(plan.ik ? points : 0);
     parallel_for(clips.count, threads_, [&](std::uint64_t begin, std::uint64_t end) {
+      IkWorkspace ws;
+      ClipReference clip;
       for (std::uint64_t c = clips.first + begin; c < clips.first + end; ++c) {
-        const Frame& frame = rp.target_frames[rp.target_of(c)];
-        const std::uint64_t local = rp.demo_first_point[rp.demo_of(c)];
-        float* out = hand_.data() + (rp.clip_first_point(c) - chunk_first) * 3;
-        for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f) {
-          const glm::dvec3 p = decode(frame, rp.local_points[local + f]);
-          out[3 * f + 0] = static_cast<float>(p.x);
-          out[3 * f + 1] = static_cast<float>(p.y);
-          out[3 * f + 2] = static_cast<float>(p.z);
+        reference_clip(plan, c, ws, clip);
+        const std::uint64_t at = rp.clip_first_point(c) - chunk_first;
+        for (std::size_t f = 0; f < clip.hand.size(); ++f) {
+          for (int k = 0; k < 3; ++k) hand_[(at + f) * 3 + k] = static_cast<float>(clip.hand[f][k]);
+        }
+        if (!plan.ik) continue;
+        std::transform(clip.joints.begin(), clip.joints.end(), joints_.begin() + at * dofs,
+                       [](double v) { return static_cast<float>(v); });
+        for (std::size_t f = 0; f < clip.hand.size(); ++f) {
+          ik_error_[at + f] = static_cast<float>(clip.ik_error[f]);
+          ik_status_[at + f] = static_cast<std::uint8_t>(clip.ik_status[f]);
         }
       }
     });
     ChunkResult result;
     result.hand = hand_;
+    result.joints = joints_;
+    result.ik_error = ik_error_;
+    result.ik_status = ik_status_;
     return result;
   }
 
  private:
   unsigned threads_;
   std::vector<float> hand_;
+  std::vector<float> joints_;
+  std::vector<float> ik_error_;
+  std::vector<std::uint8_t> ik_status_;
 };
 
 }  // namespace

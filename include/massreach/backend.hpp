@@ -4,6 +4,7 @@
 #include <memory>
 #include <span>
 #include <string>
+#include <vector>
 
 #include "massreach/plan.hpp"
 
@@ -27,6 +28,19 @@ class Backend {
   virtual std::uint64_t max_chunk_points(const JobPlan& plan) const = 0;
   virtual ChunkResult run(const JobPlan& plan, ClipRange clips) = 0;
 };
+
+// One clip computed by the reference, in double: the replayed hand path and, with IK, the joint
+// values (dofs per frame, radians), the remaining error and the status of every frame.
+struct ClipReference {
+  std::vector<glm::dvec3> hand;
+  std::vector<double> joints;
+  std::vector<double> ik_error;
+  std::vector<IkStatus> ik_status;
+};
+
+// The reference computation of one clip: decode, then (with IK) solve its frames in order, the
+// first warm-started from the rest posture and each next one from the previous solution.
+void reference_clip(const JobPlan& plan, std::uint64_t clip, IkWorkspace& ws, ClipReference& out);
 
 // The CPU reference: double precision, all cores (threads = 0) or the given number.
 std::unique_ptr<Backend> make_cpu_backend(unsigned threads = 0);
