@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "io/clip_bvh.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 
@@ -207,6 +208,9 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
                       std::vector<std::uint64_t>{points});
   }
   ClipsJsonWriter clips(dir.path("clips.json"), job_description(plan, backend, options));
+  if (plan.ik && options.skeleton != nullptr && options.bvh_clips > 0) {
+    fs::create_directories(dir.path("bvh"));
+  }
 
   std::uint64_t max_points = backend.max_chunk_points(plan);
   if (options.max_chunk_points != 0) max_points = std::min(max_points, options.max_chunk_points);
@@ -250,6 +254,18 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
                        {"iteration_cap", counts[1]},
                        {"unreachable", counts[2]},
                        {"limit_bound", counts[3]}};
+      }
+      if (plan.ik && options.skeleton != nullptr && c < options.bvh_clips) {
+        const std::size_t dofs = plan.ik->chain.dofs.size();
+        const std::string name = "clip_" + std::to_string(c) + ".bvh";
+        const Actor actor =
+            options.target_actors.empty() ? Actor{} : options.target_actors[rp.target_of(c)];
+        write_clip_bvh(
+            dir.path("bvh") / name, *options.skeleton, plan.ik->chain, actor,
+            result.joints.subspan((first - chunk_first) * dofs, rp.clip_frames(c) * dofs),
+            rp.demo_frame_time[rp.demo_of(c)]);
+        entry["bvh"] = "bvh/" + name;
+        ++summary.bvh_written;
       }
       clips.add(entry);
       if (is_verified(c, rp.clip_count(), options.verify_clips)) {
