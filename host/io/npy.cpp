@@ -110,7 +110,8 @@ class HeaderParser {
   std::size_t pos_ = 0;
 
   [[noreturn]] void fail(const std::string& what) const {
-    throw InputError(file_, "header", what + " in " + std::string(text_));
+    const std::size_t end = text_.find_last_not_of(" \n");
+    throw InputError(file_, "header", what + " in " + std::string(text_.substr(0, end + 1)));
   }
   void skip_space() {
     while (pos_ < text_.size() && (text_[pos_] == ' ' || text_[pos_] == '\n')) ++pos_;
