@@ -2,6 +2,7 @@
 // The one error type of massreach. Bad input names the file, the place in it and what is wrong.
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 namespace massreach {
 
