@@ -256,7 +256,6 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
                        {"limit_bound", counts[3]}};
       }
       if (plan.ik && options.skeleton != nullptr && c < options.bvh_clips) {
-        const std::size_t dofs = plan.ik->chain.dofs.size();
         const std::string name = "clip_" + std::to_string(c) + ".bvh";
         const Actor actor =
             options.target_actors.empty() ? Actor{} : options.target_actors[rp.target_of(c)];

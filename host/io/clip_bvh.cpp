@@ -1,5 +1,6 @@
 #include "io/clip_bvh.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <vector>
