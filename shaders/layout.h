@@ -37,7 +37,32 @@ struct RetargetPush {
   uint pad1;
 };
 
+#define MASSREACH_MAX_CHAIN_DOFS 16
+
+// One DOF of an IK chain (ChainDof): translate by the offset, then rotate about the local axis.
+struct ChainDofGpu {
+  vec4 offset_axis;  // xyz: offset, metres; w: axis, 0 = X, 1 = Y, 2 = Z (exact in float)
+  vec4 limits_rest;  // x: lower, y: upper, z: rest (radians); w: unused
+};
+
+// An IK chain and its settings (ChainModel, IkSettings), read by shaders/ik_solve.glsl.
+struct IkChainGpu {
+  ChainDofGpu dofs[MASSREACH_MAX_CHAIN_DOFS];
+  vec4 effector_offset;  // xyz: from the last DOF's frame; w: unused
+  uint dof_count;
+  uint max_iterations;
+  float tolerance;        // metres
+  float null_space_gain;  // per iteration
+  float max_step;         // radians per iteration and DOF
+  float reach;            // chain_reach(): link lengths after the first joint, effector included
+  uint pad0;
+  uint pad1;
+};
+
 #ifdef __cplusplus
+static_assert(sizeof(ChainDofGpu) == 32 && offsetof(ChainDofGpu, limits_rest) == 16);
+static_assert(sizeof(IkChainGpu) == 560 && offsetof(IkChainGpu, effector_offset) == 512 &&
+              offsetof(IkChainGpu, dof_count) == 528 && offsetof(IkChainGpu, reach) == 548);
 static_assert(sizeof(TargetFrameGpu) == 64 && offsetof(TargetFrameGpu, axis_z) == 48);
 static_assert(sizeof(ClipGpu) == 16 && offsetof(ClipGpu, output_first_point) == 12);
 static_assert(sizeof(RetargetPush) == 16);

@@ -1,6 +1,7 @@
 #pragma once
 // Damped least squares IK for an arm chain (DESIGN.md s.2). Model/Data split: ChainModel is const
 // and shared, IkWorkspace is scratch per thread; the algorithms are free functions.
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <span>
@@ -54,10 +55,18 @@ void apply_default_limits(ChainModel& chain, const Skeleton& skeleton);
 // World transform of the root for an actor pose.
 glm::dmat4 actor_root(const glm::dvec3& position, const glm::dquat& orientation);
 
+// Status of one frame, decided in this order (ik.cpp has the algorithm and the constants):
 enum class IkStatus : std::uint8_t {
+  // The target is within the aim radius and |effector - target| <= tolerance.
   Converged = 0,
+  // Not converged, no DOF frozen at a limit, and the last step still reduced the error.
   IterationCap = 1,
+  // The target lies beyond the aim radius (0.9999 x chain_reach from the first joint), whatever
+  // the solve did; or, not converged and no DOF frozen, the error stalled: no step reduced it even
+  // with the damping at its ceiling.
   Unreachable = 2,
+  // Within the aim radius, not converged, and some DOF is frozen at a limit: it sat on the limit
+  // while the step pushed it outward.
   LimitBound = 3
 };
 const char* to_string(IkStatus status);
@@ -75,11 +84,15 @@ struct FrameSolve {
   std::uint32_t iterations = 0;
 };
 
+// Scratch for one thread: fixed-size, so solving allocates nothing.
 struct IkWorkspace {
-  std::vector<glm::dmat4> dof_frames;  // world frame of each DOF after its rotation
-  std::vector<double> jacobian;        // 3 x dofs, row-major
-  std::vector<double> step;
+  std::array<glm::dvec3, kMaxChainDofs> columns;  // Jacobian columns at the current pose
+  std::array<glm::dvec3, kMaxChainDofs> joints;   // joint positions during forward kinematics
 };
+
+// Sum of the link lengths after the first joint, effector offset included: no pose puts the
+// effector farther than this from the first joint.
+double chain_reach(const ChainModel& chain);
 
 // Effector position for joint values q (radians) with the chain's parent frame at `base`.
 glm::dvec3 effector_position(const ChainModel& chain, const glm::dmat4& base,
@@ -89,7 +102,8 @@ glm::dvec3 effector_position(const ChainModel& chain, const glm::dmat4& base,
 void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::span<const double> q,
                        IkWorkspace& ws, std::span<double> jacobian);
 
-// Solves one frame: q holds the warm start on entry and the solution on return.
+// Solves one frame: q holds the warm start on entry and the solution on return, within the limits.
+// `base` must be rigid (rotation and translation): the solve runs in the base frame.
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                        const glm::dvec3& target, std::span<double> q, IkWorkspace& ws);
 

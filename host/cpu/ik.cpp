@@ -1,0 +1,62 @@
+// The IK solver of the CPU reference, in double (the algorithm is in cpu/ik_solver.hpp).
+#include <glm/geometric.hpp>
+
+#include "cpu/ik_solver.hpp"
+#include "layout.h"
+#include "massreach/error.hpp"
+#include "massreach/ik.hpp"
+
+namespace massreach {
+
+static_assert(MASSREACH_MAX_CHAIN_DOFS == kMaxChainDofs);
+
+const char* to_string(IkStatus status) {
+  switch (status) {
+    case IkStatus::Converged:
+      return "converged";
+    case IkStatus::IterationCap:
+      return "iteration-cap";
+    case IkStatus::Unreachable:
+      return "unreachable";
+    case IkStatus::LimitBound:
+      return "limit-bound";
+  }
+  return "unknown";
+}
+
+double chain_reach(const ChainModel& chain) {
+  double reach = glm::length(chain.effector_offset);
+  for (std::size_t k = 1; k < chain.dofs.size(); ++k) reach += glm::length(chain.dofs[k].offset);
+  return reach;
+}
+
+glm::dvec3 effector_position(const ChainModel& chain, const glm::dmat4& base,
+                             std::span<const double> q) {
+  detail::check_pose(chain, q.size());
+  const glm::dvec3 local = detail::forward<double>(chain, q.data(), nullptr, nullptr);
+  return glm::dvec3(base * glm::dvec4(local, 1.0));
+}
+
+void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::span<const double> q,
+                       IkWorkspace& ws, std::span<double> jacobian) {
+  detail::check_pose(chain, q.size());
+  const std::size_t n = chain.dofs.size();
+  if (jacobian.size() != 3 * n) throw Error("IK Jacobian must hold 3 x dofs values");
+  detail::forward<double>(chain, q.data(), ws.columns.data(), ws.joints.data());
+  // Columns are directions: the base's linear part carries them to the world.
+  const glm::dmat3 linear(base);
+  for (std::size_t k = 0; k < n; ++k) {
+    const glm::dvec3 column = linear * ws.columns[k];
+    jacobian[k] = column.x;
+    jacobian[n + k] = column.y;
+    jacobian[2 * n + k] = column.z;
+  }
+}
+
+FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
+                       const glm::dvec3& target, std::span<double> q, IkWorkspace& ws) {
+  return detail::solve<double>(chain, settings, base, target, q, ws.columns.data(),
+                               ws.joints.data());
+}
+
+}  // namespace massreach
