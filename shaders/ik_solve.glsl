@@ -1,0 +1,211 @@
+// Damped-least-squares IK for one frame, in float: the mirror of massreach::detail::solve
+// (host/cpu/ik_solver.hpp, which documents the algorithm). Same constants, same order of steps;
+// keep the two in step.
+//
+// Contract:
+//   Before including, #include "layout.h" and #define IK_CHAIN to an expression naming the
+//   IkChainGpu to solve (e.g. a member of a readonly buffer or uniform block). Optionally #define
+//   IK_MAX_DOFS to the chain's DOF count or more (default MASSREACH_MAX_CHAIN_DOFS) to shrink the
+//   private arrays.
+//
+//   uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base,
+//                    out float error, out uint iterations)
+//     q:          joint values, radians, the first IK_CHAIN.dof_count used: the warm start
+//                 (the previous frame's solution) on entry, the solution on return, always
+//                 within the limits.
+//     target:     the effector target, world space, metres.
+//     base:       world transform of the chain's parent frame; rigid (rotation and translation).
+//     error:      |effector - target| after the solve, metres (the real target, even when out of
+//                 reach).
+//     iterations: steps taken, accepted or rejected (0 when the warm start is within tolerance).
+//     returns:    the status, IK_CONVERGED .. IK_LIMIT_BOUND, the values of massreach::IkStatus.
+#ifndef MASSREACH_IK_SOLVE_GLSL
+#define MASSREACH_IK_SOLVE_GLSL
+
+#ifndef IK_CHAIN
+#error "define IK_CHAIN to the IkChainGpu to solve before including ik_solve.glsl"
+#endif
+#ifndef IK_MAX_DOFS
+#define IK_MAX_DOFS MASSREACH_MAX_CHAIN_DOFS
+#endif
+
+const uint IK_CONVERGED = 0u;
+const uint IK_ITERATION_CAP = 1u;
+const uint IK_UNREACHABLE = 2u;
+const uint IK_LIMIT_BOUND = 3u;
+
+// As in ik_solver.hpp, relative to the chain's reach.
+const float IK_REACH_MARGIN = 1e-4;
+const float IK_LAMBDA_MIN = 5e-3;
+const float IK_LAMBDA_MAX = 10.0;
+const float IK_LAMBDA_GROW = 4.0;
+const float IK_LAMBDA_SHRINK = 0.5;
+const float IK_ERROR_CLAMP = 0.25;
+const float IK_NULL_ERROR_SCALE = 0.02;
+
+// Forward kinematics and the Jacobian in one pass, in the base frame. Returns the effector;
+// columns[k] = axis_k x (effector - joint_k).
+vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
+  vec3 joints[IK_MAX_DOFS];
+  mat3 r = mat3(1.0);
+  vec3 t = vec3(0.0);
+  uint n = IK_CHAIN.dof_count;
+  for (uint k = 0u; k < n; ++k) {
+    vec4 offset_axis = IK_CHAIN.dofs[k].offset_axis;
+    t += r * offset_axis.xyz;
+    float c = cos(q[k]);
+    float s = sin(q[k]);
+    // Right-handed rotation about local axis a: only the other two columns change. Branches on the
+    // axis are uniform (one chain per dispatch) and keep the column indices constant.
+    uint axis = uint(offset_axis.w);
+    if (axis == 0u) {
+      vec3 ri = r[1];
+      r[1] = c * ri + s * r[2];
+      r[2] = c * r[2] - s * ri;
+      columns[k] = r[0];
+    } else if (axis == 1u) {
+      vec3 ri = r[2];
+      r[2] = c * ri + s * r[0];
+      r[0] = c * r[0] - s * ri;
+      columns[k] = r[1];
+    } else {
+      vec3 ri = r[0];
+      r[0] = c * ri + s * r[1];
+      r[1] = c * r[1] - s * ri;
+      columns[k] = r[2];
+    }
+    joints[k] = t;
+  }
+  vec3 effector = t + r * IK_CHAIN.effector_offset.xyz;
+  for (uint k = 0u; k < n; ++k) columns[k] = cross(columns[k], effector - joints[k]);
+  return effector;
+}
+
+// Solves A y = b for symmetric positive definite A (upper triangle a00 a01 a02 a11 a12 a22) by a
+// closed-form Cholesky factorisation.
+vec3 ik_solve_spd3(float a00, float a01, float a02, float a11, float a12, float a22, vec3 b) {
+  float l00 = sqrt(a00);
+  float l10 = a01 / l00;
+  float l20 = a02 / l00;
+  float l11 = sqrt(a11 - l10 * l10);
+  float l21 = (a12 - l20 * l10) / l11;
+  float l22 = sqrt(a22 - l20 * l20 - l21 * l21);
+  float w0 = b.x / l00;
+  float w1 = (b.y - l10 * w0) / l11;
+  float w2 = (b.z - l20 * w0 - l21 * w1) / l22;
+  float y2 = w2 / l22;
+  float y1 = (w1 - l21 * y2) / l11;
+  float y0 = (w0 - l10 * y1 - l20 * y2) / l00;
+  return vec3(y0, y1, y2);
+}
+
+uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base, out float error,
+                 out uint iterations) {
+  uint n = IK_CHAIN.dof_count;
+  vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
+  float reach = IK_CHAIN.reach;
+  float tolerance = IK_CHAIN.tolerance;
+  float max_step = IK_CHAIN.max_step;
+  float lambda_min = IK_LAMBDA_MIN * reach;
+  float lambda_max = IK_LAMBDA_MAX * reach;
+  float error_clamp = IK_ERROR_CLAMP * reach;
+  float null_scale = IK_NULL_ERROR_SCALE * reach;
+
+  vec3 pivot = IK_CHAIN.dofs[0].offset_axis.xyz;
+  vec3 to_goal = goal - pivot;
+  float goal_distance = length(to_goal);
+  float aim_radius = (1.0 - IK_REACH_MARGIN) * reach;
+  bool beyond = goal_distance > aim_radius;
+  vec3 aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
+
+  for (uint k = 0u; k < n; ++k) {
+    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
+    q[k] = clamp(q[k], lr.x, lr.y);
+  }
+
+  vec3 columns[IK_MAX_DOFS];
+  float dq[IK_MAX_DOFS];
+  float trial[IK_MAX_DOFS];
+  vec3 effector = ik_forward(q, columns);
+  float err = length(aim - effector);
+  float lambda = lambda_min;
+  uint frozen = 0u;  // bit k: DOF k sits on a limit and this iteration's step pushes out
+  bool stalled = false;
+  iterations = 0u;
+  while (err > tolerance && iterations < IK_CHAIN.max_iterations) {
+    ++iterations;
+    vec3 e = aim - effector;
+    if (err > error_clamp) e *= error_clamp / err;
+    float damping = lambda_min / lambda;
+    float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
+
+    frozen = 0u;
+    vec3 y;
+    for (;;) {
+      float l2 = lambda * lambda;
+      float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
+      vec3 rhs = e;
+      for (uint k = 0u; k < n; ++k) {
+        if (((frozen >> k) & 1u) != 0u) continue;
+        vec3 jk = columns[k];
+        a00 += jk.x * jk.x;
+        a01 += jk.x * jk.y;
+        a02 += jk.x * jk.z;
+        a11 += jk.y * jk.y;
+        a12 += jk.y * jk.z;
+        a22 += jk.z * jk.z;
+        dq[k] = pull * (IK_CHAIN.dofs[k].limits_rest.z - q[k]);
+        rhs -= jk * dq[k];
+      }
+      y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
+      uint newly_frozen = 0u;
+      for (uint k = 0u; k < n; ++k) {
+        if (((frozen >> k) & 1u) != 0u) continue;
+        vec4 lr = IK_CHAIN.dofs[k].limits_rest;
+        float step = dot(columns[k], y) + dq[k];
+        if ((q[k] <= lr.x && step < 0.0) || (q[k] >= lr.y && step > 0.0)) {
+          newly_frozen |= 1u << k;
+        }
+      }
+      if (newly_frozen == 0u) break;
+      frozen |= newly_frozen;
+    }
+
+    float largest = 0.0;
+    for (uint k = 0u; k < n; ++k) {
+      dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], y) + dq[k];
+      largest = max(largest, abs(dq[k]));
+    }
+    float scale = largest > max_step ? max_step / largest : 1.0;
+    for (uint k = 0u; k < n; ++k) {
+      vec4 lr = IK_CHAIN.dofs[k].limits_rest;
+      trial[k] = clamp(q[k] + scale * dq[k], lr.x, lr.y);
+    }
+
+    vec3 trial_effector = ik_forward(trial, columns);
+    float trial_err = length(aim - trial_effector);
+    if (trial_err < err) {
+      for (uint k = 0u; k < n; ++k) q[k] = trial[k];
+      effector = trial_effector;
+      err = trial_err;
+      lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
+    } else {
+      // The trial's FK overwrote the Jacobian; rejections are rare on smooth input.
+      ik_forward(q, columns);
+      lambda *= IK_LAMBDA_GROW;
+      if (lambda > lambda_max) {
+        stalled = true;
+        break;
+      }
+    }
+  }
+
+  error = length(goal - effector);
+  if (beyond) return IK_UNREACHABLE;
+  if (err <= tolerance) return IK_CONVERGED;
+  if (frozen != 0u) return IK_LIMIT_BOUND;
+  if (stalled) return IK_UNREACHABLE;
+  return IK_ITERATION_CAP;
+}
+
+#endif
