@@ -14,8 +14,9 @@
 //            second-order error never keeps the solve from converging, and fades as damping grows;
 //     y    = (J J^T + lambda^2 I)^-1 (e - J z) over the unfrozen columns (3x3 Cholesky);
 //     dq_k = J_k . y + z_k  (= damped J^+ e + (I - J^+ J) z, without the n x n matrix);
-//     a DOF on a limit whose dq_k points outward is frozen for the rest of the frame and y is
-//     re-solved without its column; dq is scaled so max |dq_k| <= max_step;
+//     a DOF on a limit whose dq_k points outward is frozen for this iteration and y is re-solved
+//     without its column (the set is rebuilt each iteration, so a DOF leaves its limit as soon as
+//     the step points inside); dq is scaled so max |dq_k| <= max_step;
 //     trial = clamp(q + dq); FK at the trial. If its error is smaller: accept (its FK is the next
 //     iteration's), lambda = max(lambda kLambdaShrink, lambda_min). Else reject, recompute the FK
 //     at q, lambda *= kLambdaGrow, and stop as stalled once lambda > lambda_max.
@@ -154,8 +155,6 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
     const T pull =
         T(settings.null_space_gain) * std::min(T(1), error / null_scale) * damping * damping;
 
-    // The active set is rebuilt every iteration, so a DOF leaves its limit as soon as the step
-    // points back inside.
     frozen = 0;
     Vec3<T> y;
     for (;;) {

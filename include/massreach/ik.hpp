@@ -59,14 +59,15 @@ glm::dmat4 actor_root(const glm::dvec3& position, const glm::dquat& orientation)
 enum class IkStatus : std::uint8_t {
   // The target is within the aim radius and |effector - target| <= tolerance.
   Converged = 0,
-  // Not converged, no DOF frozen at a limit, and the last step still reduced the error.
+  // Not converged, no DOF frozen at a limit in the last iteration, not stalled: max_iterations ran
+  // out while steps still reduced the error.
   IterationCap = 1,
   // The target lies beyond the aim radius (0.9999 x chain_reach from the first joint), whatever
   // the solve did; or, not converged and no DOF frozen, the error stalled: no step reduced it even
   // with the damping at its ceiling.
   Unreachable = 2,
-  // Within the aim radius, not converged, and some DOF is frozen at a limit: it sat on the limit
-  // while the step pushed it outward.
+  // Within the aim radius, not converged, and in the last iteration some DOF was frozen: it sat on
+  // a limit while the step pushed it outward.
   LimitBound = 3
 };
 const char* to_string(IkStatus status);
@@ -74,7 +75,7 @@ const char* to_string(IkStatus status);
 struct IkSettings {
   std::uint32_t max_iterations = 32;
   double tolerance = 1e-5;        // metres
-  double null_space_gain = 0.05;  // pull toward the rest posture, per iteration
+  double null_space_gain = 0.05;  // pull toward the rest posture, per iteration, at full error
   double max_step = 0.5;          // radians per iteration and DOF
 };
 
