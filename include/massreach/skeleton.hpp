@@ -57,8 +57,11 @@ BvhFile read_bvh(const std::filesystem::path& path);
 void write_bvh(const std::filesystem::path& path, const Skeleton& skeleton, const Motion& motion);
 
 // The built-in virtual human (anthropometric segment lengths, metres, +Y up, facing +Z), with both
-// arms. Its right arm chain RightArm:RightHand_end has 7 rotational DOFs.
+// arms. Its right arm chain RightArm:RightHand_end has 7 rotational DOFs. Zero pose: a T-pose,
+// palms down; the root (Hips, zero offset) is the pelvis centre, kDefaultHumanPelvisHeight above
+// the soles.
 Skeleton default_human();
+inline constexpr double kDefaultHumanPelvisHeight = 0.98;  // metres
 
 // World transform of every joint for one frame of channel values (rotations in degrees).
 std::vector<glm::dmat4> forward_kinematics(const Skeleton& skeleton,
