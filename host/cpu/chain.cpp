@@ -1,0 +1,295 @@
+// Arm chains cut out of a skeleton, their joint limits, and the actor's root transform.
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <fstream>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <glm/gtc/matrix_transform.hpp>
+#include <nlohmann/json.hpp>
+
+#include "massreach/error.hpp"
+#include "massreach/ik.hpp"
+
+namespace massreach {
+
+namespace {
+
+// Levenshtein distance, ignoring case: "rightarm" should find "RightArm" first.
+std::size_t edit_distance(std::string_view a, std::string_view b) {
+  std::vector<std::size_t> row(b.size() + 1);
+  for (std::size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (std::size_t i = 1; i <= a.size(); ++i) {
+    std::size_t diagonal = row[0];
+    row[0] = i;
+    for (std::size_t j = 1; j <= b.size(); ++j) {
+      const bool same = std::tolower(static_cast<unsigned char>(a[i - 1])) ==
+                        std::tolower(static_cast<unsigned char>(b[j - 1]));
+      const std::size_t next = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (same ? 0 : 1)});
+      diagonal = row[j];
+      row[j] = next;
+    }
+  }
+  return row[b.size()];
+}
+
+// "; nearest: A, B, C" with the (up to) three closest candidates.
+std::string nearest(std::string_view name, const std::vector<std::string>& candidates) {
+  std::vector<std::pair<std::size_t, std::string>> scored;
+  for (const std::string& c : candidates) scored.emplace_back(edit_distance(name, c), c);
+  std::sort(scored.begin(), scored.end());
+  std::string out;
+  for (std::size_t i = 0; i < scored.size() && i < 3; ++i) {
+    out += (i == 0 ? "; nearest: " : ", ") + scored[i].second;
+  }
+  return out;
+}
+
+std::string joint_place(std::string_view name) {
+  return "joint \"" + std::string(name) + "\"";
+}
+
+int find_joint(const Skeleton& skeleton, const std::string& file, const std::string& name) {
+  const int j = skeleton.find(name);
+  if (j >= 0) return j;
+  std::vector<std::string> names;
+  for (const Joint& joint : skeleton.joints) names.push_back(joint.name);
+  throw InputError(file, joint_place(name), "unknown joint" + nearest(name, names));
+}
+
+bool is_rotation(Channel c) {
+  return static_cast<int>(c) >= static_cast<int>(Channel::Xrotation);
+}
+int rotation_axis(Channel c) {
+  return static_cast<int>(c) - static_cast<int>(Channel::Xrotation);
+}
+
+constexpr double kPi = 3.14159265358979323846;
+double radians(double degrees) {
+  return degrees * kPi / 180.0;
+}
+
+}  // namespace
+
+glm::dmat4 actor_root(const glm::dvec3& position, const glm::dquat& orientation) {
+  return glm::translate(glm::dmat4(1.0), position) * glm::mat4_cast(orientation);
+}
+
+// Position channels of chain joints are taken at zero (folded into the offsets), and joints
+// without rotation channels only carry their offset on to the next DOF or the effector: the IK
+// moves rotations only.
+ChainModel make_chain(const Skeleton& skeleton, const std::string& file, const std::string& base,
+                      const std::string& effector) {
+  ChainModel chain;
+  chain.base_joint = find_joint(skeleton, file, base);
+  chain.effector_joint = find_joint(skeleton, file, effector);
+
+  std::vector<int> path;  // effector's parent up to the base
+  for (int j = skeleton.joints[chain.effector_joint].parent; j >= 0;
+       j = skeleton.joints[j].parent) {
+    path.push_back(j);
+    if (j == chain.base_joint) break;
+  }
+  if (path.empty() || path.back() != chain.base_joint) {
+    throw InputError(file, joint_place(base),
+                     "\"" + base + "\" is not an ancestor of the effector \"" + effector + "\"");
+  }
+  std::reverse(path.begin(), path.end());
+
+  glm::dvec3 carried(0.0);  // offsets of joints that add no DOF, waiting for the next one
+  for (int j : path) {
+    const Joint& joint = skeleton.joints[j];
+    carried += joint.offset;
+    for (std::size_t c = 0; c < joint.channels.size(); ++c) {
+      if (!is_rotation(joint.channels[c])) continue;
+      ChainDof dof;
+      dof.name = joint.name + "." + to_string(joint.channels[c]);
+      dof.joint = j;
+      dof.channel = joint.first_channel + static_cast<std::uint32_t>(c);
+      dof.offset = carried;
+      dof.axis = rotation_axis(joint.channels[c]);
+      chain.dofs.push_back(std::move(dof));
+      carried = glm::dvec3(0.0);
+    }
+  }
+  chain.effector_offset = carried + skeleton.joints[chain.effector_joint].offset;
+
+  if (chain.dofs.empty()) {
+    throw InputError(file, joint_place(base),
+                     "the chain " + base + ":" + effector + " has no rotation channels");
+  }
+  if (chain.dofs.size() > kMaxChainDofs) {
+    throw InputError(file, joint_place(base),
+                     "the chain " + base + ":" + effector + " has " +
+                         std::to_string(chain.dofs.size()) + " rotation DOFs, more than " +
+                         std::to_string(kMaxChainDofs));
+  }
+
+  // At the zero pose every joint above the base is a pure translation. The root's offset counts,
+  // its channels do not: actor_root() stands in for them. (actor_root turns the root offset with
+  // the actor; FK does not. They agree when that offset is zero, as in every skeleton here.)
+  glm::dvec3 above(0.0);
+  for (int j = skeleton.joints[chain.base_joint].parent; j >= 0; j = skeleton.joints[j].parent) {
+    above += skeleton.joints[j].offset;
+  }
+  chain.base_in_root = glm::translate(glm::dmat4(1.0), above);
+  return chain;
+}
+
+void apply_limits(ChainModel& chain, const std::filesystem::path& limits_file) {
+  // A minimal reader of its own for now; it belongs on host/io/json_fields.hpp once that lands.
+  const std::string file = limits_file.string();
+  std::ifstream in(limits_file);
+  if (!in) throw InputError(file, "file", "cannot open the limits file");
+  nlohmann::json root;
+  try {
+    root = nlohmann::json::parse(in);
+  } catch (const nlohmann::json::parse_error& e) {
+    throw InputError(file, "byte " + std::to_string(e.byte), "not valid JSON");
+  }
+  if (!root.is_object()) throw InputError(file, "(root)", "expected an object");
+  const auto format = root.find("format");
+  if (format == root.end() || !format->is_string() || *format != "massreach.limits/1") {
+    throw InputError(file, "format", "expected \"massreach.limits/1\"");
+  }
+  for (const auto& item : root.items()) {
+    if (item.key() != "format" && item.key() != "dofs") {
+      throw InputError(file, item.key(), "unknown field (expected format, dofs)");
+    }
+  }
+  const auto dofs = root.find("dofs");
+  if (dofs == root.end() || !dofs->is_object()) {
+    throw InputError(file, "dofs", "expected an object of DOF names");
+  }
+
+  std::vector<std::string> names;
+  for (const ChainDof& dof : chain.dofs) names.push_back(dof.name);
+  // Applied to a copy so a bad file leaves the chain as it was.
+  std::vector<ChainDof> updated = chain.dofs;
+  for (const auto& item : dofs->items()) {
+    const std::string place = "dofs[\"" + item.key() + "\"]";
+    const auto it = std::find(names.begin(), names.end(), item.key());
+    if (it == names.end()) {
+      throw InputError(file, place, "not a DOF of this chain" + nearest(item.key(), names));
+    }
+    ChainDof& dof = updated[static_cast<std::size_t>(it - names.begin())];
+    if (!item.value().is_object()) throw InputError(file, place, "expected an object");
+    for (const auto& field : item.value().items()) {
+      const std::string field_place = place + "." + field.key();
+      double* target = field.key() == "lower"   ? &dof.lower
+                       : field.key() == "upper" ? &dof.upper
+                       : field.key() == "rest"  ? &dof.rest
+                                                : nullptr;
+      if (target == nullptr) {
+        throw InputError(file, field_place, "unknown field (expected lower, upper, rest)");
+      }
+      if (!field.value().is_number() || !std::isfinite(field.value().get<double>())) {
+        throw InputError(file, field_place, "expected a finite number of degrees");
+      }
+      *target = radians(field.value().get<double>());
+    }
+    if (!(dof.lower <= dof.rest && dof.rest <= dof.upper)) {
+      throw InputError(file, place, "needs lower <= rest <= upper");
+    }
+  }
+  chain.dofs = std::move(updated);
+}
+
+namespace {
+
+// Human-arm limits in degrees for the right side, per naming scheme and channel. Signs follow
+// each skeleton's own axes, checked by FK against its T-pose (tests/test_chain.cpp). The left arm
+// is the mirror image in X, which negates Y and Z rotations.
+struct DofLimit {
+  const char* joint;
+  Channel channel;
+  double lower, upper, rest;
+};
+
+// default_human(): T-pose, palms down. Z adducts the arm (+ is down), Y swings it forward; the
+// elbow flexes about Y and twists about X; the wrist flexes about Z (+ toward the palm, down) and
+// deviates about Y (+ toward the thumb, forward). Rest: arm hanging 15 degrees out and forward,
+// elbow bent 30 degrees.
+constexpr DofLimit kDefaultHuman[] = {
+    {"RightCollar", Channel::Zrotation, -30, 10, 0},
+    {"RightCollar", Channel::Yrotation, -20, 20, 0},
+    {"RightArm", Channel::Zrotation, -90, 100, 75},
+    {"RightArm", Channel::Yrotation, -60, 150, 15},
+    {"RightArm", Channel::Xrotation, -90, 90, 0},
+    {"RightForeArm", Channel::Yrotation, 0, 150, 30},
+    {"RightForeArm", Channel::Xrotation, -85, 85, 0},
+    {"RightHand", Channel::Zrotation, -70, 80, 0},
+    {"RightHand", Channel::Yrotation, -35, 20, 0},
+};
+
+// CMU (01_01.bvh): the elbow is a hinge about a tilted axis that BVH spells as Z (- is flexion),
+// Y (0..60, with it) and X (0..-110, with it); the ranges and the rest hold the recorded takes.
+// The wrist's only recorded channel is X; RThumb points forward, so the palm is down.
+constexpr DofLimit kCmu[] = {
+    {"RightShoulder", Channel::Zrotation, -30, 10, 0},
+    {"RightShoulder", Channel::Yrotation, -20, 20, 0},
+    {"RightShoulder", Channel::Xrotation, -10, 10, 0},
+    {"RightArm", Channel::Zrotation, -90, 100, 75},
+    {"RightArm", Channel::Yrotation, -60, 150, 10},
+    {"RightArm", Channel::Xrotation, -90, 90, 20},
+    {"RightForeArm", Channel::Zrotation, -150, 0, -18},
+    {"RightForeArm", Channel::Yrotation, 0, 60, 28},
+    {"RightForeArm", Channel::Xrotation, -110, 10, -5},
+    {"RightHand", Channel::Zrotation, -70, 80, 0},
+    {"RightHand", Channel::Yrotation, -35, 20, 0},
+    {"RightHand", Channel::Xrotation, -45, 45, 0},
+};
+
+// Boxing_Toes.bvh: the elbow flexes about Y (+), forward and inward; its Z is no human DOF and is
+// held near zero. The palm direction is not recorded, so the wrist is symmetric.
+constexpr DofLimit kBoxing[] = {
+    {"RightCollar", Channel::Zrotation, -30, 15, 0},
+    {"RightCollar", Channel::Yrotation, -20, 25, 0},
+    {"RightCollar", Channel::Xrotation, -10, 10, 0},
+    {"RightShoulder", Channel::Zrotation, -90, 100, 75},
+    {"RightShoulder", Channel::Xrotation, -90, 90, 0},
+    {"RightShoulder", Channel::Yrotation, -60, 150, 15},
+    {"RightElbow", Channel::Zrotation, -10, 10, 0},
+    {"RightElbow", Channel::Xrotation, -85, 85, 0},
+    {"RightElbow", Channel::Yrotation, 0, 150, 30},
+    {"RightWrist", Channel::Zrotation, -75, 75, 0},
+    {"RightWrist", Channel::Yrotation, -30, 30, 0},
+    {"RightWrist", Channel::Xrotation, -45, 45, 0},
+};
+
+std::span<const DofLimit> scheme_of(const Skeleton& skeleton) {
+  const auto has = [&](const char* name) { return skeleton.find(name) >= 0; };
+  if (has("RightElbow") || has("LeftElbow")) return kBoxing;
+  if (has("RightForeArm") || has("LeftForeArm")) {
+    if (has("RightCollar") || has("LeftCollar")) return kDefaultHuman;
+    return kCmu;
+  }
+  return {};
+}
+
+}  // namespace
+
+void apply_default_limits(ChainModel& chain, const Skeleton& skeleton) {
+  const std::span<const DofLimit> table = scheme_of(skeleton);
+  for (ChainDof& dof : chain.dofs) {
+    const Joint& joint = skeleton.joints[dof.joint];
+    const Channel channel = joint.channels[dof.channel - joint.first_channel];
+    const bool left = joint.name.starts_with("Left");
+    const std::string right_name = left ? "Right" + joint.name.substr(4) : joint.name;
+    dof.lower = -kPi;
+    dof.upper = kPi;
+    dof.rest = 0.0;
+    for (const DofLimit& limit : table) {
+      if (right_name != limit.joint || channel != limit.channel) continue;
+      const bool mirror = left && channel != Channel::Xrotation;
+      dof.lower = radians(mirror ? -limit.upper : limit.lower);
+      dof.upper = radians(mirror ? -limit.lower : limit.upper);
+      dof.rest = radians(mirror ? -limit.rest : limit.rest);
+    }
+  }
+}
+
+}  // namespace massreach
