@@ -1,5 +1,7 @@
 #include "massreach/defaults.hpp"
 
+#include "massreach/skeleton.hpp"
+
 #include <cmath>
 #include <string>
 
@@ -42,16 +44,16 @@ Demo make_reach(const std::string& name, const glm::dvec3& shoulder, const glm::
 
 DemoSet default_demos() {
   // The recording actor's right shoulder and relaxed hand, in metres (+Y up, facing +Z).
-  const glm::dvec3 shoulder{-0.19, 1.42, 0.0};
-  const glm::dvec3 rest_hand{-0.21, 0.85, 0.08};
+  const glm::dvec3 shoulder{-0.20, 1.41, 0.0};
+  const glm::dvec3 rest_hand{-0.34, 0.89, 0.33};
   const glm::dquat upright{1.0, 0.0, 0.0, 0.0};
   DemoSet set;
-  set.demos.push_back(make_reach("reach-forward", shoulder, rest_hand, {-0.26, 1.05, 0.30},
+  set.demos.push_back(make_reach("reach-forward", shoulder, rest_hand, {-0.30, 1.02, 0.45},
                                  {{-0.12, 1.10, 0.50}, upright}, 1.0));
-  set.demos.push_back(make_reach("reach-high", shoulder, rest_hand, {-0.30, 1.30, 0.25},
+  set.demos.push_back(make_reach("reach-high", shoulder, rest_hand, {-0.32, 1.25, 0.40},
                                  {{-0.20, 1.55, 0.42}, upright}, 1.2));
-  set.demos.push_back(make_reach("reach-across", shoulder, rest_hand, {-0.05, 1.00, 0.28},
-                                 {{0.10, 1.00, 0.40}, glm::angleAxis(0.6, glm::dvec3(0, 1, 0))},
+  set.demos.push_back(make_reach("reach-across", shoulder, rest_hand, {-0.15, 0.98, 0.42},
+                                 {{0.05, 1.05, 0.38}, glm::angleAxis(0.6, glm::dvec3(0, 1, 0))},
                                  1.1));
   return set;
 }
@@ -62,9 +64,9 @@ TargetSet default_targets() {
     for (int iy = 0; iy < 4; ++iy) {
       for (int iz = 0; iz < 3; ++iz) {
         Target target;
-        target.object.position = {-0.45 + 0.15 * ix, 0.95 + 0.17 * iy, 0.35 + 0.1 * iz};
+        target.object.position = {-0.40 + 0.12 * ix, 1.05 + 0.10 * iy, 0.28 + 0.07 * iz};
         target.object.orientation = glm::angleAxis(0.3 * (ix - iy), glm::dvec3(0, 1, 0));
-        target.actor = Actor{};
+        target.actor = Actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
         set.targets.push_back(target);
       }
     }

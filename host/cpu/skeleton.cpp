@@ -100,6 +100,14 @@ void add_leg(Skeleton& s, const std::string& prefix, double side) {
 // palms down, like the CMU and Boxing takes. The root sits at the pelvis centre with a zero
 // offset, so every BVH reader agrees on where it is; stand the actor on the floor with its root
 // position kDefaultHumanPelvisHeight above it.
+void scale_skeleton(Skeleton& skeleton, double metres_per_unit) {
+  if (!(metres_per_unit > 0.0) || !std::isfinite(metres_per_unit)) {
+    throw Error("skeleton units must be a positive number of metres, not " +
+                std::to_string(metres_per_unit));
+  }
+  for (Joint& joint : skeleton.joints) joint.offset *= metres_per_unit;
+}
+
 Skeleton default_human() {
   using C = Channel;
   Skeleton s;

@@ -4,12 +4,12 @@
 
 namespace massreach {
 
-// Minimum-jerk reaches (Flash & Hogan 1985) through a via point, 120 Hz, recorded by an actor at
-// the origin facing +Z, each towards a different object.
+// Minimum-jerk reaches (Flash & Hogan 1985) through a via point, 120 Hz, each towards a different
+// object, recorded by an actor built like the built-in human, standing at the origin facing +Z.
 DemoSet default_demos();
 
-// A grid of object positions and orientations in front of an actor at the origin; shoulder and
-// start hand are left to the virtual human's forward kinematics.
+// A grid of object positions and orientations within reach of the built-in human standing at the
+// origin; shoulder and start hand are left to its forward kinematics.
 TargetSet default_targets();
 
 }  // namespace massreach

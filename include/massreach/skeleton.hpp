@@ -63,6 +63,10 @@ void write_bvh(const std::filesystem::path& path, const Skeleton& skeleton, cons
 Skeleton default_human();
 inline constexpr double kDefaultHumanPelvisHeight = 0.98;  // metres
 
+// Converts a skeleton to metres: multiplies every offset by `metres_per_unit` (0.01 for a BVH in
+// centimetres). Rotations are unchanged.
+void scale_skeleton(Skeleton& skeleton, double metres_per_unit);
+
 // World transform of every joint for one frame of channel values (rotations in degrees).
 std::vector<glm::dmat4> forward_kinematics(const Skeleton& skeleton,
                                            const std::vector<double>& channel_values);
