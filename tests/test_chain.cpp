@@ -17,6 +17,7 @@
 #include "massreach/skeleton.hpp"
 
 using namespace massreach;
+using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
 
 namespace {
@@ -106,7 +107,7 @@ void require_input_error(const std::function<void()>& f, const std::string& file
     INFO(e.what());
     CHECK(e.file() == file);
     CHECK(e.place() == place);
-    CHECK(std::string(e.what()).find(what) != std::string::npos);
+    CHECK_THAT(e.what(), Contains(file) && Contains(place) && Contains(what));
   }
 }
 
@@ -263,27 +264,52 @@ TEST_CASE("apply_limits reads massreach.limits/1 in degrees", "[cpu][chain]") {
     write(text);
     ChainModel c = original;
     require_input_error([&] { apply_limits(c, path); }, file, place, what);
-    CHECK(c.dofs[0].upper == original.dofs[0].upper);  // a bad file changes nothing
+    // A bad file changes nothing, not even the entries before the bad one.
+    for (std::size_t i = 0; i < c.dofs.size(); ++i) {
+      CHECK(c.dofs[i].lower == original.dofs[i].lower);
+      CHECK(c.dofs[i].upper == original.dofs[i].upper);
+      CHECK(c.dofs[i].rest == original.dofs[i].rest);
+    }
   };
-  fails(R"({"format": "massreach.limits/2", "dofs": {}})", "format", "massreach.limits/1");
-  fails(R"({"format": "massreach.limits/1"})", "dofs", "expected an object");
-  fails(R"({"format": "massreach.limits/1", "dofs": {}, "extra": 1})", "extra", "unknown field");
-  fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"upper": 5},
+  fails(R"({"format": "massreach.limits/2", "dofs": {}})", "format",
+        "expected \"massreach.limits/1\", found \"massreach.limits/2\"");
+  fails(R"({"dofs": {}})", "format", "required field is missing");
+  fails(R"({"format": "massreach.limits/1"})", "dofs", "required field is missing");
+  fails(R"({"format": "massreach.limits/1", "dofs": [1]})", "dofs",
+        "expected an object, found an array of 1");
+  fails(R"(["massreach.limits/1"])", "top level", "expected an object, found an array of 1");
+  fails(R"({"format": "massreach.limits/1", "dofs": {}, "extra": 1})", "extra",
+        "unknown field (expected one of: format, dofs)");
+  // Entries are read in key order: RightArm.Xrotation is applied to the copy before the
+  // misspelt RightArm.Zrot fails.
+  fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Xrotation": {"upper": 5},
         "RightArm.Zrot": {}}})",
-        "dofs[\"RightArm.Zrot\"]", "nearest: RightArm.Zrotation");
+        "dofs.RightArm.Zrot", "not a DOF of this chain; nearest: RightArm.Zrotation");
+  fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": 90}})",
+        "dofs.RightArm.Zrotation", "expected an object, found a number (90)");
   fails(
-      R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"lower": 10, "upper": -10}}})",
-      "dofs[\"RightArm.Zrotation\"]", "lower <= rest <= upper");
-  fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"rest": 200}}})",
-        "dofs[\"RightArm.Zrotation\"]", "lower <= rest <= upper");
+      R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"lower": 10, "upper": -10, "rest": 0}}})",
+      "dofs.RightArm.Zrotation",
+      "expected lower <= rest <= upper, found lower 10, rest 0, upper -10 (degrees)");
+  fails(
+      R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"lower": -90, "upper": 90, "rest": 200}}})",
+      "dofs.RightArm.Zrotation",
+      "expected lower <= rest <= upper, found lower -90, rest 200, upper 90 (degrees)");
   fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"upper": "90"}}})",
-        "dofs[\"RightArm.Zrotation\"].upper", "finite number");
+        "dofs.RightArm.Zrotation.upper", "expected a number, found a string \"90\"");
   fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"uper": 90}}})",
-        "dofs[\"RightArm.Zrotation\"].uper", "unknown field");
-  fails(R"({"format": "massreach.limits/1", "dofs": )", "byte 42", "not valid JSON");
+        "dofs.RightArm.Zrotation.uper", "unknown field (expected one of: lower, upper, rest)");
+  fails(
+      "{\"format\": \"massreach.limits/1\",\n \"dofs\": {\"RightArm.Zrotation\": {\"upper\": "
+      "1e999}}}",
+      "line 2, column 43", "invalid JSON");
+  fails(
+      "{\"format\": \"massreach.limits/1\",\n \"dofs\": {\n  \"RightArm.Zrotation\": {\"upper\": "
+      "90,}}}",
+      "line 3, column 38", "invalid JSON");
+  const fs::path absent = dir.path / "absent.json";
   ChainModel c = original;
-  require_input_error([&] { apply_limits(c, dir.path / "absent.json"); },
-                      (dir.path / "absent.json").string(), "file", "cannot open");
+  require_input_error([&] { apply_limits(c, absent); }, absent.string(), "file", "cannot open");
 }
 
 TEST_CASE("default limits hold a natural rest and flex each elbow forward", "[cpu][chain]") {

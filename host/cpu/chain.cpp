@@ -1,16 +1,17 @@
 // Arm chains cut out of a skeleton, their joint limits, and the actor's root transform.
 #include <algorithm>
 #include <cctype>
-#include <cmath>
-#include <fstream>
+#include <cstdio>
 #include <span>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include <glm/gtc/matrix_transform.hpp>
 #include <nlohmann/json.hpp>
 
+#include "io/json_fields.hpp"
 #include "massreach/error.hpp"
 #include "massreach/ik.hpp"
 
@@ -70,6 +71,13 @@ int rotation_axis(Channel c) {
 constexpr double kPi = 3.14159265358979323846;
 double radians(double degrees) {
   return degrees * kPi / 180.0;
+}
+
+// A limit in radians as the degrees a message shows: "-90", "57.2958".
+std::string shown_degrees(double rad) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", rad * 180.0 / kPi);
+  return text;
 }
 
 }  // namespace
@@ -140,59 +148,34 @@ ChainModel make_chain(const Skeleton& skeleton, const std::string& file, const s
 }
 
 void apply_limits(ChainModel& chain, const std::filesystem::path& limits_file) {
-  // A minimal reader of its own for now; it belongs on host/io/json_fields.hpp once that lands.
-  const std::string file = limits_file.string();
-  std::ifstream in(limits_file);
-  if (!in) throw InputError(file, "file", "cannot open the limits file");
-  nlohmann::json root;
-  try {
-    root = nlohmann::json::parse(in);
-  } catch (const nlohmann::json::parse_error& e) {
-    throw InputError(file, "byte " + std::to_string(e.byte), "not valid JSON");
-  }
-  if (!root.is_object()) throw InputError(file, "(root)", "expected an object");
-  const auto format = root.find("format");
-  if (format == root.end() || !format->is_string() || *format != "massreach.limits/1") {
-    throw InputError(file, "format", "expected \"massreach.limits/1\"");
-  }
-  for (const auto& item : root.items()) {
-    if (item.key() != "format" && item.key() != "dofs") {
-      throw InputError(file, item.key(), "unknown field (expected format, dofs)");
-    }
-  }
-  const auto dofs = root.find("dofs");
-  if (dofs == root.end() || !dofs->is_object()) {
-    throw InputError(file, "dofs", "expected an object of DOF names");
-  }
+  namespace jf = json_fields;
+  const jf::Context root{limits_file.string(), {}};
+  const nlohmann::json doc = jf::parse_document(limits_file, "massreach.limits/1");
+  jf::only_fields(doc, {"format", "dofs"}, root);
+  const jf::Context dofs_ctx = root.field("dofs");
+  const nlohmann::json& dofs = jf::object(jf::require(doc, "dofs", root), dofs_ctx);
 
   std::vector<std::string> names;
   for (const ChainDof& dof : chain.dofs) names.push_back(dof.name);
   // Applied to a copy so a bad file leaves the chain as it was.
   std::vector<ChainDof> updated = chain.dofs;
-  for (const auto& item : dofs->items()) {
-    const std::string place = "dofs[\"" + item.key() + "\"]";
+  for (const auto& item : dofs.items()) {
+    const jf::Context dof_ctx = dofs_ctx.field(item.key());
     const auto it = std::find(names.begin(), names.end(), item.key());
-    if (it == names.end()) {
-      throw InputError(file, place, "not a DOF of this chain" + nearest(item.key(), names));
-    }
+    if (it == names.end()) dof_ctx.fail("not a DOF of this chain" + nearest(item.key(), names));
     ChainDof& dof = updated[static_cast<std::size_t>(it - names.begin())];
-    if (!item.value().is_object()) throw InputError(file, place, "expected an object");
-    for (const auto& field : item.value().items()) {
-      const std::string field_place = place + "." + field.key();
-      double* target = field.key() == "lower"   ? &dof.lower
-                       : field.key() == "upper" ? &dof.upper
-                       : field.key() == "rest"  ? &dof.rest
-                                                : nullptr;
-      if (target == nullptr) {
-        throw InputError(file, field_place, "unknown field (expected lower, upper, rest)");
+    jf::only_fields(item.value(), {"lower", "upper", "rest"}, dof_ctx);
+    for (const auto& [key, target] :
+         {std::pair{"lower", &dof.lower}, std::pair{"upper", &dof.upper},
+          std::pair{"rest", &dof.rest}}) {
+      if (const nlohmann::json* value = jf::optional(item.value(), key, dof_ctx)) {
+        *target = radians(jf::number(*value, dof_ctx.field(key)));
       }
-      if (!field.value().is_number() || !std::isfinite(field.value().get<double>())) {
-        throw InputError(file, field_place, "expected a finite number of degrees");
-      }
-      *target = radians(field.value().get<double>());
     }
     if (!(dof.lower <= dof.rest && dof.rest <= dof.upper)) {
-      throw InputError(file, place, "needs lower <= rest <= upper");
+      dof_ctx.fail("expected lower <= rest <= upper, found lower " + shown_degrees(dof.lower) +
+                   ", rest " + shown_degrees(dof.rest) + ", upper " + shown_degrees(dof.upper) +
+                   " (degrees)");
     }
   }
   chain.dofs = std::move(updated);

@@ -4,6 +4,7 @@
 // ("demos[2].hand[17]") and what was expected versus found.
 #include <cstddef>
 #include <filesystem>
+#include <initializer_list>
 #include <string>
 #include <string_view>
 
@@ -27,6 +28,8 @@ struct Context {
 // Reads and parses a whole file. Syntax errors, including numbers too large for a double, are
 // reported at "line L, column C".
 nlohmann::json parse_file(const std::filesystem::path& path);
+// parse_file, then requires the root's "format" field to be the string `format`.
+nlohmann::json parse_document(const std::filesystem::path& path, std::string_view format);
 
 // How a value looks in a message: "a string \"x\"", "an array of 2", "null", ...
 std::string describe(const nlohmann::json& value);
@@ -37,6 +40,10 @@ const nlohmann::json& require(const nlohmann::json& value, std::string_view key,
                               const Context& ctx);
 const nlohmann::json* optional(const nlohmann::json& value, std::string_view key,
                                const Context& ctx);
+// `value` must be an object with no keys outside `known`; the first other key fails at its own
+// path: "unknown field (expected one of: format, dofs)".
+void only_fields(const nlohmann::json& value, std::initializer_list<std::string_view> known,
+                 const Context& ctx);
 
 const nlohmann::json& object(const nlohmann::json& value, const Context& ctx);
 const nlohmann::json& array(const nlohmann::json& value, const Context& ctx);

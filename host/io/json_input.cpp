@@ -187,6 +187,16 @@ json parse_file(const std::filesystem::path& path) {
   return std::move(builder.root);
 }
 
+json parse_document(const std::filesystem::path& path, std::string_view format) {
+  const Context root{path.string(), {}};
+  json doc = parse_file(path);
+  const std::string found = string(require(doc, "format", root), root.field("format"));
+  if (found != format) {
+    root.field("format").fail("expected \"" + std::string(format) + "\", found \"" + found + "\"");
+  }
+  return doc;
+}
+
 std::string describe(const json& value) {
   constexpr std::size_t kShown = 40;
   switch (value.type()) {
@@ -220,6 +230,18 @@ const json* optional(const json& value, std::string_view key, const Context& ctx
   const json& obj = object(value, ctx);
   const auto it = obj.find(key);
   return it == obj.end() ? nullptr : &*it;
+}
+
+void only_fields(const json& value, std::initializer_list<std::string_view> known,
+                 const Context& ctx) {
+  for (const auto& item : object(value, ctx).items()) {
+    if (std::find(known.begin(), known.end(), item.key()) != known.end()) continue;
+    std::string expected;
+    for (const std::string_view k : known) {
+      expected += (expected.empty() ? "" : ", ") + std::string(k);
+    }
+    ctx.field(item.key()).fail("unknown field (expected one of: " + expected + ")");
+  }
 }
 
 const json& require(const json& value, std::string_view key, const Context& ctx) {
@@ -276,16 +298,6 @@ namespace {
 
 using nlohmann::json;
 namespace jf = json_fields;
-
-json parse_document(const std::filesystem::path& path, std::string_view format,
-                    const jf::Context& root) {
-  json doc = jf::parse_file(path);
-  const std::string found = jf::string(jf::require(doc, "format", root), root.field("format"));
-  if (found != format) {
-    root.field("format").fail("expected \"" + std::string(format) + "\", found \"" + found + "\"");
-  }
-  return doc;
-}
 
 const json& nonempty_array(const json& value, const jf::Context& ctx) {
   if (jf::array(value, ctx).empty()) ctx.fail("expected at least one entry, found an empty array");
@@ -367,7 +379,7 @@ Target read_target(const json& value, const jf::Context& ctx) {
 
 DemoSet read_demos(const std::filesystem::path& path) {
   const jf::Context root{path.string(), {}};
-  const json doc = parse_document(path, "massreach.demos/1", root);
+  const json doc = jf::parse_document(path, "massreach.demos/1");
   DemoSet set;
   if (const json* up = jf::optional(doc, "up", root)) set.up = read_up(*up, root.field("up"));
   const jf::Context demos_ctx = root.field("demos");
@@ -381,7 +393,7 @@ DemoSet read_demos(const std::filesystem::path& path) {
 
 TargetSet read_targets(const std::filesystem::path& path) {
   const jf::Context root{path.string(), {}};
-  const json doc = parse_document(path, "massreach.targets/1", root);
+  const json doc = jf::parse_document(path, "massreach.targets/1");
   TargetSet set;
   const jf::Context targets_ctx = root.field("targets");
   const json& targets = nonempty_array(jf::require(doc, "targets", root), targets_ctx);
