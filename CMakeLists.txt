@@ -35,6 +35,8 @@ file(GLOB shader_sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/shaders/*.comp)
 file(GLOB shader_includes CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/shaders/*.glsl
      ${CMAKE_SOURCE_DIR}/shaders/*.h)
 set(shader_headers)
+# glslangValidator does not create the output folder (and exits 0 when it cannot write there).
+file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/shaders)
 foreach(shader ${shader_sources})
   get_filename_component(name ${shader} NAME_WE)
   set(header ${CMAKE_BINARY_DIR}/shaders/${name}.spv.h)
