@@ -1,0 +1,405 @@
+#include "vk/context.hpp"
+
+#include <dlfcn.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cctype>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+
+namespace massreach {
+
+namespace {
+
+std::atomic<std::uint64_t> g_validation_messages{0};
+
+VKAPI_ATTR VkBool32 VKAPI_CALL on_validation_message(
+    VkDebugUtilsMessageSeverityFlagBitsEXT severity, VkDebugUtilsMessageTypeFlagsEXT,
+    const VkDebugUtilsMessengerCallbackDataEXT* data, void*) {
+  g_validation_messages.fetch_add(1);
+  const bool error = (severity & VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT) != 0;
+  std::fprintf(stderr, "massreach: vulkan validation %s: %s\n", error ? "error" : "warning",
+               data != nullptr && data->pMessage != nullptr ? data->pMessage : "(no message)");
+  return VK_FALSE;  // the spec asks callbacks to let the call proceed
+}
+
+std::string env(const char* name) {
+  const char* value = std::getenv(name);
+  return value != nullptr ? value : "";
+}
+
+std::string place_of(const std::source_location& where) {
+  return std::filesystem::path(where.file_name()).filename().string() + ":" +
+         std::to_string(where.line()) + " (" + where.function_name() + ")";
+}
+
+std::string version_string(std::uint32_t v) {
+  return std::to_string(VK_API_VERSION_MAJOR(v)) + "." + std::to_string(VK_API_VERSION_MINOR(v)) +
+         "." + std::to_string(VK_API_VERSION_PATCH(v));
+}
+
+// Lower is better: discrete > integrated > virtual > CPU > other.
+int type_rank(vk::PhysicalDeviceType type) {
+  switch (type) {
+    case vk::PhysicalDeviceType::eDiscreteGpu:
+      return 0;
+    case vk::PhysicalDeviceType::eIntegratedGpu:
+      return 1;
+    case vk::PhysicalDeviceType::eVirtualGpu:
+      return 2;
+    case vk::PhysicalDeviceType::eCpu:
+      return 3;
+    default:
+      return 4;
+  }
+}
+
+const char* type_name(vk::PhysicalDeviceType type) {
+  switch (type) {
+    case vk::PhysicalDeviceType::eDiscreteGpu:
+      return "discrete GPU";
+    case vk::PhysicalDeviceType::eIntegratedGpu:
+      return "integrated GPU";
+    case vk::PhysicalDeviceType::eVirtualGpu:
+      return "virtual GPU";
+    case vk::PhysicalDeviceType::eCpu:
+      return "CPU";
+    default:
+      return "other";
+  }
+}
+
+std::string lower(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+bool has_extension(const std::vector<vk::ExtensionProperties>& extensions, const char* name) {
+  return std::any_of(extensions.begin(), extensions.end(), [&](const vk::ExtensionProperties& e) {
+    return std::strcmp(e.extensionName, name) == 0;
+  });
+}
+
+// Prefers a compute-only family (a dedicated compute queue on GPUs that have one).
+std::optional<std::uint32_t> compute_family(
+    const std::vector<vk::QueueFamilyProperties>& families) {
+  std::optional<std::uint32_t> any;
+  for (std::uint32_t i = 0; i < families.size(); ++i) {
+    const auto flags = families[i].queueFlags;
+    if (!(flags & vk::QueueFlagBits::eCompute) || families[i].queueCount == 0) continue;
+    if (!(flags & vk::QueueFlagBits::eGraphics)) return i;
+    if (!any) any = i;
+  }
+  return any;
+}
+
+std::string device_list(const std::vector<DeviceInfo>& devices) {
+  std::string s;
+  for (const DeviceInfo& d : devices) {
+    s += "\n  " + std::to_string(d.index) + ": " + d.name + " (" + d.type + ", Vulkan " +
+         d.api_version + ")";
+    if (!d.reason.empty()) s += ": " + d.reason;
+  }
+  return s.empty() ? "\n  (none)" : s;
+}
+
+struct Candidate {
+  std::string unusable;  // why the device cannot run massreach at all; empty if it can
+  int rank = 0;
+};
+
+// Fills each device's `chosen` and `reason` and returns the chosen index; throws when there is no
+// usable device or the override matches nothing usable.
+std::uint32_t choose(std::vector<DeviceInfo>& devices, const std::vector<Candidate>& candidates,
+                     const std::string& override_text) {
+  std::vector<bool> matches(devices.size(), true);
+  std::string match_kind;
+  if (!override_text.empty()) {
+    const bool is_index = std::all_of(override_text.begin(), override_text.end(), [](char c) {
+      return std::isdigit(static_cast<unsigned char>(c));
+    });
+    match_kind = is_index ? "index" : "name";
+    for (std::size_t i = 0; i < devices.size(); ++i) {
+      matches[i] = is_index
+                       ? std::to_string(i) == override_text
+                       : lower(devices[i].name).find(lower(override_text)) != std::string::npos;
+    }
+  }
+  std::optional<std::uint32_t> best;
+  for (std::uint32_t i = 0; i < devices.size(); ++i) {
+    if (!matches[i] || !candidates[i].unusable.empty()) continue;
+    if (!best || candidates[i].rank < candidates[*best].rank) best = i;
+  }
+  for (std::uint32_t i = 0; i < devices.size(); ++i) {
+    if (!candidates[i].unusable.empty()) {
+      devices[i].reason = "passed over: " + candidates[i].unusable;
+    } else if (!matches[i]) {
+      devices[i].reason = "passed over: does not match the override \"" + override_text + "\"";
+    }
+  }
+  const std::string source =
+      "the device override \"" + override_text + "\" (by " + match_kind + ")";
+  if (!best) {
+    if (override_text.empty()) {
+      throw VulkanUnavailable("no Vulkan device can run massreach:" + device_list(devices));
+    }
+    const bool any_match = std::find(matches.begin(), matches.end(), true) != matches.end();
+    throw Error(source +
+                (any_match ? " matches only devices that cannot run massreach:"
+                           : " matches no device; the devices are:") +
+                device_list(devices));
+  }
+  const DeviceInfo& winner = devices[*best];
+  for (std::uint32_t i = 0; i < devices.size(); ++i) {
+    if (i == *best || !devices[i].reason.empty()) continue;
+    devices[i].reason = candidates[i].rank > candidates[*best].rank
+                            ? "passed over: " + devices[i].type + " ranks below " + winner.type +
+                                  " " + std::to_string(*best) + " \"" + winner.name + "\""
+                            : "passed over: ranks the same as " + std::to_string(*best) + " \"" +
+                                  winner.name + "\", which comes first";
+  }
+  devices[*best].chosen = true;
+  devices[*best].reason = override_text.empty()
+                              ? "chosen: " + winner.type + ", the highest-ranked usable device"
+                              : "chosen: matches " + source;
+  return *best;
+}
+
+}  // namespace
+
+std::uint64_t vulkan_validation_messages() {
+  return g_validation_messages.load();
+}
+
+namespace vkx {
+
+void rethrow(const vk::SystemError& e, const std::source_location& where) {
+  // vk::raii names the failing function in what() ("vk::raii::Device::createBuffer: ...").
+  const std::string what = e.what();
+  const auto colon =
+      what.find(':', what.rfind("::") == std::string::npos ? 0 : what.rfind("::") + 2);
+  const std::string call = colon == std::string::npos ? what : what.substr(0, colon);
+  throw VulkanError(call, vk::to_string(static_cast<vk::Result>(e.code().value())),
+                    place_of(where));
+}
+
+void check(vk::Result result, const char* call, std::source_location where) {
+  if (result != vk::Result::eSuccess)
+    throw VulkanError(call, vk::to_string(result), place_of(where));
+}
+
+LoaderLibrary::LoaderLibrary() {
+  // MASSREACH_VULKAN_LIBRARY names another loader (tests point it at a missing file).
+  const std::string custom = env("MASSREACH_VULKAN_LIBRARY");
+  const std::vector<std::string> names =
+      custom.empty() ? std::vector<std::string>{"libvulkan.so.1", "libvulkan.so"}
+                     : std::vector<std::string>{custom};
+  std::string errors;
+  for (const std::string& name : names) {
+    handle_ = dlopen(name.c_str(), RTLD_NOW | RTLD_LOCAL);
+    if (handle_ != nullptr) break;
+    const char* why = dlerror();
+    errors += "\n  " + (why != nullptr ? std::string(why) : name);
+  }
+  if (handle_ == nullptr) throw VulkanUnavailable("cannot open the Vulkan loader:" + errors);
+  get_instance_proc_addr_ =
+      reinterpret_cast<PFN_vkGetInstanceProcAddr>(dlsym(handle_, "vkGetInstanceProcAddr"));
+  if (get_instance_proc_addr_ == nullptr) {
+    dlclose(handle_);
+    throw VulkanUnavailable("the Vulkan loader has no vkGetInstanceProcAddr");
+  }
+}
+
+LoaderLibrary::~LoaderLibrary() {
+  dlclose(handle_);
+}
+
+Instance::Instance(const VulkanOptions& options) : context_(library_.get_instance_proc_addr()) {
+  const bool want_validation = options.validation || env("MASSREACH_VALIDATION") == "1";
+  const auto layers = guarded([&] { return context_.enumerateInstanceLayerProperties(); });
+  const bool have_layer =
+      std::any_of(layers.begin(), layers.end(), [](const vk::LayerProperties& l) {
+        return std::strcmp(l.layerName, "VK_LAYER_KHRONOS_validation") == 0;
+      });
+  if (want_validation && !have_layer) {
+    std::fprintf(stderr,
+                 "massreach: validation asked for, but VK_LAYER_KHRONOS_validation is not "
+                 "installed; running without it\n");
+  }
+  const bool validation = want_validation && have_layer;
+  const auto extensions = guarded([&] { return context_.enumerateInstanceExtensionProperties(); });
+
+  std::vector<const char*> layer_names;
+  std::vector<const char*> extension_names;
+  vk::InstanceCreateFlags flags;
+  // Portability drivers (MoltenVK) are listed only when asked for; they are Vulkan 1.1+ too.
+  if (has_extension(extensions, VK_KHR_PORTABILITY_ENUMERATION_EXTENSION_NAME)) {
+    extension_names.push_back(VK_KHR_PORTABILITY_ENUMERATION_EXTENSION_NAME);
+    flags |= vk::InstanceCreateFlagBits::eEnumeratePortabilityKHR;
+  }
+  if (validation) {
+    layer_names.push_back("VK_LAYER_KHRONOS_validation");
+    extension_names.push_back(VK_EXT_DEBUG_UTILS_EXTENSION_NAME);
+  }
+  const vk::DebugUtilsMessengerCreateInfoEXT messenger_info{
+      .messageSeverity = vk::DebugUtilsMessageSeverityFlagBitsEXT::eWarning |
+                         vk::DebugUtilsMessageSeverityFlagBitsEXT::eError,
+      .messageType = vk::DebugUtilsMessageTypeFlagBitsEXT::eGeneral |
+                     vk::DebugUtilsMessageTypeFlagBitsEXT::eValidation |
+                     vk::DebugUtilsMessageTypeFlagBitsEXT::ePerformance,
+      .pfnUserCallback = &on_validation_message,
+  };
+  const vk::ApplicationInfo app{
+      .pApplicationName = "massreach",
+      .applicationVersion = VK_MAKE_API_VERSION(0, 0, 1, 0),
+      .pEngineName = "massreach",
+      .engineVersion = VK_MAKE_API_VERSION(0, 0, 1, 0),
+      .apiVersion = VK_API_VERSION_1_1,
+  };
+  const vk::InstanceCreateInfo create_info{
+      // Chained so instance creation and destruction are validated too.
+      .pNext = validation ? &messenger_info : nullptr,
+      .flags = flags,
+      .pApplicationInfo = &app,
+      .enabledLayerCount = static_cast<std::uint32_t>(layer_names.size()),
+      .ppEnabledLayerNames = layer_names.data(),
+      .enabledExtensionCount = static_cast<std::uint32_t>(extension_names.size()),
+      .ppEnabledExtensionNames = extension_names.data(),
+  };
+  try {
+    instance_ = vk::raii::Instance(context_, create_info);
+  } catch (const vk::IncompatibleDriverError& e) {
+    throw VulkanUnavailable(std::string("no Vulkan 1.1 driver (vkCreateInstance: ") + e.what() +
+                            ")");
+  } catch (const vk::InitializationFailedError& e) {
+    throw VulkanUnavailable(std::string("Vulkan failed to start (vkCreateInstance: ") + e.what() +
+                            ")");
+  } catch (const vk::SystemError& e) {
+    rethrow(e, std::source_location::current());
+  }
+  if (validation) {
+    messenger_ =
+        guarded([&] { return vk::raii::DebugUtilsMessengerEXT(instance_, messenger_info); });
+  }
+
+  try {
+    physical_ = instance_.enumeratePhysicalDevices();
+  } catch (const vk::InitializationFailedError& e) {
+    throw VulkanUnavailable(std::string("no Vulkan driver could start (") + e.what() + ")");
+  } catch (const vk::SystemError& e) {
+    rethrow(e, std::source_location::current());
+  }
+  if (physical_.empty()) {
+    throw VulkanUnavailable("no Vulkan devices (is a driver installed? VK_ICD_FILENAMES=\"" +
+                            env("VK_ICD_FILENAMES") + "\")");
+  }
+
+  std::vector<Candidate> candidates;
+  for (std::uint32_t i = 0; i < physical_.size(); ++i) {
+    const vk::raii::PhysicalDevice& pd = physical_[i];
+    const vk::PhysicalDeviceProperties props = pd.getProperties();
+    DeviceInfo info;
+    info.index = i;
+    info.name = props.deviceName.data();
+    info.type = type_name(props.deviceType);
+    info.api_version = version_string(props.apiVersion);
+    info.max_storage_buffer_range = props.limits.maxStorageBufferRange;
+    for (int k = 0; k < 3; ++k) {
+      info.max_compute_work_group_count[k] = props.limits.maxComputeWorkGroupCount[k];
+      info.max_compute_work_group_size[k] = props.limits.maxComputeWorkGroupSize[k];
+    }
+    info.max_compute_work_group_invocations = props.limits.maxComputeWorkGroupInvocations;
+    info.shader_float64 = pd.getFeatures().shaderFloat64 == VK_TRUE;
+    Candidate candidate{.unusable = {}, .rank = type_rank(props.deviceType)};
+    if (props.apiVersion < VK_API_VERSION_1_1) {
+      candidate.unusable = "Vulkan 1.0 only";
+    } else {
+      // Only 1.1 devices may be asked for properties2 chains.
+      const auto device_extensions =
+          guarded([&] { return pd.enumerateDeviceExtensionProperties(); });
+      if (props.apiVersion >= VK_API_VERSION_1_2 ||
+          has_extension(device_extensions, VK_KHR_DRIVER_PROPERTIES_EXTENSION_NAME)) {
+        const auto chain =
+            pd.getProperties2<vk::PhysicalDeviceProperties2, vk::PhysicalDeviceSubgroupProperties,
+                              vk::PhysicalDeviceDriverProperties>();
+        info.subgroup_size = chain.get<vk::PhysicalDeviceSubgroupProperties>().subgroupSize;
+        info.driver_name = chain.get<vk::PhysicalDeviceDriverProperties>().driverName.data();
+        info.driver_info = chain.get<vk::PhysicalDeviceDriverProperties>().driverInfo.data();
+      } else {
+        const auto chain = pd.getProperties2<vk::PhysicalDeviceProperties2,
+                                             vk::PhysicalDeviceSubgroupProperties>();
+        info.subgroup_size = chain.get<vk::PhysicalDeviceSubgroupProperties>().subgroupSize;
+      }
+      if (!compute_family(pd.getQueueFamilyProperties())) candidate.unusable = "no compute queue";
+    }
+    devices_.push_back(std::move(info));
+    candidates.push_back(std::move(candidate));
+  }
+  const std::string override_text =
+      !options.device.empty() ? options.device : env("MASSREACH_DEVICE");
+  chosen_ = choose(devices_, candidates, override_text);
+}
+
+Context::Context(const VulkanOptions& options) : instance_(options) {
+  const vk::raii::PhysicalDevice& pd = instance_.chosen_physical();
+  properties_ = pd.getProperties();
+  memory_ = pd.getMemoryProperties();
+  max_allocation_size_ =
+      pd.getProperties2<vk::PhysicalDeviceProperties2, vk::PhysicalDeviceMaintenance3Properties>()
+          .get<vk::PhysicalDeviceMaintenance3Properties>()
+          .maxMemoryAllocationSize;
+  const auto families = pd.getQueueFamilyProperties();
+  queue_family_ = *compute_family(families);
+  timestamp_valid_bits_ = families[queue_family_].timestampValidBits;
+
+  const auto extensions = guarded([&] { return pd.enumerateDeviceExtensionProperties(); });
+  std::vector<const char*> extension_names;
+  // The spec requires enabling it where a driver offers it (portability implementations).
+  if (has_extension(extensions, "VK_KHR_portability_subset")) {
+    extension_names.push_back("VK_KHR_portability_subset");
+  }
+  const float priority = 1.0f;
+  const vk::DeviceQueueCreateInfo queue_info{
+      .queueFamilyIndex = queue_family_, .queueCount = 1, .pQueuePriorities = &priority};
+  const vk::DeviceCreateInfo create_info{
+      .queueCreateInfoCount = 1,
+      .pQueueCreateInfos = &queue_info,
+      .enabledExtensionCount = static_cast<std::uint32_t>(extension_names.size()),
+      .ppEnabledExtensionNames = extension_names.data(),
+  };
+  device_ = guarded([&] { return vk::raii::Device(pd, create_info); });
+  queue_ = guarded([&] { return vk::raii::Queue(device_, queue_family_, 0); });
+}
+
+}  // namespace vkx
+
+std::vector<DeviceInfo> list_vulkan_devices(const VulkanOptions& options) {
+  return vkx::Instance(options).devices();
+}
+
+std::string format_devices(const std::vector<DeviceInfo>& devices) {
+  std::string s;
+  for (const DeviceInfo& d : devices) {
+    const auto triple = [](const std::array<std::uint32_t, 3>& a) {
+      return std::to_string(a[0]) + " x " + std::to_string(a[1]) + " x " + std::to_string(a[2]);
+    };
+    s += (d.chosen ? "* " : "  ") + std::to_string(d.index) + ": " + d.name + "\n";
+    s += "    type: " + d.type + ", Vulkan " + d.api_version + "\n";
+    s += "    driver: " + (d.driver_name.empty() ? "(unknown)" : d.driver_name) +
+         (d.driver_info.empty() ? "" : " " + d.driver_info) + "\n";
+    s += "    maxStorageBufferRange: " + std::to_string(d.max_storage_buffer_range) + " bytes\n";
+    s += "    maxComputeWorkGroupCount: " + triple(d.max_compute_work_group_count) + "\n";
+    s += "    maxComputeWorkGroupSize: " + triple(d.max_compute_work_group_size) + "\n";
+    s += "    maxComputeWorkGroupInvocations: " +
+         std::to_string(d.max_compute_work_group_invocations) + "\n";
+    s += "    subgroup size: " + std::to_string(d.subgroup_size) +
+         ", shaderFloat64: " + (d.shader_float64 ? "yes" : "no") + "\n";
+    s += "    " + d.reason + "\n";
+  }
+  return s;
+}
+
+}  // namespace massreach

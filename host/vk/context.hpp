@@ -1,0 +1,112 @@
+#pragma once
+// Instance, device choice and logical device. This is one of the few headers that include
+// vulkan_raii.hpp (it compiles slowly): only host/vk/*.cpp include it.
+#include <cstdint>
+#include <optional>
+#include <source_location>
+#include <string>
+#include <vector>
+
+// We open the loader ourselves (MASSREACH_VULKAN_LIBRARY may name another one) and hand
+// vk::raii::Context its vkGetInstanceProcAddr, which needs the loader tool off. The setting changes
+// vk::raii::Context's definition, so every translation unit must get Vulkan-Hpp through here.
+#ifdef VULKAN_HPP
+#error "include Vulkan-Hpp only through vk/context.hpp"
+#endif
+#define VULKAN_HPP_ENABLE_DYNAMIC_LOADER_TOOL 0
+// massreach_core builds with it; other targets (tests) get the same struct definitions here.
+#ifndef VULKAN_HPP_NO_CONSTRUCTORS
+#define VULKAN_HPP_NO_CONSTRUCTORS
+#endif
+#include <vulkan/vulkan_raii.hpp>
+
+#include "massreach/vulkan.hpp"
+
+namespace massreach::vkx {
+
+// Throws VulkanError naming the call, the result and the caller's place unless `result` is success.
+void check(vk::Result result, const char* call,
+           std::source_location where = std::source_location::current());
+
+[[noreturn]] void rethrow(const vk::SystemError& e, const std::source_location& where);
+
+// Runs `f`, turning a vk::SystemError (vk::raii's failure report, named after the call) into a
+// VulkanError that also says where in massreach it happened.
+template <class F>
+decltype(auto) guarded(F&& f, std::source_location where = std::source_location::current()) {
+  try {
+    return f();
+  } catch (const vk::SystemError& e) {
+    rethrow(e, where);
+  }
+}
+
+// The opened loader library; closes it last.
+class LoaderLibrary {
+ public:
+  LoaderLibrary();
+  ~LoaderLibrary();
+  LoaderLibrary(const LoaderLibrary&) = delete;
+  LoaderLibrary& operator=(const LoaderLibrary&) = delete;
+  PFN_vkGetInstanceProcAddr get_instance_proc_addr() const { return get_instance_proc_addr_; }
+
+ private:
+  void* handle_ = nullptr;
+  PFN_vkGetInstanceProcAddr get_instance_proc_addr_ = nullptr;
+};
+
+// A headless instance (no surface extensions) with the validation layer and its messenger when
+// asked for, and the device choice made once from its physical devices.
+class Instance {
+ public:
+  explicit Instance(const VulkanOptions& options);
+  Instance(const Instance&) = delete;
+  Instance& operator=(const Instance&) = delete;
+
+  const vk::raii::Instance& instance() const { return instance_; }
+  bool validation_enabled() const { return messenger_.has_value(); }
+  const std::vector<DeviceInfo>& devices() const { return devices_; }
+  std::uint32_t chosen() const { return chosen_; }
+  const vk::raii::PhysicalDevice& chosen_physical() const { return physical_[chosen_]; }
+
+ private:
+  LoaderLibrary library_;
+  vk::raii::Context context_;
+  vk::raii::Instance instance_{nullptr};
+  std::optional<vk::raii::DebugUtilsMessengerEXT> messenger_;
+  std::vector<vk::raii::PhysicalDevice> physical_;
+  std::vector<DeviceInfo> devices_;
+  std::uint32_t chosen_ = 0;
+};
+
+// The chosen device with one compute queue, and the limits the backend plans with.
+class Context {
+ public:
+  explicit Context(const VulkanOptions& options);
+  Context(const Context&) = delete;
+  Context& operator=(const Context&) = delete;
+
+  const vk::raii::Device& device() const { return device_; }
+  const vk::raii::Queue& queue() const { return queue_; }
+  std::uint32_t queue_family() const { return queue_family_; }
+  const vk::PhysicalDeviceProperties& properties() const { return properties_; }
+  const vk::PhysicalDeviceMemoryProperties& memory() const { return memory_; }
+  // Largest single allocation (maintenance3, core in 1.1).
+  vk::DeviceSize max_allocation_size() const { return max_allocation_size_; }
+  // 0 when the queue cannot write timestamps.
+  std::uint32_t timestamp_valid_bits() const { return timestamp_valid_bits_; }
+  const DeviceInfo& info() const { return instance_.devices()[instance_.chosen()]; }
+  bool validation_enabled() const { return instance_.validation_enabled(); }
+
+ private:
+  Instance instance_;
+  vk::PhysicalDeviceProperties properties_;
+  vk::PhysicalDeviceMemoryProperties memory_;
+  vk::DeviceSize max_allocation_size_ = 0;
+  std::uint32_t queue_family_ = 0;
+  std::uint32_t timestamp_valid_bits_ = 0;
+  vk::raii::Device device_{nullptr};
+  vk::raii::Queue queue_{nullptr};
+};
+
+}  // namespace massreach::vkx

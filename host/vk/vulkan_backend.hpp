@@ -1,0 +1,40 @@
+#pragma once
+// The Vulkan backend as a class, for code that needs more than the Backend interface (benchmarks
+// read the GPU time, tests the validation state). Includes no Vulkan headers.
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "massreach/backend.hpp"
+#include "massreach/vulkan.hpp"
+
+namespace massreach {
+
+class VulkanBackend final : public Backend {
+ public:
+  explicit VulkanBackend(const VulkanOptions& options);
+  ~VulkanBackend() override;
+  VulkanBackend(const VulkanBackend&) = delete;
+  VulkanBackend& operator=(const VulkanBackend&) = delete;
+
+  std::string name() const override { return "vulkan"; }
+  std::string device_name() const override;
+  std::uint64_t max_chunk_points(const JobPlan& plan) const override;
+  // Synchronous: returns once the chunk is computed. The hand view points into mapped device
+  // memory and stays valid until the next run().
+  ChunkResult run(const JobPlan& plan, ClipRange clips) override;
+
+  // GPU time of the last run() from timestamps, in seconds; nullopt when the queue has none or
+  // the chunk was empty.
+  std::optional<double> last_gpu_seconds() const;
+  const DeviceInfo& device_info() const;
+  bool validation_enabled() const;
+  std::uint32_t work_group_size() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace massreach

@@ -1,0 +1,82 @@
+#pragma once
+// The Vulkan compute backend. This header pulls in no Vulkan headers: the loader is opened at run
+// time, so code that only names these types builds and runs on machines without Vulkan.
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "massreach/backend.hpp"
+#include "massreach/error.hpp"
+
+namespace massreach {
+
+// No loader, no instance, or no device at all: callers may fall back to the CPU backend.
+class VulkanUnavailable : public Error {
+ public:
+  using Error::Error;
+};
+
+// A Vulkan call failed: which call, the VkResult it returned and where in massreach.
+class VulkanError : public Error {
+ public:
+  VulkanError(std::string call, std::string result, std::string place)
+      : Error(call + " failed: " + result + " (at " + place + ")"),
+        call_(std::move(call)),
+        result_(std::move(result)),
+        place_(std::move(place)) {}
+  const std::string& call() const { return call_; }
+  const std::string& result() const { return result_; }
+  const std::string& place() const { return place_; }
+
+ private:
+  std::string call_;
+  std::string result_;
+  std::string place_;
+};
+
+struct VulkanOptions {
+  // Device override: an index, or a case-insensitive substring of the name. Empty: the
+  // environment variable MASSREACH_DEVICE, and without it the ranking picks.
+  std::string device;
+  // Validation layer and a message counter; also on with MASSREACH_VALIDATION=1.
+  bool validation = false;
+  // A lower cap on points per chunk (0: device limits and the memory budget decide). Tests use it
+  // to force many chunks.
+  std::uint64_t max_chunk_points = 0;
+};
+
+// One physical device as `massreach devices` shows it.
+struct DeviceInfo {
+  std::uint32_t index = 0;
+  std::string name;
+  std::string type;  // "discrete GPU", "integrated GPU", "virtual GPU", "CPU", "other"
+  std::string driver_name;
+  std::string driver_info;
+  std::string api_version;  // "1.3.239"
+  std::uint64_t max_storage_buffer_range = 0;
+  std::array<std::uint32_t, 3> max_compute_work_group_count{};
+  std::array<std::uint32_t, 3> max_compute_work_group_size{};
+  std::uint32_t max_compute_work_group_invocations = 0;
+  std::uint32_t subgroup_size = 0;
+  bool shader_float64 = false;
+  bool chosen = false;
+  std::string reason;  // "chosen: ..." or "passed over: ..."
+};
+
+// Throws VulkanUnavailable when Vulkan cannot be used at all, Error when the override matches no
+// device (the message lists them), VulkanError when a call fails.
+std::unique_ptr<Backend> make_vulkan_backend(const VulkanOptions& options = {});
+
+// Every device with its limits, which one the options choose and why each other was passed over.
+// Throws as make_vulkan_backend does.
+std::vector<DeviceInfo> list_vulkan_devices(const VulkanOptions& options = {});
+
+// A human-readable listing of list_vulkan_devices(), one block per device.
+std::string format_devices(const std::vector<DeviceInfo>& devices);
+
+// Validation warnings and errors reported in this process so far (all contexts together).
+std::uint64_t vulkan_validation_messages();
+
+}  // namespace massreach
