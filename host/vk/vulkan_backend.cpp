@@ -18,13 +18,26 @@ constexpr vk::DeviceSize kOutputBudgetBytes = 64ull << 20;
 constexpr vk::DeviceSize kHandBytesPerPoint = 3 * sizeof(float);
 // Two chunk slots used alternately, so a caller may write chunk k out while k+1 is computed.
 constexpr std::uint32_t kSlots = 2;
-constexpr std::uint32_t kPreferredWorkGroupSize = 64;
+constexpr std::uint32_t kPreferredGpuWorkGroupSize = 64;
 
 enum RetargetBinding : std::uint32_t { kDemoPoints, kTargetFrames, kClips, kHand, kBindingCount };
 
 std::uint32_t checked_u32(std::uint64_t value, const char* what) {
   if (value > UINT32_MAX) throw Error(std::string(what) + " exceeds 2^32 - 1 on the GPU path");
   return static_cast<std::uint32_t>(value);
+}
+
+// On lavapipe every lane's buffer access is a scalar load or store in a loop over the subgroup, so
+// a work-group of one subgroup wastes least (measured: 8 is about 1.4x faster than 64 there). GPUs
+// want several subgroups per group.
+std::uint32_t pick_work_group_size(const vkx::Context& context, const VulkanOptions& options) {
+  const auto& limits = context.properties().limits;
+  const DeviceInfo& info = context.info();
+  const std::uint32_t wanted = options.work_group_size > 0 ? options.work_group_size
+                               : info.type == "CPU"        ? std::max(info.subgroup_size, 1u)
+                                                           : kPreferredGpuWorkGroupSize;
+  return std::min(
+      {wanted, limits.maxComputeWorkGroupSize[0], limits.maxComputeWorkGroupInvocations});
 }
 
 gpu::vec4 to_vec4(const glm::dvec3& v) {
@@ -38,9 +51,7 @@ struct VulkanBackend::Impl {
       : options(o),
         context(o),
         retarget(context, retarget_spv, kBindingCount, sizeof(gpu::RetargetPush),
-                 std::min({kPreferredWorkGroupSize,
-                           context.properties().limits.maxComputeWorkGroupSize[0],
-                           context.properties().limits.maxComputeWorkGroupInvocations})),
+                 pick_work_group_size(context, o)),
         retarget_sets(context, retarget, kSlots),
         submission(context) {}
 

@@ -45,6 +45,8 @@ struct VulkanOptions {
   // A lower cap on points per chunk (0: device limits and the memory budget decide). Tests use it
   // to force many chunks.
   std::uint64_t max_chunk_points = 0;
+  // Invocations per work-group (0: chosen for the device). For benchmarks.
+  std::uint32_t work_group_size = 0;
 };
 
 // One physical device as `massreach devices` shows it.
