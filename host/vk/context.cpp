@@ -3,6 +3,7 @@
 #include <dlfcn.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cctype>
 #include <cstdio>
@@ -39,22 +40,6 @@ std::string place_of(const std::source_location& where) {
 std::string version_string(std::uint32_t v) {
   return std::to_string(VK_API_VERSION_MAJOR(v)) + "." + std::to_string(VK_API_VERSION_MINOR(v)) +
          "." + std::to_string(VK_API_VERSION_PATCH(v));
-}
-
-// Lower is better: discrete > integrated > virtual > CPU > other.
-int type_rank(vk::PhysicalDeviceType type) {
-  switch (type) {
-    case vk::PhysicalDeviceType::eDiscreteGpu:
-      return 0;
-    case vk::PhysicalDeviceType::eIntegratedGpu:
-      return 1;
-    case vk::PhysicalDeviceType::eVirtualGpu:
-      return 2;
-    case vk::PhysicalDeviceType::eCpu:
-      return 3;
-    default:
-      return 4;
-  }
 }
 
 const char* type_name(vk::PhysicalDeviceType type) {
@@ -106,15 +91,21 @@ std::string device_list(const std::vector<DeviceInfo>& devices) {
   return s.empty() ? "\n  (none)" : s;
 }
 
-struct Candidate {
-  std::string unusable;  // why the device cannot run massreach at all; empty if it can
-  int rank = 0;
-};
+// Lower is better: discrete > integrated > virtual > CPU > other.
+int type_rank(const std::string& type) {
+  static const std::array<const char*, 4> order{"discrete GPU", "integrated GPU", "virtual GPU",
+                                                "CPU"};
+  const auto it = std::find(order.begin(), order.end(), type);
+  return static_cast<int>(it - order.begin());
+}
 
-// Fills each device's `chosen` and `reason` and returns the chosen index; throws when there is no
-// usable device or the override matches nothing usable.
-std::uint32_t choose(std::vector<DeviceInfo>& devices, const std::vector<Candidate>& candidates,
-                     const std::string& override_text) {
+}  // namespace
+
+namespace vkx {
+
+std::uint32_t choose_device(std::vector<DeviceInfo>& devices,
+                            const std::vector<std::string>& unusable,
+                            const std::string& override_text) {
   std::vector<bool> matches(devices.size(), true);
   std::string match_kind;
   if (!override_text.empty()) {
@@ -130,12 +121,12 @@ std::uint32_t choose(std::vector<DeviceInfo>& devices, const std::vector<Candida
   }
   std::optional<std::uint32_t> best;
   for (std::uint32_t i = 0; i < devices.size(); ++i) {
-    if (!matches[i] || !candidates[i].unusable.empty()) continue;
-    if (!best || candidates[i].rank < candidates[*best].rank) best = i;
+    if (!matches[i] || !unusable[i].empty()) continue;
+    if (!best || type_rank(devices[i].type) < type_rank(devices[*best].type)) best = i;
   }
   for (std::uint32_t i = 0; i < devices.size(); ++i) {
-    if (!candidates[i].unusable.empty()) {
-      devices[i].reason = "passed over: " + candidates[i].unusable;
+    if (!unusable[i].empty()) {
+      devices[i].reason = "passed over: " + unusable[i];
     } else if (!matches[i]) {
       devices[i].reason = "passed over: does not match the override \"" + override_text + "\"";
     }
@@ -155,7 +146,7 @@ std::uint32_t choose(std::vector<DeviceInfo>& devices, const std::vector<Candida
   const DeviceInfo& winner = devices[*best];
   for (std::uint32_t i = 0; i < devices.size(); ++i) {
     if (i == *best || !devices[i].reason.empty()) continue;
-    devices[i].reason = candidates[i].rank > candidates[*best].rank
+    devices[i].reason = type_rank(devices[i].type) > type_rank(devices[*best].type)
                             ? "passed over: " + devices[i].type + " ranks below " + winner.type +
                                   " " + std::to_string(*best) + " \"" + winner.name + "\""
                             : "passed over: ranks the same as " + std::to_string(*best) + " \"" +
@@ -167,14 +158,6 @@ std::uint32_t choose(std::vector<DeviceInfo>& devices, const std::vector<Candida
                               : "chosen: matches " + source;
   return *best;
 }
-
-}  // namespace
-
-std::uint64_t vulkan_validation_messages() {
-  return g_validation_messages.load();
-}
-
-namespace vkx {
 
 void rethrow(const vk::SystemError& e, const std::source_location& where) {
   // vk::raii names the failing function in what() ("vk::raii::Device::createBuffer: ...").
@@ -297,7 +280,7 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
                             env("VK_ICD_FILENAMES") + "\")");
   }
 
-  std::vector<Candidate> candidates;
+  std::vector<std::string> unusable;
   for (std::uint32_t i = 0; i < physical_.size(); ++i) {
     const vk::raii::PhysicalDevice& pd = physical_[i];
     const vk::PhysicalDeviceProperties props = pd.getProperties();
@@ -313,9 +296,9 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
     }
     info.max_compute_work_group_invocations = props.limits.maxComputeWorkGroupInvocations;
     info.shader_float64 = pd.getFeatures().shaderFloat64 == VK_TRUE;
-    Candidate candidate{.unusable = {}, .rank = type_rank(props.deviceType)};
+    std::string why_not;  // empty: usable
     if (props.apiVersion < VK_API_VERSION_1_1) {
-      candidate.unusable = "Vulkan 1.0 only";
+      why_not = "Vulkan 1.0 only";
     } else {
       // Only 1.1 devices may be asked for properties2 chains.
       const auto device_extensions =
@@ -333,14 +316,14 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
                                              vk::PhysicalDeviceSubgroupProperties>();
         info.subgroup_size = chain.get<vk::PhysicalDeviceSubgroupProperties>().subgroupSize;
       }
-      if (!compute_family(pd.getQueueFamilyProperties())) candidate.unusable = "no compute queue";
+      if (!compute_family(pd.getQueueFamilyProperties())) why_not = "no compute queue";
     }
     devices_.push_back(std::move(info));
-    candidates.push_back(std::move(candidate));
+    unusable.push_back(std::move(why_not));
   }
   const std::string override_text =
       !options.device.empty() ? options.device : env("MASSREACH_DEVICE");
-  chosen_ = choose(devices_, candidates, override_text);
+  chosen_ = choose_device(devices_, unusable, override_text);
 }
 
 Context::Context(const VulkanOptions& options) : instance_(options) {
@@ -375,6 +358,10 @@ Context::Context(const VulkanOptions& options) : instance_(options) {
 }
 
 }  // namespace vkx
+
+std::uint64_t vulkan_validation_messages() {
+  return g_validation_messages.load();
+}
 
 std::vector<DeviceInfo> list_vulkan_devices(const VulkanOptions& options) {
   return vkx::Instance(options).devices();

@@ -41,6 +41,15 @@ decltype(auto) guarded(F&& f, std::source_location where = std::source_location:
   }
 }
 
+// The device choice on its own (pure, so tests can feed it made-up devices): fills each device's
+// `chosen` and `reason` and returns the chosen index. `unusable[i]` says why device i cannot run
+// massreach ("Vulkan 1.0 only"), empty if it can. The override is an index or a case-insensitive
+// name substring. Throws VulkanUnavailable when nothing is usable, Error when the override
+// matches no usable device (the message lists them).
+std::uint32_t choose_device(std::vector<DeviceInfo>& devices,
+                            const std::vector<std::string>& unusable,
+                            const std::string& override_text);
+
 // The opened loader library; closes it last.
 class LoaderLibrary {
  public:
