@@ -58,7 +58,8 @@ JobPlan make_plan(std::uint64_t points) {
   DemoSet demos;
   for (int d = 0; d < 4; ++d) {
     Demo demo;
-    demo.name = "d" + std::to_string(d);
+    demo.name = "demo-";
+    demo.name += std::to_string(d);
     demo.shoulder = {u(rng), 1.4, u(rng)};
     demo.object.position = {u(rng), 1.0, 0.5 + u(rng)};
     for (int i = 0; i < 125; ++i) {

@@ -1,6 +1,7 @@
 #pragma once
 // Runs the massreach binary the way a user does and reports what it did: exit code, output, and
 // peak resident memory.
+#include <fcntl.h>
 #include <spawn.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
