@@ -25,6 +25,7 @@
 #include "massreach/backend.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/vulkan.hpp"
+#include "vk/vulkan_backend.hpp"
 
 using namespace massreach;
 using Clock = std::chrono::steady_clock;
@@ -80,15 +81,28 @@ JobPlan make_plan(std::uint64_t points) {
   return plan;
 }
 
-double time_job(Backend& backend, const JobPlan& plan, int repeats) {
+struct Timing {
+  double wall = 0.0;  // seconds, median over repeats
+  double gpu = 0.0;   // seconds from GPU timestamps (Vulkan only), median over repeats
+};
+
+// One untimed pass first: lavapipe compiles shaders and the backend sizes its buffers then.
+Timing time_job(Backend& backend, const JobPlan& plan, int repeats) {
   const auto chunks = plan_chunks(plan.retarget, backend.max_chunk_points(plan));
-  std::vector<double> seconds;
-  for (int r = 0; r < repeats; ++r) {
+  auto* vulkan = dynamic_cast<VulkanBackend*>(&backend);
+  std::vector<double> wall, gpu;
+  for (int r = -1; r < repeats; ++r) {
+    double gpu_sum = 0.0;
     const auto start = Clock::now();
-    for (const ClipRange& range : chunks) backend.run(plan, range);
-    seconds.push_back(std::chrono::duration<double>(Clock::now() - start).count());
+    for (const ClipRange& range : chunks) {
+      backend.run(plan, range);
+      if (vulkan != nullptr) gpu_sum += vulkan->last_gpu_seconds().value_or(0.0);
+    }
+    if (r < 0) continue;
+    wall.push_back(std::chrono::duration<double>(Clock::now() - start).count());
+    gpu.push_back(gpu_sum);
   }
-  return median(seconds);
+  return {median(wall), median(gpu)};
 }
 
 }  // namespace
@@ -129,11 +143,16 @@ int main(int argc, char** argv) {
     nlohmann::json row = {{"points", plan.retarget.point_count()}};
     double cpu_one = 0.0;
     for (const Entry& e : backends) {
-      const double s = time_job(*e.backend, plan, repeats);
-      const double rate = double(plan.retarget.point_count()) / s;
+      const Timing t = time_job(*e.backend, plan, repeats);
+      const double rate = double(plan.retarget.point_count()) / t.wall;
       if (e.name == "cpu-1-thread") cpu_one = rate;
-      row[e.name] = {
-          {"seconds", s}, {"points_per_s", rate}, {"fraction_of_memcpy", rate * 12.0 / copy_all}};
+      row[e.name] = {{"wall_seconds", t.wall},
+                     {"points_per_s", rate},
+                     {"fraction_of_memcpy", rate * 12.0 / copy_all}};
+      if (t.gpu > 0.0) {
+        row[e.name]["gpu_seconds"] = t.gpu;
+        row[e.name]["gpu_points_per_s"] = double(plan.retarget.point_count()) / t.gpu;
+      }
     }
     for (const Entry& e : backends) {
       row[e.name]["ratio_to_cpu_1_thread"] = row[e.name]["points_per_s"].get<double>() / cpu_one;

@@ -32,9 +32,9 @@ struct ClipGpu {
 
 struct RetargetPush {
   uint clip_count;
-  uint groups_x;  // clip = gl_WorkGroupID.y * groups_x + gl_WorkGroupID.x
+  uint groups_x;         // group = gl_WorkGroupID.y * groups_x + gl_WorkGroupID.x
+  uint clips_per_group;  // the group's clips: [group * clips_per_group, + clips_per_group)
   uint pad0;
-  uint pad1;
 };
 
 #define MASSREACH_MAX_CHAIN_DOFS 16

@@ -127,6 +127,10 @@ struct VulkanBackend::Impl {
     }
   }
 
+  // Each work-group costs a fixed launch on CPU devices (lavapipe runs one per thread task), so
+  // there a group takes thousands of points; GPUs want many small groups to fill their cores.
+  std::uint64_t points_per_group() const { return context.info().type == "CPU" ? 8192 : 256; }
+
   std::uint64_t chunk_limit() const {
     const vk::DeviceSize bytes = std::min<vk::DeviceSize>(
         context.properties().limits.maxStorageBufferRange, kOutputBudgetBytes);
@@ -167,16 +171,20 @@ struct VulkanBackend::Impl {
         chunks->clips.buffer(slot), chunks->hand.buffer(slot)};
     retarget_sets.write(slot, buffers);
 
-    // One work-group per clip on a 2-D grid, since one dimension holds at most 65535 on many
-    // devices.
+    // Work-groups of several clips, about points_per_group points each, on a 2-D grid since one
+    // dimension holds at most 65535 on many devices.
     const auto& max_count = context.properties().limits.maxComputeWorkGroupCount;
     const std::uint32_t clip_count = checked_u32(range.count, "the clips in one chunk");
-    const std::uint32_t groups_x = std::min(clip_count, max_count[0]);
-    const std::uint32_t groups_y = (clip_count + groups_x - 1) / groups_x;
+    const std::uint64_t mean_frames = std::max<std::uint64_t>(1, points / range.count);
+    const std::uint32_t clips_per_group = static_cast<std::uint32_t>(
+        std::clamp<std::uint64_t>(points_per_group() / mean_frames, 1, clip_count));
+    const std::uint32_t group_count = (clip_count + clips_per_group - 1) / clips_per_group;
+    const std::uint32_t groups_x = std::min(group_count, max_count[0]);
+    const std::uint32_t groups_y = (group_count + groups_x - 1) / groups_x;
     if (groups_y > max_count[1]) {
       throw Error("a chunk of " + std::to_string(clip_count) + " clips exceeds the device's grid");
     }
-    const gpu::RetargetPush push{clip_count, groups_x, 0, 0};
+    const gpu::RetargetPush push{clip_count, groups_x, clips_per_group, 0};
 
     const vk::raii::CommandBuffer& cmd = submission.begin();
     cmd.bindPipeline(vk::PipelineBindPoint::eCompute, retarget.pipeline());
