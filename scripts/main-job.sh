@@ -8,4 +8,4 @@ bash scripts/setup.sh
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
 cmake -S . -B build -DCMAKE_BUILD_TYPE=Release
 cmake --build build -j"$(nproc)"
-build/massreach retarget --verify --out "${1:-massreach-out}"
+build/massreach retarget --ik --verify --out "${1:-massreach-out}"
