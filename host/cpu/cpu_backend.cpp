@@ -39,6 +39,8 @@ namespace {
 
 // Bounded memory: one chunk of output at a time, whatever the job size.
 constexpr std::uint64_t kCpuChunkPoints = std::uint64_t{1} << 22;
+// Below this many points (decode only; IK frames weigh 64 points) a chunk runs on fewer threads.
+constexpr std::uint64_t kPointsPerThread = 32768;
 
 class CpuBackend final : public Backend {
  public:
@@ -60,7 +62,10 @@ class CpuBackend final : public Backend {
     joints_.resize(points * dofs);
     ik_error_.resize(plan.ik ? points : 0);
     ik_status_.resize(plan.ik ? points : 0);
-    parallel_for(clips.count, threads_, [&](std::uint64_t begin, std::uint64_t end) {
+    // A thread start costs about as much as decoding tens of thousands of points.
+    const unsigned threads = static_cast<unsigned>(
+        std::clamp<std::uint64_t>(points * (plan.ik ? 64 : 1) / kPointsPerThread, 1, threads_));
+    parallel_for(clips.count, threads, [&](std::uint64_t begin, std::uint64_t end) {
       IkWorkspace ws;
       ClipReference clip;
       for (std::uint64_t c = clips.first + begin; c < clips.first + end; ++c) {
