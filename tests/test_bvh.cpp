@@ -1,12 +1,7 @@
 // BVH reading and writing, forward kinematics and the built-in virtual human.
-#include <sys/wait.h>
-
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <regex>
 #include <sstream>
 #include <string>
 
@@ -15,42 +10,13 @@
 
 #include "massreach/error.hpp"
 #include "massreach/skeleton.hpp"
+#include "support.hpp"
 
 using namespace massreach;
+using namespace massreach::test;
 namespace fs = std::filesystem;
 
 namespace {
-
-const fs::path kBvhDir = MASSREACH_BVH_DIR;
-
-// A fresh directory per test, removed afterwards, so parallel runs never share a file.
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::string templ = (fs::temp_directory_path() / "massreach-bvh-XXXXXX").string();
-    REQUIRE(mkdtemp(templ.data()) != nullptr);
-    path = templ;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-};
-
-void write_text(const fs::path& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary);
-  out << text;
-  REQUIRE(out.good());
-}
-
-std::string read_text(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 // What the file says, counted straight from its lines rather than through read_bvh.
 struct LineCounts {
@@ -83,66 +49,6 @@ LineCounts count_lines(const fs::path& path) {
     if (motion && first == "Frame") rows = true;
   }
   return c;
-}
-
-struct Command {
-  int status = -1;
-  std::string output;
-};
-
-Command run(const std::string& command) {
-  Command r;
-  std::FILE* pipe =
-      popen(("XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp} " + command + " 2>&1").c_str(), "r");
-  REQUIRE(pipe != nullptr);
-  char buf[4096];
-  std::size_t n = 0;
-  while ((n = std::fread(buf, 1, sizeof buf, pipe)) > 0) r.output.append(buf, n);
-  const int status = pclose(pipe);
-  r.status = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
-}
-
-bool have_assimp() {
-  return run("command -v assimp").status == 0;
-}
-
-// A figure `assimp info` prints, e.g. "Nodes:              38".
-long info_field(const std::string& info, const std::string& label) {
-  std::smatch m;
-  REQUIRE(std::regex_search(info, m, std::regex(label + ":\\s+(\\d+)")));
-  return std::stol(m[1]);
-}
-
-// What assimp makes of a BVH: `assimp info` counts, and from `assimp dump` the animation's length
-// in ticks, its ticks per second and the key count of its first channel.
-struct AssimpView {
-  long nodes = 0, bones = 0, animations = 0, animation_channels = 0;
-  double duration = 0, ticks_per_second = 0;
-  long keys = 0;
-};
-
-AssimpView assimp_view(const fs::path& bvh, const fs::path& scratch) {
-  const Command info = run("assimp info '" + bvh.string() + "'");
-  INFO(info.output);
-  REQUIRE(info.status == 0);
-  AssimpView v;
-  v.nodes = info_field(info.output, "Nodes");
-  v.bones = info_field(info.output, "Bones");
-  v.animations = info_field(info.output, "Animations");
-  v.animation_channels = info_field(info.output, "Animation Channels");
-  const fs::path xml = scratch / (bvh.stem().string() + ".assxml");
-  const Command dump = run("assimp dump '" + bvh.string() + "' '" + xml.string() + "'");
-  INFO(dump.output);
-  REQUIRE(dump.status == 0);
-  const std::string text = read_text(xml);
-  std::smatch m;
-  REQUIRE(std::regex_search(text, m, std::regex("duration=\"([^\"]+)\" tick_cnt=\"([^\"]+)\"")));
-  v.duration = std::stod(m[1]);
-  v.ticks_per_second = std::stod(m[2]);
-  REQUIRE(std::regex_search(text, m, std::regex("KeyList num=\"(\\d+)\"")));
-  v.keys = std::stol(m[1]);
-  return v;
 }
 
 std::size_t channel_joints(const Skeleton& s) {
@@ -179,7 +85,7 @@ std::string small_bvh(const std::string& frames = "2", const std::string& frame_
 // Reading `text` fails at `line` with a message holding `what`, naming the file.
 void require_error(const std::string& text, int line, const std::string& what) {
   TempDir dir;
-  const fs::path path = dir.path / "bad.bvh";
+  const fs::path path = dir / "bad.bvh";
   write_text(path, text);
   try {
     read_bvh(path);
@@ -206,7 +112,6 @@ glm::dvec3 origin(const glm::dmat4& m) {
 }  // namespace
 
 TEST_CASE("read_bvh reads the CMU and Boxing takes as their lines and assimp say", "[cpu][bvh]") {
-  TempDir dir;
   for (const char* name : {"01_01.bvh", "Boxing_Toes.bvh"}) {
     const fs::path path = kBvhDir / name;
     INFO(path);
@@ -227,8 +132,8 @@ TEST_CASE("read_bvh reads the CMU and Boxing takes as their lines and assimp say
     CHECK(bvh.motion.frame_count == lines.claimed_frames);
     CHECK(lines.rows >= lines.claimed_frames);
     CHECK(bvh.motion.values.size() == bvh.motion.frame_count * bvh.skeleton.channel_count);
-    if (have_assimp()) {
-      const AssimpView a = assimp_view(path, dir.path);
+    if (have_command("assimp")) {
+      const AssimpView a = assimp_view(path);
       CHECK(a.nodes == static_cast<long>(bvh.skeleton.joints.size()));
       CHECK(a.animation_channels == static_cast<long>(channel_joints(bvh.skeleton)));
       CHECK(a.keys == static_cast<long>(bvh.motion.frame_count));
@@ -255,7 +160,7 @@ TEST_CASE("read_bvh reads the CMU and Boxing takes as their lines and assimp say
 TEST_CASE("read_bvh takes CRLF, tabs, runs of spaces and any channel count and order",
           "[cpu][bvh]") {
   TempDir dir;
-  const fs::path path = dir.path / "odd.bvh";
+  const fs::path path = dir / "odd.bvh";
   write_text(
       path,
       "HIERARCHY\r\nROOT   Root\r\n{ \r\n  OFFSET\t1  2\t 3\r\n  CHANNELS 3 Yrotation Xposition "
@@ -329,7 +234,7 @@ TEST_CASE("write_bvh round-trips through read_bvh", "[cpu][bvh]") {
   TempDir dir;
   for (const char* name : {"01_01.bvh", "Boxing_Toes.bvh"}) {
     const BvhFile original = read_bvh(kBvhDir / name);
-    const fs::path copy = dir.path / name;
+    const fs::path copy = dir / name;
     write_bvh(copy, original.skeleton, original.motion);
     const BvhFile back = read_bvh(copy);
     REQUIRE(back.skeleton.joints.size() == original.skeleton.joints.size());
@@ -347,7 +252,7 @@ TEST_CASE("write_bvh round-trips through read_bvh", "[cpu][bvh]") {
     CHECK(back.motion.frame_time == original.motion.frame_time);
     CHECK(back.motion.values == original.motion.values);
     // Writing what was read back gives the same bytes.
-    const fs::path again = dir.path / (std::string("again-") + name);
+    const fs::path again = dir / (std::string("again-") + name);
     write_bvh(again, back.skeleton, back.motion);
     CHECK(read_text(again) == read_text(copy));
   }
@@ -357,14 +262,14 @@ TEST_CASE("write_bvh round-trips through read_bvh", "[cpu][bvh]") {
   m.frame_count = 1;
   m.frame_time = 1.0 / 120.0;
   m.values.assign(s.channel_count, 1.0 / 3.0);
-  write_bvh(dir.path / "third.bvh", s, m);
-  const BvhFile third = read_bvh(dir.path / "third.bvh");
+  write_bvh(dir / "third.bvh", s, m);
+  const BvhFile third = read_bvh(dir / "third.bvh");
   for (double v : third.motion.values) CHECK(v == Approx(1.0 / 3.0).epsilon(1e-9));
   CHECK(third.motion.frame_time == Approx(1.0 / 120.0).epsilon(1e-9));
 }
 
 TEST_CASE("write_bvh output opens in assimp as the same skeleton and animation", "[cpu][bvh]") {
-  if (!have_assimp()) {
+  if (!have_command("assimp")) {
     WARN("assimp (Debian assimp-utils) is not installed: not checked");
     return;
   }
@@ -372,13 +277,10 @@ TEST_CASE("write_bvh output opens in assimp as the same skeleton and animation",
   for (const char* name : {"01_01.bvh", "Boxing_Toes.bvh"}) {
     INFO(name);
     const BvhFile original = read_bvh(kBvhDir / name);
-    const fs::path copy = dir.path / name;
+    const fs::path copy = dir / name;
     write_bvh(copy, original.skeleton, original.motion);
-    // Both dumps are named after the file: keep them apart.
-    fs::create_directories(dir.path / "theirs");
-    fs::create_directories(dir.path / "ours");
-    const AssimpView theirs = assimp_view(kBvhDir / name, dir.path / "theirs");
-    const AssimpView ours = assimp_view(copy, dir.path / "ours");
+    const AssimpView theirs = assimp_view(kBvhDir / name);
+    const AssimpView ours = assimp_view(copy);
     CHECK(ours.nodes == static_cast<long>(original.skeleton.joints.size()));
     CHECK(ours.nodes == theirs.nodes);
     CHECK(ours.bones == theirs.bones);
@@ -394,9 +296,9 @@ TEST_CASE("write_bvh output opens in assimp as the same skeleton and animation",
   m.frame_count = 5;
   m.frame_time = 0.02;
   m.values.assign(m.frame_count * human.channel_count, 0.0);
-  const fs::path path = dir.path / "human.bvh";
+  const fs::path path = dir / "human.bvh";
   write_bvh(path, human, m);
-  const AssimpView v = assimp_view(path, dir.path);
+  const AssimpView v = assimp_view(path);
   CHECK(v.nodes == static_cast<long>(human.joints.size()));
   CHECK(v.animations == 1);
   CHECK(v.animation_channels == static_cast<long>(channel_joints(human)));
@@ -411,11 +313,11 @@ TEST_CASE("write_bvh reports what it cannot write", "[cpu][bvh]") {
   Motion m;
   m.frame_count = 1;
   m.values.assign(s.channel_count, 0.0);
-  CHECK_THROWS_AS(write_bvh(dir.path / "missing" / "x.bvh", s, m), Error);
+  CHECK_THROWS_AS(write_bvh(dir / "missing" / "x.bvh", s, m), Error);
   m.values.pop_back();
-  CHECK_THROWS_WITH(write_bvh(dir.path / "short.bvh", s, m), Catch::Contains("expected"));
+  CHECK_THROWS_WITH(write_bvh(dir / "short.bvh", s, m), Catch::Contains("expected"));
   m.values.push_back(std::nan(""));
-  CHECK_THROWS_WITH(write_bvh(dir.path / "nan.bvh", s, m), Catch::Contains("non-finite"));
+  CHECK_THROWS_WITH(write_bvh(dir / "nan.bvh", s, m), Catch::Contains("non-finite"));
 }
 
 TEST_CASE("forward_kinematics follows the BVH convention", "[cpu][bvh]") {

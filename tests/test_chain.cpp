@@ -1,8 +1,6 @@
 // Arm chains cut from skeletons, joint limits, and the actor's root transform.
 #include <cmath>
-#include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <functional>
 #include <string>
 #include <tuple>
@@ -15,30 +13,16 @@
 #include "massreach/error.hpp"
 #include "massreach/ik.hpp"
 #include "massreach/skeleton.hpp"
+#include "support.hpp"
 
 using namespace massreach;
+using namespace massreach::test;
 using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
 
 namespace {
 
-const fs::path kBvhDir = MASSREACH_BVH_DIR;
 constexpr double kPi = 3.14159265358979323846;
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::string templ = (fs::temp_directory_path() / "massreach-chain-XXXXXX").string();
-    REQUIRE(mkdtemp(templ.data()) != nullptr);
-    path = templ;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-};
 
 std::vector<std::string> dof_names(const ChainModel& chain) {
   std::vector<std::string> names;
@@ -243,8 +227,8 @@ TEST_CASE("apply_limits reads massreach.limits/1 in degrees", "[cpu][chain]") {
   TempDir dir;
   const Skeleton human = default_human();
   const ChainModel original = make_chain(human, "human", "RightArm", "RightHand_end");
-  const fs::path path = dir.path / "limits.json";
-  const auto write = [&](const std::string& text) { std::ofstream(path) << text; };
+  const fs::path path = dir / "limits.json";
+  const auto write = [&](const std::string& text) { write_text(path, text); };
 
   write(R"({"format": "massreach.limits/1", "dofs": {
       "RightArm.Zrotation": {"lower": -90, "upper": 120, "rest": 10},
@@ -307,7 +291,7 @@ TEST_CASE("apply_limits reads massreach.limits/1 in degrees", "[cpu][chain]") {
       "{\"format\": \"massreach.limits/1\",\n \"dofs\": {\n  \"RightArm.Zrotation\": {\"upper\": "
       "90,}}}",
       "line 3, column 38", "invalid JSON");
-  const fs::path absent = dir.path / "absent.json";
+  const fs::path absent = dir / "absent.json";
   ChainModel c = original;
   require_input_error([&] { apply_limits(c, absent); }, absent.string(), "file", "cannot open");
 }

@@ -1,32 +1,21 @@
 // End to end: the massreach binary on small jobs, checked against the CPU reference.
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <random>
 
 #include <catch2/catch.hpp>
 #include <glm/gtc/quaternion.hpp>
 #include <nlohmann/json.hpp>
 
-#include "cli_runner.hpp"
 #include "massreach/io.hpp"
 #include "massreach/plan.hpp"
+#include "support.hpp"
 
 using namespace massreach;
-using massreach::test::run_cli;
+using namespace massreach::test;
 namespace fs = std::filesystem;
 
 namespace {
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    path = fs::temp_directory_path() / ("massreach-cli-" + std::to_string(std::random_device{}()) +
-                                        "-" + std::to_string(::getpid()));
-    fs::create_directories(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
 
 nlohmann::json vec(const glm::dvec3& v) {
   return {v.x, v.y, v.z};
@@ -88,8 +77,8 @@ struct SmallJob {
            {"shoulder", vec(*target.shoulder)},
            {"hand", vec(*target.hand)}});
     }
-    std::ofstream(demos_file) << d.dump(1);
-    std::ofstream(targets_file) << t.dump(1);
+    write_text(demos_file, d.dump(1));
+    write_text(targets_file, t.dump(1));
   }
 };
 
@@ -99,8 +88,7 @@ void check_result(const fs::path& out, const SmallJob& job, FrameKind kind) {
   const NpyArray hand = read_npy(out / "hand.npy");
   REQUIRE(hand.type == NpyType::Float32);
   REQUIRE(hand.shape == std::vector<std::uint64_t>{plan.point_count(), 3});
-  nlohmann::json clips;
-  std::ifstream(out / "clips.json") >> clips;
+  const nlohmann::json clips = nlohmann::json::parse(read_text(out / "clips.json"));
   REQUIRE(clips["clips"].size() == plan.clip_count());
   double max_diff = 0.0;
   for (std::uint64_t c = 0; c < plan.clip_count(); ++c) {
@@ -128,35 +116,33 @@ void check_result(const fs::path& out, const SmallJob& job, FrameKind kind) {
 TEST_CASE("massreach retarget --backend cpu writes the reference result", "[cpu][cli]") {
   TempDir dir;
   const SmallJob job(3, 40, 11);
-  job.write(dir.path / "demos.json", dir.path / "targets.json");
+  job.write(dir / "demos.json", dir / "targets.json");
   for (FrameKind kind : {FrameKind::ObjectHand, FrameKind::ObjectShoulder}) {
     const auto run =
-        run_cli({"retarget", "--demos", (dir.path / "demos.json").string(), "--targets",
-                 (dir.path / "targets.json").string(), "--frame", to_string(kind), "--backend",
-                 "cpu", "--chunk-points", "100", "--verify", "--out", (dir.path / "out").string()},
-                dir.path / "log.txt");
+        run_cli({"retarget", "--demos", (dir / "demos.json").string(), "--targets",
+                 (dir / "targets.json").string(), "--frame", to_string(kind), "--backend", "cpu",
+                 "--chunk-points", "100", "--verify", "--out", (dir / "out").string()});
     INFO(run.output);
     REQUIRE(run.exit_code == 0);
     CHECK_THAT(run.output, Catch::Contains("verify:") && Catch::Contains("ok"));
-    check_result(dir.path / "out", job, kind);
-    CHECK_FALSE(fs::exists(dir.path / "out.partial"));
+    check_result(dir / "out", job, kind);
+    CHECK_FALSE(fs::exists(dir / "out.partial"));
   }
 }
 
 TEST_CASE("massreach retarget on bad input: clear error, exit 2, no output", "[cpu][cli]") {
   TempDir dir;
   const SmallJob job(1, 10, 2);
-  job.write(dir.path / "demos.json", dir.path / "targets.json");
-  std::ofstream(dir.path / "broken.json") << R"({"format": "massreach.targets/1", "targets": [)";
-  const auto run = run_cli({"retarget", "--demos", (dir.path / "demos.json").string(), "--targets",
-                            (dir.path / "broken.json").string(), "--backend", "cpu", "--out",
-                            (dir.path / "out").string()},
-                           dir.path / "log.txt");
+  job.write(dir / "demos.json", dir / "targets.json");
+  write_text(dir / "broken.json", R"({"format": "massreach.targets/1", "targets": [)");
+  const auto run = run_cli({"retarget", "--demos", (dir / "demos.json").string(), "--targets",
+                            (dir / "broken.json").string(), "--backend", "cpu", "--out",
+                            (dir / "out").string()});
   INFO(run.output);
   CHECK(run.exit_code == 2);
   CHECK_THAT(run.output, Catch::Contains("broken.json"));
-  CHECK_FALSE(fs::exists(dir.path / "out"));
-  CHECK_FALSE(fs::exists(dir.path / "out.partial"));
+  CHECK_FALSE(fs::exists(dir / "out"));
+  CHECK_FALSE(fs::exists(dir / "out.partial"));
 }
 
 TEST_CASE("resident memory does not grow with the job size", "[cpu][cli][memory]") {
@@ -165,11 +151,10 @@ TEST_CASE("resident memory does not grow with the job size", "[cpu][cli][memory]
   std::vector<long> rss;
   for (int n : {1000, 4000}) {
     const SmallJob job(1, n, n);
-    job.write(dir.path / "demos.json", dir.path / "targets.json");
-    const auto run = run_cli({"retarget", "--demos", (dir.path / "demos.json").string(),
-                              "--targets", (dir.path / "targets.json").string(), "--backend", "cpu",
-                              "--chunk-points", "262144", "--out", (dir.path / "out").string()},
-                             dir.path / "log.txt");
+    job.write(dir / "demos.json", dir / "targets.json");
+    const auto run = run_cli({"retarget", "--demos", (dir / "demos.json").string(), "--targets",
+                              (dir / "targets.json").string(), "--backend", "cpu", "--chunk-points",
+                              "262144", "--out", (dir / "out").string()});
     INFO(run.output);
     REQUIRE(run.exit_code == 0);
     rss.push_back(run.max_rss_kib);

@@ -1,14 +1,9 @@
 // massreach.demos/1 and massreach.targets/1 (DESIGN.md s.4): valid files round-trip, and every
 // class of bad input is refused with the file, the place and what is wrong.
-#include <atomic>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <limits>
-#include <random>
 #include <string>
-
-#include <unistd.h>
 
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
@@ -16,41 +11,15 @@
 #include "io/json_fields.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
+#include "support.hpp"
 
 using namespace massreach;
+using namespace massreach::test;
 using Catch::Matchers::Contains;
 
 namespace {
 
 namespace fs = std::filesystem;
-
-// A fresh directory under the system temp dir, removed with everything in it.
-class TempDir {
- public:
-  TempDir() {
-    static std::atomic<unsigned> counter{0};
-    path_ = fs::temp_directory_path() /
-            ("massreach-json-" + std::to_string(::getpid()) + "-" + std::to_string(counter++) +
-             "-" + std::to_string(std::random_device{}()));
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-
-  const fs::path& path() const { return path_; }
-  fs::path write(const std::string& name, const std::string& text) const {
-    const fs::path p = path_ / name;
-    std::ofstream(p, std::ios::binary) << text;
-    return p;
-  }
-
- private:
-  fs::path path_;
-};
 
 const char* const kValidDemos = R"({
   "format": "massreach.demos/1",
@@ -90,7 +59,7 @@ template <typename Read>
 void check_error(Read read, const std::string& text, const std::string& place,
                  const std::string& what) {
   TempDir dir;
-  const fs::path file = dir.write("input.json", text);
+  const fs::path file = write_text(dir / "input.json", text);
   try {
     read(file);
     FAIL("no InputError for: " << text);
@@ -114,7 +83,7 @@ void check_targets_error(const std::string& text, const std::string& place,
 
 TEST_CASE("valid demos round-trip", "[cpu][io]") {
   TempDir dir;
-  const DemoSet set = read_demos(dir.write("demos.json", kValidDemos));
+  const DemoSet set = read_demos(write_text(dir / "demos.json", kValidDemos));
   CHECK(set.up == glm::dvec3(0, 0, 1));  // normalised
   REQUIRE(set.demos.size() == 2);
   const Demo& a = set.demos[0];
@@ -136,12 +105,12 @@ TEST_CASE("demos default up to +Y", "[cpu][io]") {
   nlohmann::json doc = valid_demos();
   doc.erase("up");
   TempDir dir;
-  CHECK(read_demos(dir.write("demos.json", doc.dump())).up == glm::dvec3(0, 1, 0));
+  CHECK(read_demos(write_text(dir / "demos.json", doc.dump())).up == glm::dvec3(0, 1, 0));
 }
 
 TEST_CASE("valid targets round-trip", "[cpu][io]") {
   TempDir dir;
-  const TargetSet set = read_targets(dir.write("targets.json", kValidTargets));
+  const TargetSet set = read_targets(write_text(dir / "targets.json", kValidTargets));
   REQUIRE(set.targets.size() == 2);
   const Target& a = set.targets[0];
   CHECK(a.object.position == glm::dvec3(1, 2, 3));
@@ -163,7 +132,7 @@ TEST_CASE("valid targets round-trip", "[cpu][io]") {
 
 TEST_CASE("an unreadable file is refused with its path", "[cpu][io]") {
   TempDir dir;
-  const fs::path missing = dir.path() / "no-such-file.json";
+  const fs::path missing = dir / "no-such-file.json";
   try {
     read_demos(missing);
     FAIL("no error");
@@ -317,7 +286,7 @@ TEST_CASE("tiny and huge directions normalise without underflow or overflow", "[
   doc["up"] = {0, 1e-300, 0};
   doc["demos"][0]["object"]["orientation"] = {0, 0, 0, 1e300};
   TempDir dir;
-  const DemoSet set = read_demos(dir.write("demos.json", doc.dump()));
+  const DemoSet set = read_demos(write_text(dir / "demos.json", doc.dump()));
   CHECK(set.up == glm::dvec3(0, 1, 0));
   CHECK(set.demos[0].object.orientation == glm::dquat(0, 0, 0, 1));
 }

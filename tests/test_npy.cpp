@@ -1,89 +1,49 @@
 // NumPy .npy files (DESIGN.md s.4): streamed writes read back exactly, and NumPy itself opens
 // them with numpy.load(path, mmap_mode="r").
 #include <algorithm>
-#include <array>
-#include <atomic>
-#include <cstdio>
-#include <cstdlib>
 #include <filesystem>
-#include <fstream>
-#include <iterator>
-#include <random>
 #include <string>
 #include <vector>
-
-#include <unistd.h>
 
 #include <catch2/catch.hpp>
 
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
+#include "support.hpp"
 
 using namespace massreach;
+using namespace massreach::test;
 using Catch::Matchers::Contains;
 
 namespace {
 
 namespace fs = std::filesystem;
 
-class TempDir {
- public:
-  TempDir() {
-    static std::atomic<unsigned> counter{0};
-    path_ = fs::temp_directory_path() /
-            ("massreach-npy-" + std::to_string(::getpid()) + "-" + std::to_string(counter++) + "-" +
-             std::to_string(std::random_device{}()));
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  fs::path operator/(const std::string& name) const { return path_ / name; }
-
- private:
-  fs::path path_;
-};
-
-std::string file_bytes(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
-}
-
-void write_file(const fs::path& path, const std::string& bytes) {
-  std::ofstream(path, std::ios::binary) << bytes;
-}
-
 bool have_numpy() {
-  return std::system("/usr/bin/python3 -c \"import numpy\" >/dev/null 2>&1") == 0;
-}
-
-std::string shell_quote(const std::string& s) {
-  std::string out = "'";
-  for (const char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
+  return run_shell("/usr/bin/python3 -c 'import numpy'").status == 0;
 }
 
 // Runs `python` (which sees the file as sys.argv[1]) and returns what it printed.
 std::string run_python(const std::string& python, const fs::path& path) {
-  const std::string command =
-      "/usr/bin/python3 -c " + shell_quote(python) + " " + shell_quote(path.string()) + " 2>&1";
-  std::FILE* pipe = ::popen(command.c_str(), "r");
-  REQUIRE(pipe != nullptr);
-  std::string out;
-  std::array<char, 256> buffer{};
-  while (std::fgets(buffer.data(), static_cast<int>(buffer.size()), pipe)) out += buffer.data();
-  CHECK(::pclose(pipe) == 0);
-  return out;
+  const ShellResult r =
+      run_shell("/usr/bin/python3 -c " + shell_quote(python) + " " + shell_quote(path.string()));
+  CHECK(r.status == 0);
+  return r.output;
 }
 
-std::string numpy_summary(const fs::path& path) {
-  return run_python(
+// NumPy opens the file memory-mapped and sees `dtype_and_shape` ("float32 (1000, 3)") and `sum`.
+void check_numpy_sees(const fs::path& path, const std::string& dtype_and_shape, double sum) {
+  if (!have_numpy()) {
+    WARN("/usr/bin/python3 with numpy not found: NumPy interoperability not checked");
+    return;
+  }
+  const std::string summary = run_python(
       "import sys, numpy; a = numpy.load(sys.argv[1], mmap_mode='r'); "
       "print(a.dtype, a.shape, float(a.sum()))",
       path);
+  const std::string prefix = dtype_and_shape + " ";
+  REQUIRE(summary.starts_with(prefix));
+  CHECK(std::stod(summary.substr(prefix.size())) == sum);
 }
 
 // A valid header for `dict`, padded as NumPy pads it.
@@ -119,7 +79,7 @@ TEST_CASE("float32 arrays written in chunks read back exactly", "[cpu][io]") {
     writer.finish();
   }
 
-  const std::string bytes = file_bytes(path);
+  const std::string bytes = read_text(path);
   REQUIRE(bytes.size() > 10);
   CHECK(bytes.substr(0, 8) == std::string("\x93NUMPY\x01\x00", 8));
   const std::size_t header_size = static_cast<unsigned char>(bytes[8]) |
@@ -138,14 +98,7 @@ TEST_CASE("float32 arrays written in chunks read back exactly", "[cpu][io]") {
   REQUIRE(floats.size() == values.size());
   CHECK(std::equal(floats.begin(), floats.end(), values.begin()));
 
-  if (!have_numpy()) {
-    WARN("/usr/bin/python3 with numpy not found: NumPy interoperability not checked");
-    return;
-  }
-  const std::string summary = numpy_summary(path);
-  const std::string prefix = "float32 (1000, 3) ";
-  REQUIRE(summary.starts_with(prefix));
-  CHECK(std::stod(summary.substr(prefix.size())) == sum);
+  check_numpy_sees(path, "float32 (1000, 3)", sum);
 }
 
 TEST_CASE("uint8 1-D arrays round-trip and open in NumPy", "[cpu][io]") {
@@ -163,7 +116,7 @@ TEST_CASE("uint8 1-D arrays round-trip and open in NumPy", "[cpu][io]") {
   writer.write(all.subspan(100));
   writer.finish();
 
-  const std::string bytes = file_bytes(path);
+  const std::string bytes = read_text(path);
   CHECK(
       bytes.substr(10).starts_with("{'descr': '|u1', 'fortran_order': False, 'shape': (777,), }"));
   const NpyArray array = read_npy(path);
@@ -171,14 +124,7 @@ TEST_CASE("uint8 1-D arrays round-trip and open in NumPy", "[cpu][io]") {
   CHECK(array.shape == std::vector<std::uint64_t>{777});
   CHECK(std::equal(array.bytes().begin(), array.bytes().end(), values.begin(), values.end()));
 
-  if (!have_numpy()) {
-    WARN("/usr/bin/python3 with numpy not found: NumPy interoperability not checked");
-    return;
-  }
-  const std::string summary = numpy_summary(path);
-  const std::string prefix = "uint8 (777,) ";
-  REQUIRE(summary.starts_with(prefix));
-  CHECK(std::stod(summary.substr(prefix.size())) == sum);
+  check_numpy_sees(path, "uint8 (777,)", sum);
 }
 
 TEST_CASE("empty arrays are valid", "[cpu][io]") {
@@ -250,7 +196,7 @@ TEST_CASE("read_npy refuses malformed files, naming the file and the problem", "
   const fs::path path = dir / "bad.npy";
   const std::string four_floats(16, '\0');
   auto check = [&](const std::string& bytes, const std::string& what) {
-    write_file(path, bytes);
+    write_text(path, bytes);
     CHECK_THROWS_WITH(read_npy(path), Contains(path.string()) && Contains(what));
   };
   check("", "too short");
@@ -283,7 +229,7 @@ TEST_CASE("read_npy refuses malformed files, naming the file and the problem", "
   unterminated[unterminated.size() - four_floats.size() - 1] = ' ';
   check(unterminated, "does not end with a newline");
   // Key order, quote style and a trailing comma are Python syntax that NumPy accepts: so do we.
-  write_file(path,
+  write_text(path,
              npy_with_header("{\"shape\": (2,2,), \"fortran_order\": False, \"descr\": \"<f4\"}",
                              four_floats));
   CHECK(read_npy(path).shape == std::vector<std::uint64_t>{2, 2});

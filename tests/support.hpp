@@ -1,0 +1,176 @@
+#pragma once
+// What tests need around the code under test: scratch directories, whole files, shell commands,
+// what assimp makes of a BVH file, and the massreach binary run the way a user runs it.
+#include <fcntl.h>
+#include <spawn.h>
+#include <stdlib.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+extern char** environ;
+
+namespace massreach::test {
+
+// Debian's assimp-testmodels takes, read in place.
+inline const std::filesystem::path kBvhDir = MASSREACH_BVH_DIR;
+
+// A fresh directory per instance (mkdtemp: unique even across parallel test processes), removed
+// with everything in it.
+class TempDir {
+ public:
+  TempDir() {
+    std::string templ = (std::filesystem::temp_directory_path() / "massreach-test-XXXXXX").string();
+    if (mkdtemp(templ.data()) == nullptr) throw std::runtime_error("mkdtemp failed: " + templ);
+    path_ = templ;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+
+  const std::filesystem::path& path() const { return path_; }
+  std::filesystem::path operator/(const std::string& name) const { return path_ / name; }
+
+ private:
+  std::filesystem::path path_;
+};
+
+// Whole files as bytes; a file that cannot be read or written throws, naming it.
+inline std::string read_text(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(path.string() + ": cannot open for reading");
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// Returns `path`, so a test can write a file where it passes it on.
+inline std::filesystem::path write_text(const std::filesystem::path& path,
+                                        const std::string& text) {
+  std::ofstream out(path, std::ios::binary);
+  out << text;
+  if (!out.good()) throw std::runtime_error(path.string() + ": write failed");
+  return path;
+}
+
+// `s` as one word for /bin/sh.
+inline std::string shell_quote(const std::string& s) {
+  std::string out = "'";
+  for (const char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
+}
+
+struct ShellResult {
+  int status = -1;     // exit status, -1 when killed by a signal
+  std::string output;  // stdout and stderr together
+};
+
+// Runs `command` under /bin/sh. XDG_RUNTIME_DIR is set because assimp warns on stderr without it.
+inline ShellResult run_shell(const std::string& command) {
+  std::FILE* pipe =
+      popen(("XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp} " + command + " 2>&1").c_str(), "r");
+  if (pipe == nullptr) throw std::runtime_error("popen failed: " + command);
+  ShellResult r;
+  char buf[4096];
+  std::size_t n = 0;
+  while ((n = std::fread(buf, 1, sizeof buf, pipe)) > 0) r.output.append(buf, n);
+  const int status = pclose(pipe);
+  r.status = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+inline bool have_command(const std::string& name) {
+  return run_shell("command -v " + shell_quote(name)).status == 0;
+}
+
+// What assimp makes of a BVH: `assimp info` counts, and from `assimp dump` the animation's length
+// in ticks, its ticks per second and the key count of its first channel.
+struct AssimpView {
+  long nodes = 0, bones = 0, animations = 0, animation_channels = 0;
+  double duration = 0, ticks_per_second = 0;
+  long keys = 0;
+};
+
+// The first match's group 1 of `pattern` in `text`, or throws naming `what`.
+inline std::string assimp_field(const std::string& text, const std::string& pattern,
+                                const std::string& what) {
+  std::smatch m;
+  if (!std::regex_search(text, m, std::regex(pattern))) {
+    throw std::runtime_error("assimp output has no " + what + ":\n" + text);
+  }
+  return m[1];
+}
+
+// Throws when assimp fails on the file or prints something other than expected.
+inline AssimpView assimp_view(const std::filesystem::path& bvh) {
+  const ShellResult info = run_shell("assimp info " + shell_quote(bvh.string()));
+  if (info.status != 0) throw std::runtime_error("assimp info failed:\n" + info.output);
+  // A figure `assimp info` prints, e.g. "Nodes:              38".
+  const auto count = [&](const std::string& label) {
+    return std::stol(assimp_field(info.output, label + ":\\s+(\\d+)", label));
+  };
+  AssimpView v;
+  v.nodes = count("Nodes");
+  v.bones = count("Bones");
+  v.animations = count("Animations");
+  v.animation_channels = count("Animation Channels");
+  const TempDir scratch;
+  const std::filesystem::path xml = scratch / "dump.assxml";
+  const ShellResult dump =
+      run_shell("assimp dump " + shell_quote(bvh.string()) + " " + shell_quote(xml.string()));
+  if (dump.status != 0) throw std::runtime_error("assimp dump failed:\n" + dump.output);
+  const std::string text = read_text(xml);
+  v.duration = std::stod(assimp_field(text, "duration=\"([^\"]+)\"", "duration"));
+  v.ticks_per_second = std::stod(assimp_field(text, "tick_cnt=\"([^\"]+)\"", "tick_cnt"));
+  v.keys = std::stol(assimp_field(text, "KeyList num=\"(\\d+)\"", "KeyList"));
+  return v;
+}
+
+struct CliRun {
+  int exit_code = -1;
+  std::string output;  // stdout and stderr together
+  long max_rss_kib = 0;
+};
+
+// Runs the massreach binary with `args` and reports what it did: exit code, output, and peak
+// resident memory. Spawned directly (no shell), so the memory is the binary's own.
+inline CliRun run_cli(const std::vector<std::string>& args) {
+  std::vector<std::string> argv_storage{MASSREACH_CLI};
+  argv_storage.insert(argv_storage.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (std::string& a : argv_storage) argv.push_back(a.data());
+  argv.push_back(nullptr);
+
+  const TempDir scratch;
+  const std::filesystem::path log = scratch / "log.txt";
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&actions, 1, 2);
+  posix_spawn_file_actions_addopen(&actions, 0, "/dev/null", O_RDONLY, 0);
+  pid_t pid = 0;
+  CliRun run;
+  const int spawned = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  if (spawned != 0) return run;
+  int status = 0;
+  rusage usage{};
+  wait4(pid, &status, 0, &usage);
+  run.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  run.max_rss_kib = usage.ru_maxrss;
+  run.output = read_text(log);
+  return run;
+}
+
+}  // namespace massreach::test
