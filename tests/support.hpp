@@ -16,6 +16,10 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
+#include "massreach/job.hpp"
+
 extern char** environ;
 
 namespace massreach::test {
@@ -135,6 +139,48 @@ inline AssimpView assimp_view(const std::filesystem::path& bvh) {
   v.ticks_per_second = std::stod(assimp_field(text, "tick_cnt=\"([^\"]+)\"", "tick_cnt"));
   v.keys = std::stol(assimp_field(text, "KeyList num=\"(\\d+)\"", "KeyList"));
   return v;
+}
+
+// Jobs as the massreach.demos/1 and massreach.targets/1 files a user gives the CLI.
+inline nlohmann::json json_vec3(const glm::dvec3& v) {
+  return {v.x, v.y, v.z};
+}
+
+inline nlohmann::json json_quat(const glm::dquat& q) {
+  return {q.w, q.x, q.y, q.z};
+}
+
+inline nlohmann::json demos_json(const DemoSet& set) {
+  nlohmann::json doc = {{"format", "massreach.demos/1"}, {"up", json_vec3(set.up)}};
+  for (const Demo& demo : set.demos) {
+    nlohmann::json hand = nlohmann::json::array();
+    for (const glm::dvec3& p : demo.hand) hand.push_back(json_vec3(p));
+    doc["demos"].push_back({{"name", demo.name},
+                            {"time", demo.time},
+                            {"hand", hand},
+                            {"shoulder", json_vec3(demo.shoulder)},
+                            {"object",
+                             {{"position", json_vec3(demo.object.position)},
+                              {"orientation", json_quat(demo.object.orientation)}}}});
+  }
+  return doc;
+}
+
+inline nlohmann::json targets_json(const TargetSet& set) {
+  nlohmann::json doc = {{"format", "massreach.targets/1"}};
+  for (const Target& target : set.targets) {
+    nlohmann::json t = {{"object",
+                         {{"position", json_vec3(target.object.position)},
+                          {"orientation", json_quat(target.object.orientation)}}}};
+    if (target.shoulder) t["shoulder"] = json_vec3(*target.shoulder);
+    if (target.hand) t["hand"] = json_vec3(*target.hand);
+    if (target.actor) {
+      t["actor"] = {{"position", json_vec3(target.actor->root_position)},
+                    {"orientation", json_quat(target.actor->root_orientation)}};
+    }
+    doc["targets"].push_back(t);
+  }
+  return doc;
 }
 
 struct CliRun {

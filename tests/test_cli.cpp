@@ -17,10 +17,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-nlohmann::json vec(const glm::dvec3& v) {
-  return {v.x, v.y, v.z};
-}
-
 // A small job written as the files a user would give: demos of different lengths, targets with
 // shoulder and hand given.
 struct SmallJob {
@@ -57,28 +53,8 @@ struct SmallJob {
   }
 
   void write(const fs::path& demos_file, const fs::path& targets_file) const {
-    nlohmann::json d = {{"format", "massreach.demos/1"}, {"up", {0, 1, 0}}};
-    for (const Demo& demo : demos.demos) {
-      nlohmann::json hand = nlohmann::json::array();
-      for (const auto& p : demo.hand) hand.push_back(vec(p));
-      d["demos"].push_back(
-          {{"name", demo.name},
-           {"time", demo.time},
-           {"hand", hand},
-           {"shoulder", vec(demo.shoulder)},
-           {"object", {{"position", vec(demo.object.position)}, {"orientation", {1, 0, 0, 0}}}}});
-    }
-    nlohmann::json t = {{"format", "massreach.targets/1"}};
-    for (const Target& target : targets.targets) {
-      const glm::dquat& q = target.object.orientation;
-      t["targets"].push_back(
-          {{"object",
-            {{"position", vec(target.object.position)}, {"orientation", {q.w, q.x, q.y, q.z}}}},
-           {"shoulder", vec(*target.shoulder)},
-           {"hand", vec(*target.hand)}});
-    }
-    write_text(demos_file, d.dump(1));
-    write_text(targets_file, t.dump(1));
+    write_text(demos_file, demos_json(demos).dump(1));
+    write_text(targets_file, targets_json(targets).dump(1));
   }
 };
 
