@@ -1,0 +1,466 @@
+// End to end with --ik: the massreach binary's joint angles, IK errors and statuses, the BVH clips
+// it writes and how assimp and read_bvh read them back, a real motion-capture skeleton, and bad
+// skeletons and chains refused before any output exists.
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <set>
+#include <string>
+#include <vector>
+
+#include <catch2/catch.hpp>
+#include <glm/gtc/quaternion.hpp>
+#include <nlohmann/json.hpp>
+
+#include "massreach/defaults.hpp"
+#include "massreach/ik.hpp"
+#include "massreach/io.hpp"
+#include "massreach/skeleton.hpp"
+#include "support.hpp"
+
+using namespace massreach;
+using namespace massreach::test;
+using Catch::Matchers::Contains;
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr double kDegrees = 180.0 / 3.14159265358979323846;
+const fs::path kCmuFile = kBvhDir / "01_01.bvh";
+constexpr double kCmuUnits = 0.056444;  // metres per unit of the CMU takes (DESIGN.md s.4)
+
+nlohmann::json read_json(const fs::path& path) {
+  return nlohmann::json::parse(read_text(path));
+}
+
+// The chain the CLI picks for a skeleton, with the limits it applies.
+ChainModel default_chain(const Skeleton& skeleton, const std::string& base,
+                         const std::string& effector) {
+  ChainModel chain = make_chain(skeleton, "test", base, effector);
+  apply_default_limits(chain, skeleton);
+  return chain;
+}
+
+// World positions of the skeleton's joints with the chain at its rest posture and `actor` placing
+// the root, by FK of the whole skeleton rather than through the chain. Actor and FK agree on the
+// root only where its offset is zero, as in every skeleton here.
+std::vector<glm::dvec3> rest_joints(const Skeleton& skeleton, const ChainModel& chain,
+                                    const Actor& actor) {
+  REQUIRE(skeleton.joints.front().offset == glm::dvec3(0.0));
+  std::vector<double> pose(skeleton.channel_count, 0.0);
+  for (const ChainDof& dof : chain.dofs) pose[dof.channel] = dof.rest * kDegrees;
+  const glm::dmat4 root = actor_root(actor.root_position, actor.root_orientation);
+  std::vector<glm::dvec3> world;
+  for (const glm::dmat4& m : forward_kinematics(skeleton, pose)) world.emplace_back(root * m[3]);
+  return world;
+}
+
+glm::dvec3 rest_hand(const Skeleton& skeleton, const ChainModel& chain, const Actor& actor) {
+  return rest_joints(skeleton, chain, actor)[chain.effector_joint];
+}
+
+struct IkResult {
+  nlohmann::json clips;
+  NpyArray hand, joints, ik_error, ik_status;
+};
+
+// Reads a result directory and checks what holds for every IK result: shapes and types, statuses
+// 0..3, finite errors, and per-clip summaries in clips.json that match the arrays.
+IkResult read_ik_result(const fs::path& out, const ChainModel& chain) {
+  IkResult r{read_json(out / "clips.json"), read_npy(out / "hand.npy"),
+             read_npy(out / "joints.npy"), read_npy(out / "ik_error.npy"),
+             read_npy(out / "ik_status.npy")};
+  const std::uint64_t points = r.clips["job"]["point_count"];
+  const std::uint64_t dofs = chain.dofs.size();
+  nlohmann::json dof_names = nlohmann::json::array();
+  for (const ChainDof& d : chain.dofs) dof_names.push_back(d.name);
+  CHECK(r.clips["job"]["dofs"] == dof_names);
+  REQUIRE(r.hand.shape == std::vector<std::uint64_t>{points, 3});
+  REQUIRE(r.joints.type == NpyType::Float32);
+  REQUIRE(r.joints.shape == std::vector<std::uint64_t>{points, dofs});
+  REQUIRE(r.ik_error.type == NpyType::Float32);
+  REQUIRE(r.ik_error.shape == std::vector<std::uint64_t>{points});
+  REQUIRE(r.ik_status.type == NpyType::UInt8);
+  REQUIRE(r.ik_status.shape == std::vector<std::uint64_t>{points});
+  const auto joints = r.joints.floats();
+  CHECK(std::all_of(joints.begin(), joints.end(), [](float v) { return std::isfinite(v); }));
+
+  std::uint64_t covered = 0;
+  for (const nlohmann::json& clip : r.clips["clips"]) {
+    const std::uint64_t first = clip["frame_offset"], count = clip["frame_count"];
+    REQUIRE(first == covered);
+    REQUIRE(first + count <= points);
+    covered += count;
+    std::uint64_t counts[4] = {0, 0, 0, 0};
+    float max_error = 0.0f;
+    for (std::uint64_t f = first; f < first + count; ++f) {
+      const float error = r.ik_error.floats()[f];
+      const std::uint8_t status = r.ik_status.bytes()[f];
+      REQUIRE(std::isfinite(error));
+      REQUIRE(error >= 0.0f);
+      REQUIRE(status <= 3);
+      ++counts[status];
+      max_error = std::max(max_error, error);
+    }
+    const nlohmann::json& ik = clip["ik"];
+    CHECK(ik["converged"] == counts[0]);
+    CHECK(ik["iteration_cap"] == counts[1]);
+    CHECK(ik["unreachable"] == counts[2]);
+    CHECK(ik["limit_bound"] == counts[3]);
+    CHECK(ik["max_error"].get<float>() == max_error);
+  }
+  CHECK(covered == points);
+  return r;
+}
+
+// The clips named in clips.json have BVH files, the others none, and bvh/ holds nothing else.
+std::vector<std::uint64_t> bvh_clips(const fs::path& out, const IkResult& r) {
+  std::vector<std::uint64_t> named;
+  std::set<std::string> expected;
+  for (const nlohmann::json& clip : r.clips["clips"]) {
+    if (!clip.contains("bvh")) continue;
+    const std::uint64_t index = clip["index"];
+    CHECK(clip["bvh"] == "bvh/clip_" + std::to_string(index) + ".bvh");
+    named.push_back(index);
+    expected.insert(clip["bvh"].get<std::string>());
+  }
+  std::set<std::string> present;
+  for (const auto& entry : fs::directory_iterator(out / "bvh")) {
+    present.insert("bvh/" + entry.path().filename().string());
+  }
+  CHECK(present == expected);
+  return named;
+}
+
+// Other programs open the clip as the skeleton it was written for, with one key per frame.
+void check_assimp_opens(const fs::path& bvh, const Skeleton& skeleton, std::uint64_t frames) {
+  if (!have_command("assimp")) {
+    WARN("assimp (Debian assimp-utils) is not installed: BVH clips not opened elsewhere");
+    return;
+  }
+  INFO(bvh);
+  const AssimpView v = assimp_view(bvh);
+  // assimp, like read_bvh, makes a node of every end site.
+  CHECK(v.nodes == static_cast<long>(skeleton.joints.size()));
+  CHECK(v.animations == 1);
+  CHECK(v.keys == static_cast<long>(frames));
+}
+
+// The clip's BVH file opens in assimp, and read_bvh gives back its frames: the chain's channels
+// hold joints.npy in degrees, the root's place the skeleton at the actor, every other channel is
+// zero, and the effector (by FK of the frame) sits on the hand target as closely as the IK solved.
+void check_clip_bvh(const fs::path& out, const IkResult& r, std::uint64_t c,
+                    const Skeleton& skeleton, const ChainModel& chain, const Actor& actor) {
+  const nlohmann::json& clip = r.clips["clips"][c];
+  const std::uint64_t first = clip["frame_offset"], frames = clip["frame_count"];
+  const fs::path path = out / clip["bvh"].get<std::string>();
+  INFO(path);
+  check_assimp_opens(path, skeleton, frames);
+
+  const BvhFile back = read_bvh(path);
+  REQUIRE(back.skeleton.joints.size() == skeleton.joints.size());
+  REQUIRE(back.skeleton.channel_count == skeleton.channel_count);
+  REQUIRE(back.motion.frame_count == frames);
+  CHECK(back.motion.frame_time == Approx(clip["frame_time"].get<double>()).epsilon(1e-9));
+  const Joint& root = skeleton.joints.front();
+  const glm::dmat4 actor_world = actor_root(actor.root_position, actor.root_orientation);
+  const std::size_t dofs = chain.dofs.size();
+  double max_dof = 0.0, max_other = 0.0, max_root = 0.0, max_effector_excess = 0.0;
+  for (std::uint64_t f = 0; f < frames; ++f) {
+    const std::vector<double> values(
+        back.motion.values.begin() + static_cast<std::ptrdiff_t>(f * skeleton.channel_count),
+        back.motion.values.begin() + static_cast<std::ptrdiff_t>((f + 1) * skeleton.channel_count));
+    std::vector<bool> checked(skeleton.channel_count, false);
+    for (std::size_t k = 0; k < dofs; ++k) {
+      const std::uint32_t ch = chain.dofs[k].channel;
+      max_dof = std::max(
+          max_dof,
+          std::abs(values[ch] -
+                   static_cast<double>(r.joints.floats()[(first + f) * dofs + k]) * kDegrees));
+      checked[ch] = true;
+    }
+    // The root's channels are checked through FK below, whatever their order.
+    for (std::size_t ch = root.first_channel; ch < root.first_channel + root.channels.size();
+         ++ch) {
+      checked[ch] = true;
+    }
+    for (std::uint32_t ch = 0; ch < skeleton.channel_count; ++ch) {
+      if (!checked[ch]) max_other = std::max(max_other, std::abs(values[ch]));
+    }
+    const std::vector<glm::dmat4> world = forward_kinematics(back.skeleton, values);
+    for (int col = 0; col < 4; ++col) {
+      for (int row = 0; row < 3; ++row) {
+        max_root = std::max(max_root, std::abs(world[0][col][row] - actor_world[col][row]));
+      }
+    }
+    const glm::dvec3 effector(world[chain.effector_joint][3]);
+    const glm::dvec3 target(r.hand.floats()[(first + f) * 3], r.hand.floats()[(first + f) * 3 + 1],
+                            r.hand.floats()[(first + f) * 3 + 2]);
+    max_effector_excess = std::max(max_effector_excess,
+                                   glm::length(effector - target) - r.ik_error.floats()[first + f]);
+  }
+  // BVH prints nine significant digits: angles under 360 degrees come back within 1e-6, zeros
+  // exactly, and the root's rotation and position within about 1e-8.
+  CHECK(max_dof < 1e-5);
+  CHECK(max_other == 0.0);
+  CHECK(max_root < 1e-7);
+  // Beyond the solver's own error: float joint angles and printed digits, well under 1e-5 m.
+  CHECK(max_effector_excess < 1e-5);
+}
+
+// A run massreach refuses as bad input (exit 2) with a message holding every part, before it
+// creates the result directory or its staging copy.
+void check_refused(const std::vector<std::string>& args, const fs::path& out,
+                   const std::vector<std::string>& message_parts) {
+  const CliRun run = run_cli(args);
+  INFO(run.output);
+  CHECK(run.exit_code == 2);
+  for (const std::string& part : message_parts) CHECK_THAT(run.output, Contains(part));
+  CHECK_FALSE(fs::exists(out));
+  CHECK_FALSE(fs::exists(fs::path(out.string() + ".partial")));
+}
+
+std::size_t line_count(const std::string& text) {
+  return static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n'));
+}
+
+}  // namespace
+
+TEST_CASE(
+    "retarget --ik on the built-in job: arrays, and BVH clips assimp opens and read_bvh "
+    "reads back as the joint angles",
+    "[cpu][cli][ik]") {
+  TempDir dir;
+  const fs::path out = dir / "out";
+  const CliRun run =
+      run_cli({"retarget", "--ik", "--bvh", "3", "--backend", "cpu", "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+
+  const Skeleton human = default_human();
+  const ChainModel chain = default_chain(human, "RightArm", "RightHand_end");
+  REQUIRE(chain.dofs.size() == 7);
+  const IkResult r = read_ik_result(out, chain);
+  CHECK(r.clips["clips"].size() == default_demos().demos.size() * default_targets().targets.size());
+  REQUIRE(bvh_clips(out, r) == std::vector<std::uint64_t>{0, 1, 2});
+
+  // The built-in targets' actor stands at the origin, upright: its pelvis is the root.
+  const Actor actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
+  for (std::uint64_t c = 0; c < 3; ++c) check_clip_bvh(out, r, c, human, chain, actor);
+}
+
+TEST_CASE("retarget --ik drives the CMU motion-capture skeleton through the CLI",
+          "[cpu][cli][ik]") {
+  Skeleton cmu = read_bvh(kCmuFile).skeleton;
+  scale_skeleton(cmu, kCmuUnits);
+  const ChainModel chain = default_chain(cmu, "RightArm", "RightHand");
+  const double reach = chain_reach(chain);
+  // Two actors, hips at about standing height: one as the figure was captured, facing +Z with
+  // its right arm along -X, and one elsewhere, turned to face about -X.
+  const std::vector<Actor> actors{
+      {{0.0, 0.95, 0.0}, {1.0, 0.0, 0.0, 0.0}},
+      {{1.5, 0.9, -0.5}, glm::angleAxis(-1.4, glm::normalize(glm::dvec3(0.1, 1.0, 0.0)))}};
+  const auto shoulder_of = [&](const Actor& a) {
+    return rest_joints(cmu, chain, a)[chain.dofs.front().joint];
+  };
+
+  // Demonstrations recorded by the first actor: minimum-jerk reaches from its rest hand to
+  // objects in front of its shoulder, bowed upward on the way.
+  DemoSet demos;
+  const glm::dvec3 shoulder = shoulder_of(actors[0]), start = rest_hand(cmu, chain, actors[0]);
+  for (const glm::dvec3& at : {glm::dvec3(-0.2, -0.2, 0.75), glm::dvec3(0.1, 0.1, 0.7)}) {
+    Demo demo;
+    demo.name = "cmu-reach-" + std::to_string(demos.demos.size());
+    demo.shoulder = shoulder;
+    demo.object.position = shoulder + at * reach;
+    for (int i = 0; i <= 120; ++i) {
+      const double u = i / 120.0, s = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
+      demo.time.push_back(u);
+      demo.hand.push_back(start + (demo.object.position - start) * s +
+                          glm::dvec3(0.0, 0.05 * reach * 16.0 * u * u * (1 - u) * (1 - u), 0.0));
+    }
+    demos.demos.push_back(demo);
+  }
+  // Targets within 0.7 to 0.82 of the arm's reach of each actor's shoulder, with only the actor
+  // given: the CLI takes shoulder and start hand from the skeleton's FK.
+  TargetSet targets;
+  for (const Actor& actor : actors) {
+    for (const glm::dvec3& at : {glm::dvec3(-0.3, -0.3, 0.7), glm::dvec3(0.0, 0.0, 0.8),
+                                 glm::dvec3(0.2, -0.4, 0.6), glm::dvec3(-0.5, 0.1, 0.5)}) {
+      Target target;
+      target.object.position = shoulder_of(actor) + actor.root_orientation * at * reach;
+      target.actor = actor;
+      targets.targets.push_back(target);
+    }
+  }
+
+  TempDir dir;
+  const fs::path out = dir / "out";
+  const CliRun run = run_cli(
+      {"retarget", "--demos", write_text(dir / "demos.json", demos_json(demos).dump()).string(),
+       "--targets", write_text(dir / "targets.json", targets_json(targets).dump()).string(), "--ik",
+       "--skeleton", kCmuFile.string(), "--skeleton-units", std::to_string(kCmuUnits), "--bvh",
+       "all", "--backend", "cpu", "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+  CHECK_THAT(run.output, Contains("chain RightArm -> RightHand, " +
+                                  std::to_string(chain.dofs.size()) + " DOFs"));
+
+  const IkResult r = read_ik_result(out, chain);
+  const std::uint64_t clips = demos.demos.size() * targets.targets.size();
+  REQUIRE(r.clips["clips"].size() == clips);
+  const auto statuses = r.ik_status.bytes();
+  const std::size_t converged =
+      static_cast<std::size_t>(std::count(statuses.begin(), statuses.end(), std::uint8_t{0}));
+  const std::size_t unreachable =
+      static_cast<std::size_t>(std::count(statuses.begin(), statuses.end(), std::uint8_t{2}));
+  INFO(converged << " of " << statuses.size() << " frames converged");
+  // Every object and the whole replayed path lie well inside the reach and the default limits,
+  // and each frame starts from the last one's solution, so all frames converge today. 99% leaves
+  // room for a solver change that lets a frame grazing a limit stop short; none may be out of
+  // reach.
+  CHECK(converged * 100 >= statuses.size() * 99);
+  CHECK(unreachable == 0);
+
+  REQUIRE(bvh_clips(out, r).size() == clips);
+  for (std::uint64_t c = 0; c < clips; ++c) {
+    const nlohmann::json& clip = r.clips["clips"][c];
+    const Actor& actor = actors[clip["target"].get<std::size_t>() / 4];
+    check_clip_bvh(out, r, c, cmu, chain, actor);
+    // Object-hand (the default): each clip starts at its own actor's rest hand.
+    const std::uint64_t first = clip["frame_offset"];
+    const glm::dvec3 hand = rest_hand(cmu, chain, actor);
+    for (int k = 0; k < 3; ++k) {
+      CHECK(r.hand.floats()[first * 3 + k] == Approx(hand[k]).margin(1e-6));
+    }
+  }
+}
+
+TEST_CASE("retarget --ik refuses bad skeletons, chains and limits before writing anything",
+          "[cpu][cli][ik]") {
+  TempDir dir;
+  const fs::path out = dir / "out";
+  const Skeleton human = default_human();
+  // The built-in human as a BVH file: its hierarchy, then the motion section built here.
+  write_bvh(dir / "human.bvh", human,
+            Motion{1.0 / 120.0, 1, std::vector<double>(human.channel_count, 0.0)});
+  const std::string text = read_text(dir / "human.bvh");
+  const std::string hierarchy = text.substr(0, text.find("MOTION\n"));
+  const std::size_t motion_line = line_count(hierarchy) + 1;
+  const auto row = [&](std::size_t values, const std::string& first = "0") {
+    std::string r = first;
+    for (std::size_t i = 1; i < values; ++i) r += " 0.5";
+    return r + "\n";
+  };
+  const std::string two_rows = row(human.channel_count) + row(human.channel_count);
+  const auto with_motion = [&](const std::string& head, const std::string& frames,
+                               const std::string& rows) {
+    return head + "MOTION\nFrames: " + frames + "\nFrame Time: 0.01\n" + rows;
+  };
+  const auto args = [&](const fs::path& skeleton, const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> a{"retarget",  "--ik", "--skeleton", skeleton.string(),
+                               "--backend", "cpu",  "--out",      out.string()};
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  };
+
+  // Unbroken, the file runs: what the cases below break is all that is wrong with them.
+  const fs::path good = write_text(dir / "good.bvh", with_motion(hierarchy, "2", two_rows));
+  {
+    const CliRun run = run_cli(args(good, {"--bvh", "1"}));
+    INFO(run.output);
+    REQUIRE(run.exit_code == 0);
+    fs::remove_all(out);
+  }
+
+  SECTION("skeleton files") {
+    struct Bad {
+      const char* name;
+      std::string text;
+      std::size_t line;
+      std::string what;
+    };
+    const std::string cut =
+        hierarchy.substr(0, hierarchy.rfind('\n', hierarchy.find("JOINT RightArm")) + 1);
+    const std::vector<Bad> cases{
+        {"truncated.bvh", cut, line_count(cut), "truncated"},
+        {"braces.bvh", with_motion(hierarchy + "}\n", "2", two_rows), motion_line,
+         "unbalanced braces"},
+        {"short-row.bvh",
+         with_motion(hierarchy, "2", row(human.channel_count) + row(human.channel_count - 1)),
+         motion_line + 4,
+         "frame 1 has " + std::to_string(human.channel_count - 1) + " values, expected " +
+             std::to_string(human.channel_count)},
+        {"nan.bvh",
+         with_motion(hierarchy, "2", row(human.channel_count) + row(human.channel_count, "nan")),
+         motion_line + 4, "not finite"},
+        {"frames.bvh", with_motion(hierarchy, "3", two_rows), motion_line + 1,
+         "Frames: claims 3 frames but the file holds 2"},
+    };
+    for (const Bad& bad : cases) {
+      INFO(bad.name);
+      const fs::path path = write_text(dir / bad.name, bad.text);
+      check_refused(args(path), out,
+                    {path.string() + ": line " + std::to_string(bad.line), bad.what});
+    }
+  }
+  SECTION("chains") {
+    check_refused(args(good, {"--chain", "RightArm:RightHnd"}), out,
+                  {good.string() + ": joint \"RightHnd\"", "unknown joint; nearest: RightHand"});
+    check_refused(args(good, {"--chain", "LeftArm:RightHand"}), out,
+                  {good.string() + ": joint \"LeftArm\"",
+                   "\"LeftArm\" is not an ancestor of the effector \"RightHand\""});
+  }
+  SECTION("limits files") {
+    const fs::path misspelt =
+        write_text(dir / "misspelt.json",
+                   R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrot": {"upper": 90}}})");
+    check_refused(args(good, {"--limits", misspelt.string()}), out,
+                  {misspelt.string() + ": dofs.RightArm.Zrot",
+                   "not a DOF of this chain; nearest: RightArm.Zrotation"});
+    const fs::path crossed = write_text(
+        dir / "crossed.json",
+        R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"lower": 10, "upper": -10, "rest": 0}}})");
+    check_refused(
+        args(good, {"--limits", crossed.string()}), out,
+        {crossed.string() + ": dofs.RightArm.Zrotation", "expected lower <= rest <= upper"});
+  }
+}
+
+TEST_CASE(
+    "through the CLI, object-hand clips start at the actor's hand, object-shoulder ones "
+    "mostly do not (DESIGN.md s.1)",
+    "[cpu][cli][ik]") {
+  const Skeleton human = default_human();
+  const ChainModel chain = default_chain(human, "RightArm", "RightHand_end");
+  const TargetSet targets = default_targets();
+  TempDir dir;
+  for (const char* frame : {"object-hand", "object-shoulder"}) {
+    INFO(frame);
+    const fs::path out = dir / frame;
+    const CliRun run =
+        run_cli({"retarget", "--frame", frame, "--backend", "cpu", "--out", out.string()});
+    INFO(run.output);
+    REQUIRE(run.exit_code == 0);
+    const nlohmann::json clips = read_json(out / "clips.json");
+    const NpyArray hand = read_npy(out / "hand.npy");
+    double max_gap = 0.0;
+    std::size_t gapped = 0;
+    for (const nlohmann::json& clip : clips["clips"]) {
+      const std::uint64_t first = clip["frame_offset"];
+      const glm::dvec3 rest =
+          rest_hand(human, chain, *targets.targets[clip["target"].get<std::size_t>()].actor);
+      const auto row = hand.floats().subspan(first * 3, 3);
+      const double gap = glm::length(glm::dvec3(row[0], row[1], row[2]) - rest);
+      max_gap = std::max(max_gap, gap);
+      gapped += gap > 0.01 ? 1 : 0;
+    }
+    INFO(gapped << " of " << clips["clips"].size() << " clips start over 1 cm from the hand; "
+                << "largest gap " << max_gap << " m");
+    if (std::string(frame) == "object-hand") {
+      CHECK(max_gap <= 1e-6);
+    } else {
+      CHECK(gapped * 2 > clips["clips"].size());
+    }
+  }
+}
