@@ -425,6 +425,12 @@ TEST_CASE("retarget --ik refuses bad skeletons, chains and limits before writing
         args(good, {"--limits", crossed.string()}), out,
         {crossed.string() + ": dofs.RightArm.Zrotation", "expected lower <= rest <= upper"});
   }
+  SECTION("BVH clip counts") {
+    for (const char* count : {"-1", " 3", "3x", ""}) {
+      INFO("--bvh '" << count << "'");
+      check_refused(args(good, {"--bvh", count}), out, {"--bvh", "expected all or a count"});
+    }
+  }
 }
 
 TEST_CASE(

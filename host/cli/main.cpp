@@ -76,10 +76,11 @@ std::pair<std::string, std::string> chain_names(const RetargetArgs& args, const 
 
 std::uint64_t bvh_count(const std::string& value) {
   if (value == "all") return kAllClips;
-  char* end = nullptr;
-  const unsigned long long n = std::strtoull(value.c_str(), &end, 10);
-  if (value.empty() || *end != '\0') throw InputError("--bvh", value, "expected all or a count");
-  return n;
+  // Digits only: strtoull would also take a sign or spaces.
+  if (value.empty() || value.find_first_not_of("0123456789") != std::string::npos) {
+    throw InputError("--bvh", value, "expected all or a count");
+  }
+  return std::strtoull(value.c_str(), nullptr, 10);
 }
 
 int run_retarget(const RetargetArgs& args) {
