@@ -5,8 +5,10 @@
 // Contract:
 //   Before including, #include "layout.h" and #define IK_CHAIN to an expression naming the
 //   IkChainGpu to solve (e.g. a member of a readonly buffer or uniform block). Optionally #define
-//   IK_MAX_DOFS to the chain's DOF count or more (default MASSREACH_MAX_CHAIN_DOFS) to shrink the
-//   private arrays.
+//   IK_DOFS to the chain's exact DOF count, a constant or specialization constant: the loops over
+//   the DOFs then have a compile-time trip count, unroll, and keep the per-DOF arrays in
+//   registers. Without it IK_MAX_DOFS = MASSREACH_MAX_CHAIN_DOFS and the count is read from
+//   IK_CHAIN.dof_count.
 //
 //   uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base,
 //                    out float error, out uint iterations)
@@ -25,8 +27,12 @@
 #ifndef IK_CHAIN
 #error "define IK_CHAIN to the IkChainGpu to solve before including ik_solve.glsl"
 #endif
-#ifndef IK_MAX_DOFS
+#ifdef IK_DOFS
+#define IK_MAX_DOFS IK_DOFS
+#define IK_DOF_COUNT IK_DOFS
+#else
 #define IK_MAX_DOFS MASSREACH_MAX_CHAIN_DOFS
+#define IK_DOF_COUNT IK_CHAIN.dof_count
 #endif
 
 const uint IK_CONVERGED = 0u;
@@ -49,7 +55,7 @@ vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
   vec3 joints[IK_MAX_DOFS];
   mat3 r = mat3(1.0);
   vec3 t = vec3(0.0);
-  uint n = IK_CHAIN.dof_count;
+  uint n = IK_DOF_COUNT;
   for (uint k = 0u; k < n; ++k) {
     vec4 offset_axis = IK_CHAIN.dofs[k].offset_axis;
     t += r * offset_axis.xyz;
@@ -101,7 +107,7 @@ vec3 ik_solve_spd3(float a00, float a01, float a02, float a11, float a12, float 
 
 uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base, out float error,
                  out uint iterations) {
-  uint n = IK_CHAIN.dof_count;
+  uint n = IK_DOF_COUNT;
   vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
   float reach = IK_CHAIN.reach;
   float tolerance = IK_CHAIN.tolerance;

@@ -37,6 +37,15 @@ struct RetargetPush {
   uint pad1;
 };
 
+// ik.comp: one clip per invocation, clip = group * local_size_x + gl_LocalInvocationID.x with
+// group = gl_WorkGroupID.y * groups_x + gl_WorkGroupID.x.
+struct IkPush {
+  uint clip_count;
+  uint groups_x;
+  uint pad0;
+  uint pad1;
+};
+
 #define MASSREACH_MAX_CHAIN_DOFS 16
 
 // One DOF of an IK chain (ChainDof): translate by the offset, then rotate about the local axis.
@@ -65,7 +74,7 @@ static_assert(sizeof(IkChainGpu) == 560 && offsetof(IkChainGpu, effector_offset)
               offsetof(IkChainGpu, dof_count) == 528 && offsetof(IkChainGpu, reach) == 548);
 static_assert(sizeof(TargetFrameGpu) == 64 && offsetof(TargetFrameGpu, axis_z) == 48);
 static_assert(sizeof(ClipGpu) == 16 && offsetof(ClipGpu, output_first_point) == 12);
-static_assert(sizeof(RetargetPush) == 16);
+static_assert(sizeof(RetargetPush) == 16 && sizeof(IkPush) == 16);
 }  // namespace massreach::gpu
 #endif
 

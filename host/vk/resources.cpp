@@ -97,7 +97,8 @@ void BufferArena::invalidate() const {
 
 ComputePipeline::ComputePipeline(const Context& context, std::span<const std::uint32_t> spirv,
                                  std::uint32_t bindings, std::uint32_t push_bytes,
-                                 std::uint32_t local_size_x)
+                                 std::uint32_t local_size_x,
+                                 std::span<const std::uint32_t> constants)
     : bindings_(bindings), local_size_x_(local_size_x) {
   const vk::raii::Device& device = context.device();
   std::vector<vk::DescriptorSetLayoutBinding> layout_bindings;
@@ -127,12 +128,19 @@ ComputePipeline::ComputePipeline(const Context& context, std::span<const std::ui
     return vk::raii::ShaderModule(
         device, vk::ShaderModuleCreateInfo{.codeSize = spirv.size_bytes(), .pCode = spirv.data()});
   });
-  const vk::SpecializationMapEntry entry{
-      .constantID = 0, .offset = 0, .size = sizeof(std::uint32_t)};
-  const vk::SpecializationInfo specialization{.mapEntryCount = 1,
-                                              .pMapEntries = &entry,
-                                              .dataSize = sizeof(local_size_x),
-                                              .pData = &local_size_x};
+  std::vector<std::uint32_t> values{local_size_x};
+  values.insert(values.end(), constants.begin(), constants.end());
+  std::vector<vk::SpecializationMapEntry> entries;
+  for (std::uint32_t id = 0; id < values.size(); ++id) {
+    entries.push_back({.constantID = id,
+                       .offset = id * std::uint32_t{sizeof(std::uint32_t)},
+                       .size = sizeof(std::uint32_t)});
+  }
+  const vk::SpecializationInfo specialization{
+      .mapEntryCount = static_cast<std::uint32_t>(entries.size()),
+      .pMapEntries = entries.data(),
+      .dataSize = values.size() * sizeof(std::uint32_t),
+      .pData = values.data()};
   const vk::ComputePipelineCreateInfo info{
       .stage = {.stage = vk::ShaderStageFlagBits::eCompute,
                 .module = *module,

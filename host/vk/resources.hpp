@@ -46,11 +46,13 @@ class BufferArena {
 };
 
 // A compute pipeline from embedded SPIR-V: `bindings` storage buffers in set 0, `push_bytes` of
-// push constants, work-group size as specialization constant 0 (local_size_x_id = 0).
+// push constants, work-group size as specialization constant 0 (local_size_x_id = 0) and
+// `constants` as the 32-bit specialization constants 1, 2, ...
 class ComputePipeline {
  public:
   ComputePipeline(const Context& context, std::span<const std::uint32_t> spirv,
-                  std::uint32_t bindings, std::uint32_t push_bytes, std::uint32_t local_size_x);
+                  std::uint32_t bindings, std::uint32_t push_bytes, std::uint32_t local_size_x,
+                  std::span<const std::uint32_t> constants = {});
 
   vk::Pipeline pipeline() const { return *pipeline_; }
   vk::PipelineLayout layout() const { return *layout_; }

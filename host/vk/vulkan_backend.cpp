@@ -4,6 +4,7 @@
 #include <array>
 #include <cstring>
 
+#include "ik.spv.h"
 #include "layout.h"
 #include "retarget.spv.h"
 #include "vk/context.hpp"
@@ -13,14 +14,31 @@ namespace massreach {
 
 namespace {
 
-// Each output buffer stays within this, so memory is bounded for any job size.
+// The outputs of one chunk slot together stay within this, so memory is bounded for any job size.
 constexpr vk::DeviceSize kOutputBudgetBytes = 64ull << 20;
 constexpr vk::DeviceSize kHandBytesPerPoint = 3 * sizeof(float);
+// Joints (dofs floats), error (float) and status (uint32: the host narrows it to uint8) per point.
+constexpr vk::DeviceSize ik_bytes_per_point(std::uint64_t dofs) {
+  return (dofs + 2) * sizeof(float);
+}
 // Two chunk slots used alternately, so a caller may write chunk k out while k+1 is computed.
 constexpr std::uint32_t kSlots = 2;
 constexpr std::uint32_t kPreferredGpuWorkGroupSize = 64;
 
 enum RetargetBinding : std::uint32_t { kDemoPoints, kTargetFrames, kClips, kHand, kBindingCount };
+enum IkBinding : std::uint32_t {
+  kIkHand,
+  kIkBases,
+  kIkClips,
+  kIkChain,
+  kIkJoints,
+  kIkErrors,
+  kIkStatuses,
+  kIkBindingCount
+};
+// The buffers of the per-plan input arena, and of each slot in the output arena.
+enum InputBuffer : std::size_t { kInputPoints, kInputFrames, kInputBases, kInputChain };
+enum OutputBuffer : std::size_t { kOutHand, kOutJoints, kOutErrors, kOutStatuses, kOutputCount };
 
 std::uint32_t checked_u32(std::uint64_t value, const char* what) {
   if (value > UINT32_MAX) throw Error(std::string(what) + " exceeds 2^32 - 1 on the GPU path");
@@ -40,8 +58,41 @@ std::uint32_t pick_work_group_size(const vkx::Context& context, const VulkanOpti
       {wanted, limits.maxComputeWorkGroupSize[0], limits.maxComputeWorkGroupInvocations});
 }
 
-gpu::vec4 to_vec4(const glm::dvec3& v) {
-  return {static_cast<float>(v.x), static_cast<float>(v.y), static_cast<float>(v.z), 0.0f};
+gpu::vec4 to_vec4(const glm::dvec3& v, double w = 0.0) {
+  return {static_cast<float>(v.x), static_cast<float>(v.y), static_cast<float>(v.z),
+          static_cast<float>(w)};
+}
+
+gpu::IkChainGpu to_gpu(const IkPlan& ik) {
+  const ChainModel& chain = ik.chain;
+  if (chain.dofs.empty() || chain.dofs.size() > MASSREACH_MAX_CHAIN_DOFS) {
+    throw Error("IK chain must have 1 to 16 DOFs");
+  }
+  gpu::IkChainGpu g{};
+  for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
+    const ChainDof& d = chain.dofs[k];
+    g.dofs[k] = {to_vec4(d.offset, d.axis), to_vec4({d.lower, d.upper, d.rest})};
+  }
+  g.effector_offset = to_vec4(chain.effector_offset);
+  g.dof_count = static_cast<std::uint32_t>(chain.dofs.size());
+  g.max_iterations = ik.settings.max_iterations;
+  g.tolerance = static_cast<float>(ik.settings.tolerance);
+  g.null_space_gain = static_cast<float>(ik.settings.null_space_gain);
+  g.max_step = static_cast<float>(ik.settings.max_step);
+  g.reach = static_cast<float>(chain_reach(chain));
+  return g;
+}
+
+// A 2-D grid of `groups` work-groups, since one dimension holds at most 65535 on many devices.
+std::array<std::uint32_t, 2> grid(const vkx::Context& context, std::uint32_t groups,
+                                  std::uint32_t clips) {
+  const auto& max_count = context.properties().limits.maxComputeWorkGroupCount;
+  const std::uint32_t x = std::max(std::min(groups, max_count[0]), 1u);
+  const std::uint32_t y = (groups + x - 1) / x;
+  if (y > max_count[1]) {
+    throw Error("a chunk of " + std::to_string(clips) + " clips exceeds the device's grid");
+  }
+  return {x, y};
 }
 
 }  // namespace
@@ -55,82 +106,139 @@ struct VulkanBackend::Impl {
         retarget_sets(context, retarget, kSlots),
         submission(context) {}
 
-  // The plan's demo points and target frames, uploaded once per plan.
+  // The plan's demo points and target frames, and with IK its chain and per-target bases,
+  // uploaded once per plan.
   struct Inputs {
     const JobPlan* plan = nullptr;
     std::size_t points = 0;
     std::size_t frames = 0;
+    bool ik = false;
     vkx::BufferArena arena;
   };
   // Per-slot clip tables and outputs, grown on demand up to the chunk limit.
   struct Chunks {
     std::uint64_t clip_capacity = 0;
     std::uint64_t point_capacity = 0;
-    vkx::BufferArena clips;  // kSlots buffers of ClipGpu
-    vkx::BufferArena hand;   // kSlots buffers of 3 floats per point
+    std::uint64_t dofs = 0;
+    vkx::BufferArena clips;    // kSlots buffers of ClipGpu
+    vkx::BufferArena outputs;  // kOutputCount buffers per slot, slot-major
+    std::array<std::vector<std::uint8_t>, kSlots> statuses;  // narrowed for the ChunkResult
   };
+
+  vk::Buffer output(OutputBuffer which) const {
+    return chunks->outputs.buffer(slot * kOutputCount + which);
+  }
+  const std::byte* mapped(OutputBuffer which) const {
+    return chunks->outputs.mapped(slot * kOutputCount + which);
+  }
+
+  // One pipeline per DOF count (a specialization constant), made when a plan first needs it.
+  void prepare_ik(std::uint32_t dofs) {
+    if (ik && ik_dofs == dofs) return;
+    ik_sets.reset();  // the sets go before the pipeline whose layout they use
+    ik.reset();
+    const std::array<std::uint32_t, 1> constants{dofs};
+    ik.emplace(context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
+               constants);
+    ik_sets.emplace(context, *ik, kSlots);
+    ik_dofs = dofs;
+  }
 
   void upload(const JobPlan& job) {
     const RetargetPlan& plan = job.retarget;
     if (inputs && inputs->plan == &job && inputs->points == plan.local_points.size() &&
-        inputs->frames == plan.target_frames.size()) {
+        inputs->frames == plan.target_frames.size() && inputs->ik == job.ik.has_value()) {
       return;
     }
+    if (job.ik && job.ik->target_base.size() != plan.target_frames.size()) {
+      throw Error("the IK plan needs one base transform per target");
+    }
     const vk::DeviceSize limit = context.properties().limits.maxStorageBufferRange;
-    const std::array<vk::DeviceSize, 2> sizes{
+    const std::array<vk::DeviceSize, 4> sizes{
         plan.local_points.size() * sizeof(gpu::vec4),
-        plan.target_frames.size() * sizeof(gpu::TargetFrameGpu)};
-    if (sizes[0] > limit || sizes[1] > limit) {
+        plan.target_frames.size() * sizeof(gpu::TargetFrameGpu),
+        job.ik ? plan.target_frames.size() * 16 * sizeof(float) : 0,
+        job.ik ? sizeof(gpu::IkChainGpu) : 0};
+    if (std::any_of(sizes.begin(), sizes.end(), [&](vk::DeviceSize s) { return s > limit; })) {
       throw Error(
           "the job's demo points or target frames exceed the device's maxStorageBufferRange (" +
           std::to_string(limit) + " bytes)");
     }
     checked_u32(plan.local_points.size(), "the number of demo points");
     checked_u32(plan.target_frames.size(), "the number of targets");
+    const std::optional<gpu::IkChainGpu> chain =
+        job.ik ? std::optional(to_gpu(*job.ik)) : std::nullopt;
+    if (chain) prepare_ik(chain->dof_count);
     inputs.reset();  // free the old plan's memory before allocating the new one's
-    inputs = Inputs{&job, plan.local_points.size(), plan.target_frames.size(),
+    inputs = Inputs{&job, plan.local_points.size(), plan.target_frames.size(), job.ik.has_value(),
                     vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
-    auto* points = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kDemoPoints));
+    auto* points = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputPoints));
     for (std::size_t i = 0; i < plan.local_points.size(); ++i)
       points[i] = to_vec4(plan.local_points[i]);
-    auto* frames = reinterpret_cast<gpu::TargetFrameGpu*>(inputs->arena.mapped(kTargetFrames));
+    auto* frames = reinterpret_cast<gpu::TargetFrameGpu*>(inputs->arena.mapped(kInputFrames));
     for (std::size_t t = 0; t < plan.target_frames.size(); ++t) {
       const Frame& f = plan.target_frames[t];
       // The distance is folded into the axes in double, before the cast to float.
       frames[t] = {to_vec4(f.origin), to_vec4(f.basis[0] * f.scale), to_vec4(f.basis[1] * f.scale),
                    to_vec4(f.basis[2] * f.scale)};
     }
+    if (chain) {
+      // mat4 in std430: four column vec4s.
+      auto* bases = reinterpret_cast<float*>(inputs->arena.mapped(kInputBases));
+      for (std::size_t t = 0; t < job.ik->target_base.size(); ++t) {
+        for (int c = 0; c < 4; ++c) {
+          for (int r = 0; r < 4; ++r)
+            bases[16 * t + 4 * c + r] = float(job.ik->target_base[t][c][r]);
+        }
+      }
+      std::memcpy(inputs->arena.mapped(kInputChain), &*chain, sizeof(*chain));
+    }
     inputs->arena.flush();
   }
 
-  void reserve(std::uint64_t clip_count, std::uint64_t point_count) {
-    if (chunks && chunks->clip_capacity >= clip_count && chunks->point_capacity >= point_count)
+  void reserve(const JobPlan& job, std::uint64_t clip_count, std::uint64_t point_count) {
+    const std::uint64_t dofs = job.ik ? job.ik->chain.dofs.size() : 0;
+    if (chunks && chunks->clip_capacity >= clip_count && chunks->point_capacity >= point_count &&
+        chunks->dofs == dofs)
       return;
     // Grow geometrically so a job with growing chunks reallocates only a few times.
     const std::uint64_t clip_cap =
         std::max({clip_count, chunks ? 2 * chunks->clip_capacity : 0, std::uint64_t{256}});
     const std::uint64_t point_cap = std::min(
         std::max({point_count, chunks ? 2 * chunks->point_capacity : 0, std::uint64_t{4096}}),
-        chunk_limit());
+        chunk_limit(job));
     const vk::DeviceSize limit = context.properties().limits.maxStorageBufferRange;
     const vk::DeviceSize clip_bytes = std::min(clip_cap * sizeof(gpu::ClipGpu), limit);
     const std::array<vk::DeviceSize, kSlots> clip_sizes{clip_bytes, clip_bytes};
-    const std::array<vk::DeviceSize, kSlots> hand_sizes{point_cap * kHandBytesPerPoint,
-                                                        point_cap * kHandBytesPerPoint};
+    const vk::DeviceSize ik_points = dofs > 0 ? point_cap : 0;
+    std::array<vk::DeviceSize, kSlots * kOutputCount> output_sizes{};
+    for (std::uint32_t s = 0; s < kSlots; ++s) {
+      output_sizes[s * kOutputCount + kOutHand] = point_cap * kHandBytesPerPoint;
+      output_sizes[s * kOutputCount + kOutJoints] = ik_points * dofs * sizeof(float);
+      output_sizes[s * kOutputCount + kOutErrors] = ik_points * sizeof(float);
+      output_sizes[s * kOutputCount + kOutStatuses] = ik_points * sizeof(std::uint32_t);
+    }
     chunks.reset();
-    chunks = Chunks{clip_bytes / sizeof(gpu::ClipGpu), point_cap,
+    chunks = Chunks{clip_bytes / sizeof(gpu::ClipGpu),
+                    point_cap,
+                    dofs,
                     vkx::BufferArena(context, clip_sizes, vkx::MemoryUse::Upload),
-                    vkx::BufferArena(context, hand_sizes, vkx::MemoryUse::Readback)};
+                    vkx::BufferArena(context, output_sizes, vkx::MemoryUse::Readback),
+                    {}};
     if (chunks->clip_capacity < clip_count) {
       throw Error("a chunk of " + std::to_string(clip_count) +
                   " clips exceeds the device's maxStorageBufferRange for the clip table");
     }
   }
 
-  std::uint64_t chunk_limit() const {
-    const vk::DeviceSize bytes = std::min<vk::DeviceSize>(
-        context.properties().limits.maxStorageBufferRange, kOutputBudgetBytes);
-    const std::uint64_t points = bytes / kHandBytesPerPoint;
+  std::uint64_t chunk_limit(const JobPlan& job) const {
+    // Every output buffer within maxStorageBufferRange, all of a slot's within the budget.
+    const vk::DeviceSize range = context.properties().limits.maxStorageBufferRange;
+    const std::uint64_t dofs = job.ik ? job.ik->chain.dofs.size() : 0;
+    const vk::DeviceSize widest =
+        std::max<vk::DeviceSize>(kHandBytesPerPoint, dofs * sizeof(float));
+    const vk::DeviceSize per_point = kHandBytesPerPoint + (job.ik ? ik_bytes_per_point(dofs) : 0);
+    const std::uint64_t points = std::min(range / widest, kOutputBudgetBytes / per_point);
     return options.max_chunk_points > 0 ? std::min(points, options.max_chunk_points) : points;
   }
 
@@ -146,12 +254,12 @@ struct VulkanBackend::Impl {
     const std::uint64_t last = range.first + range.count - 1;
     const std::uint64_t base = plan.clip_first_point(range.first);
     const std::uint64_t points = plan.clip_first_point(last) + plan.clip_frames(last) - base;
-    if (points > chunk_limit()) {
+    if (points > chunk_limit(job)) {
       throw Error("a chunk of " + std::to_string(points) + " points exceeds max_chunk_points " +
-                  std::to_string(chunk_limit()));
+                  std::to_string(chunk_limit(job)));
     }
     upload(job);
-    reserve(range.count, points);
+    reserve(job, range.count, points);
     slot = (slot + 1) % kSlots;
 
     auto* table = reinterpret_cast<gpu::ClipGpu*>(chunks->clips.mapped(slot));
@@ -163,19 +271,13 @@ struct VulkanBackend::Impl {
     }
     chunks->clips.flush();
     const std::array<vk::Buffer, kBindingCount> buffers{
-        inputs->arena.buffer(kDemoPoints), inputs->arena.buffer(kTargetFrames),
-        chunks->clips.buffer(slot), chunks->hand.buffer(slot)};
+        inputs->arena.buffer(kInputPoints), inputs->arena.buffer(kInputFrames),
+        chunks->clips.buffer(slot), output(kOutHand)};
     retarget_sets.write(slot, buffers);
 
-    // One work-group per clip on a 2-D grid, since one dimension holds at most 65535 on many
-    // devices.
-    const auto& max_count = context.properties().limits.maxComputeWorkGroupCount;
+    // Retarget: one work-group per clip.
     const std::uint32_t clip_count = checked_u32(range.count, "the clips in one chunk");
-    const std::uint32_t groups_x = std::min(clip_count, max_count[0]);
-    const std::uint32_t groups_y = (clip_count + groups_x - 1) / groups_x;
-    if (groups_y > max_count[1]) {
-      throw Error("a chunk of " + std::to_string(clip_count) + " clips exceeds the device's grid");
-    }
+    const auto [groups_x, groups_y] = grid(context, clip_count, clip_count);
     const gpu::RetargetPush push{clip_count, groups_x, 0, 0};
 
     const vk::raii::CommandBuffer& cmd = submission.begin();
@@ -185,16 +287,45 @@ struct VulkanBackend::Impl {
     cmd.pushConstants<gpu::RetargetPush>(retarget.layout(), vk::ShaderStageFlagBits::eCompute, 0,
                                          push);
     cmd.dispatch(groups_x, groups_y, 1);
-    // An IK pass would go here: compute_barrier(cmd, eComputeShader, eShaderRead), then its own
-    // pipeline reading the hand buffer of this slot.
+    if (job.ik) record_ik(cmd, clip_count);
     vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eHost, vk::AccessFlagBits::eHostRead);
     submission.submit_and_wait();
     gpu_seconds = submission.gpu_seconds();
-    chunks->hand.invalidate();
+    chunks->outputs.invalidate();
 
     ChunkResult result;
-    result.hand = {reinterpret_cast<const float*>(chunks->hand.mapped(slot)), points * 3};
+    result.hand = {reinterpret_cast<const float*>(mapped(kOutHand)), points * 3};
+    if (job.ik) {
+      result.joints = {reinterpret_cast<const float*>(mapped(kOutJoints)), points * chunks->dofs};
+      result.ik_error = {reinterpret_cast<const float*>(mapped(kOutErrors)), points};
+      const auto* wide = reinterpret_cast<const std::uint32_t*>(mapped(kOutStatuses));
+      std::vector<std::uint8_t>& narrow = chunks->statuses[slot];
+      narrow.resize(points);
+      std::transform(wide, wide + points, narrow.begin(),
+                     [](std::uint32_t s) { return static_cast<std::uint8_t>(s); });
+      result.ik_status = narrow;
+    }
     return result;
+  }
+
+  // IK after the retarget pass, reading the hand targets it wrote: one clip per invocation.
+  void record_ik(const vk::raii::CommandBuffer& cmd, std::uint32_t clip_count) {
+    const std::array<vk::Buffer, kIkBindingCount> buffers{
+        output(kOutHand),           inputs->arena.buffer(kInputBases),
+        chunks->clips.buffer(slot), inputs->arena.buffer(kInputChain),
+        output(kOutJoints),         output(kOutErrors),
+        output(kOutStatuses)};
+    ik_sets->write(slot, buffers);
+    const std::uint32_t local = ik->local_size_x();
+    const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
+    const gpu::IkPush push{clip_count, groups_x, 0, 0};
+    vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eComputeShader,
+                         vk::AccessFlagBits::eShaderRead);
+    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, ik->pipeline());
+    cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, ik->layout(), 0, ik_sets->set(slot),
+                           nullptr);
+    cmd.pushConstants<gpu::IkPush>(ik->layout(), vk::ShaderStageFlagBits::eCompute, 0, push);
+    cmd.dispatch(groups_x, groups_y, 1);
   }
 
   VulkanOptions options;
@@ -202,6 +333,9 @@ struct VulkanBackend::Impl {
   vkx::ComputePipeline retarget;
   vkx::DescriptorSets retarget_sets;
   vkx::Submission submission;
+  std::optional<vkx::ComputePipeline> ik;
+  std::optional<vkx::DescriptorSets> ik_sets;
+  std::uint32_t ik_dofs = 0;
   std::optional<Inputs> inputs;
   std::optional<Chunks> chunks;
   std::uint32_t slot = 0;
@@ -217,8 +351,8 @@ std::string VulkanBackend::device_name() const {
   return impl_->context.info().name;
 }
 
-std::uint64_t VulkanBackend::max_chunk_points(const JobPlan&) const {
-  return impl_->chunk_limit();
+std::uint64_t VulkanBackend::max_chunk_points(const JobPlan& plan) const {
+  return impl_->chunk_limit(plan);
 }
 
 ChunkResult VulkanBackend::run(const JobPlan& plan, ClipRange clips) {

@@ -21,8 +21,9 @@ class VulkanBackend final : public Backend {
   std::string name() const override { return "vulkan"; }
   std::string device_name() const override;
   std::uint64_t max_chunk_points(const JobPlan& plan) const override;
-  // Synchronous: returns once the chunk is computed. The hand view points into mapped device
-  // memory and stays valid until the next run().
+  // Synchronous: returns once the chunk is computed. With IK the retarget and IK passes run in
+  // one submission. The views point into mapped device memory (statuses into a host copy narrowed
+  // to uint8) and stay valid until the next run().
   ChunkResult run(const JobPlan& plan, ClipRange clips) override;
 
   // GPU time of the last run() from timestamps, in seconds; nullopt when the queue has none or

@@ -1,0 +1,68 @@
+#version 450
+// Solves the IK of a chunk's clips: one clip per invocation, its frames in order, each
+// warm-started from the previous frame's solution and the first from the rest posture. Reads the
+// hand targets the retarget pass wrote; writes joints [points, dofs], error and status per point.
+#extension GL_GOOGLE_include_directive : require
+#include "layout.h"
+
+layout(local_size_x_id = 0) in;
+// The chain's DOF count, fixed per pipeline: loops over the DOFs unroll and the per-DOF arrays
+// stay in registers.
+layout(constant_id = 1) const uint DOFS = 7u;
+
+layout(std430, set = 0, binding = 0) readonly buffer Hand {
+  float hand[];
+};
+layout(std430, set = 0, binding = 1) readonly buffer Bases {
+  mat4 bases[];
+};
+layout(std430, set = 0, binding = 2) readonly buffer Clips {
+  ClipGpu clips[];
+};
+layout(std430, set = 0, binding = 3) readonly buffer Chain {
+  IkChainGpu chain;
+};
+layout(std430, set = 0, binding = 4) writeonly buffer Joints {
+  float joints[];
+};
+layout(std430, set = 0, binding = 5) writeonly buffer Errors {
+  float errors[];
+};
+layout(std430, set = 0, binding = 6) writeonly buffer Statuses {
+  uint statuses[];
+};
+
+layout(push_constant) uniform Push {
+  IkPush push;
+};
+
+#define IK_CHAIN chain
+#define IK_DOFS DOFS
+#include "ik_solve.glsl"
+
+void main() {
+  const uint group = gl_WorkGroupID.y * push.groups_x + gl_WorkGroupID.x;
+  const uint clip = group * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+  if (clip >= push.clip_count || clip >= clips.length()) return;
+  const ClipGpu c = clips[clip];
+  if (c.target >= bases.length()) return;
+  const mat4 base = bases[c.target];
+  // Bounds checks hoisted out of the loop: clamp the frame count to what every buffer holds.
+  uint points = min(uint(hand.length()) / 3u, uint(joints.length()) / DOFS);
+  points = min(points, min(uint(errors.length()), uint(statuses.length())));
+  const uint first = c.output_first_point;
+  const uint n = first < points ? min(c.frame_count, points - first) : 0u;
+
+  float q[DOFS];
+  for (uint k = 0u; k < DOFS; ++k) q[k] = chain.dofs[k].limits_rest.z;
+  for (uint f = 0u; f < n; ++f) {
+    const uint p = first + f;
+    const vec3 target = vec3(hand[3u * p], hand[3u * p + 1u], hand[3u * p + 2u]);
+    float error;
+    uint iterations;
+    const uint status = solve_frame(q, target, base, error, iterations);
+    for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
+    errors[p] = error;
+    statuses[p] = status;
+  }
+}
