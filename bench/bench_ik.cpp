@@ -13,11 +13,9 @@
 #include <cstdlib>
 #include <cstring>
 #include <memory>
-#include <random>
 #include <string>
 #include <vector>
 
-#include <glm/gtc/quaternion.hpp>
 #include <nlohmann/json.hpp>
 
 #include "cpu/parallel.hpp"
@@ -34,34 +32,6 @@ namespace {
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v[v.size() / 2];
-}
-
-JobPlan make_plan(std::uint64_t clips) {
-  const Skeleton human = default_human();
-  ChainModel chain = make_chain(human, "(built-in human)", "RightArm", "RightHand_end");
-  apply_default_limits(chain, human);
-  const DemoSet demos = default_demos();
-  std::mt19937_64 rng(11);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  TargetSet targets;
-  for (std::uint64_t t = 0; t < std::max<std::uint64_t>(1, clips / demos.demos.size()); ++t) {
-    Target target;
-    target.object.position = {-0.2 + 0.25 * u(rng), 1.15 + 0.25 * u(rng), 0.38 + 0.1 * u(rng)};
-    target.object.orientation = glm::angleAxis(0.5 * u(rng), glm::dvec3(0, 1, 0));
-    target.actor = Actor{};
-    targets.targets.push_back(target);
-  }
-  JobPlan plan;
-  const RetargetOptions options{FrameKind::ObjectHand, AxisMode::Up, true};
-  plan.retarget = make_retarget_plan(
-      demos, resolve_situations(targets, "bench", options.frame, &chain), options);
-  IkPlan ik{chain, IkSettings{}, {}};
-  for (std::size_t t = 0; t < targets.targets.size(); ++t) {
-    ik.target_base.push_back(actor_root(glm::dvec3(0.0), glm::dquat(1, 0, 0, 0)) *
-                             chain.base_in_root);
-  }
-  plan.ik = std::move(ik);
-  return plan;
 }
 
 struct Timing {
@@ -121,7 +91,8 @@ int main(int argc, char** argv) {
     if (std::strcmp(argv[i], "--clips") == 0) clips = std::strtoull(argv[i + 1], nullptr, 10);
     if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
   }
-  const JobPlan plan = make_plan(clips);
+  const JobPlan plan =
+      random_reach_plan(std::max<std::uint64_t>(1, clips / default_demos().demos.size()), 0, 11);
   const unsigned threads = resolve_thread_count(0);
   nlohmann::json report = {{"benchmark", "ik frame-solves"},
                            {"chain", "built-in human RightArm:RightHand_end"},

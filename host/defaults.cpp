@@ -3,6 +3,7 @@
 #include "massreach/skeleton.hpp"
 
 #include <cmath>
+#include <random>
 #include <string>
 
 #include <glm/gtc/quaternion.hpp>
@@ -72,6 +73,36 @@ TargetSet default_targets() {
     }
   }
   return set;
+}
+
+JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames,
+                          std::uint64_t seed) {
+  const Skeleton human = default_human();
+  ChainModel chain = make_chain(human, "(built-in human)", "RightArm", "RightHand_end");
+  apply_default_limits(chain, human);
+  DemoSet demos = default_demos();
+  for (Demo& demo : demos.demos) {
+    if (max_frames == 0 || demo.hand.size() <= max_frames) continue;
+    demo.time.resize(max_frames);
+    demo.hand.resize(max_frames);
+  }
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  TargetSet targets;
+  for (std::uint64_t t = 0; t < target_count; ++t) {
+    Target target;
+    target.object.position = {-0.2 + 0.25 * u(rng), 1.15 + 0.25 * u(rng), 0.38 + 0.1 * u(rng)};
+    target.object.orientation = glm::angleAxis(0.5 * u(rng), glm::dvec3(0, 1, 0));
+    target.actor = Actor{};
+    targets.targets.push_back(target);
+  }
+  JobPlan plan;
+  const RetargetOptions options{FrameKind::ObjectHand, AxisMode::Up, true};
+  plan.retarget = make_retarget_plan(
+      demos, resolve_situations(targets, "(random reach targets)", options.frame, &chain), options);
+  const glm::dmat4 base = actor_root(glm::dvec3(0.0), glm::dquat(1, 0, 0, 0)) * chain.base_in_root;
+  plan.ik = IkPlan{chain, IkSettings{}, std::vector<glm::dmat4>(targets.targets.size(), base)};
+  return plan;
 }
 
 }  // namespace massreach

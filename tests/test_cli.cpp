@@ -14,19 +14,10 @@
 
 using namespace massreach;
 using massreach::test::run_cli;
+using massreach::test::TempDir;
 namespace fs = std::filesystem;
 
 namespace {
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    path = fs::temp_directory_path() / ("massreach-cli-" + std::to_string(std::random_device{}()) +
-                                        "-" + std::to_string(::getpid()));
-    fs::create_directories(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
 
 nlohmann::json vec(const glm::dvec3& v) {
   return {v.x, v.y, v.z};

@@ -1,6 +1,9 @@
 #pragma once
 // The built-in job: what `massreach retarget` runs when no demos or targets are given.
+#include <cstdint>
+
 #include "massreach/job.hpp"
+#include "massreach/plan.hpp"
 
 namespace massreach {
 
@@ -11,5 +14,11 @@ DemoSet default_demos();
 // A grid of object positions and orientations within reach of the built-in human standing at the
 // origin; shoulder and start hand are left to its forward kinematics.
 TargetSet default_targets();
+
+// A job for benchmarks and tests at scale: the built-in demos, cut to their first `max_frames`
+// samples (0: whole), replayed object-hand against `target_count` random objects near the built-in
+// human's right arm (the same ones for the same seed), with IK of its RightArm -> RightHand_end
+// chain under the default limits, the actor at the origin.
+JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames, std::uint64_t seed);
 
 }  // namespace massreach
