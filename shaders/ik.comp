@@ -6,9 +6,10 @@
 #include "layout.h"
 
 layout(local_size_x_id = 0) in;
-// The chain's DOF count, fixed per pipeline: loops over the DOFs unroll and the per-DOF arrays
-// stay in registers.
+// The chain's DOF count and rotation axes (2 bits per DOF from bit 0), fixed per pipeline: loops
+// over the DOFs unroll, the per-DOF arrays stay in registers and the axis branches fold away.
 layout(constant_id = 1) const uint DOFS = 7u;
+layout(constant_id = 2) const uint AXES = 0u;
 
 layout(std430, set = 0, binding = 0) readonly buffer Hand {
   float hand[];
@@ -38,6 +39,7 @@ layout(push_constant) uniform Push {
 
 #define IK_CHAIN chain
 #define IK_DOFS DOFS
+#define IK_AXES AXES
 #include "ik_solve.glsl"
 
 void main() {

@@ -8,7 +8,8 @@
 //   IK_DOFS to the chain's exact DOF count, a constant or specialization constant: the loops over
 //   the DOFs then have a compile-time trip count, unroll, and keep the per-DOF arrays in
 //   registers. Without it IK_MAX_DOFS = MASSREACH_MAX_CHAIN_DOFS and the count is read from
-//   IK_CHAIN.dof_count.
+//   IK_CHAIN.dof_count. Optionally #define IK_AXES to the chain's axes as a constant, 2 bits per DOF
+//   from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w.
 //
 //   uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base,
 //                    out float error, out uint iterations)
@@ -63,7 +64,11 @@ vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
     float s = sin(q[k]);
     // Right-handed rotation about local axis a: only the other two columns change. Branches on the
     // axis are uniform (one chain per dispatch) and keep the column indices constant.
+#ifdef IK_AXES
+    uint axis = (IK_AXES >> (2u * k)) & 3u;
+#else
     uint axis = uint(offset_axis.w);
+#endif
     if (axis == 0u) {
       vec3 ri = r[1];
       r[1] = c * ri + s * r[2];

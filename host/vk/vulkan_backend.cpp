@@ -83,6 +83,15 @@ gpu::IkChainGpu to_gpu(const IkPlan& ik) {
   return g;
 }
 
+// The chain's rotation axes, 2 bits per DOF from bit 0: a specialization constant of ik.comp.
+std::uint32_t axes_of(const ChainModel& chain) {
+  std::uint32_t axes = 0;
+  for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
+    axes |= static_cast<std::uint32_t>(chain.dofs[k].axis) << (2 * k);
+  }
+  return axes;
+}
+
 // A 2-D grid of `groups` work-groups, since one dimension holds at most 65535 on many devices.
 std::array<std::uint32_t, 2> grid(const vkx::Context& context, std::uint32_t groups,
                                   std::uint32_t clips) {
@@ -132,16 +141,18 @@ struct VulkanBackend::Impl {
     return chunks->outputs.mapped(slot * kOutputCount + which);
   }
 
-  // One pipeline per DOF count (a specialization constant), made when a plan first needs it.
-  void prepare_ik(std::uint32_t dofs) {
-    if (ik && ik_dofs == dofs) return;
+  // One pipeline per DOF count and axes (specialization constants), made when a plan first needs
+  // it.
+  void prepare_ik(std::uint32_t dofs, std::uint32_t axes) {
+    if (ik && ik_dofs == dofs && ik_axes == axes) return;
     ik_sets.reset();  // the sets go before the pipeline whose layout they use
     ik.reset();
-    const std::array<std::uint32_t, 1> constants{dofs};
+    const std::array<std::uint32_t, 2> constants{dofs, axes};
     ik.emplace(context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
                constants);
     ik_sets.emplace(context, *ik, kSlots);
     ik_dofs = dofs;
+    ik_axes = axes;
   }
 
   void upload(const JobPlan& job) {
@@ -168,7 +179,7 @@ struct VulkanBackend::Impl {
     checked_u32(plan.target_frames.size(), "the number of targets");
     const std::optional<gpu::IkChainGpu> chain =
         job.ik ? std::optional(to_gpu(*job.ik)) : std::nullopt;
-    if (chain) prepare_ik(chain->dof_count);
+    if (chain) prepare_ik(chain->dof_count, axes_of(job.ik->chain));
     inputs.reset();  // free the old plan's memory before allocating the new one's
     inputs = Inputs{&job, plan.local_points.size(), plan.target_frames.size(), job.ik.has_value(),
                     vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
@@ -336,6 +347,7 @@ struct VulkanBackend::Impl {
   std::optional<vkx::ComputePipeline> ik;
   std::optional<vkx::DescriptorSets> ik_sets;
   std::uint32_t ik_dofs = 0;
+  std::uint32_t ik_axes = 0;
   std::optional<Inputs> inputs;
   std::optional<Chunks> chunks;
   std::uint32_t slot = 0;
