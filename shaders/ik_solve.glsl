@@ -5,8 +5,11 @@
 // Contract:
 //   Before including, #include "layout.h" and #define IK_CHAIN to an expression naming the
 //   IkChainGpu to solve (e.g. a member of a readonly buffer or uniform block). Optionally #define
-//   IK_MAX_DOFS to the chain's DOF count or more (default MASSREACH_MAX_CHAIN_DOFS) to shrink the
-//   private arrays.
+//   IK_DOFS to the chain's exact DOF count, a constant or specialization constant: the loops over
+//   the DOFs then have a compile-time trip count, unroll, and keep the per-DOF arrays in
+//   registers. Without it IK_MAX_DOFS = MASSREACH_MAX_CHAIN_DOFS and the count is read from
+//   IK_CHAIN.dof_count. Optionally #define IK_AXES to the chain's axes as a constant, 2 bits per DOF
+//   from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w.
 //
 //   uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base,
 //                    out float error, out uint iterations)
@@ -25,8 +28,12 @@
 #ifndef IK_CHAIN
 #error "define IK_CHAIN to the IkChainGpu to solve before including ik_solve.glsl"
 #endif
-#ifndef IK_MAX_DOFS
+#ifdef IK_DOFS
+#define IK_MAX_DOFS IK_DOFS
+#define IK_DOF_COUNT IK_DOFS
+#else
 #define IK_MAX_DOFS MASSREACH_MAX_CHAIN_DOFS
+#define IK_DOF_COUNT IK_CHAIN.dof_count
 #endif
 
 const uint IK_CONVERGED = 0u;
@@ -49,7 +56,7 @@ vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
   vec3 joints[IK_MAX_DOFS];
   mat3 r = mat3(1.0);
   vec3 t = vec3(0.0);
-  uint n = IK_CHAIN.dof_count;
+  uint n = IK_DOF_COUNT;
   for (uint k = 0u; k < n; ++k) {
     vec4 offset_axis = IK_CHAIN.dofs[k].offset_axis;
     t += r * offset_axis.xyz;
@@ -57,7 +64,11 @@ vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
     float s = sin(q[k]);
     // Right-handed rotation about local axis a: only the other two columns change. Branches on the
     // axis are uniform (one chain per dispatch) and keep the column indices constant.
+#ifdef IK_AXES
+    uint axis = (IK_AXES >> (2u * k)) & 3u;
+#else
     uint axis = uint(offset_axis.w);
+#endif
     if (axis == 0u) {
       vec3 ri = r[1];
       r[1] = c * ri + s * r[2];
@@ -101,7 +112,7 @@ vec3 ik_solve_spd3(float a00, float a01, float a02, float a11, float a12, float 
 
 uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base, out float error,
                  out uint iterations) {
-  uint n = IK_CHAIN.dof_count;
+  uint n = IK_DOF_COUNT;
   vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
   float reach = IK_CHAIN.reach;
   float tolerance = IK_CHAIN.tolerance;
