@@ -88,19 +88,22 @@ JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames,
   }
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const Actor standing{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
   TargetSet targets;
   for (std::uint64_t t = 0; t < target_count; ++t) {
     Target target;
-    target.object.position = {-0.2 + 0.25 * u(rng), 1.15 + 0.25 * u(rng), 0.38 + 0.1 * u(rng)};
+    // Objects within reach of the right shoulder, (-0.2, 1.41, 0) with the human standing.
+    target.object.position = {-0.2 + 0.18 * u(rng), 1.18 + 0.18 * u(rng), 0.34 + 0.08 * u(rng)};
     target.object.orientation = glm::angleAxis(0.5 * u(rng), glm::dvec3(0, 1, 0));
-    target.actor = Actor{};
+    target.actor = standing;
     targets.targets.push_back(target);
   }
   JobPlan plan;
   const RetargetOptions options{FrameKind::ObjectHand, AxisMode::Up, true};
   plan.retarget = make_retarget_plan(
       demos, resolve_situations(targets, "(random reach targets)", options.frame, &chain), options);
-  const glm::dmat4 base = actor_root(glm::dvec3(0.0), glm::dquat(1, 0, 0, 0)) * chain.base_in_root;
+  const glm::dmat4 base =
+      actor_root(standing.root_position, standing.root_orientation) * chain.base_in_root;
   plan.ik = IkPlan{chain, IkSettings{}, std::vector<glm::dmat4>(targets.targets.size(), base)};
   return plan;
 }

@@ -18,7 +18,7 @@ TargetSet default_targets();
 // A job for benchmarks and tests at scale: the built-in demos, cut to their first `max_frames`
 // samples (0: whole), replayed object-hand against `target_count` random objects near the built-in
 // human's right arm (the same ones for the same seed), with IK of its RightArm -> RightHand_end
-// chain under the default limits, the actor at the origin.
+// chain under the default limits, the human standing at the origin.
 JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames, std::uint64_t seed);
 
 }  // namespace massreach
