@@ -18,47 +18,12 @@
 
 #include <nlohmann/json.hpp>
 
-#include "cpu/parallel.hpp"
-#include "massreach/backend.hpp"
+#include "bench_common.hpp"
 #include "massreach/defaults.hpp"
-#include "massreach/engine.hpp"
-#include "massreach/vulkan.hpp"
 
 using namespace massreach;
-using Clock = std::chrono::steady_clock;
 
 namespace {
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
-
-struct Timing {
-  double seconds = 0.0;
-  double within_1mm = 0.0;
-};
-
-Timing time_job(Backend& backend, const JobPlan& plan, int repeats) {
-  const auto chunks = plan_chunks(plan.retarget, backend.max_chunk_points(plan));
-  std::vector<double> seconds;
-  Timing timing;
-  for (int r = 0; r < repeats; ++r) {
-    std::uint64_t within = 0;
-    double busy = 0.0;
-    for (const ClipRange& range : chunks) {
-      const auto start = Clock::now();
-      const ChunkResult result = backend.run(plan, range);
-      busy += std::chrono::duration<double>(Clock::now() - start).count();
-      within += static_cast<std::uint64_t>(std::count_if(
-          result.ik_error.begin(), result.ik_error.end(), [](float e) { return e <= 1e-3f; }));
-    }
-    seconds.push_back(busy);
-    timing.within_1mm = double(within) / double(plan.retarget.point_count());
-  }
-  timing.seconds = median(seconds);
-  return timing;
-}
 
 // Iterations per frame of the reference solver on the same job (a sample of clips).
 double reference_iterations(const JobPlan& plan) {
@@ -104,29 +69,28 @@ int main(int argc, char** argv) {
                            {"reference_iterations_per_frame", reference_iterations(plan)},
                            {"threads", threads},
                            {"repeats", repeats}};
-  struct Entry {
-    std::string name;
-    std::unique_ptr<Backend> backend;
-  };
-  std::vector<Entry> backends;
-  try {
-    backends.push_back({"vulkan", make_vulkan_backend()});
-  } catch (const std::exception& e) {
-    report["vulkan_unavailable"] = e.what();
-  }
-  backends.push_back({"cpu-1-thread", make_cpu_backend(1)});
-  backends.push_back({"cpu-all-threads", make_cpu_backend(threads)});
+  const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
   double cpu_one = 0.0;
-  for (const Entry& e : backends) {
-    const Timing t = time_job(*e.backend, plan, repeats);
-    const double rate = double(plan.retarget.point_count()) / t.seconds;
+  for (const bench::NamedBackend& e : backends) {
+    std::uint64_t within = 0;
+    const bench::Timing t = bench::time_job(*e.backend, plan, repeats, [&](const ChunkResult& r) {
+      within += static_cast<std::uint64_t>(
+          std::count_if(r.ik_error.begin(), r.ik_error.end(), [](float x) { return x <= 1e-3f; }));
+    });
+    const double rate = double(plan.retarget.point_count()) / t.wall;
     if (e.name == "cpu-1-thread") cpu_one = rate;
-    report["results"][e.name] = {{"device", e.backend->device_name()},
-                                 {"seconds", t.seconds},
-                                 {"frame_solves_per_s", rate},
-                                 {"fraction_within_1mm", t.within_1mm}};
+    report["results"][e.name] = {
+        {"device", e.backend->device_name()},
+        {"wall_seconds", t.wall},
+        {"frame_solves_per_s", rate},
+        {"fraction_within_1mm", double(within) / double(plan.retarget.point_count())}};
+    if (t.gpu > 0.0) {
+      report["results"][e.name]["gpu_seconds"] = t.gpu;
+      report["results"][e.name]["gpu_frame_solves_per_s"] =
+          double(plan.retarget.point_count()) / t.gpu;
+    }
   }
-  for (const Entry& e : backends) {
+  for (const bench::NamedBackend& e : backends) {
     report["results"][e.name]["ratio_to_cpu_1_thread"] =
         report["results"][e.name]["frame_solves_per_s"].get<double>() / cpu_one;
   }

@@ -13,7 +13,6 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <memory>
 #include <random>
 #include <string>
 #include <vector>
@@ -21,21 +20,12 @@
 #include <glm/gtc/quaternion.hpp>
 #include <nlohmann/json.hpp>
 
-#include "cpu/parallel.hpp"
-#include "massreach/backend.hpp"
-#include "massreach/engine.hpp"
-#include "massreach/vulkan.hpp"
-#include "vk/vulkan_backend.hpp"
+#include "bench_common.hpp"
 
 using namespace massreach;
 using Clock = std::chrono::steady_clock;
 
 namespace {
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
 
 // memcpy of a buffer far larger than the caches, split across `threads`; bytes copied per second.
 double memcpy_bandwidth(unsigned threads, int repeats) {
@@ -49,7 +39,7 @@ double memcpy_bandwidth(unsigned threads, int repeats) {
     });
     rates.push_back(double(bytes) / std::chrono::duration<double>(Clock::now() - start).count());
   }
-  return median(rates);
+  return bench::median(rates);
 }
 
 // D demos of 125 frames against as many targets as make `points`.
@@ -81,30 +71,6 @@ JobPlan make_plan(std::uint64_t points) {
   return plan;
 }
 
-struct Timing {
-  double wall = 0.0;  // seconds, median over repeats
-  double gpu = 0.0;   // seconds from GPU timestamps (Vulkan only), median over repeats
-};
-
-// One untimed pass first: lavapipe compiles shaders and the backend sizes its buffers then.
-Timing time_job(Backend& backend, const JobPlan& plan, int repeats) {
-  const auto chunks = plan_chunks(plan.retarget, backend.max_chunk_points(plan));
-  auto* vulkan = dynamic_cast<VulkanBackend*>(&backend);
-  std::vector<double> wall, gpu;
-  for (int r = -1; r < repeats; ++r) {
-    double gpu_sum = 0.0;
-    const auto start = Clock::now();
-    for (const ClipRange& range : chunks) {
-      backend.run(plan, range);
-      if (vulkan != nullptr) gpu_sum += vulkan->last_gpu_seconds().value_or(0.0);
-    }
-    if (r < 0) continue;
-    wall.push_back(std::chrono::duration<double>(Clock::now() - start).count());
-    gpu.push_back(gpu_sum);
-  }
-  return {median(wall), median(gpu)};
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -119,31 +85,19 @@ int main(int argc, char** argv) {
   const double copy_all = memcpy_bandwidth(threads, 5);
   const double copy_one = memcpy_bandwidth(1, 5);
 
-  struct Entry {
-    std::string name;
-    std::unique_ptr<Backend> backend;
-  };
-  std::vector<Entry> backends;
   nlohmann::json report = {
       {"benchmark", "retarget decode"},
       {"memcpy_bytes_per_s", {{"all_threads", copy_all}, {"one_thread", copy_one}}},
       {"threads", threads},
       {"repeats", repeats}};
-  try {
-    backends.push_back({"vulkan", make_vulkan_backend()});
-  } catch (const std::exception& e) {
-    report["vulkan_unavailable"] = e.what();
-  }
-  backends.push_back({"cpu-1-thread", make_cpu_backend(1)});
-  backends.push_back({"cpu-all-threads", make_cpu_backend(threads)});
-  for (const Entry& e : backends) report["devices"][e.name] = e.backend->device_name();
+  const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
 
   for (std::uint64_t points = 10'000; points <= max_points; points *= 10) {
     const JobPlan plan = make_plan(points);
     nlohmann::json row = {{"points", plan.retarget.point_count()}};
     double cpu_one = 0.0;
-    for (const Entry& e : backends) {
-      const Timing t = time_job(*e.backend, plan, repeats);
+    for (const bench::NamedBackend& e : backends) {
+      const bench::Timing t = bench::time_job(*e.backend, plan, repeats);
       const double rate = double(plan.retarget.point_count()) / t.wall;
       if (e.name == "cpu-1-thread") cpu_one = rate;
       row[e.name] = {{"wall_seconds", t.wall},
@@ -154,7 +108,7 @@ int main(int argc, char** argv) {
         row[e.name]["gpu_points_per_s"] = double(plan.retarget.point_count()) / t.gpu;
       }
     }
-    for (const Entry& e : backends) {
+    for (const bench::NamedBackend& e : backends) {
       row[e.name]["ratio_to_cpu_1_thread"] = row[e.name]["points_per_s"].get<double>() / cpu_one;
     }
     report["sizes"].push_back(row);
