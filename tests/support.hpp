@@ -10,12 +10,15 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <regex>
 #include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
+#include <glm/geometric.hpp>
+#include <glm/gtc/quaternion.hpp>
 #include <nlohmann/json.hpp>
 
 #include "massreach/job.hpp"
@@ -217,6 +220,18 @@ inline CliRun run_cli(const std::vector<std::string>& args) {
   run.max_rss_kib = usage.ru_maxrss;
   run.output = read_text(log);
   return run;
+}
+
+// A point uniformly in the cube [-extent, extent]^3.
+inline glm::dvec3 random_point(std::mt19937_64& rng, double extent) {
+  std::uniform_real_distribution<double> u(-extent, extent);
+  return {u(rng), u(rng), u(rng)};
+}
+
+// A rotation uniformly distributed over SO(3) (a normalised 4-D Gaussian).
+inline glm::dquat random_rotation(std::mt19937_64& rng) {
+  std::normal_distribution<double> n;
+  return glm::normalize(glm::dquat(n(rng), n(rng), n(rng), n(rng)));
 }
 
 }  // namespace massreach::test

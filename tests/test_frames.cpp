@@ -7,20 +7,13 @@
 #include <glm/gtc/quaternion.hpp>
 
 #include "massreach/frames.hpp"
+#include "support.hpp"
 
 using namespace massreach;
+using massreach::test::random_point;
+using massreach::test::random_rotation;
 
 namespace {
-
-glm::dvec3 random_point(std::mt19937_64& rng, double extent) {
-  std::uniform_real_distribution<double> u(-extent, extent);
-  return {u(rng), u(rng), u(rng)};
-}
-
-glm::dquat random_rotation(std::mt19937_64& rng) {
-  std::normal_distribution<double> n;
-  return glm::normalize(glm::dquat(n(rng), n(rng), n(rng), n(rng)));
-}
 
 double max_abs(const glm::dvec3& v) {
   return std::max({std::abs(v.x), std::abs(v.y), std::abs(v.z)});

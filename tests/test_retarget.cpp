@@ -9,6 +9,7 @@
 #include "massreach/backend.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/plan.hpp"
+#include "support.hpp"
 
 using namespace massreach;
 
@@ -24,12 +25,11 @@ double uniform(double lo, double hi) {
 }
 
 glm::dvec3 random_point(double extent) {
-  return {uniform(-extent, extent), uniform(-extent, extent), uniform(-extent, extent)};
+  return test::random_point(rng(), extent);
 }
 
 glm::dquat random_rotation() {
-  std::normal_distribution<double> n;
-  return glm::normalize(glm::dquat(n(rng()), n(rng()), n(rng()), n(rng())));
+  return test::random_rotation(rng());
 }
 
 // A wavy reach from a start hand to the object, in a random situation.

@@ -15,9 +15,12 @@
 #include "massreach/frames.hpp"
 #include "massreach/plan.hpp"
 #include "massreach/vulkan.hpp"
+#include "support.hpp"
 #include "vk/vulkan_backend.hpp"
 
 using namespace massreach;
+using massreach::test::random_point;
+using massreach::test::random_rotation;
 
 namespace {
 
@@ -74,16 +77,6 @@ const DeviceInfo* find_lavapipe(const std::vector<DeviceInfo>& devices) {
     if (contains(d.name, "llvmpipe")) return &d;
   }
   return nullptr;
-}
-
-glm::dvec3 random_point(std::mt19937_64& rng, double extent) {
-  std::uniform_real_distribution<double> u(-extent, extent);
-  return {u(rng), u(rng), u(rng)};
-}
-
-glm::dquat random_rotation(std::mt19937_64& rng) {
-  std::normal_distribution<double> n;
-  return glm::normalize(glm::dquat(n(rng), n(rng), n(rng), n(rng)));
 }
 
 Frame random_frame(std::mt19937_64& rng, const RetargetOptions& options) {
