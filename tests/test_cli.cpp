@@ -139,3 +139,24 @@ TEST_CASE("resident memory does not grow with the job size", "[cpu][cli][memory]
   // Only the inputs grow (4x, a few MB); the output never sits in memory.
   CHECK(rss[1] - rss[0] < 16 * 1024);
 }
+
+TEST_CASE("without Vulkan: exit 3 with a clear message, and --backend cpu still runs",
+          "[cpu][cli]") {
+  TempDir dir;
+  // The loader massreach opens at run time, pointed at nothing: what a machine without
+  // libvulkan.so.1 looks like to the process.
+  ::setenv("MASSREACH_VULKAN_LIBRARY", (dir / "no-such-libvulkan.so").c_str(), 1);
+  const CliRun vulkan = run_cli({"retarget", "--out", (dir / "out").string()});
+  const CliRun devices = run_cli({"devices"});
+  const CliRun cpu = run_cli({"retarget", "--backend", "cpu", "--out", (dir / "cpu").string()});
+  ::unsetenv("MASSREACH_VULKAN_LIBRARY");
+  INFO(vulkan.output << devices.output << cpu.output);
+  CHECK(vulkan.exit_code == 3);
+  CHECK_THAT(vulkan.output, Catch::Contains("Vulkan unavailable") &&
+                                Catch::Contains("no-such-libvulkan.so") &&
+                                Catch::Contains("--backend cpu"));
+  CHECK_FALSE(fs::exists(dir / "out"));
+  CHECK(devices.exit_code == 3);
+  CHECK(cpu.exit_code == 0);
+  CHECK(fs::exists(dir / "cpu" / "hand.npy"));
+}
