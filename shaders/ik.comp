@@ -37,7 +37,10 @@ layout(push_constant) uniform Push {
   IkPush push;
 };
 
-#define IK_CHAIN chain
+// The chain is read in every step; a private copy, loaded once per clip, lives in registers
+// (on lavapipe each storage-buffer read is a per-lane loop).
+IkChainGpu ik_chain;
+#define IK_CHAIN ik_chain
 #define IK_DOFS DOFS
 #define IK_AXES AXES
 #include "ik_solve.glsl"
@@ -55,6 +58,7 @@ void main() {
   const uint first = c.output_first_point;
   const uint n = first < points ? min(c.frame_count, points - first) : 0u;
 
+  ik_chain = chain;
   float q[DOFS];
   for (uint k = 0u; k < DOFS; ++k) q[k] = chain.dofs[k].limits_rest.z;
   for (uint f = 0u; f < n; ++f) {
