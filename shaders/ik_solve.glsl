@@ -193,16 +193,21 @@ uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base, out float e
       trial[k] = clamp(q[k] + scale * dq[k], lr.x, lr.y);
     }
 
-    vec3 trial_effector = ik_forward(trial, columns);
+    // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
+    // the FK at q (the reference's way; same values): with SIMD lanes in lockstep, as on lavapipe,
+    // the redo cost every iteration where any lane rejects.
+    vec3 trial_columns[IK_MAX_DOFS];
+    vec3 trial_effector = ik_forward(trial, trial_columns);
     float trial_err = length(aim - trial_effector);
     if (trial_err < err) {
-      for (uint k = 0u; k < n; ++k) q[k] = trial[k];
+      for (uint k = 0u; k < n; ++k) {
+        q[k] = trial[k];
+        columns[k] = trial_columns[k];
+      }
       effector = trial_effector;
       err = trial_err;
       lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
     } else {
-      // The trial's FK overwrote the Jacobian; rejections are rare on smooth input.
-      ik_forward(q, columns);
       lambda *= IK_LAMBDA_GROW;
       if (lambda > lambda_max) {
         stalled = true;
