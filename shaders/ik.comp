@@ -61,12 +61,14 @@ void main() {
   ik_chain = chain;
   float q[DOFS];
   for (uint k = 0u; k < DOFS; ++k) q[k] = chain.dofs[k].limits_rest.z;
+  vec3 columns[DOFS];
+  vec3 effector = ik_start(q, columns);
   for (uint f = 0u; f < n; ++f) {
     const uint p = first + f;
     const vec3 target = vec3(hand[3u * p], hand[3u * p + 1u], hand[3u * p + 2u]);
     float error;
     uint iterations;
-    const uint status = solve_frame(q, target, base, error, iterations);
+    const uint status = solve_frame(q, columns, effector, target, base, error, iterations);
     for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
     errors[p] = error;
     statuses[p] = status;

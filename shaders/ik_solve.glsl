@@ -11,11 +11,19 @@
 //   IK_CHAIN.dof_count. Optionally #define IK_AXES to the chain's axes as a constant, 2 bits per DOF
 //   from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w.
 //
-//   uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base,
+//   vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS])
+//     Clamps q into the limits and returns its effector, with its Jacobian in columns: the pose
+//     a run of warm-started frames starts from.
+//
+//   uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS],
+//                    inout vec3 effector, vec3 target, mat4 base,
 //                    out float error, out uint iterations)
 //     q:          joint values, radians, the first IK_CHAIN.dof_count used: the warm start
-//                 (the previous frame's solution) on entry, the solution on return, always
-//                 within the limits.
+//                 (the previous frame's solution, or ik_start's) on entry, the solution on
+//                 return, always within the limits.
+//     columns, effector: q's Jacobian and effector (base frame), kept in step with q. The
+//                 reference clamps q and redoes its FK every frame; for a q within the limits
+//                 that gives these same values, so a warm start skips both.
 //     target:     the effector target, world space, metres.
 //     base:       world transform of the chain's parent frame; rigid (rotation and translation).
 //     error:      |effector - target| after the solve, metres (the real target, even when out of
@@ -110,8 +118,16 @@ vec3 ik_solve_spd3(float a00, float a01, float a02, float a11, float a12, float 
   return vec3(y0, y1, y2);
 }
 
-uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base, out float error,
-                 out uint iterations) {
+vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
+  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
+    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
+    q[k] = clamp(q[k], lr.x, lr.y);
+  }
+  return ik_forward(q, columns);
+}
+
+uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
+                 vec3 target, mat4 base, out float error, out uint iterations) {
   uint n = IK_DOF_COUNT;
   vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
   float reach = IK_CHAIN.reach;
@@ -129,15 +145,8 @@ uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base, out float e
   bool beyond = goal_distance > aim_radius;
   vec3 aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
 
-  for (uint k = 0u; k < n; ++k) {
-    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
-    q[k] = clamp(q[k], lr.x, lr.y);
-  }
-
-  vec3 columns[IK_MAX_DOFS];
   float dq[IK_MAX_DOFS];
   float trial[IK_MAX_DOFS];
-  vec3 effector = ik_forward(q, columns);
   float err = length(aim - effector);
   float lambda = lambda_min;
   uint frozen = 0u;  // bit k: DOF k sits on a limit and this iteration's step pushes out
