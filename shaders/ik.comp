@@ -1,7 +1,7 @@
 #version 450
 // Solves the IK of a chunk's clips: one clip per invocation, its frames in order, each
-// warm-started from the previous frame's solution and the first from the rest posture. Reads the
-// hand targets the retarget pass wrote; writes joints [points, dofs], error and status per point.
+// warm-started from the previous frame's solution and the first from the rest posture. Decodes the
+// hand targets from the demo points; writes joints [points, dofs], error and status per point.
 #extension GL_GOOGLE_include_directive : require
 #include "layout.h"
 
@@ -11,8 +11,8 @@ layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint DOFS = 7u;
 layout(constant_id = 2) const uint AXES = 0u;
 
-layout(std430, set = 0, binding = 0) readonly buffer Hand {
-  float hand[];
+layout(std430, set = 0, binding = 0) readonly buffer DemoPoints {
+  vec4 demo_points[];
 };
 layout(std430, set = 0, binding = 1) readonly buffer Bases {
   mat4 bases[];
@@ -32,6 +32,9 @@ layout(std430, set = 0, binding = 5) writeonly buffer Errors {
 layout(std430, set = 0, binding = 6) writeonly buffer Statuses {
   uint statuses[];
 };
+layout(std430, set = 0, binding = 7) readonly buffer TargetFrames {
+  TargetFrameGpu frames[];
+};
 
 layout(push_constant) uniform Push {
   IkPush push;
@@ -45,18 +48,28 @@ IkChainGpu ik_chain;
 #define IK_AXES AXES
 #include "ik_solve.glsl"
 
+// The hand target, decoded as retarget.comp does (the same float operations, so the same values
+// as its hand output): one vec4 per frame from the small, cached demo points, where reading the
+// hand output took three per-lane loads from memory on lavapipe.
+vec3 decode(TargetFrameGpu f, vec3 l) {
+  return f.origin.xyz + f.axis_x.xyz * l.x + f.axis_y.xyz * l.y + f.axis_z.xyz * l.z;
+}
+
 void main() {
   const uint group = gl_WorkGroupID.y * push.groups_x + gl_WorkGroupID.x;
   const uint clip = group * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
   if (clip >= push.clip_count || clip >= clips.length()) return;
   const ClipGpu c = clips[clip];
-  if (c.target >= bases.length()) return;
+  if (c.target >= bases.length() || c.target >= frames.length()) return;
   const mat4 base = bases[c.target];
+  const TargetFrameGpu frame = frames[c.target];
   // Bounds checks hoisted out of the loop: clamp the frame count to what every buffer holds.
-  uint points = min(uint(hand.length()) / 3u, uint(joints.length()) / DOFS);
-  points = min(points, min(uint(errors.length()), uint(statuses.length())));
+  const uint points =
+      min(uint(joints.length()) / DOFS, min(uint(errors.length()), uint(statuses.length())));
   const uint first = c.output_first_point;
-  const uint n = first < points ? min(c.frame_count, points - first) : 0u;
+  const uint demo_len = uint(demo_points.length());
+  uint n = first < points ? min(c.frame_count, points - first) : 0u;
+  n = c.demo_first_point < demo_len ? min(n, demo_len - c.demo_first_point) : 0u;
 
   ik_chain = chain;
   float q[DOFS];
@@ -65,7 +78,7 @@ void main() {
   vec3 effector = ik_start(q, columns);
   for (uint f = 0u; f < n; ++f) {
     const uint p = first + f;
-    const vec3 target = vec3(hand[3u * p], hand[3u * p + 1u], hand[3u * p + 2u]);
+    const vec3 target = decode(frame, demo_points[c.demo_first_point + f].xyz);
     float error;
     uint iterations;
     const uint status = solve_frame(q, columns, effector, target, base, error, iterations);

@@ -27,13 +27,14 @@ constexpr std::uint32_t kPreferredGpuWorkGroupSize = 64;
 
 enum RetargetBinding : std::uint32_t { kDemoPoints, kTargetFrames, kClips, kHand, kBindingCount };
 enum IkBinding : std::uint32_t {
-  kIkHand,
+  kIkDemoPoints,
   kIkBases,
   kIkClips,
   kIkChain,
   kIkJoints,
   kIkErrors,
   kIkStatuses,
+  kIkTargetFrames,
   kIkBindingCount
 };
 // The buffers of the per-plan input arena, and of each slot in the output arena.
@@ -327,19 +328,21 @@ struct VulkanBackend::Impl {
     return result;
   }
 
-  // IK after the retarget pass, reading the hand targets it wrote: one clip per invocation.
+  // IK beside the retarget pass: it decodes the same hand targets itself (no barrier between the
+  // two), one clip per invocation.
   void record_ik(const vk::raii::CommandBuffer& cmd, std::uint32_t clip_count) {
-    const std::array<vk::Buffer, kIkBindingCount> buffers{
-        output(kOutHand),           inputs->arena.buffer(kInputBases),
-        chunks->clips.buffer(slot), inputs->arena.buffer(kInputChain),
-        output(kOutJoints),         output(kOutErrors),
-        output(kOutStatuses)};
+    const std::array<vk::Buffer, kIkBindingCount> buffers{inputs->arena.buffer(kInputPoints),
+                                                          inputs->arena.buffer(kInputBases),
+                                                          chunks->clips.buffer(slot),
+                                                          inputs->arena.buffer(kInputChain),
+                                                          output(kOutJoints),
+                                                          output(kOutErrors),
+                                                          output(kOutStatuses),
+                                                          inputs->arena.buffer(kInputFrames)};
     ik_sets->write(slot, buffers);
     const std::uint32_t local = ik->local_size_x();
     const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
     const gpu::IkPush push{clip_count, groups_x, 0, 0};
-    vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eComputeShader,
-                         vk::AccessFlagBits::eShaderRead);
     cmd.bindPipeline(vk::PipelineBindPoint::eCompute, ik->pipeline());
     cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, ik->layout(), 0, ik_sets->set(slot),
                            nullptr);
