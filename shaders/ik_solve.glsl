@@ -100,22 +100,21 @@ vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
   return effector;
 }
 
-// Solves A y = b for symmetric positive definite A (upper triangle a00 a01 a02 a11 a12 a22) by a
-// closed-form Cholesky factorisation.
+// Solves A y = b for symmetric positive definite A (upper triangle a00 a01 a02 a11 a12 a22) by
+// the adjugate: y = adj(A) b / det(A). One division and short dependency chains, where a Cholesky
+// factorisation chained 3 square roots and 9 divisions through every step (on lavapipe the
+// kernel's hottest spot).
 vec3 ik_solve_spd3(float a00, float a01, float a02, float a11, float a12, float a22, vec3 b) {
-  float l00 = sqrt(a00);
-  float l10 = a01 / l00;
-  float l20 = a02 / l00;
-  float l11 = sqrt(a11 - l10 * l10);
-  float l21 = (a12 - l20 * l10) / l11;
-  float l22 = sqrt(a22 - l20 * l20 - l21 * l21);
-  float w0 = b.x / l00;
-  float w1 = (b.y - l10 * w0) / l11;
-  float w2 = (b.z - l20 * w0 - l21 * w1) / l22;
-  float y2 = w2 / l22;
-  float y1 = (w1 - l21 * y2) / l11;
-  float y0 = (w0 - l10 * y1 - l20 * y2) / l00;
-  return vec3(y0, y1, y2);
+  float c00 = a11 * a22 - a12 * a12;
+  float c01 = a02 * a12 - a01 * a22;
+  float c02 = a01 * a12 - a02 * a11;
+  float c11 = a00 * a22 - a02 * a02;
+  float c12 = a01 * a02 - a00 * a12;
+  float c22 = a00 * a11 - a01 * a01;
+  float det = a00 * c00 + a01 * c01 + a02 * c02;
+  return vec3(c00 * b.x + c01 * b.y + c02 * b.z, c01 * b.x + c11 * b.y + c12 * b.z,
+              c02 * b.x + c12 * b.y + c22 * b.z) /
+         det;
 }
 
 vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {

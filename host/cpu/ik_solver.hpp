@@ -12,7 +12,8 @@
 //     z_k  = pull (rest_k - q_k), pull = gain min(1, err / (kNullErrorScale reach))
 //            (lambda_min / lambda)^2: the pull fades as the error does, so the null-space motion's
 //            second-order error never keeps the solve from converging, and fades as damping grows;
-//     y    = (J J^T + lambda^2 I)^-1 (e - J z) over the unfrozen columns (3x3 Cholesky);
+//     y    = (J J^T + lambda^2 I)^-1 (e - J z) over the unfrozen columns (3x3, by the
+//            adjugate);
 //     dq_k = J_k . y + z_k  (= damped J^+ e + (I - J^+ J) z, without the n x n matrix);
 //     a DOF on a limit whose dq_k points outward is frozen for this iteration and y is re-solved
 //     without its column (the set is rebuilt each iteration, so a DOF leaves its limit as soon as
@@ -82,23 +83,22 @@ Vec3<T> forward(const ChainModel& chain, const T* q, Vec3<T>* columns, Vec3<T>* 
   return effector;
 }
 
-// Solves (A + lambda^2 I) y = r for symmetric positive definite A (upper triangle a00..a22), by a
-// closed-form Cholesky factorisation.
+// Solves A y = r for symmetric positive definite A (upper triangle a00..a22; lambda^2 I included)
+// by the adjugate: y = adj(A) r / det(A). One division and short dependency chains, where a
+// Cholesky factorisation chains 3 square roots and 9 divisions: the GPU, latency-bound on this
+// solve, runs it once or more per iteration.
 template <class T>
 Vec3<T> solve_spd3(const std::array<T, 6>& a, const Vec3<T>& r) {
-  const T l00 = std::sqrt(a[0]);
-  const T l10 = a[1] / l00;
-  const T l20 = a[2] / l00;
-  const T l11 = std::sqrt(a[3] - l10 * l10);
-  const T l21 = (a[4] - l20 * l10) / l11;
-  const T l22 = std::sqrt(a[5] - l20 * l20 - l21 * l21);
-  const T w0 = r.x / l00;
-  const T w1 = (r.y - l10 * w0) / l11;
-  const T w2 = (r.z - l20 * w0 - l21 * w1) / l22;
-  const T y2 = w2 / l22;
-  const T y1 = (w1 - l21 * y2) / l11;
-  const T y0 = (w0 - l10 * y1 - l20 * y2) / l00;
-  return {y0, y1, y2};
+  const T c00 = a[3] * a[5] - a[4] * a[4];
+  const T c01 = a[2] * a[4] - a[1] * a[5];
+  const T c02 = a[1] * a[4] - a[2] * a[3];
+  const T c11 = a[0] * a[5] - a[2] * a[2];
+  const T c12 = a[1] * a[2] - a[0] * a[4];
+  const T c22 = a[0] * a[3] - a[1] * a[1];
+  const T det = a[0] * c00 + a[1] * c01 + a[2] * c02;
+  return Vec3<T>(c00 * r.x + c01 * r.y + c02 * r.z, c01 * r.x + c11 * r.y + c12 * r.z,
+                 c02 * r.x + c12 * r.y + c22 * r.z) /
+         det;
 }
 
 inline void check_pose(const ChainModel& chain, std::size_t q_size) {
