@@ -11,11 +11,19 @@
 //   IK_CHAIN.dof_count. Optionally #define IK_AXES to the chain's axes as a constant, 2 bits per DOF
 //   from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w.
 //
-//   uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base,
+//   vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS])
+//     Clamps q into the limits and returns its effector, with its Jacobian in columns: the pose
+//     a run of warm-started frames starts from.
+//
+//   uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS],
+//                    inout vec3 effector, vec3 target, mat4 base,
 //                    out float error, out uint iterations)
 //     q:          joint values, radians, the first IK_CHAIN.dof_count used: the warm start
-//                 (the previous frame's solution) on entry, the solution on return, always
-//                 within the limits.
+//                 (the previous frame's solution, or ik_start's) on entry, the solution on
+//                 return, always within the limits.
+//     columns, effector: q's Jacobian and effector (base frame), kept in step with q. The
+//                 reference clamps q and redoes its FK every frame; for a q within the limits
+//                 that gives these same values, so a warm start skips both.
 //     target:     the effector target, world space, metres.
 //     base:       world transform of the chain's parent frame; rigid (rotation and translation).
 //     error:      |effector - target| after the solve, metres (the real target, even when out of
@@ -92,26 +100,33 @@ vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
   return effector;
 }
 
-// Solves A y = b for symmetric positive definite A (upper triangle a00 a01 a02 a11 a12 a22) by a
-// closed-form Cholesky factorisation.
+// Solves A y = b for symmetric positive definite A (upper triangle a00 a01 a02 a11 a12 a22) by
+// the adjugate: y = adj(A) b / det(A). One division and short dependency chains, where a Cholesky
+// factorisation chained 3 square roots and 9 divisions through every step (on lavapipe the
+// kernel's hottest spot).
 vec3 ik_solve_spd3(float a00, float a01, float a02, float a11, float a12, float a22, vec3 b) {
-  float l00 = sqrt(a00);
-  float l10 = a01 / l00;
-  float l20 = a02 / l00;
-  float l11 = sqrt(a11 - l10 * l10);
-  float l21 = (a12 - l20 * l10) / l11;
-  float l22 = sqrt(a22 - l20 * l20 - l21 * l21);
-  float w0 = b.x / l00;
-  float w1 = (b.y - l10 * w0) / l11;
-  float w2 = (b.z - l20 * w0 - l21 * w1) / l22;
-  float y2 = w2 / l22;
-  float y1 = (w1 - l21 * y2) / l11;
-  float y0 = (w0 - l10 * y1 - l20 * y2) / l00;
-  return vec3(y0, y1, y2);
+  float c00 = a11 * a22 - a12 * a12;
+  float c01 = a02 * a12 - a01 * a22;
+  float c02 = a01 * a12 - a02 * a11;
+  float c11 = a00 * a22 - a02 * a02;
+  float c12 = a01 * a02 - a00 * a12;
+  float c22 = a00 * a11 - a01 * a01;
+  float det = a00 * c00 + a01 * c01 + a02 * c02;
+  return vec3(c00 * b.x + c01 * b.y + c02 * b.z, c01 * b.x + c11 * b.y + c12 * b.z,
+              c02 * b.x + c12 * b.y + c22 * b.z) /
+         det;
 }
 
-uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base, out float error,
-                 out uint iterations) {
+vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
+  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
+    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
+    q[k] = clamp(q[k], lr.x, lr.y);
+  }
+  return ik_forward(q, columns);
+}
+
+uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
+                 vec3 target, mat4 base, out float error, out uint iterations) {
   uint n = IK_DOF_COUNT;
   vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
   float reach = IK_CHAIN.reach;
@@ -129,15 +144,8 @@ uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base, out float e
   bool beyond = goal_distance > aim_radius;
   vec3 aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
 
-  for (uint k = 0u; k < n; ++k) {
-    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
-    q[k] = clamp(q[k], lr.x, lr.y);
-  }
-
-  vec3 columns[IK_MAX_DOFS];
   float dq[IK_MAX_DOFS];
   float trial[IK_MAX_DOFS];
-  vec3 effector = ik_forward(q, columns);
   float err = length(aim - effector);
   float lambda = lambda_min;
   uint frozen = 0u;  // bit k: DOF k sits on a limit and this iteration's step pushes out
@@ -193,16 +201,21 @@ uint solve_frame(inout float q[IK_MAX_DOFS], vec3 target, mat4 base, out float e
       trial[k] = clamp(q[k] + scale * dq[k], lr.x, lr.y);
     }
 
-    vec3 trial_effector = ik_forward(trial, columns);
+    // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
+    // the FK at q (the reference's way; same values): with SIMD lanes in lockstep, as on lavapipe,
+    // the redo cost every iteration where any lane rejects.
+    vec3 trial_columns[IK_MAX_DOFS];
+    vec3 trial_effector = ik_forward(trial, trial_columns);
     float trial_err = length(aim - trial_effector);
     if (trial_err < err) {
-      for (uint k = 0u; k < n; ++k) q[k] = trial[k];
+      for (uint k = 0u; k < n; ++k) {
+        q[k] = trial[k];
+        columns[k] = trial_columns[k];
+      }
       effector = trial_effector;
       err = trial_err;
       lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
     } else {
-      // The trial's FK overwrote the Jacobian; rejections are rare on smooth input.
-      ik_forward(q, columns);
       lambda *= IK_LAMBDA_GROW;
       if (lambda > lambda_max) {
         stalled = true;
