@@ -48,12 +48,10 @@ IkChainGpu ik_chain;
 #define IK_AXES AXES
 #include "ik_solve.glsl"
 
-// The hand target, decoded as retarget.comp does (the same float operations, so the same values
-// as its hand output): one vec4 per frame from the small, cached demo points, where reading the
-// hand output took three per-lane loads from memory on lavapipe.
-vec3 decode(TargetFrameGpu f, vec3 l) {
-  return f.origin.xyz + f.axis_x.xyz * l.x + f.axis_y.xyz * l.y + f.axis_z.xyz * l.z;
-}
+// The hand targets are decoded here as retarget.comp does (the same float operations, so the same
+// values as its hand output): one vec4 per frame from the small, cached demo points, where reading
+// the hand output took three per-lane loads from memory on lavapipe.
+#include "decode.glsl"
 
 void main() {
   const uint group = gl_WorkGroupID.y * push.groups_x + gl_WorkGroupID.x;

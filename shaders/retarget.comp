@@ -18,9 +18,7 @@ layout(std430, set = 0, binding = 3) writeonly buffer Hand4 { vec4 hand4[]; };
 
 layout(push_constant) uniform Push { RetargetPush push; };
 
-vec3 decode(TargetFrameGpu f, vec3 l) {
-  return f.origin.xyz + f.axis_x.xyz * l.x + f.axis_y.xyz * l.y + f.axis_z.xyz * l.z;
-}
+#include "decode.glsl"
 
 void store_point(uint point, vec3 p) {
   const uint o = 3u * point;
