@@ -188,6 +188,37 @@ void verify_clip(const JobPlan& plan, std::uint64_t clip, const ChunkResult& res
   }
 }
 
+// One clip's entry in clips.json (its rows start at `at` in the chunk's result); counts its flags
+// and, with IK, its frames' statuses into `summary`.
+nlohmann::json clip_entry(const JobPlan& plan, std::uint64_t clip, const ChunkResult& result,
+                          std::uint64_t at, RunSummary& summary) {
+  const RetargetPlan& rp = plan.retarget;
+  const std::uint32_t flags = rp.clip_flags(clip);
+  if (flags != kFrameOk) ++summary.flagged_clips;
+  nlohmann::json entry = {{"index", clip},
+                          {"demo", rp.demo_of(clip)},
+                          {"demo_name", rp.demo_names[rp.demo_of(clip)]},
+                          {"target", rp.target_of(clip)},
+                          {"frame_offset", rp.clip_first_point(clip)},
+                          {"frame_count", rp.clip_frames(clip)},
+                          {"frame_time", rp.demo_frame_time[rp.demo_of(clip)]},
+                          {"flags", frame_flag_names(flags)}};
+  if (!plan.ik) return entry;
+  std::uint64_t counts[4] = {0, 0, 0, 0};
+  float max_error = 0.0f;
+  for (std::uint64_t f = at; f < at + rp.clip_frames(clip); ++f) {
+    ++counts[result.ik_status[f] & 3u];
+    max_error = std::max(max_error, result.ik_error[f]);
+  }
+  for (int k = 0; k < 4; ++k) summary.status_counts[k] += counts[k];
+  entry["ik"] = {{"max_error", max_error},
+                 {"converged", counts[0]},
+                 {"iteration_cap", counts[1]},
+                 {"unreachable", counts[2]},
+                 {"limit_bound", counts[3]}};
+  return entry;
+}
+
 }  // namespace
 
 RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options) {
@@ -230,31 +261,7 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
     const std::uint64_t chunk_first = rp.clip_first_point(range.first);
     for (std::uint64_t c = range.first; c < range.first + range.count; ++c) {
       const std::uint64_t first = rp.clip_first_point(c);
-      const std::uint32_t flags = rp.clip_flags(c);
-      if (flags != kFrameOk) ++summary.flagged_clips;
-      nlohmann::json entry = {{"index", c},
-                              {"demo", rp.demo_of(c)},
-                              {"demo_name", rp.demo_names[rp.demo_of(c)]},
-                              {"target", rp.target_of(c)},
-                              {"frame_offset", first},
-                              {"frame_count", rp.clip_frames(c)},
-                              {"frame_time", rp.demo_frame_time[rp.demo_of(c)]},
-                              {"flags", frame_flag_names(flags)}};
-      if (plan.ik) {
-        std::uint64_t counts[4] = {0, 0, 0, 0};
-        float max_error = 0.0f;
-        for (std::uint64_t f = first - chunk_first; f < first - chunk_first + rp.clip_frames(c);
-             ++f) {
-          ++counts[result.ik_status[f] & 3u];
-          max_error = std::max(max_error, result.ik_error[f]);
-        }
-        for (int k = 0; k < 4; ++k) summary.status_counts[k] += counts[k];
-        entry["ik"] = {{"max_error", max_error},
-                       {"converged", counts[0]},
-                       {"iteration_cap", counts[1]},
-                       {"unreachable", counts[2]},
-                       {"limit_bound", counts[3]}};
-      }
+      nlohmann::json entry = clip_entry(plan, c, result, first - chunk_first, summary);
       if (plan.ik && options.skeleton != nullptr && c < options.bvh_clips) {
         const std::string name = "clip_" + std::to_string(c) + ".bvh";
         const Actor actor =
