@@ -8,8 +8,8 @@
 //   IK_DOFS to the chain's exact DOF count, a constant or specialization constant: the loops over
 //   the DOFs then have a compile-time trip count, unroll, and keep the per-DOF arrays in
 //   registers. Without it IK_MAX_DOFS = MASSREACH_MAX_CHAIN_DOFS and the count is read from
-//   IK_CHAIN.dof_count. Optionally #define IK_AXES to the chain's axes as a constant, 2 bits per DOF
-//   from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w.
+//   IK_CHAIN.dof_count. Optionally #define IK_AXES to the chain's axes as a constant, 2 bits per
+//   DOF from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w.
 //
 //   vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS])
 //     Clamps q into the limits and returns its effector, with its Jacobian in columns: the pose

@@ -10,13 +10,25 @@
 
 layout(local_size_x_id = 0) in;
 
-layout(std430, set = 0, binding = 0) readonly buffer DemoPoints { vec4 demo_points[]; };
-layout(std430, set = 0, binding = 1) readonly buffer TargetFrames { TargetFrameGpu frames[]; };
-layout(std430, set = 0, binding = 2) readonly buffer Clips { ClipGpu clips[]; };
-layout(std430, set = 0, binding = 3) writeonly buffer Hand { float hand[]; };
-layout(std430, set = 0, binding = 3) writeonly buffer Hand4 { vec4 hand4[]; };
+layout(std430, set = 0, binding = 0) readonly buffer DemoPoints {
+  vec4 demo_points[];
+};
+layout(std430, set = 0, binding = 1) readonly buffer TargetFrames {
+  TargetFrameGpu frames[];
+};
+layout(std430, set = 0, binding = 2) readonly buffer Clips {
+  ClipGpu clips[];
+};
+layout(std430, set = 0, binding = 3) writeonly buffer Hand {
+  float hand[];
+};
+layout(std430, set = 0, binding = 3) writeonly buffer Hand4 {
+  vec4 hand4[];
+};
 
-layout(push_constant) uniform Push { RetargetPush push; };
+layout(push_constant) uniform Push {
+  RetargetPush push;
+};
 
 #include "decode.glsl"
 
