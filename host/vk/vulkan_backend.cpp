@@ -135,8 +135,8 @@ struct VulkanBackend::Impl {
     std::array<std::vector<std::uint8_t>, kSlots> statuses;  // narrowed for the ChunkResult
   };
 
-  vk::Buffer output(OutputBuffer which) const {
-    return chunks->outputs.buffer(slot * kOutputCount + which);
+  vk::Buffer output(std::uint32_t in_slot, OutputBuffer which) const {
+    return chunks->outputs.buffer(in_slot * kOutputCount + which);
   }
   const std::byte* mapped(OutputBuffer which) const {
     return chunks->outputs.mapped(slot * kOutputCount + which);
@@ -152,6 +152,7 @@ struct VulkanBackend::Impl {
     ik.emplace(context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
                constants);
     ik_sets.emplace(context, *ik, kSlots);
+    sets_stale = true;
     ik_dofs = dofs;
     ik_axes = axes;
   }
@@ -182,6 +183,7 @@ struct VulkanBackend::Impl {
         job.ik ? std::optional(to_gpu(*job.ik)) : std::nullopt;
     if (chain) prepare_ik(chain->dof_count, axes_of(job.ik->chain));
     inputs.reset();  // free the old plan's memory before allocating the new one's
+    sets_stale = true;
     inputs = Inputs{&job, plan.local_points.size(), plan.target_frames.size(), job.ik.has_value(),
                     vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
     auto* points = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputPoints));
@@ -231,6 +233,7 @@ struct VulkanBackend::Impl {
       output_sizes[s * kOutputCount + kOutStatuses] = ik_points * sizeof(std::uint32_t);
     }
     chunks.reset();
+    sets_stale = true;
     chunks = Chunks{clip_bytes / sizeof(gpu::ClipGpu),
                     point_cap,
                     dofs,
@@ -286,10 +289,7 @@ struct VulkanBackend::Impl {
                   static_cast<std::uint32_t>(plan.clip_first_point(clip) - base)};
     }
     chunks->clips.flush();
-    const std::array<vk::Buffer, kBindingCount> buffers{
-        inputs->arena.buffer(kInputPoints), inputs->arena.buffer(kInputFrames),
-        chunks->clips.buffer(slot), output(kOutHand)};
-    retarget_sets.write(slot, buffers);
+    if (sets_stale) write_descriptor_sets(job);
 
     // Retarget: work-groups of several clips, about points_per_group() points each.
     const std::uint32_t clip_count = checked_u32(range.count, "the clips in one chunk");
@@ -328,18 +328,31 @@ struct VulkanBackend::Impl {
     return result;
   }
 
+  // Points every slot's descriptor sets at its buffers; needed only after upload() or reserve()
+  // allocated new ones, not per chunk.
+  void write_descriptor_sets(const JobPlan& job) {
+    for (std::uint32_t s = 0; s < kSlots; ++s) {
+      const std::array<vk::Buffer, kBindingCount> buffers{
+          inputs->arena.buffer(kInputPoints), inputs->arena.buffer(kInputFrames),
+          chunks->clips.buffer(s), output(s, kOutHand)};
+      retarget_sets.write(s, buffers);
+      if (!job.ik) continue;
+      const std::array<vk::Buffer, kIkBindingCount> ik_buffers{inputs->arena.buffer(kInputPoints),
+                                                               inputs->arena.buffer(kInputBases),
+                                                               chunks->clips.buffer(s),
+                                                               inputs->arena.buffer(kInputChain),
+                                                               output(s, kOutJoints),
+                                                               output(s, kOutErrors),
+                                                               output(s, kOutStatuses),
+                                                               inputs->arena.buffer(kInputFrames)};
+      ik_sets->write(s, ik_buffers);
+    }
+    sets_stale = false;
+  }
+
   // IK beside the retarget pass: it decodes the same hand targets itself (no barrier between the
   // two), one clip per invocation.
   void record_ik(const vk::raii::CommandBuffer& cmd, std::uint32_t clip_count) {
-    const std::array<vk::Buffer, kIkBindingCount> buffers{inputs->arena.buffer(kInputPoints),
-                                                          inputs->arena.buffer(kInputBases),
-                                                          chunks->clips.buffer(slot),
-                                                          inputs->arena.buffer(kInputChain),
-                                                          output(kOutJoints),
-                                                          output(kOutErrors),
-                                                          output(kOutStatuses),
-                                                          inputs->arena.buffer(kInputFrames)};
-    ik_sets->write(slot, buffers);
     const std::uint32_t local = ik->local_size_x();
     const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
     const gpu::IkPush push{clip_count, groups_x, 0, 0};
@@ -363,6 +376,7 @@ struct VulkanBackend::Impl {
   std::optional<Chunks> chunks;
   std::uint32_t slot = 0;
   std::optional<double> gpu_seconds;
+  bool sets_stale = true;  // descriptor sets not yet pointed at the current buffers
 };
 
 VulkanBackend::VulkanBackend(const VulkanOptions& options)
