@@ -28,21 +28,12 @@ namespace {
 // Iterations per frame of the reference solver on the same job (a sample of clips).
 double reference_iterations(const JobPlan& plan) {
   IkWorkspace ws;
-  const ChainModel& chain = plan.ik->chain;
+  ClipReference clip;
   std::uint64_t frames = 0, iterations = 0;
   for (std::uint64_t c = 0; c < std::min<std::uint64_t>(plan.retarget.clip_count(), 300); ++c) {
-    std::vector<double> q;
-    for (const ChainDof& dof : chain.dofs) q.push_back(dof.rest);
-    const RetargetPlan& rp = plan.retarget;
-    const Frame& frame = rp.target_frames[rp.target_of(c)];
-    for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f) {
-      const glm::dvec3 target =
-          decode(frame, rp.local_points[rp.demo_first_point[rp.demo_of(c)] + f]);
-      iterations += solve_frame(chain, plan.ik->settings, plan.ik->target_base[rp.target_of(c)],
-                                target, q, ws)
-                        .iterations;
-      ++frames;
-    }
+    reference_clip(plan, c, ws, clip);
+    for (std::uint32_t n : clip.ik_iterations) iterations += n;
+    frames += clip.ik_iterations.size();
   }
   return double(iterations) / double(frames);
 }

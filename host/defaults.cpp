@@ -102,8 +102,7 @@ JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames,
   const RetargetOptions options{FrameKind::ObjectHand, AxisMode::Up, true};
   plan.retarget = make_retarget_plan(
       demos, resolve_situations(targets, "(random reach targets)", options.frame, &chain), options);
-  const glm::dmat4 base =
-      actor_root(standing.root_position, standing.root_orientation) * chain.base_in_root;
+  const glm::dmat4 base = chain_base(chain, standing);
   plan.ik = IkPlan{chain, IkSettings{}, std::vector<glm::dmat4>(targets.targets.size(), base)};
   return plan;
 }

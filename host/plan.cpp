@@ -48,15 +48,12 @@ std::vector<Situation> resolve_situations(const TargetSet& targets, const std::s
                                           FrameKind kind, const ChainModel* chain) {
   std::vector<Situation> situations;
   situations.reserve(targets.targets.size());
+  const std::vector<double> rest = chain != nullptr ? rest_posture(*chain) : std::vector<double>{};
   for (std::size_t i = 0; i < targets.targets.size(); ++i) {
     const Target& target = targets.targets[i];
     Situation s{target.object, {}, {}};
     if (chain != nullptr) {
-      const Actor actor = target.actor.value_or(Actor{});
-      const glm::dmat4 base =
-          actor_root(actor.root_position, actor.root_orientation) * chain->base_in_root;
-      std::vector<double> rest;
-      for (const ChainDof& dof : chain->dofs) rest.push_back(dof.rest);
+      const glm::dmat4 base = chain_base(*chain, target.actor.value_or(Actor{}));
       s.shoulder =
           target.shoulder.value_or(glm::dvec3(base * glm::dvec4(chain->dofs[0].offset, 1.0)));
       s.hand = target.hand.value_or(effector_position(*chain, base, rest));

@@ -124,8 +124,7 @@ int run_retarget(const RetargetArgs& args) {
     IkPlan ik{*chain, args.settings, {}};
     for (const Target& target : targets.targets) {
       const Actor actor = target.actor.value_or(Actor{});
-      ik.target_base.push_back(actor_root(actor.root_position, actor.root_orientation) *
-                               chain->base_in_root);
+      ik.target_base.push_back(chain_base(*chain, actor));
       run.target_actors.push_back(actor);
     }
     plan.ik = std::move(ik);

@@ -86,6 +86,17 @@ glm::dmat4 actor_root(const glm::dvec3& position, const glm::dquat& orientation)
   return glm::translate(glm::dmat4(1.0), position) * glm::mat4_cast(orientation);
 }
 
+glm::dmat4 chain_base(const ChainModel& chain, const Actor& actor) {
+  return actor_root(actor.root_position, actor.root_orientation) * chain.base_in_root;
+}
+
+std::vector<double> rest_posture(const ChainModel& chain) {
+  std::vector<double> q;
+  q.reserve(chain.dofs.size());
+  for (const ChainDof& dof : chain.dofs) q.push_back(dof.rest);
+  return q;
+}
+
 // Position channels of chain joints are taken at zero (folded into the offsets), and joints
 // without rotation channels only carry their offset on to the next DOF or the effector: the IK
 // moves rotations only.

@@ -22,16 +22,17 @@ void reference_clip(const JobPlan& plan, std::uint64_t clip, IkWorkspace& ws, Cl
   const ChainModel& chain = plan.ik->chain;
   const std::size_t dofs = chain.dofs.size();
   const glm::dmat4& base = plan.ik->target_base[rp.target_of(clip)];
-  std::vector<double> q(dofs);
-  for (std::size_t k = 0; k < dofs; ++k) q[k] = chain.dofs[k].rest;
+  std::vector<double> q = rest_posture(chain);
   out.joints.resize(std::size_t{frames} * dofs);
   out.ik_error.resize(frames);
   out.ik_status.resize(frames);
+  out.ik_iterations.resize(frames);
   for (std::uint32_t f = 0; f < frames; ++f) {
     const FrameSolve solve = solve_frame(chain, plan.ik->settings, base, out.hand[f], q, ws);
     std::copy(q.begin(), q.end(), out.joints.begin() + std::ptrdiff_t(f * dofs));
     out.ik_error[f] = solve.error;
     out.ik_status[f] = solve.status;
+    out.ik_iterations[f] = solve.iterations;
   }
 }
 

@@ -30,12 +30,14 @@ class Backend {
 };
 
 // One clip computed by the reference, in double: the replayed hand path and, with IK, the joint
-// values (dofs per frame, radians), the remaining error and the status of every frame.
+// values (dofs per frame, radians), the remaining error, the status and the solver iterations of
+// every frame.
 struct ClipReference {
   std::vector<glm::dvec3> hand;
   std::vector<double> joints;
   std::vector<double> ik_error;
   std::vector<IkStatus> ik_status;
+  std::vector<std::uint32_t> ik_iterations;
 };
 
 // The reference computation of one clip: decode, then (with IK) solve its frames in order, the

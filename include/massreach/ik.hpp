@@ -12,6 +12,7 @@
 #include <glm/mat4x4.hpp>
 #include <glm/vec3.hpp>
 
+#include "massreach/job.hpp"
 #include "massreach/skeleton.hpp"
 
 namespace massreach {
@@ -54,6 +55,12 @@ void apply_default_limits(ChainModel& chain, const Skeleton& skeleton);
 
 // World transform of the root for an actor pose.
 glm::dmat4 actor_root(const glm::dvec3& position, const glm::dquat& orientation);
+
+// World transform of the chain's parent frame for an actor pose: actor_root * base_in_root.
+glm::dmat4 chain_base(const ChainModel& chain, const Actor& actor);
+
+// Every DOF at its rest value: the pose each clip's first frame starts from.
+std::vector<double> rest_posture(const ChainModel& chain);
 
 // Status of one frame, decided in this order (ik.cpp has the algorithm and the constants):
 enum class IkStatus : std::uint8_t {
