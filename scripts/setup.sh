@@ -6,6 +6,11 @@ packages=(
   libvulkan-dev vulkan-tools mesa-vulkan-drivers vulkan-validationlayers
   glslang-tools libglm-dev catch2 nlohmann-json3-dev libcli11-dev
   assimp-utils assimp-testmodels python3-numpy
+  # Real peers and clients the tests and benchmarks check against: the assimp library (an
+  # independent BVH reader), Orocos KDL (the IK peer), Blender (BVH import), a one-node Slurm.
+  libassimp-dev liborocos-kdl-dev blender slurm-wlm munge
+  # Plots and analysis scripts; clang for the libFuzzer targets.
+  python3-matplotlib python3-scipy clang libclang-rt-14-dev
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -1,261 +1,29 @@
-// The massreach command: retarget demonstrations in bulk (with IK), list Vulkan devices.
+// The massreach command: one subcommand per file in host/cli/, errors mapped to exit codes here.
 #include <cstdio>
-#include <cstdlib>
 #include <exception>
-#include <memory>
-#include <optional>
-#include <string>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 
-#include "massreach/backend.hpp"
-#include "massreach/defaults.hpp"
-#include "massreach/engine.hpp"
+#include "cli/command.hpp"
 #include "massreach/error.hpp"
-#include "massreach/io.hpp"
-#include "massreach/skeleton.hpp"
 #include "massreach/vulkan.hpp"
 
-namespace {
-
-using namespace massreach;
-
-// Exit codes, documented in README.md.
-constexpr int kExitFailure = 1;
-constexpr int kExitBadInput = 2;
-constexpr int kExitNoVulkan = 3;
-constexpr int kExitVerifyFailed = 4;
-
-struct RetargetArgs {
-  std::string demos;
-  std::string targets;
-  std::string frame = "object-hand";
-  std::string axis = "up";
-  bool no_scale = false;
-  std::string backend = "vulkan";
-  std::string device;
-  unsigned threads = 0;
-  std::string out = "massreach-out";
-  bool verify = false;
-  std::uint64_t verify_clips = 1000;
-  double verify_tolerance = 1e-5;
-  double verify_ik_tolerance = 1e-4;
-  std::uint64_t chunk_points = 0;
-  // IK
-  bool ik = false;
-  std::string skeleton;
-  double skeleton_units = 1.0;
-  std::string chain;
-  std::string limits;
-  std::string bvh = "8";
-  IkSettings settings;
-};
-
-std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
-  if (args.backend == "cpu") return make_cpu_backend(args.threads);
-  return make_vulkan_backend(VulkanOptions{.device = args.device});
-}
-
-// The chain the user named, or the arm of a known naming scheme.
-std::pair<std::string, std::string> chain_names(const RetargetArgs& args, const Skeleton& skeleton,
-                                                const std::string& file) {
-  if (!args.chain.empty()) {
-    const auto colon = args.chain.find(':');
-    if (colon == std::string::npos || colon == 0 || colon + 1 == args.chain.size()) {
-      throw InputError("--chain", args.chain, "expected BASE:EFFECTOR joint names");
-    }
-    return {args.chain.substr(0, colon), args.chain.substr(colon + 1)};
-  }
-  for (const auto& [base, effector] :
-       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
-        std::pair{"RightShoulder", "RightWrist"}}) {
-    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) return {base, effector};
-  }
-  throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
-}
-
-std::uint64_t bvh_count(const std::string& value) {
-  if (value == "all") return kAllClips;
-  // Digits only: strtoull would also take a sign or spaces.
-  if (value.empty() || value.find_first_not_of("0123456789") != std::string::npos) {
-    throw InputError("--bvh", value, "expected all or a count");
-  }
-  return std::strtoull(value.c_str(), nullptr, 10);
-}
-
-int run_retarget(const RetargetArgs& args) {
-  const bool built_in = args.demos.empty() && args.targets.empty();
-  if (args.demos.empty() != args.targets.empty()) {
-    throw Error("give both --demos and --targets, or neither for the built-in job");
-  }
-  const DemoSet demos = built_in ? default_demos() : read_demos(args.demos);
-  const TargetSet targets = built_in ? default_targets() : read_targets(args.targets);
-  const std::string targets_name = built_in ? "(built-in)" : args.targets;
-
-  // The virtual human: the given skeleton, or the built-in one when IK runs or the built-in
-  // targets need its shoulder and hand.
-  std::optional<Skeleton> skeleton;
-  std::optional<ChainModel> chain;
-  const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
-  if (!args.skeleton.empty() || args.ik || built_in) {
-    skeleton = args.skeleton.empty() ? default_human() : read_bvh(args.skeleton).skeleton;
-    if (args.skeleton_units != 1.0) scale_skeleton(*skeleton, args.skeleton_units);
-    const auto [base, effector] = chain_names(args, *skeleton, skeleton_name);
-    chain = make_chain(*skeleton, skeleton_name, base, effector);
-    if (args.limits.empty()) {
-      apply_default_limits(*chain, *skeleton);
-    } else {
-      apply_limits(*chain, args.limits);
-    }
-  }
-
-  RetargetOptions options;
-  options.frame =
-      args.frame == "object-shoulder" ? FrameKind::ObjectShoulder : FrameKind::ObjectHand;
-  options.axis = args.axis == "object" ? AxisMode::Object : AxisMode::Up;
-  options.scale = !args.no_scale;
-
-  JobPlan plan;
-  plan.retarget = make_retarget_plan(
-      demos, resolve_situations(targets, targets_name, options.frame, chain ? &*chain : nullptr),
-      options);
-  RunOptions run;
-  if (args.ik) {
-    IkPlan ik{*chain, args.settings, {}};
-    for (const Target& target : targets.targets) {
-      const Actor actor = target.actor.value_or(Actor{});
-      ik.target_base.push_back(chain_base(*chain, actor));
-      run.target_actors.push_back(actor);
-    }
-    plan.ik = std::move(ik);
-    run.skeleton = &*skeleton;
-    run.bvh_clips = bvh_count(args.bvh);
-  }
-
-  std::unique_ptr<Backend> backend = make_backend(args);
-  run.out_dir = args.out;
-  run.demos_file = built_in ? "(built-in)" : args.demos;
-  run.targets_file = targets_name;
-  run.max_chunk_points = args.chunk_points;
-  run.verify_clips = args.verify ? args.verify_clips : 0;
-  const RunSummary s = run_job(plan, *backend, run);
-
-  std::printf("massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s\n",
-              demos.demos.size(), targets.targets.size(), static_cast<unsigned long long>(s.clips),
-              static_cast<unsigned long long>(s.points), to_string(options.frame),
-              to_string(options.axis), options.scale ? "scaled" : "unscaled",
-              built_in ? " [built-in demo data]" : "");
-  std::printf("backend:  %s on %s\n", backend->name().c_str(), backend->device_name().c_str());
-  std::printf("time:     %.3f s, %.3g points/s, %llu chunk(s)\n", s.seconds,
-              static_cast<double>(s.points) / s.seconds, static_cast<unsigned long long>(s.chunks));
-  std::printf("flagged:  %llu clip(s) with a degenerate frame (see \"flags\" in clips.json)\n",
-              static_cast<unsigned long long>(s.flagged_clips));
-  if (plan.ik) {
-    std::printf(
-        "ik:       %s, chain %s -> %s, %zu DOFs: converged %llu, iteration cap %llu, "
-        "unreachable %llu, limit-bound %llu frames\n",
-        skeleton_name.c_str(), skeleton->joints[chain->base_joint].name.c_str(),
-        skeleton->joints[chain->effector_joint].name.c_str(), chain->dofs.size(),
-        static_cast<unsigned long long>(s.status_counts[0]),
-        static_cast<unsigned long long>(s.status_counts[1]),
-        static_cast<unsigned long long>(s.status_counts[2]),
-        static_cast<unsigned long long>(s.status_counts[3]));
-  }
-  int status = 0;
-  if (args.verify) {
-    const VerifyReport& v = s.verify;
-    bool ok = v.hand.max <= args.verify_tolerance;
-    std::printf(
-        "verify:   %llu clips, %llu points vs CPU reference (double): hand max %.3g m, "
-        "mean %.3g m (tolerance %.3g m)\n",
-        static_cast<unsigned long long>(v.clips), static_cast<unsigned long long>(v.points),
-        v.hand.max, v.hand.mean, args.verify_tolerance);
-    if (plan.ik) {
-      ok = ok && v.effector.max <= args.verify_ik_tolerance;
-      std::printf(
-          "          effector max %.3g m, mean %.3g m (tolerance %.3g m); joints max %.3g "
-          "rad; statuses agree on %.4f%% of frames\n",
-          v.effector.max, v.effector.mean, args.verify_ik_tolerance, v.joints.max,
-          100.0 * static_cast<double>(v.status_matches) /
-              static_cast<double>(std::max<std::uint64_t>(1, v.points)));
-    }
-    std::printf("verify:   %s\n", ok ? "ok" : "FAILED");
-    if (!ok) status = kExitVerifyFailed;
-  }
-  std::printf("wrote:    %s/ (clips.json, hand.npy%s", args.out.c_str(),
-              plan.ik ? ", joints.npy, ik_error.npy, ik_status.npy" : "");
-  if (s.bvh_written > 0) {
-    std::printf(", %llu BVH clip(s) in bvh/", static_cast<unsigned long long>(s.bvh_written));
-  }
-  std::printf(")\n");
-  return status;
-}
-
-void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
-  cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
-  cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
-  cmd->add_option("--frame", args.frame, "Coordinate system")
-      ->check(CLI::IsMember({"object-shoulder", "object-hand"}))
-      ->capture_default_str();
-  cmd->add_option("--axis", args.axis, "y axis from the up vector or the object orientation")
-      ->check(CLI::IsMember({"up", "object"}))
-      ->capture_default_str();
-  cmd->add_flag("--no-scale", args.no_scale, "Do not scale by the object distance");
-  cmd->add_option("--backend", args.backend, "Where to compute")
-      ->check(CLI::IsMember({"vulkan", "cpu"}))
-      ->capture_default_str();
-  cmd->add_option("--device", args.device,
-                  "Vulkan device by name (substring) or index; default MASSREACH_DEVICE, else the "
-                  "best ranked");
-  cmd->add_option("--threads", args.threads, "CPU backend threads (0: all cores)");
-  cmd->add_option("--out", args.out, "Result directory")->capture_default_str();
-  cmd->add_flag("--verify", args.verify,
-                "Recompute a sample of clips on the CPU reference and compare");
-  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")->capture_default_str();
-  cmd->add_option("--verify-tolerance", args.verify_tolerance, "Largest hand difference (m)")
-      ->capture_default_str();
-  cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
-                  "Largest effector difference (m)")
-      ->capture_default_str();
-  cmd->add_option("--chunk-points", args.chunk_points,
-                  "Cap on points per chunk (0: the backend's limit)");
-  cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
-  cmd->add_option("--skeleton", args.skeleton, "BVH file of the virtual human (default: built-in)");
-  cmd->add_option("--skeleton-units", args.skeleton_units,
-                  "Metres per BVH unit (0.01 for centimetres)")
-      ->capture_default_str();
-  cmd->add_option("--chain", args.chain, "BASE:EFFECTOR joint names (default: the right arm)");
-  cmd->add_option("--limits", args.limits, "massreach.limits/1 JSON of per-DOF limits (degrees)");
-  cmd->add_option("--bvh", args.bvh, "BVH clips to write with --ik: all or the first N")
-      ->capture_default_str();
-  cmd->add_option("--max-iterations", args.settings.max_iterations, "IK iteration cap per frame")
-      ->capture_default_str();
-  cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
-      ->capture_default_str();
-}
-
-}  // namespace
-
 int main(int argc, char** argv) {
+  using namespace massreach;
+  using namespace massreach::cli;
   CLI::App app{"massreach: retarget recorded reaching motions to new targets in bulk"};
   app.require_subcommand(1);
 
-  RetargetArgs args;
-  CLI::App* retarget = app.add_subcommand(
-      "retarget", "Replay every demonstration against every target (built-in data if none given)");
-  add_retarget_options(retarget, args);
-
-  std::string device;
-  CLI::App* devices = app.add_subcommand(
-      "devices", "List Vulkan devices, their limits, and which one massreach would choose");
-  devices->add_option("--device", device, "Device override to evaluate (name or index)");
+  const std::vector<Command> commands = {
+      add_retarget_command(app),
+      add_devices_command(app),
+  };
 
   try {
     app.parse(argc, argv);
-    if (retarget->parsed()) return run_retarget(args);
-    if (devices->parsed()) {
-      std::fputs(format_devices(list_vulkan_devices(VulkanOptions{.device = device})).c_str(),
-                 stdout);
+    for (const Command& command : commands) {
+      if (command.app->parsed()) return command.run();
     }
   } catch (const CLI::ParseError& e) {
     return app.exit(e);

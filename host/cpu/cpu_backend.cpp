@@ -21,18 +21,17 @@ void reference_clip(const JobPlan& plan, std::uint64_t clip, IkWorkspace& ws, Cl
 
   const ChainModel& chain = plan.ik->chain;
   const std::size_t dofs = chain.dofs.size();
-  const glm::dmat4& base = plan.ik->target_base[rp.target_of(clip)];
-  std::vector<double> q = rest_posture(chain);
   out.joints.resize(std::size_t{frames} * dofs);
+  std::vector<FrameSolve> solves(frames);
+  solve_clip(chain, plan.ik->settings, plan.ik->target_base[rp.target_of(clip)], out.hand,
+             rp.demo_frame_time[rp.demo_of(clip)], rest_posture(chain), out.joints, solves, ws);
   out.ik_error.resize(frames);
   out.ik_status.resize(frames);
   out.ik_iterations.resize(frames);
   for (std::uint32_t f = 0; f < frames; ++f) {
-    const FrameSolve solve = solve_frame(chain, plan.ik->settings, base, out.hand[f], q, ws);
-    std::copy(q.begin(), q.end(), out.joints.begin() + std::ptrdiff_t(f * dofs));
-    out.ik_error[f] = solve.error;
-    out.ik_status[f] = solve.status;
-    out.ik_iterations[f] = solve.iterations;
+    out.ik_error[f] = solves[f].error;
+    out.ik_status[f] = solves[f].status;
+    out.ik_iterations[f] = solves[f].iterations;
   }
 }
 

@@ -1,4 +1,7 @@
 // The IK solver of the CPU reference, in double (the algorithm is in cpu/ik_solver.hpp).
+#include <algorithm>
+#include <array>
+
 #include <glm/geometric.hpp>
 
 #include "cpu/ik_solver.hpp"
@@ -57,6 +60,24 @@ FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, cons
                        const glm::dvec3& target, std::span<double> q, IkWorkspace& ws) {
   return detail::solve<double>(chain, settings, base, target, q, ws.columns.data(),
                                ws.joints.data());
+}
+
+void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
+                std::span<const glm::dvec3> targets, double /*frame_time*/,
+                std::span<const double> start, std::span<double> joints,
+                std::span<FrameSolve> solves, IkWorkspace& ws) {
+  const std::size_t dofs = chain.dofs.size();
+  if (start.size() != dofs || joints.size() != targets.size() * dofs ||
+      solves.size() != targets.size()) {
+    throw Error("solve_clip: start, joints and solves must match the chain and the frame count");
+  }
+  std::array<double, kMaxChainDofs> q{};
+  std::copy(start.begin(), start.end(), q.begin());
+  for (std::size_t f = 0; f < targets.size(); ++f) {
+    const std::span<double> pose(q.data(), dofs);
+    solves[f] = solve_frame(chain, settings, base, targets[f], pose, ws);
+    std::copy(pose.begin(), pose.end(), joints.begin() + std::ptrdiff_t(f * dofs));
+  }
 }
 
 }  // namespace massreach

@@ -115,6 +115,17 @@ void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::spa
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                        const glm::dvec3& target, std::span<double> q, IkWorkspace& ws);
 
+// Solves a clip's frames in order (DESIGN.md s.2), each warm-started from the previous frame's
+// solution, the first from `start`: the posture the arm holds before the clip (the rest posture,
+// or the previous reach's last pose in a sequence). `targets` are world positions one frame_time
+// apart; frame f's solution goes to joints[f * dofs, (f + 1) * dofs) and its result to solves[f].
+// This is the one per-clip solve of the CPU reference: the engine, verification and sequences
+// call it.
+void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
+                std::span<const glm::dvec3> targets, double frame_time,
+                std::span<const double> start, std::span<double> joints,
+                std::span<FrameSolve> solves, IkWorkspace& ws);
+
 // What the engine needs to run IK on every clip: the chain, the settings, and the world transform
 // of the chain's parent frame in each target situation.
 struct IkPlan {
