@@ -69,6 +69,8 @@ file(GLOB cli_sources CONFIGURE_DEPENDS host/cli/*.cpp)
 add_executable(massreach ${cli_sources})
 target_link_libraries(massreach PRIVATE massreach_core CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_include_directories(massreach PRIVATE ${CMAKE_SOURCE_DIR}/host)
+# Where `massreach experiment` finds its plotting script (Python only for plots).
+target_compile_definitions(massreach PRIVATE MASSREACH_SCRIPTS_DIR="${CMAKE_SOURCE_DIR}/scripts")
 target_compile_options(massreach PRIVATE ${massreach_warnings})
 
 if(MASSREACH_TESTS)

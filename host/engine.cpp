@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include "io/clip_bvh.hpp"
+#include "io/staged_directory.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 
@@ -41,49 +42,6 @@ std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_p
 }
 
 namespace {
-
-// The result directory is built under NAME.partial and renamed into place only when complete,
-// so a failed run leaves nothing half-written behind.
-class StagedDirectory {
- public:
-  explicit StagedDirectory(fs::path target) : target_(std::move(target)) {
-    if (target_.filename().empty()) target_ = target_.parent_path();
-    if (fs::exists(target_) && !(fs::is_directory(target_) &&
-                                 (fs::is_empty(target_) || fs::exists(target_ / "clips.json")))) {
-      throw Error(target_.string() +
-                  ": exists and is not an earlier massreach result; refusing to replace it");
-    }
-    staging_ = target_;
-    staging_ += ".partial";
-    std::error_code ec;
-    fs::remove_all(staging_, ec);
-    fs::create_directories(staging_, ec);
-    if (ec) throw Error(staging_.string() + ": cannot create directory: " + ec.message());
-  }
-  ~StagedDirectory() {
-    if (!committed_) {
-      std::error_code ec;
-      fs::remove_all(staging_, ec);
-    }
-  }
-  StagedDirectory(const StagedDirectory&) = delete;
-  StagedDirectory& operator=(const StagedDirectory&) = delete;
-
-  fs::path path(const std::string& name) const { return staging_ / name; }
-
-  void commit() {
-    std::error_code ec;
-    fs::remove_all(target_, ec);
-    fs::rename(staging_, target_, ec);
-    if (ec) throw Error(target_.string() + ": cannot move the result into place: " + ec.message());
-    committed_ = true;
-  }
-
- private:
-  fs::path target_;
-  fs::path staging_;
-  bool committed_ = false;
-};
 
 // clips.json is streamed one clip at a time: a job of millions of clips never holds them all.
 class ClipsJsonWriter {

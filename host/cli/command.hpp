@@ -23,5 +23,7 @@ struct Command {
 
 Command add_retarget_command(CLI::App& app);
 Command add_devices_command(CLI::App& app);
+Command add_sequence_command(CLI::App& app);
+Command add_experiment_command(CLI::App& app);
 
 }  // namespace massreach::cli

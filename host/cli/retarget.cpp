@@ -6,6 +6,7 @@
 #include <string>
 
 #include "cli/command.hpp"
+#include "cli/options.hpp"
 #include "massreach/backend.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
@@ -42,29 +43,6 @@ struct RetargetArgs {
   IkSettings settings;
 };
 
-std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
-  if (args.backend == "cpu") return make_cpu_backend(args.threads);
-  return make_vulkan_backend(VulkanOptions{.device = args.device});
-}
-
-// The chain the user named, or the arm of a known naming scheme.
-std::pair<std::string, std::string> chain_names(const RetargetArgs& args, const Skeleton& skeleton,
-                                                const std::string& file) {
-  if (!args.chain.empty()) {
-    const auto colon = args.chain.find(':');
-    if (colon == std::string::npos || colon == 0 || colon + 1 == args.chain.size()) {
-      throw InputError("--chain", args.chain, "expected BASE:EFFECTOR joint names");
-    }
-    return {args.chain.substr(0, colon), args.chain.substr(colon + 1)};
-  }
-  for (const auto& [base, effector] :
-       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
-        std::pair{"RightShoulder", "RightWrist"}}) {
-    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) return {base, effector};
-  }
-  throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
-}
-
 std::uint64_t bvh_count(const std::string& value) {
   if (value == "all") return kAllClips;
   // Digits only: strtoull would also take a sign or spaces.
@@ -89,15 +67,8 @@ int run_retarget(const RetargetArgs& args) {
   std::optional<ChainModel> chain;
   const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
   if (!args.skeleton.empty() || args.ik || built_in) {
-    skeleton = args.skeleton.empty() ? default_human() : read_bvh(args.skeleton).skeleton;
-    if (args.skeleton_units != 1.0) scale_skeleton(*skeleton, args.skeleton_units);
-    const auto [base, effector] = chain_names(args, *skeleton, skeleton_name);
-    chain = make_chain(*skeleton, skeleton_name, base, effector);
-    if (args.limits.empty()) {
-      apply_default_limits(*chain, *skeleton);
-    } else {
-      apply_limits(*chain, args.limits);
-    }
+    skeleton = load_skeleton(args.skeleton, args.skeleton_units);
+    chain = load_chain(*skeleton, skeleton_name, args.chain, args.limits);
   }
 
   RetargetOptions options;
@@ -123,7 +94,7 @@ int run_retarget(const RetargetArgs& args) {
     run.bvh_clips = bvh_count(args.bvh);
   }
 
-  std::unique_ptr<Backend> backend = make_backend(args);
+  std::unique_ptr<Backend> backend = make_backend(args.backend, args.device, args.threads);
   run.out_dir = args.out;
   run.demos_file = built_in ? "(built-in)" : args.demos;
   run.targets_file = targets_name;

@@ -12,6 +12,8 @@
 #include <glm/vec3.hpp>
 #include <nlohmann/json.hpp>
 
+#include "massreach/job.hpp"
+
 namespace massreach::json_fields {
 
 // Where a value sits: the file it came from and its path from the document root.
@@ -52,5 +54,7 @@ std::string string(const nlohmann::json& value, const Context& ctx);
 glm::dvec3 vec3(const nlohmann::json& value, const Context& ctx);  // [x, y, z], finite
 // [w, x, y, z], finite and not all zero; returned normalised.
 glm::dquat quaternion(const nlohmann::json& value, const Context& ctx);
+// {"position": [x, y, z], "orientation": [w, x, y, z] (optional, identity)}.
+ObjectPose read_pose(const nlohmann::json& value, const Context& ctx);
 
 }  // namespace massreach::json_fields

@@ -290,6 +290,15 @@ glm::dquat quaternion(const json& value, const Context& ctx) {
   return glm::normalize(glm::dquat(q[0] / largest, q[1] / largest, q[2] / largest, q[3] / largest));
 }
 
+ObjectPose read_pose(const json& value, const Context& ctx) {
+  ObjectPose pose;
+  pose.position = vec3(require(value, "position", ctx), ctx.field("position"));
+  if (const json* q = optional(value, "orientation", ctx)) {
+    pose.orientation = quaternion(*q, ctx.field("orientation"));
+  }
+  return pose;
+}
+
 }  // namespace massreach::json_fields
 
 namespace massreach {
@@ -304,14 +313,7 @@ const json& nonempty_array(const json& value, const jf::Context& ctx) {
   return value;
 }
 
-ObjectPose read_pose(const json& value, const jf::Context& ctx) {
-  ObjectPose pose;
-  pose.position = jf::vec3(jf::require(value, "position", ctx), ctx.field("position"));
-  if (const json* q = jf::optional(value, "orientation", ctx)) {
-    pose.orientation = jf::quaternion(*q, ctx.field("orientation"));
-  }
-  return pose;
-}
+using json_fields::read_pose;
 
 glm::dvec3 read_up(const json& value, const jf::Context& ctx) {
   const glm::dvec3 up = jf::vec3(value, ctx);

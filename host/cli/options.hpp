@@ -1,0 +1,46 @@
+#pragma once
+// What several subcommands read from their options the same way: the backend, the virtual human's
+// skeleton and arm chain.
+#include <memory>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "massreach/backend.hpp"
+#include "massreach/ik.hpp"
+#include "massreach/skeleton.hpp"
+
+namespace massreach::cli {
+
+// "cpu": the CPU reference on `threads` threads (0: all cores); otherwise Vulkan on `device` (a
+// name substring or index; empty: MASSREACH_DEVICE, else the best ranked).
+std::unique_ptr<Backend> make_backend(const std::string& backend, const std::string& device,
+                                      unsigned threads);
+
+// The skeleton in `file` (empty: the built-in human), converted to metres.
+Skeleton load_skeleton(const std::string& file, double metres_per_unit);
+
+// The arm chain `chain_arg` names ("BASE:EFFECTOR"; empty: the right arm of a known naming
+// scheme), with the limits of `limits_file` (empty: the human-arm defaults). `skeleton_name` names
+// the skeleton in errors.
+ChainModel load_chain(const Skeleton& skeleton, const std::string& skeleton_name,
+                      const std::string& chain_arg, const std::string& limits_file);
+
+// --backend, --device, --threads as `retarget` documents them.
+struct BackendArgs {
+  std::string backend = "vulkan";
+  std::string device;
+  unsigned threads = 0;
+};
+void add_backend_options(CLI::App* cmd, BackendArgs& args);
+
+// --skeleton, --skeleton-units, --chain, --limits as `retarget` documents them.
+struct ArmArgs {
+  std::string skeleton;
+  double skeleton_units = 1.0;
+  std::string chain;
+  std::string limits;
+};
+void add_arm_options(CLI::App* cmd, ArmArgs& args);
+
+}  // namespace massreach::cli

@@ -1,0 +1,290 @@
+// Sequences of reaches: junction gaps under both frames, joint continuity at object-hand
+// junctions, the blend, the demo choice, the objects file, and the sequence BVH as assimp reads it.
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <regex>
+#include <string>
+#include <vector>
+
+#include <catch2/catch.hpp>
+#include <glm/geometric.hpp>
+#include <nlohmann/json.hpp>
+
+#include "massreach/defaults.hpp"
+#include "massreach/error.hpp"
+#include "massreach/experiment.hpp"
+#include "massreach/io.hpp"
+#include "massreach/sequence.hpp"
+#include "massreach/skeleton.hpp"
+#include "support.hpp"
+
+using namespace massreach;
+using namespace massreach::test;
+using Catch::Matchers::Contains;
+namespace fs = std::filesystem;
+
+namespace {
+
+const Actor kStanding{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
+
+ChainModel human_arm() {
+  static const Skeleton human = default_human();
+  ChainModel chain = make_chain(human, "test", "RightArm", "RightHand_end");
+  apply_default_limits(chain, human);
+  return chain;
+}
+
+// Five reaches with the objects placed as in the experiment: its four, then the demonstration's.
+SequenceSpec experiment_sequence() {
+  SequenceSpec spec;
+  spec.actor = kStanding;
+  for (const glm::dvec3& object : figure2_objects()) spec.reaches.push_back({{object, {}}, {}});
+  spec.reaches.push_back({default_demos().demos[0].object, {}});
+  return spec;
+}
+
+SequenceResult play(FrameKind frame, double blend = 0.0) {
+  SequenceOptions options;
+  options.retarget.frame = frame;
+  options.blend_seconds = blend;
+  const auto backend = make_cpu_backend(1);
+  return play_sequence(default_demos(), experiment_sequence(), human_arm(), options, *backend,
+                       "test");
+}
+
+double max_abs_step(const std::vector<double>& joints, std::size_t dofs, std::uint64_t frame) {
+  double largest = 0.0;
+  for (std::size_t k = 0; k < dofs; ++k) {
+    largest = std::max(largest, std::abs(joints[frame * dofs + k] - joints[(frame - 1) * dofs + k]));
+  }
+  return largest;
+}
+
+// The largest per-DOF change between consecutive frames inside reach r, from the arrays.
+double within_reach_step(const SequenceResult& s, std::size_t r, std::size_t dofs) {
+  double largest = 0.0;
+  const SequenceClip& c = s.clips[r];
+  for (std::uint64_t f = c.first_frame + 1; f < c.first_frame + c.frame_count; ++f) {
+    largest = std::max(largest, max_abs_step(s.joints, dofs, f));
+  }
+  return largest;
+}
+
+}  // namespace
+
+TEST_CASE("object-hand sequences start every reach at the hand; object-shoulder ones jump",
+          "[cpu][sequence]") {
+  const ChainModel chain = human_arm();
+  const std::size_t dofs = chain.dofs.size();
+  const SequenceResult oh = play(FrameKind::ObjectHand);
+  const SequenceResult os = play(FrameKind::ObjectShoulder);
+  REQUIRE(oh.clips.size() == 5);
+  REQUIRE(oh.junctions.size() == 4);
+  REQUIRE(os.junctions.size() == 4);
+
+  // The first reach starts at the rest posture's hand, by FK here.
+  const glm::dvec3 rest_hand =
+      effector_position(chain, chain_base(chain, kStanding), rest_posture(chain));
+  CHECK(glm::length(oh.hand.front() - rest_hand) < 1e-6);
+
+  const SequenceSpec spec = experiment_sequence();
+  for (std::size_t j = 0; j < 4; ++j) {
+    const SequenceClip& before = oh.clips[j];
+    const SequenceClip& after = oh.clips[j + 1];
+    const std::uint64_t last = before.first_frame + before.frame_count - 1;
+    REQUIRE(after.first_frame == last + 1);
+    // Gaps measured on the played path itself, not taken from the junction table.
+    const double oh_gap = glm::length(oh.hand[after.first_frame] - oh.hand[last]);
+    const double os_gap = glm::length(os.hand[os.clips[j + 1].first_frame] -
+                                      os.hand[os.clips[j].first_frame + os.clips[j].frame_count - 1]);
+    CAPTURE(j, oh_gap, os_gap);
+    CHECK(oh_gap < 1e-6);
+    CHECK(os_gap > 0.01);
+    CHECK(oh.junctions[j].gap == Approx(oh_gap).margin(1e-12));
+    CHECK(os.junctions[j].gap == Approx(os_gap).margin(1e-12));
+    // Every reach ends at its object, so the next one starts there under object-hand.
+    CHECK(glm::length(oh.hand[last] - spec.reaches[j].object.position) < 1e-4);
+
+    // IK: the jump across an object-hand junction is no larger than the largest frame step
+    // within the two reaches it joins.
+    const double jump = max_abs_step(oh.joints, dofs, after.first_frame);
+    const double within = std::max(within_reach_step(oh, j, dofs), within_reach_step(oh, j + 1, dofs));
+    CAPTURE(jump, within);
+    CHECK(jump <= within);
+    CHECK(oh.junctions[j].max_joint_jump == Approx(jump).margin(1e-12));
+    CHECK(oh.junctions[j].max_reach_step == Approx(within).margin(1e-12));
+    // Under object-shoulder the arm has to jump to the far start: far more than a frame's step.
+    CHECK(os.junctions[j].effector_jump > 0.01);
+  }
+}
+
+TEST_CASE("--blend moves each next reach's start onto the last reach's end, then lets go",
+          "[cpu][sequence]") {
+  constexpr double kBlend = 0.25;
+  const SequenceResult raw = play(FrameKind::ObjectShoulder);
+  const SequenceResult blended = play(FrameKind::ObjectShoulder, kBlend);
+  REQUIRE(blended.hand.size() == raw.hand.size());
+  const double ft = blended.frame_time;
+  for (std::size_t j = 0; j < blended.junctions.size(); ++j) {
+    const Junction& junction = blended.junctions[j];
+    CAPTURE(j);
+    CHECK(junction.gap == Approx(raw.junctions[j].gap).margin(1e-12));
+    CHECK(junction.gap > 0.01);
+    CHECK(junction.played_gap < 1e-6);
+    const SequenceClip& c = blended.clips[j + 1];
+    // Past the blend the reach is the replay unchanged; within it the hand moves no faster than
+    // the replay plus the minimum-jerk offset's peak speed (1.875 x its mean).
+    double raw_step = 0.0;
+    for (std::uint64_t f = c.first_frame + 1; f < c.first_frame + c.frame_count; ++f) {
+      raw_step = std::max(raw_step, glm::length(raw.hand[f] - raw.hand[f - 1]));
+    }
+    const double offset_step = 1.875 * junction.gap * ft / kBlend;
+    for (std::uint64_t f = c.first_frame; f < c.first_frame + c.frame_count; ++f) {
+      const double t = static_cast<double>(f - c.first_frame) * ft;
+      if (t >= kBlend) {
+        CHECK(glm::length(blended.hand[f] - raw.hand[f]) < 1e-12);
+      } else if (f > c.first_frame) {
+        CHECK(glm::length(blended.hand[f] - blended.hand[f - 1]) <= raw_step + offset_step + 1e-9);
+      }
+    }
+  }
+}
+
+TEST_CASE("the default demo is the one whose recorded object is nearest in the frame's terms",
+          "[cpu][sequence]") {
+  const DemoSet demos = default_demos();
+  const glm::dvec3 shoulder = demos.demos[0].shoulder;
+  const glm::dvec3 hand = demos.demos[0].hand.front();
+  for (std::size_t d = 0; d < demos.demos.size(); ++d) {
+    const glm::dvec3 object = demos.demos[d].object.position;
+    CHECK(nearest_demo(demos, FrameKind::ObjectShoulder, shoulder, hand, object) == d);
+    CHECK(nearest_demo(demos, FrameKind::ObjectHand, shoulder, hand, object) == d);
+  }
+  // Object-hand compares hand-to-object vectors: the same object seen from a hand that moved by
+  // the offset between two demos' objects picks the other demo.
+  const glm::dvec3 moved = hand + (demos.demos[1].object.position - demos.demos[2].object.position);
+  CHECK(nearest_demo(demos, FrameKind::ObjectHand, shoulder, moved,
+                     demos.demos[1].object.position) == 2);
+}
+
+TEST_CASE("the objects file: demo by name or index, errors name the file and the field",
+          "[cpu][sequence]") {
+  const TempDir dir;
+  const DemoSet demos = default_demos();
+  const fs::path good = write_text(dir / "good.json", R"({"format": "massreach.sequence/1",
+    "actor": {"position": [0.5, 0.98, 0]},
+    "objects": [{"position": [0, 1.2, 0.4], "demo": "reach-high"},
+                {"position": [0.1, 1.1, 0.4], "orientation": [0, 0, 1, 0], "demo": 2},
+                {"position": [0.1, 1.1, 0.4]}]})");
+  const SequenceSpec spec = read_sequence(good, demos);
+  REQUIRE(spec.reaches.size() == 3);
+  CHECK(spec.actor.root_position == glm::dvec3(0.5, 0.98, 0.0));
+  CHECK(spec.reaches[0].demo == std::optional<std::size_t>(1));
+  CHECK(spec.reaches[1].demo == std::optional<std::size_t>(2));
+  CHECK(spec.reaches[1].object.orientation.y == Approx(1.0));
+  CHECK_FALSE(spec.reaches[2].demo.has_value());
+
+  const auto error_of = [&](const std::string& body) {
+    const fs::path bad = write_text(dir / "bad.json", body);
+    try {
+      read_sequence(bad, demos);
+    } catch (const InputError& e) {
+      CHECK(e.file() == bad.string());
+      return e.place() + ": " + std::string(e.what()).substr(e.file().size() + e.place().size() + 4);
+    }
+    FAIL("no InputError for " << body);
+    return std::string();
+  };
+  CHECK_THAT(error_of(R"({"format": "massreach.sequence/1", "objects": [{"position": [0, 1, 0],
+                          "demo": "reach-low"}]})"),
+             Contains("objects[0].demo: no demo named \"reach-low\"") && Contains("reach-high"));
+  CHECK_THAT(error_of(R"({"format": "massreach.sequence/1", "objects": [{"position": [0, 1, 0],
+                          "demo": 3}]})"),
+             Contains("objects[0].demo: expected a demo name or an index below 3"));
+  CHECK_THAT(error_of(R"({"format": "massreach.sequence/1", "objects": []})"),
+             Contains("objects: expected at least one object"));
+  CHECK_THAT(error_of(R"({"format": "massreach.sequence/1", "objects": [{"pos": [0, 1, 0]}]})"),
+             Contains("objects[0].pos: unknown field"));
+  CHECK_THAT(error_of(R"({"format": "massreach.targets/1", "objects": []})"),
+             Contains("format: expected \"massreach.sequence/1\""));
+}
+
+TEST_CASE("demos at different frame rates cannot share one sequence", "[cpu][sequence]") {
+  DemoSet demos = default_demos();
+  for (double& t : demos.demos[1].time) t *= 2.0;
+  SequenceSpec spec;
+  spec.actor = kStanding;
+  spec.reaches = {{demos.demos[0].object, 0}, {demos.demos[1].object, 1}};
+  const auto backend = make_cpu_backend(1);
+  CHECK_THROWS_WITH(play_sequence(demos, spec, human_arm(), SequenceOptions{}, *backend, "o.json"),
+                    Contains("o.json: objects[1]: demo \"reach-high\" runs at"));
+}
+
+TEST_CASE("massreach sequence on Vulkan writes one continuous BVH that assimp reads",
+          "[gpu][sequence]") {
+  const TempDir dir;
+  nlohmann::json objects = nlohmann::json::array();
+  for (const SequenceReach& r : experiment_sequence().reaches) {
+    objects.push_back({{"position", json_vec3(r.object.position)}});
+  }
+  const fs::path file = write_text(
+      dir / "objects.json", nlohmann::json{{"format", "massreach.sequence/1"},
+                                           {"actor", {{"position", json_vec3(kStanding.root_position)}}},
+                                           {"objects", objects}}
+                                .dump());
+  const fs::path out = dir / "seq";
+  const CliRun run = run_cli({"sequence", "--objects", file.string(), "--frame", "object-hand",
+                              "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+  CHECK_THAT(run.output, Contains("backend:  vulkan"));
+
+  std::smatch m;
+  REQUIRE(std::regex_search(run.output, m, std::regex("sequence\\.bvh: (\\d+) frames")));
+  const long frames = std::stol(m[1]);
+  const nlohmann::json clips = nlohmann::json::parse(read_text(out / "clips.json"));
+  REQUIRE(clips["clips"].size() == 5);
+  REQUIRE(clips["junctions"].size() == 4);
+  long sum = 0;
+  for (const auto& c : clips["clips"]) {
+    CHECK(c["frame_offset"] == sum);
+    sum += c["frame_count"].get<long>();
+  }
+  CHECK(sum == frames);
+  CHECK(read_npy(out / "hand.npy").shape == std::vector<std::uint64_t>{std::uint64_t(frames), 3});
+  // Decoded in float on the GPU: the gaps are float rounding.
+  for (const auto& j : clips["junctions"]) CHECK(j["gap"].get<double>() < 1e-6);
+
+  const BvhFile bvh = read_bvh(out / "sequence.bvh");
+  const Skeleton human = default_human();
+  REQUIRE(bvh.skeleton.joints.size() == human.joints.size());
+  CHECK(bvh.motion.frame_count == std::uint64_t(frames));
+  const AssimpView view = assimp_view(out / "sequence.bvh");
+  CHECK(view.animations == 1);
+  CHECK(view.keys == frames);
+  CHECK(view.ticks_per_second == Approx(120.0));
+  // One skeleton: a node per joint, one animation channel per joint with BVH channels.
+  long animated = 0;
+  for (const Joint& j : human.joints) animated += j.channels.empty() ? 0 : 1;
+  CHECK(view.nodes == static_cast<long>(human.joints.size()));
+  CHECK(view.animation_channels == animated);
+}
+
+TEST_CASE("massreach sequence refuses bad input with exit 2 and no output", "[cpu][sequence]") {
+  const TempDir dir;
+  const fs::path file = write_text(dir / "objects.json",
+                                   R"({"format": "massreach.sequence/1", "objects": [
+                                       {"position": [0, 1.2, 0.4], "demo": "nope"}]})");
+  const fs::path out = dir / "seq";
+  const CliRun run = run_cli({"sequence", "--objects", file.string(), "--backend", "cpu",
+                              "--out", out.string()});
+  CHECK(run.exit_code == 2);
+  CHECK_THAT(run.output, Contains(file.string() + ": objects[0].demo: no demo named \"nope\""));
+  CHECK_FALSE(fs::exists(out));
+  const CliRun blend = run_cli({"sequence", "--objects", file.string(), "--blend", "-1",
+                                "--backend", "cpu", "--out", out.string()});
+  CHECK(blend.exit_code == 2);
+  CHECK_THAT(blend.output, Contains("--blend"));
+  CHECK_FALSE(fs::exists(out));
+}
