@@ -39,7 +39,8 @@ std::pair<double, std::array<double, 4>> largest_eigenpair(Matrix4 a) {
       for (int q = p + 1; q < 4; ++q) {
         if (a[p][q] == 0.0) continue;
         const double theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-        const double t = (theta >= 0 ? 1.0 : -1.0) / (std::abs(theta) + std::sqrt(theta * theta + 1));
+        const double t =
+            (theta >= 0 ? 1.0 : -1.0) / (std::abs(theta) + std::sqrt(theta * theta + 1));
         const double c = 1.0 / std::sqrt(t * t + 1.0);
         const double s = t * c;
         for (int k = 0; k < 4; ++k) {  // a <- a J
@@ -243,9 +244,8 @@ Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir
                          {"frame_offset", first}});
       result.replays.push_back(m);
     }
-    frames_json[name] = {{"dir", name},
-                         {"replays", replays},
-                         {"verify", json_verify(result.verify[k])}};
+    frames_json[name] = {
+        {"dir", name}, {"replays", replays}, {"verify", json_verify(result.verify[k])}};
   }
 
   nlohmann::json objects = nlohmann::json::array();

@@ -1,10 +1,16 @@
 #include "massreach/plan.hpp"
 
+#include <atomic>
 #include <string>
 
 #include "massreach/error.hpp"
 
 namespace massreach {
+
+std::uint64_t PlanIdentity::next() {
+  static std::atomic<std::uint64_t> counter{0};
+  return ++counter;
+}
 
 Situation demo_situation(const Demo& demo) {
   return Situation{demo.object, demo.shoulder, demo.hand.empty() ? demo.shoulder : demo.hand[0]};

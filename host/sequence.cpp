@@ -116,15 +116,14 @@ SequenceResult play_sequence(const DemoSet& demos, const SequenceSpec& spec,
         nearest_demo(demos, options.retarget.frame, shoulder, hand, reach.object.position));
     const DemoSet demo{demos.up, {demos.demos[d]}};
     JobPlan plan;
-    plan.retarget = make_retarget_plan(demo, {Situation{reach.object, shoulder, hand}},
-                                       options.retarget);
+    plan.retarget =
+        make_retarget_plan(demo, {Situation{reach.object, shoulder, hand}}, options.retarget);
     const double frame_time = plan.retarget.demo_frame_time[0];
     if (r == 0) result.frame_time = frame_time;
     if (std::abs(frame_time - result.frame_time) > 1e-9 * result.frame_time) {
       throw InputError(objects_file, "objects[" + std::to_string(r) + "]",
-                       "demo \"" + demo.demos[0].name + "\" runs at " +
-                           std::to_string(frame_time) + " s per frame, the sequence at " +
-                           std::to_string(result.frame_time) +
+                       "demo \"" + demo.demos[0].name + "\" runs at " + std::to_string(frame_time) +
+                           " s per frame, the sequence at " + std::to_string(result.frame_time) +
                            " (one BVH has one frame rate: resample the demos)");
     }
     const ChunkResult decoded = backend.run(plan, ClipRange{0, 1});
@@ -155,9 +154,8 @@ SequenceResult play_sequence(const DemoSet& demos, const SequenceSpec& spec,
     solve_clip(chain, options.ik, base, path, frame_time, start, joints, solves, ws);
     for (std::uint32_t f = 1; f < frames; ++f) {
       clip.max_joint_step = std::max(
-          clip.max_joint_step,
-          max_abs_difference(std::span(joints).subspan(f * dofs, dofs),
-                             std::span(joints).subspan((f - 1) * dofs, dofs)));
+          clip.max_joint_step, max_abs_difference(std::span(joints).subspan(f * dofs, dofs),
+                                                  std::span(joints).subspan((f - 1) * dofs, dofs)));
     }
     if (r > 0) {
       const SequenceClip& previous = result.clips.back();
@@ -210,40 +208,38 @@ void write_sequence(const SequenceResult& result, const DemoSet& demos, const Se
   write_npy("joints.npy", NpyType::Float32, {frames, dofs}, joints);
   write_npy("ik_error.npy", NpyType::Float32, {frames}, ik_error);
   write_npy("ik_status.npy", NpyType::UInt8, {frames}, ik_status);
-  write_clip_bvh(dir.path("sequence.bvh"), skeleton, chain, spec.actor, joints,
-                 result.frame_time);
+  write_clip_bvh(dir.path("sequence.bvh"), skeleton, chain, spec.actor, joints, result.frame_time);
 
   json dof_names = json::array();
   for (const ChainDof& dof : chain.dofs) dof_names.push_back(dof.name);
-  json doc = {
-      {"format", "massreach.clips/1"},
-      {"job",
-       {{"kind", "sequence"},
-        {"frame", to_string(options.retarget.frame)},
-        {"axis", to_string(options.retarget.axis)},
-        {"scale", options.retarget.scale},
-        {"blend_seconds", options.blend_seconds},
-        {"backend", output.backend},
-        {"device", output.device},
-        {"demos_file", output.demos_file},
-        {"objects_file", output.objects_file},
-        {"demo_count", demos.demos.size()},
-        {"target_count", result.clips.size()},
-        {"clip_count", result.clips.size()},
-        {"point_count", frames},
-        {"clip_index", "the reach's place in the sequence"},
-        {"dofs", dof_names},
-        {"ik_status_codes", {"converged", "iteration-cap", "unreachable", "limit-bound"}},
-        {"files",
-         {{"hand", "hand.npy"},
-          {"joints", "joints.npy"},
-          {"ik_error", "ik_error.npy"},
-          {"ik_status", "ik_status.npy"},
-          {"bvh", "sequence.bvh"}}},
-        {"bvh_frame_count", frames},
-        {"start_hand", {result.start_hand.x, result.start_hand.y, result.start_hand.z}}}},
-      {"clips", json::array()},
-      {"junctions", json::array()}};
+  json doc = {{"format", "massreach.clips/1"},
+              {"job",
+               {{"kind", "sequence"},
+                {"frame", to_string(options.retarget.frame)},
+                {"axis", to_string(options.retarget.axis)},
+                {"scale", options.retarget.scale},
+                {"blend_seconds", options.blend_seconds},
+                {"backend", output.backend},
+                {"device", output.device},
+                {"demos_file", output.demos_file},
+                {"objects_file", output.objects_file},
+                {"demo_count", demos.demos.size()},
+                {"target_count", result.clips.size()},
+                {"clip_count", result.clips.size()},
+                {"point_count", frames},
+                {"clip_index", "the reach's place in the sequence"},
+                {"dofs", dof_names},
+                {"ik_status_codes", {"converged", "iteration-cap", "unreachable", "limit-bound"}},
+                {"files",
+                 {{"hand", "hand.npy"},
+                  {"joints", "joints.npy"},
+                  {"ik_error", "ik_error.npy"},
+                  {"ik_status", "ik_status.npy"},
+                  {"bvh", "sequence.bvh"}}},
+                {"bvh_frame_count", frames},
+                {"start_hand", {result.start_hand.x, result.start_hand.y, result.start_hand.z}}}},
+              {"clips", json::array()},
+              {"junctions", json::array()}};
   for (std::size_t r = 0; r < result.clips.size(); ++r) {
     const SequenceClip& clip = result.clips[r];
     std::uint64_t counts[4] = {0, 0, 0, 0};
@@ -253,23 +249,22 @@ void write_sequence(const SequenceResult& result, const DemoSet& demos, const Se
       max_error = std::max(max_error, result.solves[f].error);
     }
     const ObjectPose& object = spec.reaches[r].object;
-    doc["clips"].push_back(
-        {{"index", r},
-         {"demo", clip.demo},
-         {"demo_name", demos.demos[clip.demo].name},
-         {"target", r},
-         {"object", {object.position.x, object.position.y, object.position.z}},
-         {"frame_offset", clip.first_frame},
-         {"frame_count", clip.frame_count},
-         {"frame_time", result.frame_time},
-         {"flags", frame_flag_names(clip.flags)},
-         {"ik",
-          {{"max_error", max_error},
-           {"max_joint_step", clip.max_joint_step},
-           {"converged", counts[0]},
-           {"iteration_cap", counts[1]},
-           {"unreachable", counts[2]},
-           {"limit_bound", counts[3]}}}});
+    doc["clips"].push_back({{"index", r},
+                            {"demo", clip.demo},
+                            {"demo_name", demos.demos[clip.demo].name},
+                            {"target", r},
+                            {"object", {object.position.x, object.position.y, object.position.z}},
+                            {"frame_offset", clip.first_frame},
+                            {"frame_count", clip.frame_count},
+                            {"frame_time", result.frame_time},
+                            {"flags", frame_flag_names(clip.flags)},
+                            {"ik",
+                             {{"max_error", max_error},
+                              {"max_joint_step", clip.max_joint_step},
+                              {"converged", counts[0]},
+                              {"iteration_cap", counts[1]},
+                              {"unreachable", counts[2]},
+                              {"limit_bound", counts[3]}}}});
   }
   for (std::size_t j = 0; j < result.junctions.size(); ++j) {
     const Junction& junction = result.junctions[j];

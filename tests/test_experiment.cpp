@@ -87,11 +87,14 @@ bool have_matplotlib() {
 
 }  // namespace
 
-TEST_CASE("path shape: position, scale and rotation removed, rotation reported", "[cpu][experiment]") {
+TEST_CASE("path shape: position, scale and rotation removed, rotation reported",
+          "[cpu][experiment]") {
   const std::vector<glm::dvec3> reference = curve(60);
-  const glm::dquat rotation = glm::angleAxis(glm::radians(40.0), glm::normalize(glm::dvec3(1, 2, 3)));
+  const glm::dquat rotation =
+      glm::angleAxis(glm::radians(40.0), glm::normalize(glm::dvec3(1, 2, 3)));
   std::vector<glm::dvec3> copy;
-  for (const glm::dvec3& p : reference) copy.push_back(glm::dvec3(0.3, -1, 2) + 2.5 * (rotation * p));
+  for (const glm::dvec3& p : reference)
+    copy.push_back(glm::dvec3(0.3, -1, 2) + 2.5 * (rotation * p));
 
   const PathShape same = compare_path_shape(reference, reference);
   CHECK(same.normalised_rms < 1e-12);

@@ -17,6 +17,7 @@
 #include "massreach/io.hpp"
 #include "massreach/sequence.hpp"
 #include "massreach/skeleton.hpp"
+#include "massreach/vulkan.hpp"
 #include "support.hpp"
 
 using namespace massreach;
@@ -56,7 +57,8 @@ SequenceResult play(FrameKind frame, double blend = 0.0) {
 double max_abs_step(const std::vector<double>& joints, std::size_t dofs, std::uint64_t frame) {
   double largest = 0.0;
   for (std::size_t k = 0; k < dofs; ++k) {
-    largest = std::max(largest, std::abs(joints[frame * dofs + k] - joints[(frame - 1) * dofs + k]));
+    largest =
+        std::max(largest, std::abs(joints[frame * dofs + k] - joints[(frame - 1) * dofs + k]));
   }
   return largest;
 }
@@ -96,8 +98,9 @@ TEST_CASE("object-hand sequences start every reach at the hand; object-shoulder 
     REQUIRE(after.first_frame == last + 1);
     // Gaps measured on the played path itself, not taken from the junction table.
     const double oh_gap = glm::length(oh.hand[after.first_frame] - oh.hand[last]);
-    const double os_gap = glm::length(os.hand[os.clips[j + 1].first_frame] -
-                                      os.hand[os.clips[j].first_frame + os.clips[j].frame_count - 1]);
+    const double os_gap =
+        glm::length(os.hand[os.clips[j + 1].first_frame] -
+                    os.hand[os.clips[j].first_frame + os.clips[j].frame_count - 1]);
     CAPTURE(j, oh_gap, os_gap);
     CHECK(oh_gap < 1e-6);
     CHECK(os_gap > 0.01);
@@ -109,7 +112,8 @@ TEST_CASE("object-hand sequences start every reach at the hand; object-shoulder 
     // IK: the jump across an object-hand junction is no larger than the largest frame step
     // within the two reaches it joins.
     const double jump = max_abs_step(oh.joints, dofs, after.first_frame);
-    const double within = std::max(within_reach_step(oh, j, dofs), within_reach_step(oh, j + 1, dofs));
+    const double within =
+        std::max(within_reach_step(oh, j, dofs), within_reach_step(oh, j + 1, dofs));
     CAPTURE(jump, within);
     CHECK(jump <= within);
     CHECK(oh.junctions[j].max_joint_jump == Approx(jump).margin(1e-12));
@@ -191,7 +195,8 @@ TEST_CASE("the objects file: demo by name or index, errors name the file and the
       read_sequence(bad, demos);
     } catch (const InputError& e) {
       CHECK(e.file() == bad.string());
-      return e.place() + ": " + std::string(e.what()).substr(e.file().size() + e.place().size() + 4);
+      return e.place() + ": " +
+             std::string(e.what()).substr(e.file().size() + e.place().size() + 4);
     }
     FAIL("no InputError for " << body);
     return std::string();
@@ -221,6 +226,34 @@ TEST_CASE("demos at different frame rates cannot share one sequence", "[cpu][seq
                     Contains("o.json: objects[1]: demo \"reach-high\" runs at"));
 }
 
+TEST_CASE("sequences decoded on Vulkan match the CPU reference, reach by reach",
+          "[gpu][sequence]") {
+  // One backend, a new plan per reach (each built where the last one was): every reach must be
+  // decoded from its own plan, not from the one uploaded before.
+  const ChainModel chain = human_arm();
+  const auto vulkan = make_vulkan_backend();
+  const auto cpu = make_cpu_backend(1);
+  for (const FrameKind frame : {FrameKind::ObjectHand, FrameKind::ObjectShoulder}) {
+    SequenceOptions options;
+    options.retarget.frame = frame;
+    const SequenceResult gpu =
+        play_sequence(default_demos(), experiment_sequence(), chain, options, *vulkan, "test");
+    const SequenceResult ref =
+        play_sequence(default_demos(), experiment_sequence(), chain, options, *cpu, "test");
+    REQUIRE(gpu.hand.size() == ref.hand.size());
+    double largest = 0.0;
+    for (std::size_t f = 0; f < gpu.hand.size(); ++f) {
+      largest = std::max(largest, glm::length(gpu.hand[f] - ref.hand[f]));
+    }
+    CAPTURE(to_string(frame));
+    CHECK(largest < 1e-5);  // float decode against double, positions of about 1 m
+    for (const Junction& j : gpu.junctions) {
+      if (frame == FrameKind::ObjectHand) CHECK(j.gap < 1e-6);
+      if (frame == FrameKind::ObjectShoulder) CHECK(j.gap > 0.01);
+    }
+  }
+}
+
 TEST_CASE("massreach sequence on Vulkan writes one continuous BVH that assimp reads",
           "[gpu][sequence]") {
   const TempDir dir;
@@ -228,14 +261,15 @@ TEST_CASE("massreach sequence on Vulkan writes one continuous BVH that assimp re
   for (const SequenceReach& r : experiment_sequence().reaches) {
     objects.push_back({{"position", json_vec3(r.object.position)}});
   }
-  const fs::path file = write_text(
-      dir / "objects.json", nlohmann::json{{"format", "massreach.sequence/1"},
-                                           {"actor", {{"position", json_vec3(kStanding.root_position)}}},
-                                           {"objects", objects}}
-                                .dump());
+  const fs::path file =
+      write_text(dir / "objects.json",
+                 nlohmann::json{{"format", "massreach.sequence/1"},
+                                {"actor", {{"position", json_vec3(kStanding.root_position)}}},
+                                {"objects", objects}}
+                     .dump());
   const fs::path out = dir / "seq";
-  const CliRun run = run_cli({"sequence", "--objects", file.string(), "--frame", "object-hand",
-                              "--out", out.string()});
+  const CliRun run = run_cli(
+      {"sequence", "--objects", file.string(), "--frame", "object-hand", "--out", out.string()});
   INFO(run.output);
   REQUIRE(run.exit_code == 0);
   CHECK_THAT(run.output, Contains("backend:  vulkan"));
@@ -277,8 +311,8 @@ TEST_CASE("massreach sequence refuses bad input with exit 2 and no output", "[cp
                                    R"({"format": "massreach.sequence/1", "objects": [
                                        {"position": [0, 1.2, 0.4], "demo": "nope"}]})");
   const fs::path out = dir / "seq";
-  const CliRun run = run_cli({"sequence", "--objects", file.string(), "--backend", "cpu",
-                              "--out", out.string()});
+  const CliRun run =
+      run_cli({"sequence", "--objects", file.string(), "--backend", "cpu", "--out", out.string()});
   CHECK(run.exit_code == 2);
   CHECK_THAT(run.output, Contains(file.string() + ": objects[0].demo: no demo named \"nope\""));
   CHECK_FALSE(fs::exists(out));

@@ -42,9 +42,10 @@ bool draw_figure(const fs::path& dir, const std::string& final_dir) {
   const std::string later = py + " " + kPlotScript.string() + " " + final_dir;
   if (!fs::exists(kPlotScript) ||
       std::system((quoted(py) + " -c 'import matplotlib, numpy' >/dev/null 2>&1").c_str()) != 0) {
-    std::printf("figure:   not drawn (needs %s with matplotlib and numpy, Debian's "
-                "python3-matplotlib); draw it with:\n          %s\n",
-                py.c_str(), later.c_str());
+    std::printf(
+        "figure:   not drawn (needs %s with matplotlib and numpy, Debian's "
+        "python3-matplotlib); draw it with:\n          %s\n",
+        py.c_str(), later.c_str());
     return false;
   }
   const std::string command = quoted(py) + " " + quoted(kPlotScript.string()) + " " +
@@ -58,22 +59,23 @@ int run_experiment(const ExperimentArgs& args) {
   const std::unique_ptr<Backend> backend =
       make_backend(args.backend.backend, args.backend.device, args.backend.threads);
   bool drawn = false;
-  const Figure2Result r = run_figure2(*backend, args.out, [&](const fs::path& staging) {
-    drawn = draw_figure(staging, args.out);
-  });
-  std::printf("massreach: the paper's Figure 2: one demonstration, %zu object positions, both "
-              "frames, IK on the built-in human\n",
-              r.replays.size() / 2);
+  const Figure2Result r = run_figure2(
+      *backend, args.out, [&](const fs::path& staging) { drawn = draw_figure(staging, args.out); });
+  std::printf(
+      "massreach: the paper's Figure 2: one demonstration, %zu object positions, both "
+      "frames, IK on the built-in human\n",
+      r.replays.size() / 2);
   std::printf("backend:  %s on %s\n", r.backend.c_str(), r.device.c_str());
   std::printf(
       "frame            object               start gap (m)  end error (m)  IK end (m)  "
       "shape: normalised  procrustes  rotation (deg)  IK procrustes\n");
   for (const ReplayMetrics& m : r.replays) {
-    std::printf("%-16s (%5.2f %5.2f %5.2f)  %-13.3g  %-13.3g  %-10.3g  %-17.3f  %-10.2g  %-14.1f  "
-                "%.3f\n",
-                to_string(m.frame), m.object.x, m.object.y, m.object.z, m.start_gap, m.end_error,
-                m.ik_end_error, m.shape.normalised_rms, m.shape.procrustes_rms,
-                m.shape.rotation_deg, m.ik_shape.procrustes_rms);
+    std::printf(
+        "%-16s (%5.2f %5.2f %5.2f)  %-13.3g  %-13.3g  %-10.3g  %-17.3f  %-10.2g  %-14.1f  "
+        "%.3f\n",
+        to_string(m.frame), m.object.x, m.object.y, m.object.z, m.start_gap, m.end_error,
+        m.ik_end_error, m.shape.normalised_rms, m.shape.procrustes_rms, m.shape.rotation_deg,
+        m.ik_shape.procrustes_rms);
   }
   for (int k = 0; k < 2; ++k) {
     std::printf("verify:   %s: hand max %.3g m, effector max %.3g m vs the CPU reference\n",

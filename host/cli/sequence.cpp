@@ -35,7 +35,8 @@ int run_sequence(const SequenceArgs& args) {
   const DemoSet demos = args.demos.empty() ? default_demos() : read_demos(args.demos);
   const std::string demos_name = args.demos.empty() ? "(built-in)" : args.demos;
   const SequenceSpec spec = read_sequence(args.objects, demos);
-  const std::string skeleton_name = args.arm.skeleton.empty() ? "(built-in human)" : args.arm.skeleton;
+  const std::string skeleton_name =
+      args.arm.skeleton.empty() ? "(built-in human)" : args.arm.skeleton;
   const Skeleton skeleton = load_skeleton(args.arm.skeleton, args.arm.skeleton_units);
   const ChainModel chain = load_chain(skeleton, skeleton_name, args.arm.chain, args.arm.limits);
 
@@ -61,7 +62,7 @@ int run_sequence(const SequenceArgs& args) {
               options.retarget.scale ? "scaled" : "unscaled",
               args.blend > 0.0 ? (", blend " + std::to_string(args.blend) + " s").c_str() : "",
               args.demos.empty() ? " [built-in demo data]" : "");
-  std::printf("backend:  %s on %s (decode); IK on the CPU reference\n", backend->name().c_str(),
+  std::printf("backend:  decode on %s (%s), IK on the CPU reference\n", backend->name().c_str(),
               backend->device_name().c_str());
   std::printf(
       "ik:       %s, %zu DOFs: converged %llu, iteration cap %llu, unreachable %llu, "
@@ -84,9 +85,10 @@ int run_sequence(const SequenceArgs& args) {
                 junction.played_gap, junction.effector_jump, junction.max_joint_jump * kDegrees,
                 junction.max_reach_step * kDegrees);
   }
-  std::printf("wrote:    %s/ (clips.json with the junction table, hand.npy, joints.npy, "
-              "ik_error.npy, ik_status.npy, sequence.bvh: %zu frames)\n",
-              args.out.c_str(), result.hand.size());
+  std::printf(
+      "wrote:    %s/ (clips.json with the junction table, hand.npy, joints.npy, "
+      "ik_error.npy, ik_status.npy, sequence.bvh: %zu frames)\n",
+      args.out.c_str(), result.hand.size());
   return 0;
 }
 

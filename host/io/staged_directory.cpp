@@ -10,9 +10,9 @@ namespace fs = std::filesystem;
 
 StagedDirectory::StagedDirectory(fs::path target) : target_(std::move(target)) {
   if (target_.filename().empty()) target_ = target_.parent_path();
-  const bool earlier_result = fs::is_directory(target_) &&
-                              (fs::is_empty(target_) || fs::exists(target_ / "clips.json") ||
-                               fs::exists(target_ / "metrics.json"));
+  const bool earlier_result =
+      fs::is_directory(target_) && (fs::is_empty(target_) || fs::exists(target_ / "clips.json") ||
+                                    fs::exists(target_ / "metrics.json"));
   if (fs::exists(target_) && !earlier_result) {
     throw Error(target_.string() +
                 ": exists and is not an earlier massreach result; refusing to replace it");

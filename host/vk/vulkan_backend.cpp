@@ -119,7 +119,7 @@ struct VulkanBackend::Impl {
   // The plan's demo points and target frames, and with IK its chain and per-target bases,
   // uploaded once per plan.
   struct Inputs {
-    const JobPlan* plan = nullptr;
+    std::uint64_t plan = 0;  // PlanIdentity: a new plan at an old address is still new
     std::size_t points = 0;
     std::size_t frames = 0;
     bool ik = false;
@@ -159,8 +159,9 @@ struct VulkanBackend::Impl {
 
   void upload(const JobPlan& job) {
     const RetargetPlan& plan = job.retarget;
-    if (inputs && inputs->plan == &job && inputs->points == plan.local_points.size() &&
-        inputs->frames == plan.target_frames.size() && inputs->ik == job.ik.has_value()) {
+    if (inputs && inputs->plan == job.identity.value() &&
+        inputs->points == plan.local_points.size() && inputs->frames == plan.target_frames.size() &&
+        inputs->ik == job.ik.has_value()) {
       return;
     }
     if (job.ik && job.ik->target_base.size() != plan.target_frames.size()) {
@@ -184,8 +185,8 @@ struct VulkanBackend::Impl {
     if (chain) prepare_ik(chain->dof_count, axes_of(job.ik->chain));
     inputs.reset();  // free the old plan's memory before allocating the new one's
     sets_stale = true;
-    inputs = Inputs{&job, plan.local_points.size(), plan.target_frames.size(), job.ik.has_value(),
-                    vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
+    inputs = Inputs{job.identity.value(), plan.local_points.size(), plan.target_frames.size(),
+                    job.ik.has_value(), vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
     auto* points = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputPoints));
     for (std::size_t i = 0; i < plan.local_points.size(); ++i)
       points[i] = to_vec4(plan.local_points[i]);

@@ -53,10 +53,30 @@ struct RetargetPlan {
   }
 };
 
+// Tells one plan object from another: every JobPlan made (constructed, copied or moved) gets a new
+// value, so a backend that keeps a plan's inputs uploaded between run() calls never takes a new
+// plan for the last one, even one built at the same address. A plan must not change in place
+// between run() calls.
+class PlanIdentity {
+ public:
+  PlanIdentity() : value_(next()) {}
+  PlanIdentity(const PlanIdentity&) : value_(next()) {}
+  PlanIdentity& operator=(const PlanIdentity&) {
+    value_ = next();
+    return *this;
+  }
+  std::uint64_t value() const { return value_; }
+
+ private:
+  static std::uint64_t next();
+  std::uint64_t value_;
+};
+
 // Everything both backends need. `ik` is set when the job solves IK.
 struct JobPlan {
   RetargetPlan retarget;
   std::optional<IkPlan> ik;
+  PlanIdentity identity;
 };
 
 // The demo's own situation: its object, its shoulder, its first hand sample.
