@@ -272,7 +272,7 @@ TEST_CASE("massreach sequence on Vulkan writes one continuous BVH that assimp re
       {"sequence", "--objects", file.string(), "--frame", "object-hand", "--out", out.string()});
   INFO(run.output);
   REQUIRE(run.exit_code == 0);
-  CHECK_THAT(run.output, Contains("backend:  vulkan"));
+  CHECK_THAT(run.output, Contains("decode on vulkan"));
 
   std::smatch m;
   REQUIRE(std::regex_search(run.output, m, std::regex("sequence\\.bvh: (\\d+) frames")));
