@@ -269,7 +269,7 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
         write_clip_bvh(
             dir.path("bvh") / name, *options.skeleton, plan.ik->chain, actor,
             result.joints.subspan((first - chunk_first) * dofs, rp.clip_frames(c) * dofs),
-            rp.demo_frame_time[rp.demo_of(c)]);
+            rp.demo_frame_time[rp.demo_of(c)], options.body_pose);
         entry["bvh"] = "bvh/" + name;
         ++summary.bvh_written;
       }

@@ -12,6 +12,7 @@
 #include <glm/gtc/quaternion.hpp>
 #include <nlohmann/json.hpp>
 
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/ik.hpp"
 #include "massreach/io.hpp"
@@ -146,11 +147,44 @@ void check_assimp_opens(const fs::path& bvh, const Skeleton& skeleton, std::uint
   CHECK(v.keys == static_cast<long>(frames));
 }
 
+// Where each channel of `skeleton` sits in `written`, the same skeleton as a clip writes it: every
+// joint keeps its channels in its order, and one with any rotation channel has all three, the
+// axes it lacks after its own. Those added channels are marked in `added`.
+std::vector<std::uint32_t> written_channels(const Skeleton& skeleton, const Skeleton& written,
+                                            std::vector<bool>& added) {
+  REQUIRE(written.joints.size() == skeleton.joints.size());
+  std::vector<std::uint32_t> at(skeleton.channel_count);
+  added.assign(written.channel_count, false);
+  for (std::size_t j = 0; j < skeleton.joints.size(); ++j) {
+    const Joint& own = skeleton.joints[j];
+    const Joint& out = written.joints[j];
+    INFO(own.name);
+    REQUIRE(out.name == own.name);
+    REQUIRE(out.channels.size() >= own.channels.size());
+    CHECK(std::equal(own.channels.begin(), own.channels.end(), out.channels.begin()));
+    const auto rotations = [](const Joint& joint) {
+      return std::count_if(joint.channels.begin(), joint.channels.end(),
+                           [](Channel ch) { return ch >= Channel::Xrotation; });
+    };
+    CHECK(rotations(out) == (rotations(own) > 0 ? 3 : 0));
+    for (std::size_t k = 0; k < out.channels.size(); ++k) {
+      if (k < own.channels.size()) {
+        at[own.first_channel + k] = out.first_channel + static_cast<std::uint32_t>(k);
+      } else {
+        added[out.first_channel + k] = true;
+      }
+    }
+  }
+  return at;
+}
+
 // The clip's BVH file opens in assimp, and read_bvh gives back its frames: the chain's channels
-// hold joints.npy in degrees, the root's place the skeleton at the actor, every other channel is
-// zero, and the effector (by FK of the frame) sits on the hand target as closely as the IK solved.
+// hold joints.npy in degrees, the root's place the skeleton at the actor, every other channel holds
+// `body_pose` (added rotation axes zero), and the effector (by FK of the frame) sits on the hand
+// target as closely as the IK solved.
 void check_clip_bvh(const fs::path& out, const IkResult& r, std::uint64_t c,
-                    const Skeleton& skeleton, const ChainModel& chain, const Actor& actor) {
+                    const Skeleton& skeleton, const ChainModel& chain, const Actor& actor,
+                    const std::vector<double>& body_pose) {
   const nlohmann::json& clip = r.clips["clips"][c];
   const std::uint64_t first = clip["frame_offset"], frames = clip["frame_count"];
   const fs::path path = out / clip["bvh"].get<std::string>();
@@ -158,24 +192,26 @@ void check_clip_bvh(const fs::path& out, const IkResult& r, std::uint64_t c,
   check_assimp_opens(path, skeleton, frames);
 
   const BvhFile back = read_bvh(path);
-  REQUIRE(back.skeleton.joints.size() == skeleton.joints.size());
-  REQUIRE(back.skeleton.channel_count == skeleton.channel_count);
+  std::vector<bool> added;
+  const std::vector<std::uint32_t> at = written_channels(skeleton, back.skeleton, added);
   REQUIRE(back.motion.frame_count == frames);
   CHECK(back.motion.frame_time == Approx(clip["frame_time"].get<double>()).epsilon(1e-9));
   const Joint& root = skeleton.joints.front();
   const glm::dmat4 actor_world = actor_root(actor.root_position, actor.root_orientation);
   const std::size_t dofs = chain.dofs.size();
-  double max_dof = 0.0, max_other = 0.0, max_root = 0.0, max_effector_excess = 0.0;
+  double max_dof = 0.0, max_other = 0.0, max_added = 0.0, max_root = 0.0,
+         max_effector_excess = 0.0;
+  const std::uint32_t width = back.skeleton.channel_count;
   for (std::uint64_t f = 0; f < frames; ++f) {
     const std::vector<double> values(
-        back.motion.values.begin() + static_cast<std::ptrdiff_t>(f * skeleton.channel_count),
-        back.motion.values.begin() + static_cast<std::ptrdiff_t>((f + 1) * skeleton.channel_count));
+        back.motion.values.begin() + static_cast<std::ptrdiff_t>(f * width),
+        back.motion.values.begin() + static_cast<std::ptrdiff_t>((f + 1) * width));
     std::vector<bool> checked(skeleton.channel_count, false);
     for (std::size_t k = 0; k < dofs; ++k) {
       const std::uint32_t ch = chain.dofs[k].channel;
       max_dof = std::max(
           max_dof,
-          std::abs(values[ch] -
+          std::abs(values[at[ch]] -
                    static_cast<double>(r.joints.floats()[(first + f) * dofs + k]) * kDegrees));
       checked[ch] = true;
     }
@@ -185,7 +221,11 @@ void check_clip_bvh(const fs::path& out, const IkResult& r, std::uint64_t c,
       checked[ch] = true;
     }
     for (std::uint32_t ch = 0; ch < skeleton.channel_count; ++ch) {
-      if (!checked[ch]) max_other = std::max(max_other, std::abs(values[ch]));
+      if (!checked[ch]) max_other = std::max(max_other, std::abs(values[at[ch]] - body_pose[ch]));
+    }
+    // Past the root (first in the frame, turned by the actor), added axes hold zero.
+    for (std::size_t ch = back.skeleton.joints.front().channels.size(); ch < width; ++ch) {
+      if (added[ch]) max_added = std::max(max_added, std::abs(values[ch]));
     }
     const std::vector<glm::dmat4> world = forward_kinematics(back.skeleton, values);
     for (int col = 0; col < 4; ++col) {
@@ -202,7 +242,8 @@ void check_clip_bvh(const fs::path& out, const IkResult& r, std::uint64_t c,
   // BVH prints nine significant digits: angles under 360 degrees come back within 1e-6, zeros
   // exactly, and the root's rotation and position within about 1e-8.
   CHECK(max_dof < 1e-5);
-  CHECK(max_other == 0.0);
+  CHECK(max_other < 1e-6);
+  CHECK(max_added == 0.0);
   CHECK(max_root < 1e-7);
   // Beyond the solver's own error: float joint angles and printed digits, well under 1e-5 m.
   CHECK(max_effector_excess < 1e-5);
@@ -246,7 +287,8 @@ TEST_CASE(
 
   // The built-in targets' actor stands at the origin, upright: its pelvis is the root.
   const Actor actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
-  for (std::uint64_t c = 0; c < 3; ++c) check_clip_bvh(out, r, c, human, chain, actor);
+  const std::vector<double> pose = natural_body_pose(human);
+  for (std::uint64_t c = 0; c < 3; ++c) check_clip_bvh(out, r, c, human, chain, actor, pose);
 }
 
 TEST_CASE("retarget --ik drives the CMU motion-capture skeleton through the CLI",
@@ -326,7 +368,7 @@ TEST_CASE("retarget --ik drives the CMU motion-capture skeleton through the CLI"
   for (std::uint64_t c = 0; c < clips; ++c) {
     const nlohmann::json& clip = r.clips["clips"][c];
     const Actor& actor = actors[clip["target"].get<std::size_t>() / 4];
-    check_clip_bvh(out, r, c, cmu, chain, actor);
+    check_clip_bvh(out, r, c, cmu, chain, actor, natural_body_pose(cmu));
     // Object-hand (the default): each clip starts at its own actor's rest hand.
     const std::uint64_t first = clip["frame_offset"];
     const glm::dvec3 hand = rest_hand(cmu, chain, actor);
@@ -469,4 +511,94 @@ TEST_CASE(
       CHECK(gapped * 2 > clips["clips"].size());
     }
   }
+}
+
+TEST_CASE(
+    "retarget --body-frame poses the body as that frame of the skeleton's take, the arm's base "
+    "following it",
+    "[cpu][cli][ik][body]") {
+  const BvhFile take = read_bvh(kCmuFile);
+  Skeleton cmu = take.skeleton;
+  scale_skeleton(cmu, kCmuUnits);
+  const ChainModel zero_pose = default_chain(cmu, "RightArm", "RightHand");
+  const std::vector<double> frame = motion_frame(cmu, take.motion, kCmuFile.string(), 200);
+  ChainModel chain = zero_pose;
+  follow_body_pose(chain, cmu, frame);
+  const Actor actor{{0.0, 0.95, 0.0}, glm::angleAxis(0.4, glm::dvec3(0.0, 1.0, 0.0))};
+  const auto shoulder = [&](const ChainModel& c) {
+    return glm::dvec3(chain_base(c, actor) * glm::dvec4(c.dofs[0].offset, 1.0));
+  };
+  // The take's spine and collar at that frame move the shoulder: the base had to follow.
+  REQUIRE(glm::length(shoulder(chain) - shoulder(zero_pose)) > 0.01);
+
+  TargetSet targets;
+  for (const glm::dvec3& at : {glm::dvec3(-0.3, -0.3, 0.7), glm::dvec3(0.1, 0.0, 0.8)}) {
+    Target target;
+    target.object.position =
+        shoulder(chain) + actor.root_orientation * at * chain_reach(chain);
+    target.actor = actor;
+    targets.targets.push_back(target);
+  }
+  TempDir dir;
+  const fs::path out = dir / "out";
+  const CliRun run = run_cli(
+      {"retarget", "--demos",
+       write_text(dir / "demos.json", demos_json(default_demos()).dump()).string(), "--targets",
+       write_text(dir / "targets.json", targets_json(targets).dump()).string(), "--ik",
+       "--skeleton", kCmuFile.string(), "--skeleton-units", std::to_string(kCmuUnits),
+       "--body-frame", "200", "--bvh", "2", "--backend", "cpu", "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+  const IkResult r = read_ik_result(out, chain);
+  REQUIRE(bvh_clips(out, r) == std::vector<std::uint64_t>{0, 1});
+  for (std::uint64_t c = 0; c < 2; ++c) {
+    // Every joint but the root and the arm holds frame 200; the effector lands on hand.npy.
+    check_clip_bvh(out, r, c, cmu, chain, actor, frame);
+    // Object-hand: the clip starts at the posed body's rest hand.
+    const std::uint64_t first = r.clips["clips"][c]["frame_offset"];
+    const glm::dvec3 hand =
+        effector_position(chain, chain_base(chain, actor), rest_posture(chain));
+    for (int k = 0; k < 3; ++k) {
+      CHECK(r.hand.floats()[first * 3 + k] == Approx(hand[k]).margin(1e-6));
+    }
+  }
+}
+
+TEST_CASE("by default a clip's body stands naturally: the left hand hangs below the shoulder",
+          "[cpu][cli][ik][body]") {
+  TempDir dir;
+  const fs::path out = dir / "out";
+  const Skeleton human = default_human();
+  write_bvh(dir / "human.bvh", human,
+            Motion{1.0 / 120.0, 1, std::vector<double>(human.channel_count, 0.0)});
+  // The built-in human and the same skeleton read from a file, by default and named.
+  for (const std::vector<std::string>& extra :
+       {std::vector<std::string>{}, {"--skeleton", (dir / "human.bvh").string()},
+        {"--body-pose", "natural"}}) {
+    std::vector<std::string> args{"retarget", "--ik",  "--bvh", "1", "--backend", "cpu",
+                                  "--out",    out.string()};
+    args.insert(args.end(), extra.begin(), extra.end());
+    const CliRun run = run_cli(args);
+    INFO(run.output);
+    REQUIRE(run.exit_code == 0);
+    const BvhFile clip = read_bvh(out / "bvh" / "clip_0.bvh");
+    const std::vector<double> first(clip.motion.values.begin(),
+                                    clip.motion.values.begin() + clip.skeleton.channel_count);
+    const std::vector<glm::dmat4> world = forward_kinematics(clip.skeleton, first);
+    const auto y = [&](const char* joint) { return world[clip.skeleton.find(joint)][3].y; };
+    CHECK(y("LeftHand_end") < y("LeftArm") - 0.4);
+    CHECK(y("LeftFoot_end") < y("Hips") - 0.85);
+    fs::remove_all(out);
+  }
+  // --body-pose zero keeps the T-pose: the left hand level with the shoulder.
+  const CliRun run = run_cli({"retarget", "--ik", "--bvh", "1", "--body-pose", "zero",
+                              "--backend", "cpu", "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+  const BvhFile clip = read_bvh(out / "bvh" / "clip_0.bvh");
+  const std::vector<glm::dmat4> world = forward_kinematics(
+      clip.skeleton, std::vector<double>(clip.motion.values.begin(),
+                                         clip.motion.values.begin() + clip.skeleton.channel_count));
+  CHECK(world[clip.skeleton.find("LeftHand_end")][3].y ==
+        Approx(world[clip.skeleton.find("LeftArm")][3].y).margin(1e-9));
 }

@@ -26,7 +26,8 @@ int main(int argc, char** argv) {
       if (command.app->parsed()) return command.run();
     }
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // Help and version exit 0; every malformed command line is bad input.
+    return app.exit(e) == 0 ? 0 : kExitBadInput;
   } catch (const VulkanUnavailable& e) {
     std::fprintf(stderr, "massreach: Vulkan unavailable: %s\n(--backend cpu runs without it)\n",
                  e.what());

@@ -7,6 +7,7 @@
 
 #include "cli/command.hpp"
 #include "massreach/backend.hpp"
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/error.hpp"
@@ -39,6 +40,9 @@ struct RetargetArgs {
   std::string chain;
   std::string limits;
   std::string bvh = "8";
+  std::string body_pose = "natural";
+  std::uint64_t body_frame = 0;
+  bool body_frame_given = false;
   IkSettings settings;
 };
 
@@ -57,11 +61,7 @@ std::pair<std::string, std::string> chain_names(const RetargetArgs& args, const 
     }
     return {args.chain.substr(0, colon), args.chain.substr(colon + 1)};
   }
-  for (const auto& [base, effector] :
-       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
-        std::pair{"RightShoulder", "RightWrist"}}) {
-    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) return {base, effector};
-  }
+  if (auto names = known_arm_chain(skeleton, false)) return *names;
   throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
 }
 
@@ -75,10 +75,8 @@ std::uint64_t bvh_count(const std::string& value) {
 }
 
 int run_retarget(const RetargetArgs& args) {
-  const bool built_in = args.demos.empty() && args.targets.empty();
-  if (args.demos.empty() != args.targets.empty()) {
-    throw Error("give both --demos and --targets, or neither for the built-in job");
-  }
+  // --demos and --targets need each other (add_retarget_options).
+  const bool built_in = args.demos.empty();
   const DemoSet demos = built_in ? default_demos() : read_demos(args.demos);
   const TargetSet targets = built_in ? default_targets() : read_targets(args.targets);
   const std::string targets_name = built_in ? "(built-in)" : args.targets;
@@ -87,9 +85,11 @@ int run_retarget(const RetargetArgs& args) {
   // targets need its shoulder and hand.
   std::optional<Skeleton> skeleton;
   std::optional<ChainModel> chain;
+  std::vector<double> body_pose;
   const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
   if (!args.skeleton.empty() || args.ik || built_in) {
-    skeleton = args.skeleton.empty() ? default_human() : read_bvh(args.skeleton).skeleton;
+    BvhFile file = args.skeleton.empty() ? BvhFile{default_human(), {}} : read_bvh(args.skeleton);
+    skeleton = std::move(file.skeleton);
     if (args.skeleton_units != 1.0) scale_skeleton(*skeleton, args.skeleton_units);
     const auto [base, effector] = chain_names(args, *skeleton, skeleton_name);
     chain = make_chain(*skeleton, skeleton_name, base, effector);
@@ -98,6 +98,15 @@ int run_retarget(const RetargetArgs& args) {
     } else {
       apply_limits(*chain, args.limits);
     }
+    // --body-frame needs --skeleton: the built-in human has no recorded frames.
+    if (args.body_frame_given) {
+      body_pose = motion_frame(*skeleton, file.motion, skeleton_name, args.body_frame);
+    } else if (args.body_pose == "natural") {
+      body_pose = natural_body_pose(*skeleton);
+    } else {
+      body_pose.assign(skeleton->channel_count, 0.0);
+    }
+    follow_body_pose(*chain, *skeleton, body_pose);
   }
 
   RetargetOptions options;
@@ -121,6 +130,7 @@ int run_retarget(const RetargetArgs& args) {
     plan.ik = std::move(ik);
     run.skeleton = &*skeleton;
     run.bvh_clips = bvh_count(args.bvh);
+    run.body_pose = body_pose;
   }
 
   std::unique_ptr<Backend> backend = make_backend(args);
@@ -182,9 +192,13 @@ int run_retarget(const RetargetArgs& args) {
   return status;
 }
 
+// Options that mean nothing without another one are refused (exit 2) rather than ignored.
 void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
-  cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
-  cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+  CLI::Option* demos = cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
+  CLI::Option* targets =
+      cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+  demos->needs(targets);
+  targets->needs(demos);
   cmd->add_option("--frame", args.frame, "Coordinate system")
       ->check(CLI::IsMember({"object-shoulder", "object-hand"}))
       ->capture_default_str();
@@ -200,29 +214,50 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
                   "best ranked");
   cmd->add_option("--threads", args.threads, "CPU backend threads (0: all cores)");
   cmd->add_option("--out", args.out, "Result directory")->capture_default_str();
-  cmd->add_flag("--verify", args.verify,
-                "Recompute a sample of clips on the CPU reference and compare");
-  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")->capture_default_str();
+  CLI::Option* verify = cmd->add_flag(
+      "--verify", args.verify, "Recompute a sample of clips on the CPU reference and compare");
+  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")
+      ->capture_default_str()
+      ->needs(verify);
   cmd->add_option("--verify-tolerance", args.verify_tolerance, "Largest hand difference (m)")
-      ->capture_default_str();
-  cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
-                  "Largest effector difference (m)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(verify);
+  CLI::Option* verify_ik_tolerance =
+      cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
+                      "Largest effector difference (m)")
+          ->capture_default_str()
+          ->needs(verify);
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
-  cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
-  cmd->add_option("--skeleton", args.skeleton, "BVH file of the virtual human (default: built-in)");
+  CLI::Option* ik = cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
+  verify_ik_tolerance->needs(ik);
+  CLI::Option* skeleton = cmd->add_option("--skeleton", args.skeleton,
+                                          "BVH file of the virtual human (default: built-in)");
   cmd->add_option("--skeleton-units", args.skeleton_units,
                   "Metres per BVH unit (0.01 for centimetres)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(skeleton);
   cmd->add_option("--chain", args.chain, "BASE:EFFECTOR joint names (default: the right arm)");
   cmd->add_option("--limits", args.limits, "massreach.limits/1 JSON of per-DOF limits (degrees)");
   cmd->add_option("--bvh", args.bvh, "BVH clips to write with --ik: all or the first N")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
+  CLI::Option* body_pose =
+      cmd->add_option("--body-pose", args.body_pose,
+                      "Pose of the joints the IK does not move: natural (standing) or zero")
+          ->check(CLI::IsMember({"natural", "zero"}))
+          ->capture_default_str();
+  cmd->add_option("--body-frame", args.body_frame,
+                  "Pose the joints the IK does not move as in this frame (from 0) of --skeleton")
+      ->each([&args](const std::string&) { args.body_frame_given = true; })
+      ->needs(skeleton)
+      ->excludes(body_pose);
   cmd->add_option("--max-iterations", args.settings.max_iterations, "IK iteration cap per frame")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
 }
 
 }  // namespace

@@ -1,12 +1,14 @@
 #include "io/clip_bvh.hpp"
 
 #include <algorithm>
-#include <array>
 #include <cmath>
+#include <cstdint>
+#include <string>
 #include <vector>
 
 #include <glm/gtc/quaternion.hpp>
 
+#include "massreach/body_pose.hpp"
 #include "massreach/error.hpp"
 
 namespace massreach {
@@ -15,57 +17,72 @@ namespace {
 
 constexpr double kDegrees = 180.0 / 3.14159265358979323846;
 
-int rotation_axis(Channel c) {
-  return c == Channel::Xrotation   ? 0
-         : c == Channel::Yrotation ? 1
-         : c == Channel::Zrotation ? 2
-                                   : -1;
+bool is_rotation(Channel c) {
+  return c == Channel::Xrotation || c == Channel::Yrotation || c == Channel::Zrotation;
 }
 
-// Angles (a, b, c) with R = R_i(a) R_j(b) R_k(c) for three distinct axes i, j, k (the BVH channel
-// order). Even permutations of XYZ and odd ones differ only in signs.
-std::array<double, 3> euler_angles(const glm::dmat3& r, int i, int j, int k) {
-  const auto m = [&](int row, int col) { return r[col][row]; };
-  const double sign = ((j - i + 3) % 3 == 1) ? 1.0 : -1.0;
-  const double b = std::asin(std::clamp(sign * m(i, k), -1.0, 1.0));
-  const double a = std::atan2(-sign * m(j, k), m(k, k));
-  const double c = std::atan2(-sign * m(i, j), m(i, i));
-  return {a, b, c};
+// `skeleton` with three rotation channels on every joint that has any: its own in its order, then
+// the axes it lacks. `moved[c]` is where channel c of `skeleton` lands in a frame of the result.
+Skeleton with_three_rotations(const Skeleton& skeleton, std::vector<std::uint32_t>& moved) {
+  Skeleton out = skeleton;
+  out.channel_count = 0;
+  moved.assign(skeleton.channel_count, 0);
+  for (Joint& joint : out.joints) {
+    for (std::size_t c = 0; c < joint.channels.size(); ++c) {
+      moved[joint.first_channel + c] = out.channel_count + static_cast<std::uint32_t>(c);
+    }
+    if (std::any_of(joint.channels.begin(), joint.channels.end(), is_rotation)) {
+      for (const Channel axis : {Channel::Xrotation, Channel::Yrotation, Channel::Zrotation}) {
+        if (std::find(joint.channels.begin(), joint.channels.end(), axis) == joint.channels.end()) {
+          joint.channels.push_back(axis);
+        }
+      }
+    }
+    joint.first_channel = out.channel_count;
+    out.channel_count += static_cast<std::uint32_t>(joint.channels.size());
+  }
+  return out;
 }
 
 }  // namespace
 
 void write_clip_bvh(const std::filesystem::path& path, const Skeleton& skeleton,
                     const ChainModel& chain, const Actor& actor, std::span<const float> joints,
-                    double frame_time) {
+                    double frame_time, std::span<const double> body_pose) {
+  if (!body_pose.empty() && body_pose.size() != skeleton.channel_count) {
+    throw Error(path.string() + ": a body pose of " + std::to_string(body_pose.size()) +
+                " values for a skeleton with " + std::to_string(skeleton.channel_count) +
+                " channels");
+  }
   const std::size_t dofs = chain.dofs.size();
   const std::size_t frames = dofs == 0 ? 0 : joints.size() / dofs;
-  std::vector<double> pose(skeleton.channel_count, 0.0);
+  std::vector<std::uint32_t> moved;
+  const Skeleton written = with_three_rotations(skeleton, moved);
+  std::vector<double> pose(written.channel_count, 0.0);
+  for (std::size_t c = 0; c < body_pose.size(); ++c) pose[moved[c]] = body_pose[c];
+  // The chain's joints (base down to the effector's parent) move only by their DOFs.
+  for (int j = skeleton.joints[chain.effector_joint].parent; j >= 0; j = skeleton.joints[j].parent) {
+    const Joint& joint = written.joints[j];
+    std::fill_n(pose.begin() + joint.first_channel, joint.channels.size(), 0.0);
+    if (j == chain.base_joint) break;
+  }
 
   // The root joint's world transform is T(actor) R(actor) T(offset) with its channels at zero;
   // in BVH terms that is position channels R(actor) offset + actor - offset, rotation R(actor).
-  const Joint& root = skeleton.joints.front();
+  const Joint& root = written.joints.front();
   const glm::dmat3 rotation = glm::mat3_cast(actor.root_orientation);
   const glm::dvec3 position = actor.root_position + rotation * root.offset - root.offset;
-  std::vector<int> rotation_channels;
+  std::fill_n(pose.begin() + root.first_channel, root.channels.size(), 0.0);
   for (std::size_t c = 0; c < root.channels.size(); ++c) {
-    const Channel ch = root.channels[c];
-    const std::uint32_t at = root.first_channel + static_cast<std::uint32_t>(c);
-    if (ch == Channel::Xposition) pose[at] = position.x;
-    if (ch == Channel::Yposition) pose[at] = position.y;
-    if (ch == Channel::Zposition) pose[at] = position.z;
-    if (rotation_axis(ch) >= 0) rotation_channels.push_back(static_cast<int>(c));
+    const int axis = static_cast<int>(root.channels[c]);
+    if (axis < 3) pose[root.first_channel + c] = position[axis];
   }
-  if (rotation_channels.size() == 3) {
-    const auto angles = euler_angles(rotation, rotation_axis(root.channels[rotation_channels[0]]),
-                                     rotation_axis(root.channels[rotation_channels[1]]),
-                                     rotation_axis(root.channels[rotation_channels[2]]));
-    for (int n = 0; n < 3; ++n)
-      pose[root.first_channel + rotation_channels[n]] = angles[n] * kDegrees;
+  if (std::any_of(root.channels.begin(), root.channels.end(), is_rotation)) {
+    set_joint_rotation(root, rotation, pose);
   } else if (std::abs(std::abs(actor.root_orientation.w) - 1.0) > 1e-12) {
     throw Error(path.string() +
-                ": the skeleton's root has no three rotation channels to turn it "
-                "to the actor's orientation");
+                ": the skeleton's root has no rotation channels to turn it to the actor's "
+                "orientation");
   }
 
   Motion motion;
@@ -74,11 +91,11 @@ void write_clip_bvh(const std::filesystem::path& path, const Skeleton& skeleton,
   motion.values.reserve(frames * pose.size());
   for (std::size_t f = 0; f < frames; ++f) {
     for (std::size_t k = 0; k < dofs; ++k) {
-      pose[chain.dofs[k].channel] = static_cast<double>(joints[f * dofs + k]) * kDegrees;
+      pose[moved[chain.dofs[k].channel]] = static_cast<double>(joints[f * dofs + k]) * kDegrees;
     }
     motion.values.insert(motion.values.end(), pose.begin(), pose.end());
   }
-  write_bvh(path, skeleton, motion);
+  write_bvh(path, written, motion);
 }
 
 }  // namespace massreach

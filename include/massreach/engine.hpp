@@ -25,6 +25,9 @@ struct RunOptions {
   std::uint64_t bvh_clips = 0;
   const Skeleton* skeleton = nullptr;
   std::vector<Actor> target_actors;  // root pose per target, for the BVH clips
+  // The joints the IK does not move, per channel of `skeleton` (massreach/body_pose.hpp; empty:
+  // the zero pose). The chain's base must follow it (follow_body_pose).
+  std::vector<double> body_pose;
 };
 
 struct Difference {
