@@ -72,8 +72,8 @@ void straighten_leg(const Skeleton& skeleton, const std::string& side, std::vect
 std::optional<std::pair<std::string, std::string>> known_arm_chain(const Skeleton& skeleton,
                                                                    bool left) {
   const std::string side = left ? "Left" : "Right";
-  for (const auto& [base, effector] : {std::pair{"Arm", "Hand_end"}, std::pair{"Arm", "Hand"},
-                                       std::pair{"Shoulder", "Wrist"}}) {
+  for (const auto& [base, effector] :
+       {std::pair{"Arm", "Hand_end"}, std::pair{"Arm", "Hand"}, std::pair{"Shoulder", "Wrist"}}) {
     if (skeleton.find(side + base) >= 0 && skeleton.find(side + effector) >= 0) {
       return std::pair{side + base, side + effector};
     }
@@ -126,7 +126,8 @@ std::vector<double> motion_frame(const Skeleton& skeleton, const Motion& motion,
                      "no frame " + std::to_string(frame) + ": the file holds " +
                          std::to_string(motion.frame_count) + " frames (counted from 0)");
   }
-  const auto first = motion.values.begin() + static_cast<std::ptrdiff_t>(frame * skeleton.channel_count);
+  const auto first =
+      motion.values.begin() + static_cast<std::ptrdiff_t>(frame * skeleton.channel_count);
   return {first, first + skeleton.channel_count};
 }
 

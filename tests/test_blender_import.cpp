@@ -43,10 +43,10 @@ struct ClipKind {
 // A written clip and what massreach says about it.
 struct WrittenClip {
   fs::path bvh;
-  std::string effector;                 // massreach joint name
-  std::vector<glm::dvec3> hand;         // hand.npy rows of the clip
-  std::vector<float> error;             // ik_error.npy
-  std::vector<std::uint8_t> status;     // ik_status.npy
+  std::string effector;              // massreach joint name
+  std::vector<glm::dvec3> hand;      // hand.npy rows of the clip
+  std::vector<float> error;          // ik_error.npy
+  std::vector<std::uint8_t> status;  // ik_status.npy
 };
 
 Skeleton skeleton_of(const ClipKind& kind) {
@@ -113,8 +113,7 @@ std::vector<WrittenClip> write_clips(const ClipKind& kind, const fs::path& dir) 
     WrittenClip w{out / clip["bvh"].get<std::string>(), names->second, {}, {}, {}};
     const std::uint64_t first = clip["frame_offset"], count = clip["frame_count"];
     for (std::uint64_t f = first; f < first + count; ++f) {
-      w.hand.emplace_back(hand.floats()[f * 3], hand.floats()[f * 3 + 1],
-                          hand.floats()[f * 3 + 2]);
+      w.hand.emplace_back(hand.floats()[f * 3], hand.floats()[f * 3 + 1], hand.floats()[f * 3 + 2]);
       w.error.push_back(error.floats()[f]);
       w.status.push_back(status.bytes()[f]);
     }
@@ -268,10 +267,10 @@ TEST_CASE("Blender imports every kind of BVH clip with the effector on hand.npy"
   const std::vector<WrittenClip> clips = all_kinds(dir.path());
   // One Blender start for every file: it takes seconds to start.
   const fs::path json = dir / "blender.json";
-  std::string command = "blender -b --factory-startup -noaudio --python-exit-code 1 --python " +
-                        shell_quote(std::string(MASSREACH_SOURCE_DIR) +
-                                    "/scripts/blender_effector.py") +
-                        " -- " + shell_quote(json.string());
+  std::string command =
+      "blender -b --factory-startup -noaudio --python-exit-code 1 --python " +
+      shell_quote(std::string(MASSREACH_SOURCE_DIR) + "/scripts/blender_effector.py") + " -- " +
+      shell_quote(json.string());
   for (const WrittenClip& clip : clips) {
     command += ' ';
     command += shell_quote(clip.bvh.string());

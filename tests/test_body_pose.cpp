@@ -125,9 +125,9 @@ TEST_CASE("set_joint_rotation gives the joint's own channels the rotation asked 
   const Joint& collar = human.joints[human.find("RightCollar")];
   set_joint_rotation(collar, glm::mat3_cast(glm::angleAxis(0.3, glm::dvec3(0, 1, 0))), pose);
   CHECK(pose[collar.first_channel + 1] == Approx(0.3 * kDegrees));
-  CHECK_THROWS_AS(set_joint_rotation(collar,
-                                     glm::mat3_cast(glm::angleAxis(0.3, glm::dvec3(1, 0, 0))), pose),
-                  Error);
+  CHECK_THROWS_AS(
+      set_joint_rotation(collar, glm::mat3_cast(glm::angleAxis(0.3, glm::dvec3(1, 0, 0))), pose),
+      Error);
 }
 
 TEST_CASE("a frame of a take poses the body, and the chain's base follows it", "[cpu][body]") {

@@ -14,8 +14,7 @@ using namespace massreach::test;
 using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
 
-TEST_CASE("retarget refuses option combinations that mean nothing, with exit 2",
-          "[cpu][cli]") {
+TEST_CASE("retarget refuses option combinations that mean nothing, with exit 2", "[cpu][cli]") {
   TempDir dir;
   const fs::path out = dir / "out";
   const std::string demos =
@@ -33,7 +32,7 @@ TEST_CASE("retarget refuses option combinations that mean nothing, with exit 2",
       {{"--skeleton-units", "0.01"}, {"--skeleton-units requires --skeleton"}},
       {{"--ik", "--body-frame", "3"}, {"--body-frame requires --skeleton"}},
       {{"--ik", "--skeleton", cmu, "--body-frame", "3", "--body-pose", "zero"},
-       {"--body-frame excludes --body-pose"}},
+       {"--body-pose excludes --body-frame"}},
       {{"--body-pose", "sitting"}, {"--body-pose", "sitting"}},
       {{"--bvh", "all"}, {"--bvh requires --ik"}},
       {{"--tolerance", "1e-4"}, {"--tolerance requires --ik"}},

@@ -199,8 +199,7 @@ void check_clip_bvh(const fs::path& out, const IkResult& r, std::uint64_t c,
   const Joint& root = skeleton.joints.front();
   const glm::dmat4 actor_world = actor_root(actor.root_position, actor.root_orientation);
   const std::size_t dofs = chain.dofs.size();
-  double max_dof = 0.0, max_other = 0.0, max_added = 0.0, max_root = 0.0,
-         max_effector_excess = 0.0;
+  double max_dof = 0.0, max_other = 0.0, max_added = 0.0, max_root = 0.0, max_effector_excess = 0.0;
   const std::uint32_t width = back.skeleton.channel_count;
   for (std::uint64_t f = 0; f < frames; ++f) {
     const std::vector<double> values(
@@ -534,8 +533,7 @@ TEST_CASE(
   TargetSet targets;
   for (const glm::dvec3& at : {glm::dvec3(-0.3, -0.3, 0.7), glm::dvec3(0.1, 0.0, 0.8)}) {
     Target target;
-    target.object.position =
-        shoulder(chain) + actor.root_orientation * at * chain_reach(chain);
+    target.object.position = shoulder(chain) + actor.root_orientation * at * chain_reach(chain);
     target.actor = actor;
     targets.targets.push_back(target);
   }
@@ -556,8 +554,7 @@ TEST_CASE(
     check_clip_bvh(out, r, c, cmu, chain, actor, frame);
     // Object-hand: the clip starts at the posed body's rest hand.
     const std::uint64_t first = r.clips["clips"][c]["frame_offset"];
-    const glm::dvec3 hand =
-        effector_position(chain, chain_base(chain, actor), rest_posture(chain));
+    const glm::dvec3 hand = effector_position(chain, chain_base(chain, actor), rest_posture(chain));
     for (int k = 0; k < 3; ++k) {
       CHECK(r.hand.floats()[first * 3 + k] == Approx(hand[k]).margin(1e-6));
     }
@@ -572,11 +569,11 @@ TEST_CASE("by default a clip's body stands naturally: the left hand hangs below 
   write_bvh(dir / "human.bvh", human,
             Motion{1.0 / 120.0, 1, std::vector<double>(human.channel_count, 0.0)});
   // The built-in human and the same skeleton read from a file, by default and named.
-  for (const std::vector<std::string>& extra :
-       {std::vector<std::string>{}, {"--skeleton", (dir / "human.bvh").string()},
-        {"--body-pose", "natural"}}) {
-    std::vector<std::string> args{"retarget", "--ik",  "--bvh", "1", "--backend", "cpu",
-                                  "--out",    out.string()};
+  for (const std::vector<std::string>& extra : {std::vector<std::string>{},
+                                                {"--skeleton", (dir / "human.bvh").string()},
+                                                {"--body-pose", "natural"}}) {
+    std::vector<std::string> args{"retarget",  "--ik", "--bvh", "1",
+                                  "--backend", "cpu",  "--out", out.string()};
     args.insert(args.end(), extra.begin(), extra.end());
     const CliRun run = run_cli(args);
     INFO(run.output);
@@ -591,8 +588,8 @@ TEST_CASE("by default a clip's body stands naturally: the left hand hangs below 
     fs::remove_all(out);
   }
   // --body-pose zero keeps the T-pose: the left hand level with the shoulder.
-  const CliRun run = run_cli({"retarget", "--ik", "--bvh", "1", "--body-pose", "zero",
-                              "--backend", "cpu", "--out", out.string()});
+  const CliRun run = run_cli({"retarget", "--ik", "--bvh", "1", "--body-pose", "zero", "--backend",
+                              "cpu", "--out", out.string()});
   INFO(run.output);
   REQUIRE(run.exit_code == 0);
   const BvhFile clip = read_bvh(out / "bvh" / "clip_0.bvh");

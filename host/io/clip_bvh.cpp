@@ -61,7 +61,8 @@ void write_clip_bvh(const std::filesystem::path& path, const Skeleton& skeleton,
   std::vector<double> pose(written.channel_count, 0.0);
   for (std::size_t c = 0; c < body_pose.size(); ++c) pose[moved[c]] = body_pose[c];
   // The chain's joints (base down to the effector's parent) move only by their DOFs.
-  for (int j = skeleton.joints[chain.effector_joint].parent; j >= 0; j = skeleton.joints[j].parent) {
+  for (int j = skeleton.joints[chain.effector_joint].parent; j >= 0;
+       j = skeleton.joints[j].parent) {
     const Joint& joint = written.joints[j];
     std::fill_n(pose.begin() + joint.first_channel, joint.channels.size(), 0.0);
     if (j == chain.base_joint) break;
