@@ -2,6 +2,7 @@
 
 #include <utility>
 
+#include "massreach/body_pose.hpp"
 #include "massreach/error.hpp"
 #include "massreach/vulkan.hpp"
 
@@ -31,11 +32,7 @@ std::pair<std::string, std::string> chain_names(const std::string& chain_arg,
     }
     return {chain_arg.substr(0, colon), chain_arg.substr(colon + 1)};
   }
-  for (const auto& [base, effector] :
-       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
-        std::pair{"RightShoulder", "RightWrist"}}) {
-    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) return {base, effector};
-  }
+  if (auto names = known_arm_chain(skeleton, false)) return *names;
   throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
 }
 
@@ -51,6 +48,19 @@ ChainModel load_chain(const Skeleton& skeleton, const std::string& skeleton_name
     apply_limits(chain, limits_file);
   }
   return chain;
+}
+
+std::vector<double> load_body_pose(const Skeleton& skeleton, const std::string& skeleton_file,
+                                   const std::string& pose, std::optional<std::uint64_t> frame) {
+  if (frame) {
+    if (skeleton_file.empty()) {
+      throw InputError("--body-frame", std::to_string(*frame),
+                       "needs --skeleton: the built-in human has no recorded frames");
+    }
+    return motion_frame(skeleton, read_bvh(skeleton_file).motion, skeleton_file, *frame);
+  }
+  if (pose == "natural") return natural_body_pose(skeleton);
+  return std::vector<double>(skeleton.channel_count, 0.0);
 }
 
 void add_backend_options(CLI::App* cmd, BackendArgs& args) {

@@ -1,8 +1,11 @@
 #pragma once
 // What several subcommands read from their options the same way: the backend, the virtual human's
 // skeleton and arm chain.
+#include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 
@@ -25,6 +28,12 @@ Skeleton load_skeleton(const std::string& file, double metres_per_unit);
 // the skeleton in errors.
 ChainModel load_chain(const Skeleton& skeleton, const std::string& skeleton_name,
                       const std::string& chain_arg, const std::string& limits_file);
+
+// The pose of the joints the IK does not move (massreach/body_pose.hpp): frame `frame` of the
+// skeleton file's own motion when given (it needs a skeleton file: the built-in human has no
+// recorded frames), else "natural" or "zero".
+std::vector<double> load_body_pose(const Skeleton& skeleton, const std::string& skeleton_file,
+                                   const std::string& pose, std::optional<std::uint64_t> frame);
 
 // --backend, --device, --threads as `retarget` documents them.
 struct BackendArgs {

@@ -8,6 +8,7 @@
 #include "cli/command.hpp"
 #include "cli/options.hpp"
 #include "massreach/backend.hpp"
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/error.hpp"
@@ -40,6 +41,9 @@ struct RetargetArgs {
   std::string chain;
   std::string limits;
   std::string bvh = "8";
+  std::string body_pose = "natural";
+  std::uint64_t body_frame = 0;
+  bool body_frame_given = false;
   IkSettings settings;
 };
 
@@ -53,10 +57,8 @@ std::uint64_t bvh_count(const std::string& value) {
 }
 
 int run_retarget(const RetargetArgs& args) {
-  const bool built_in = args.demos.empty() && args.targets.empty();
-  if (args.demos.empty() != args.targets.empty()) {
-    throw Error("give both --demos and --targets, or neither for the built-in job");
-  }
+  // --demos and --targets need each other (add_retarget_options).
+  const bool built_in = args.demos.empty();
   const DemoSet demos = built_in ? default_demos() : read_demos(args.demos);
   const TargetSet targets = built_in ? default_targets() : read_targets(args.targets);
   const std::string targets_name = built_in ? "(built-in)" : args.targets;
@@ -65,10 +67,15 @@ int run_retarget(const RetargetArgs& args) {
   // targets need its shoulder and hand.
   std::optional<Skeleton> skeleton;
   std::optional<ChainModel> chain;
+  std::vector<double> body_pose;
   const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
   if (!args.skeleton.empty() || args.ik || built_in) {
     skeleton = load_skeleton(args.skeleton, args.skeleton_units);
     chain = load_chain(*skeleton, skeleton_name, args.chain, args.limits);
+    body_pose =
+        load_body_pose(*skeleton, args.skeleton, args.body_pose,
+                       args.body_frame_given ? std::optional(args.body_frame) : std::nullopt);
+    follow_body_pose(*chain, *skeleton, body_pose);
   }
 
   RetargetOptions options;
@@ -92,6 +99,7 @@ int run_retarget(const RetargetArgs& args) {
     plan.ik = std::move(ik);
     run.skeleton = &*skeleton;
     run.bvh_clips = bvh_count(args.bvh);
+    run.body_pose = body_pose;
   }
 
   std::unique_ptr<Backend> backend = make_backend(args.backend, args.device, args.threads);
@@ -153,9 +161,13 @@ int run_retarget(const RetargetArgs& args) {
   return status;
 }
 
+// Options that mean nothing without another one are refused (exit 2) rather than ignored.
 void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
-  cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
-  cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+  CLI::Option* demos = cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
+  CLI::Option* targets =
+      cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+  demos->needs(targets);
+  targets->needs(demos);
   cmd->add_option("--frame", args.frame, "Coordinate system")
       ->check(CLI::IsMember({"object-shoulder", "object-hand"}))
       ->capture_default_str();
@@ -171,29 +183,50 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
                   "best ranked");
   cmd->add_option("--threads", args.threads, "CPU backend threads (0: all cores)");
   cmd->add_option("--out", args.out, "Result directory")->capture_default_str();
-  cmd->add_flag("--verify", args.verify,
-                "Recompute a sample of clips on the CPU reference and compare");
-  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")->capture_default_str();
+  CLI::Option* verify = cmd->add_flag(
+      "--verify", args.verify, "Recompute a sample of clips on the CPU reference and compare");
+  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")
+      ->capture_default_str()
+      ->needs(verify);
   cmd->add_option("--verify-tolerance", args.verify_tolerance, "Largest hand difference (m)")
-      ->capture_default_str();
-  cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
-                  "Largest effector difference (m)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(verify);
+  CLI::Option* verify_ik_tolerance =
+      cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
+                      "Largest effector difference (m)")
+          ->capture_default_str()
+          ->needs(verify);
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
-  cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
-  cmd->add_option("--skeleton", args.skeleton, "BVH file of the virtual human (default: built-in)");
+  CLI::Option* ik = cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
+  verify_ik_tolerance->needs(ik);
+  CLI::Option* skeleton = cmd->add_option("--skeleton", args.skeleton,
+                                          "BVH file of the virtual human (default: built-in)");
   cmd->add_option("--skeleton-units", args.skeleton_units,
                   "Metres per BVH unit (0.01 for centimetres)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(skeleton);
   cmd->add_option("--chain", args.chain, "BASE:EFFECTOR joint names (default: the right arm)");
   cmd->add_option("--limits", args.limits, "massreach.limits/1 JSON of per-DOF limits (degrees)");
   cmd->add_option("--bvh", args.bvh, "BVH clips to write with --ik: all or the first N")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
+  CLI::Option* body_pose =
+      cmd->add_option("--body-pose", args.body_pose,
+                      "Pose of the joints the IK does not move: natural (standing) or zero")
+          ->check(CLI::IsMember({"natural", "zero"}))
+          ->capture_default_str();
+  cmd->add_option("--body-frame", args.body_frame,
+                  "Pose the joints the IK does not move as in this frame (from 0) of --skeleton")
+      ->each([&args](const std::string&) { args.body_frame_given = true; })
+      ->needs(skeleton)
+      ->excludes(body_pose);
   cmd->add_option("--max-iterations", args.settings.max_iterations, "IK iteration cap per frame")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
 }
 
 }  // namespace
