@@ -1,9 +1,15 @@
 #pragma once
-// What every benchmark shares: the backends it compares, a timed pass over a job's chunks, medians.
+// What every benchmark shares: the backends it compares, a timed pass over a job's chunks, medians,
+// and the machine's limits (FP32 peak, memory-copy bandwidth) with the FLOP counts of the kernels,
+// so every run states how far it is from them.
 #include <algorithm>
 #include <chrono>
+#include <cstring>
+#include <ctime>
+#include <fstream>
 #include <functional>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -45,7 +51,18 @@ inline std::vector<NamedBackend> benchmark_backends(nlohmann::json& report) {
 struct Timing {
   double wall = 0.0;  // seconds in backend.run() over the whole job, median over repeats
   double gpu = 0.0;   // seconds from GPU timestamps (Vulkan only), median over repeats
+  // CPU seconds the whole process spent in backend.run() (every thread: the CPU reference's and
+  // lavapipe's), median over repeats. On a loaded machine wall time measures the load; work per
+  // CPU second still measures the code.
+  double cpu = 0.0;
 };
+
+// CPU time of the whole process, all threads, in seconds.
+inline double process_cpu_seconds() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
+}
 
 // Runs every chunk of `plan` `repeats` times after one untimed pass (lavapipe compiles shaders and
 // the backend sizes its buffers then); `inspect` sees each chunk's result of the last pass.
@@ -54,21 +71,160 @@ inline Timing time_job(Backend& backend, const JobPlan& plan, int repeats,
   using Clock = std::chrono::steady_clock;
   const auto chunks = plan_chunks(plan.retarget, backend.max_chunk_points(plan));
   auto* vulkan = dynamic_cast<VulkanBackend*>(&backend);
-  std::vector<double> wall, gpu;
+  std::vector<double> wall, gpu, cpu;
   for (int r = -1; r < repeats; ++r) {
-    double busy = 0.0, gpu_sum = 0.0;
+    double busy = 0.0, gpu_sum = 0.0, cpu_sum = 0.0;
     for (const ClipRange& range : chunks) {
       const auto start = Clock::now();
+      const double cpu_start = process_cpu_seconds();
       const ChunkResult result = backend.run(plan, range);
       busy += std::chrono::duration<double>(Clock::now() - start).count();
+      cpu_sum += process_cpu_seconds() - cpu_start;
       if (vulkan != nullptr) gpu_sum += vulkan->last_gpu_seconds().value_or(0.0);
       if (r == repeats - 1 && inspect) inspect(result);
     }
     if (r < 0) continue;
     wall.push_back(busy);
     gpu.push_back(gpu_sum);
+    cpu.push_back(cpu_sum);
   }
-  return {median(wall), median(gpu)};
+  return {median(wall), median(gpu), median(cpu)};
+}
+
+// Iterations per frame of the reference solver on `plan` (its first 300 clips): the Vulkan kernel
+// runs the same algorithm in float, so its FLOP rate is estimated with this count.
+inline double reference_iterations_per_frame(const JobPlan& plan) {
+  IkWorkspace ws;
+  ClipReference clip;
+  std::uint64_t frames = 0, iterations = 0;
+  for (std::uint64_t c = 0; c < std::min<std::uint64_t>(plan.retarget.clip_count(), 300); ++c) {
+    reference_clip(plan, c, ws, clip);
+    for (std::uint32_t n : clip.ik_iterations) iterations += n;
+    frames += clip.ik_iterations.size();
+  }
+  return frames > 0 ? double(iterations) / double(frames) : 0.0;
+}
+
+// Floating-point operations counted from the shader code: every add, subtract, multiply, divide,
+// square root, sine and cosine is one, a fused multiply-add two; min, max, abs, clamp and
+// comparisons are none.
+//
+// Per decoded point (shaders/decode.glsl): origin + X l.x + Y l.y + Z l.z on vec3s: 9 multiplies
+// and 9 adds.
+inline constexpr double kDecodeFlopsPerPoint = 18.0;
+// Bytes a decoded point costs memory: 12 written (3 floats); the demo points and target frames it
+// reads stay in cache.
+inline constexpr double kDecodeBytesPerPoint = 12.0;
+
+// Per IK iteration of shaders/ik_solve.glsl's solve_frame for a chain of `dofs` DOFs, on its
+// common path (error within the clamp, no DOF frozen, step within max_step):
+//   error vector 3, damping 1, null-space pull 4, lambda^2 1; per DOF: J J^T terms 12, the pull's
+//   dq 2, rhs update 6;  ik_solve_spd3: cofactors 18, determinant 5, adj(A) b 15, divide 3 = 41;
+//   per DOF: limit check dot + dq 6, final dq 6, trial q 2;  ik_forward at the trial: per DOF
+//   offset r*o + t 15, cos and sin 2, two rotated columns 18, Jacobian column (difference and
+//   cross) 12 = 47, effector 18;  trial error length 9;  lambda update 1.
+// Total: 81 per DOF + 78, i.e. 645 for the 7-DOF arm. Per frame outside the iterations (decode the
+// target 18, goal into the base frame 18, aim 11, starting error 9, final error 9): 65.
+inline constexpr double ik_flops_per_iteration(std::uint64_t dofs) {
+  return 81.0 * static_cast<double>(dofs) + 78.0;
+}
+inline constexpr double kIkFlopsPerFrame = 65.0;
+
+// This machine's FP32 peak: cores x clock x SIMD lanes x 2 (FMA), each read, not assumed.
+struct MachinePeak {
+  unsigned cores = 0;        // logical CPUs (std::thread::hardware_concurrency)
+  double clock_hz = 0.0;     // cpufreq's cpuinfo_max_freq, else /proc/cpuinfo's "cpu MHz"
+  std::string clock_source;  // which of the two
+  unsigned fp32_lanes = 0;   // 16 with avx512f, 8 with avx2, 4 otherwise (SSE)
+  std::string vector_isa;
+  double fp32_flops() const { return cores * clock_hz * fp32_lanes * 2.0; }
+};
+
+inline MachinePeak machine_peak() {
+  MachinePeak m;
+  m.cores = resolve_thread_count(0);
+  std::ifstream freq("/sys/devices/system/cpu/cpu0/cpufreq/cpuinfo_max_freq");
+  double khz = 0.0;
+  if (freq >> khz && khz > 0.0) {
+    m.clock_hz = khz * 1e3;
+    m.clock_source = "/sys/devices/system/cpu/cpu0/cpufreq/cpuinfo_max_freq";
+  }
+  std::ifstream cpuinfo("/proc/cpuinfo");
+  bool avx2 = false, avx512f = false;
+  for (std::string line; std::getline(cpuinfo, line);) {
+    const std::string key = line.substr(0, line.find(':'));
+    const std::string value =
+        line.find(':') == std::string::npos ? "" : line.substr(line.find(':') + 1);
+    if (m.clock_hz == 0.0 && key.rfind("cpu MHz", 0) == 0) {
+      m.clock_hz = std::stod(value) * 1e6;
+      m.clock_source = "/proc/cpuinfo cpu MHz";
+    }
+    if (key.rfind("flags", 0) == 0) {
+      std::istringstream flags(value);
+      for (std::string f; flags >> f;) {
+        avx2 = avx2 || f == "avx2";
+        avx512f = avx512f || f == "avx512f";
+      }
+    }
+  }
+  m.fp32_lanes = avx512f ? 16 : avx2 ? 8 : 4;
+  m.vector_isa = avx512f ? "avx512f" : avx2 ? "avx2" : "sse";
+  return m;
+}
+
+// memcpy of a buffer far larger than the caches, split across `threads`; bytes copied per second.
+inline double memcpy_bandwidth(unsigned threads, int repeats) {
+  const std::size_t bytes = std::size_t{512} << 20;
+  std::vector<char> src(bytes, 1), dst(bytes, 0);
+  std::vector<double> rates;
+  for (int r = 0; r < repeats; ++r) {
+    const auto start = std::chrono::steady_clock::now();
+    parallel_for(bytes >> 20, threads, [&](std::uint64_t begin, std::uint64_t end) {
+      std::memcpy(dst.data() + (begin << 20), src.data() + (begin << 20), (end - begin) << 20);
+    });
+    rates.push_back(
+        double(bytes) /
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  }
+  return median(rates);
+}
+
+// The limits every report carries: FP32 peak and memcpy bandwidth, with how they were found.
+struct Limits {
+  MachinePeak peak;
+  double memcpy_all = 0.0;  // bytes/s, all threads
+  double memcpy_one = 0.0;  // bytes/s, one thread
+};
+
+inline Limits measure_limits() {
+  return {machine_peak(), memcpy_bandwidth(resolve_thread_count(0), 5), memcpy_bandwidth(1, 5)};
+}
+
+inline nlohmann::json to_json(const Limits& l) {
+  return {{"cores", l.peak.cores},
+          {"clock_hz", l.peak.clock_hz},
+          {"clock_source", l.peak.clock_source},
+          {"vector_isa", l.peak.vector_isa},
+          {"fp32_lanes", l.peak.fp32_lanes},
+          {"fp32_peak_gflops", l.peak.fp32_flops() / 1e9},
+          {"fp32_peak_formula", "cores x clock x lanes x 2 (FMA)"},
+          {"memcpy_bytes_per_s", {{"all_threads", l.memcpy_all}, {"one_thread", l.memcpy_one}}}};
+}
+
+// The distance of an IK rate to the FP32 peak: achieved GFLOP/s by the count above.
+inline nlohmann::json ik_limit(const Limits& l, double frame_solves_per_s,
+                               double iterations_per_frame, std::uint64_t dofs) {
+  const double flops =
+      frame_solves_per_s * (iterations_per_frame * ik_flops_per_iteration(dofs) + kIkFlopsPerFrame);
+  return {{"gflops", flops / 1e9}, {"fraction_of_fp32_peak", flops / l.peak.fp32_flops()}};
+}
+
+// The distance of a decode rate to the limits: bytes/s beside memcpy, GFLOP/s beside the peak.
+inline nlohmann::json decode_limit(const Limits& l, double points_per_s) {
+  return {{"bytes_per_s", points_per_s * kDecodeBytesPerPoint},
+          {"fraction_of_memcpy", points_per_s * kDecodeBytesPerPoint / l.memcpy_all},
+          {"gflops", points_per_s * kDecodeFlopsPerPoint / 1e9},
+          {"fraction_of_fp32_peak", points_per_s * kDecodeFlopsPerPoint / l.peak.fp32_flops()}};
 }
 
 }  // namespace massreach::bench

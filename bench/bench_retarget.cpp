@@ -7,9 +7,9 @@
 // `massreach retarget` does before writing to disk); file writing is not included. The memory
 // bound: decode writes 12 bytes per point and reads almost nothing (each demo's points and each
 // target's frame stay in cache), so its ceiling is the rate at which memory absorbs writes;
-// `fraction_of_memcpy` compares its output bytes/s with memcpy's copied bytes/s.
+// `fraction_of_memcpy` compares its output bytes/s with memcpy's copied bytes/s (all threads), and
+// `fraction_of_fp32_peak` its GFLOP/s (18 per point) with the machine's peak (bench_common.hpp).
 #include <algorithm>
-#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -23,24 +23,8 @@
 #include "bench_common.hpp"
 
 using namespace massreach;
-using Clock = std::chrono::steady_clock;
 
 namespace {
-
-// memcpy of a buffer far larger than the caches, split across `threads`; bytes copied per second.
-double memcpy_bandwidth(unsigned threads, int repeats) {
-  const std::size_t bytes = std::size_t{512} << 20;
-  std::vector<char> src(bytes, 1), dst(bytes, 0);
-  std::vector<double> rates;
-  for (int r = 0; r < repeats; ++r) {
-    const auto start = Clock::now();
-    parallel_for(bytes >> 20, threads, [&](std::uint64_t begin, std::uint64_t end) {
-      std::memcpy(dst.data() + (begin << 20), src.data() + (begin << 20), (end - begin) << 20);
-    });
-    rates.push_back(double(bytes) / std::chrono::duration<double>(Clock::now() - start).count());
-  }
-  return bench::median(rates);
-}
 
 // D demos of 125 frames against as many targets as make `points`.
 JobPlan make_plan(std::uint64_t points) {
@@ -82,14 +66,12 @@ int main(int argc, char** argv) {
     if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
   }
   const unsigned threads = resolve_thread_count(0);
-  const double copy_all = memcpy_bandwidth(threads, 5);
-  const double copy_one = memcpy_bandwidth(1, 5);
+  const bench::Limits limits = bench::measure_limits();
 
-  nlohmann::json report = {
-      {"benchmark", "retarget decode"},
-      {"memcpy_bytes_per_s", {{"all_threads", copy_all}, {"one_thread", copy_one}}},
-      {"threads", threads},
-      {"repeats", repeats}};
+  nlohmann::json report = {{"benchmark", "retarget decode"},
+                           {"limits", bench::to_json(limits)},
+                           {"threads", threads},
+                           {"repeats", repeats}};
   const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
 
   for (std::uint64_t points = 10'000; points <= max_points; points *= 10) {
@@ -102,7 +84,9 @@ int main(int argc, char** argv) {
       if (e.name == "cpu-1-thread") cpu_one = rate;
       row[e.name] = {{"wall_seconds", t.wall},
                      {"points_per_s", rate},
-                     {"fraction_of_memcpy", rate * 12.0 / copy_all}};
+                     {"cpu_seconds", t.cpu},
+                     {"points_per_cpu_s", double(plan.retarget.point_count()) / t.cpu}};
+      row[e.name].update(bench::decode_limit(limits, rate));
       if (t.gpu > 0.0) {
         row[e.name]["gpu_seconds"] = t.gpu;
         row[e.name]["gpu_points_per_s"] = double(plan.retarget.point_count()) / t.gpu;

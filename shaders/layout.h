@@ -34,7 +34,11 @@ struct RetargetPush {
   uint clip_count;
   uint groups_x;         // group = gl_WorkGroupID.y * groups_x + gl_WorkGroupID.x
   uint clips_per_group;  // the group's clips: [group * clips_per_group, + clips_per_group)
+  uint target_count;     // the job's targets: a demo's clips are runs of this many
+  uint first_target;     // target of the chunk's first clip
   uint pad0;
+  uint pad1;
+  uint pad2;
 };
 
 // ik.comp: one clip per invocation, clip = group * local_size_x + gl_LocalInvocationID.x with
@@ -74,7 +78,7 @@ static_assert(sizeof(IkChainGpu) == 560 && offsetof(IkChainGpu, effector_offset)
               offsetof(IkChainGpu, dof_count) == 528 && offsetof(IkChainGpu, reach) == 548);
 static_assert(sizeof(TargetFrameGpu) == 64 && offsetof(TargetFrameGpu, axis_z) == 48);
 static_assert(sizeof(ClipGpu) == 16 && offsetof(ClipGpu, output_first_point) == 12);
-static_assert(sizeof(RetargetPush) == 16 && sizeof(IkPush) == 16);
+static_assert(sizeof(RetargetPush) == 32 && sizeof(IkPush) == 16);
 }  // namespace massreach::gpu
 #endif
 

@@ -93,6 +93,13 @@ std::uint32_t axes_of(const ChainModel& chain) {
   return axes;
 }
 
+// retarget.comp's groups of four points per lane: a block of 128 frames per subgroup (a clip of the
+// built-in demos, about 125 frames, is one block) where subgroups are narrow, one group per lane on
+// wide ones.
+std::array<std::uint32_t, 1> retarget_constants(const vkx::Context& context) {
+  return {std::max(1u, 32u / std::max(context.info().subgroup_size, 1u))};
+}
+
 // A 2-D grid of `groups` work-groups, since one dimension holds at most 65535 on many devices.
 std::array<std::uint32_t, 2> grid(const vkx::Context& context, std::uint32_t groups,
                                   std::uint32_t clips) {
@@ -112,7 +119,7 @@ struct VulkanBackend::Impl {
       : options(o),
         context(o),
         retarget(context, retarget_spv, kBindingCount, sizeof(gpu::RetargetPush),
-                 pick_work_group_size(context, o)),
+                 pick_work_group_size(context, o), retarget_constants(context)),
         retarget_sets(context, retarget, kSlots),
         submission(context) {}
 
@@ -291,14 +298,22 @@ struct VulkanBackend::Impl {
     chunks->clips.flush();
     if (sets_stale) write_descriptor_sets(job);
 
-    // Retarget: work-groups of several clips, about points_per_group() points each.
+    // Retarget: work-groups of several clips, about points_per_group() points each; a subgroup
+    // loads a demo's points once for all of its clips of that demo.
     const std::uint32_t clip_count = checked_u32(range.count, "the clips in one chunk");
     const std::uint64_t mean_frames = std::max<std::uint64_t>(1, points / range.count);
     const std::uint32_t clips_per_group = static_cast<std::uint32_t>(
         std::clamp<std::uint64_t>(points_per_group() / mean_frames, 1, clip_count));
     const auto [groups_x, groups_y] =
         grid(context, (clip_count + clips_per_group - 1) / clips_per_group, clip_count);
-    const gpu::RetargetPush push{clip_count, groups_x, clips_per_group, 0};
+    const gpu::RetargetPush push{clip_count,
+                                 groups_x,
+                                 clips_per_group,
+                                 checked_u32(plan.target_count, "the number of targets"),
+                                 static_cast<std::uint32_t>(plan.target_of(range.first)),
+                                 0,
+                                 0,
+                                 0};
 
     const vk::raii::CommandBuffer& cmd = submission.begin();
     cmd.bindPipeline(vk::PipelineBindPoint::eCompute, retarget.pipeline());

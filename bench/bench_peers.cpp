@@ -1,0 +1,357 @@
+// massreach against the IK library people use in a loop today, Orocos KDL, on the same arm and the
+// same targets. Prints JSON.
+//
+//   bench_peers [--clips N,N,...] [--repeats R]
+//
+// The job is bench_ik's: the built-in human's 7-DOF right arm (RightArm -> RightHand_end, default
+// limits) following the built-in demonstrations (smooth minimum-jerk reaches, 120 Hz) replayed
+// object-hand against random objects near the arm, each clip's frames solved in order, each
+// warm-started from the previous frame's solution and the first from the rest posture. Solvers:
+//   vulkan, cpu-1-thread, cpu-all-threads: massreach's full solver (limits, null-space pull,
+//     statuses), on its Vulkan device and on the double-precision CPU reference;
+//   kdl-lma-*: KDL's ChainIkSolverPos_LMA, position only (task weights 1,1,1,0,0,0); KDL's LMA
+//     has no joint limits;
+//   kdl-nr-jl-*: KDL's ChainIkSolverPos_NR_JL with massreach's joint limits, position only: its
+//     FK reports the orientation as identity, as the goal's, so the twist it drives to zero is the
+//     position error (NR_JL checks each component against eps), and its velocity step is the
+//     pseudo-inverse of the Jacobian's position rows (PositionOnlyPinv).
+// Every solver gets the same tolerance and iteration cap as massreach's settings, KDL runs on one
+// thread and on all (one solver per thread, clips split evenly). The KDL chain is built from
+// massreach's ChainModel (offsets, axes) and its FK is checked against massreach's before timing.
+//
+// Accuracy is measured the same way for all: |FK(q) - target| in double with massreach's FK, q the
+// solver's joint values (float for Vulkan). "Reachable" frames have the target within the chain's
+// aim radius (0.9999 x reach from the first joint, as IkStatus defines it).
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <random>
+#include <span>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <Eigen/SVD>
+#include <glm/gtc/matrix_inverse.hpp>
+#include <kdl/chain.hpp>
+#include <kdl/chainfksolverpos_recursive.hpp>
+#include <kdl/chainiksolverpos_lma.hpp>
+#include <kdl/chainiksolverpos_nr_jl.hpp>
+#include <kdl/chainjnttojacsolver.hpp>
+#include <nlohmann/json.hpp>
+
+#include "bench_common.hpp"
+#include "massreach/defaults.hpp"
+#include "massreach/frames.hpp"
+
+using namespace massreach;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+// Segment 0 moves to the first DOF (its offset); segment k rotates DOF k, then moves to DOF k+1
+// (or, for the last, to the effector): KDL's joint-then-tip order is massreach's
+// offset-then-rotate order shifted by one.
+KDL::Chain kdl_chain(const ChainModel& chain) {
+  const auto vec = [](const glm::dvec3& v) { return KDL::Vector(v.x, v.y, v.z); };
+  KDL::Chain k;
+  k.addSegment(KDL::Segment(KDL::Joint(KDL::Joint::None), KDL::Frame(vec(chain.dofs[0].offset))));
+  const KDL::Joint::JointType axes[3] = {KDL::Joint::RotX, KDL::Joint::RotY, KDL::Joint::RotZ};
+  for (std::size_t i = 0; i < chain.dofs.size(); ++i) {
+    const glm::dvec3 next =
+        i + 1 < chain.dofs.size() ? chain.dofs[i + 1].offset : chain.effector_offset;
+    k.addSegment(KDL::Segment(KDL::Joint(axes[chain.dofs[i].axis]), KDL::Frame(vec(next))));
+  }
+  return k;
+}
+
+// The largest |KDL FK - massreach FK| over the rest posture, both limits and random postures.
+double fk_disagreement(const ChainModel& chain, const KDL::Chain& k) {
+  KDL::ChainFkSolverPos_recursive fk(k);
+  std::mt19937_64 rng(5);
+  const std::size_t n = chain.dofs.size();
+  double worst = 0.0;
+  for (int trial = 0; trial < 12; ++trial) {
+    std::vector<double> q = rest_posture(chain);
+    for (std::size_t i = 0; i < n; ++i) {
+      const ChainDof& d = chain.dofs[i];
+      if (trial == 1) q[i] = d.lower;
+      if (trial == 2) q[i] = d.upper;
+      if (trial > 2) q[i] = std::uniform_real_distribution<double>(d.lower, d.upper)(rng);
+    }
+    KDL::JntArray kq(static_cast<unsigned>(n));
+    for (std::size_t i = 0; i < n; ++i) kq(static_cast<unsigned>(i)) = q[i];
+    KDL::Frame tip;
+    if (fk.JntToCart(kq, tip) < 0) throw Error("KDL FK failed");
+    const glm::dvec3 ours = effector_position(chain, glm::dmat4(1.0), q);
+    worst = std::max(worst, glm::length(ours - glm::dvec3(tip.p.x(), tip.p.y(), tip.p.z())));
+  }
+  return worst;
+}
+
+// KDL's recursive FK with the orientation dropped: NR_JL then sees position error only.
+class PositionOnlyFk final : public KDL::ChainFkSolverPos {
+ public:
+  explicit PositionOnlyFk(const KDL::Chain& chain) : fk_(chain) {}
+  int JntToCart(const KDL::JntArray& q, KDL::Frame& out, int segment = -1) override {
+    const int result = fk_.JntToCart(q, out, segment);
+    out.M = KDL::Rotation::Identity();
+    return result;
+  }
+  int JntToCart(const KDL::JntArray& q, std::vector<KDL::Frame>& out, int segment = -1) override {
+    return fk_.JntToCart(q, out, segment);
+  }
+  void updateInternalDataStructures() override { fk_.updateInternalDataStructures(); }
+
+ private:
+  KDL::ChainFkSolverPos_recursive fk_;
+};
+
+// NR_JL's velocity step for a position goal: the minimum-norm least-squares solution of
+// J_position qdot = v (KDL's Jacobian, Eigen's SVD with KDL's pinv threshold 1e-5). KDL's own
+// ChainIkSolverVel_wdls with zero rotation weights gave non-finite joints on this job, and its
+// pinv would hold the orientation fixed.
+class PositionOnlyPinv final : public KDL::ChainIkSolverVel {
+ public:
+  explicit PositionOnlyPinv(const KDL::Chain& chain)
+      : jacobian_solver_(chain), jacobian_(chain.getNrOfJoints()) {}
+  int CartToJnt(const KDL::JntArray& q, const KDL::Twist& v, KDL::JntArray& qdot) override {
+    if (jacobian_solver_.JntToJac(q, jacobian_) < 0) return E_UNDEFINED;
+    Eigen::JacobiSVD<Eigen::MatrixXd> svd(jacobian_.data.topRows(3),
+                                          Eigen::ComputeThinU | Eigen::ComputeThinV);
+    svd.setThreshold(1e-5);
+    qdot.data = svd.solve(Eigen::Vector3d(v.vel.x(), v.vel.y(), v.vel.z()));
+    return E_NOERROR;
+  }
+  int CartToJnt(const KDL::JntArray&, const KDL::FrameVel&, KDL::JntArrayVel&) override {
+    return E_NOT_IMPLEMENTED;
+  }
+  void updateInternalDataStructures() override { jacobian_solver_.updateInternalDataStructures(); }
+
+ private:
+  KDL::ChainJntToJacSolver jacobian_solver_;
+  KDL::Jacobian jacobian_;
+};
+
+// Every frame's target in its clip's chain base frame, and whether it is within the aim radius.
+struct Targets {
+  std::vector<glm::dvec3> local;  // per point, in the chain's parent frame
+  std::vector<std::uint8_t> reachable;
+};
+
+Targets make_targets(const JobPlan& plan) {
+  const RetargetPlan& rp = plan.retarget;
+  const ChainModel& chain = plan.ik->chain;
+  const double aim = 0.9999 * chain_reach(chain);
+  Targets t;
+  for (std::uint64_t c = 0; c < rp.clip_count(); ++c) {
+    const std::uint64_t target = rp.target_of(c);
+    const glm::dmat4 to_base = glm::affineInverse(plan.ik->target_base[target]);
+    const std::uint64_t first = rp.demo_first_point[rp.demo_of(c)];
+    for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f) {
+      const glm::dvec3 w = decode(rp.target_frames[target], rp.local_points[first + f]);
+      const glm::dvec3 l = glm::dvec3(to_base * glm::dvec4(w, 1.0));
+      t.local.push_back(l);
+      t.reachable.push_back(glm::length(l - chain.dofs[0].offset) <= aim ? 1 : 0);
+    }
+  }
+  return t;
+}
+
+// Accuracy of one solver's joints over the whole job.
+struct Accuracy {
+  std::uint64_t frames = 0, reachable = 0;
+  std::uint64_t within_1mm = 0, within_01mm = 0;                      // all frames
+  std::uint64_t reachable_within_1mm = 0, reachable_within_01mm = 0;  // reachable frames
+  double max_error = 0.0, max_reachable_error = 0.0;
+
+  // A non-finite error (NaN joints) counts as infinitely far.
+  void add(double error, bool is_reachable) {
+    if (!std::isfinite(error)) error = HUGE_VAL;
+    ++frames;
+    within_1mm += error <= 1e-3;
+    within_01mm += error <= 1e-4;
+    max_error = std::max(max_error, error);
+    if (!is_reachable) return;
+    ++reachable;
+    reachable_within_1mm += error <= 1e-3;
+    reachable_within_01mm += error <= 1e-4;
+    max_reachable_error = std::max(max_reachable_error, error);
+  }
+  nlohmann::json json() const {
+    const auto frac = [](std::uint64_t a, std::uint64_t b) {
+      return b ? double(a) / double(b) : 0.0;
+    };
+    return {{"fraction_within_1mm", frac(within_1mm, frames)},
+            {"fraction_within_0.1mm", frac(within_01mm, frames)},
+            {"max_error_m", max_error},
+            {"reachable_frames", reachable},
+            {"reachable_fraction_within_1mm", frac(reachable_within_1mm, reachable)},
+            {"reachable_fraction_within_0.1mm", frac(reachable_within_01mm, reachable)},
+            {"reachable_max_error_m", max_reachable_error}};
+  }
+};
+
+double frame_error(const JobPlan& plan, const Targets& t, std::uint64_t point,
+                   std::span<const double> q) {
+  const glm::dvec3 p = effector_position(plan.ik->chain, glm::dmat4(1.0), q);
+  return glm::length(p - t.local[point]);
+}
+
+struct SolverRun {
+  double seconds = 0.0;
+  double cpu_seconds = 0.0;  // the whole process, all threads (bench::process_cpu_seconds)
+  Accuracy accuracy;
+};
+
+// A massreach backend over the whole job (bench::time_job: median of `repeats` after a warm-up).
+SolverRun run_massreach(Backend& backend, const JobPlan& plan, const Targets& t, int repeats) {
+  const std::size_t dofs = plan.ik->chain.dofs.size();
+  std::vector<double> q(dofs);
+  SolverRun run;
+  std::uint64_t point = 0;
+  const bench::Timing timing = bench::time_job(backend, plan, repeats, [&](const ChunkResult& r) {
+    for (std::size_t i = 0; i < r.ik_error.size(); ++i, ++point) {
+      for (std::size_t k = 0; k < dofs; ++k) q[k] = r.joints[i * dofs + k];
+      run.accuracy.add(frame_error(plan, t, point, q), t.reachable[point] != 0);
+    }
+  });
+  run.seconds = timing.wall;
+  run.cpu_seconds = timing.cpu;
+  return run;
+}
+
+enum class KdlSolver { Lma, NrJl };
+
+// KDL over the whole job on `threads` threads, one solver per thread, clips split evenly; errors
+// are measured after timing.
+SolverRun run_kdl(KdlSolver which, const JobPlan& plan, const Targets& t, unsigned threads) {
+  const ChainModel& chain = plan.ik->chain;
+  const IkSettings& settings = plan.ik->settings;
+  const RetargetPlan& rp = plan.retarget;
+  const KDL::Chain k = kdl_chain(chain);
+  const unsigned n = static_cast<unsigned>(chain.dofs.size());
+  std::vector<double> joints(rp.point_count() * n);
+  const std::vector<double> rest = rest_posture(chain);
+  const auto start = Clock::now();
+  const double cpu_start = bench::process_cpu_seconds();
+  parallel_for(rp.clip_count(), threads, [&](std::uint64_t begin, std::uint64_t end) {
+    KDL::JntArray lower(n), upper(n), q(n), out(n);
+    for (unsigned i = 0; i < n; ++i) {
+      lower(i) = chain.dofs[i].lower;
+      upper(i) = chain.dofs[i].upper;
+    }
+    Eigen::Matrix<double, 6, 1> weights;
+    weights << 1, 1, 1, 0, 0, 0;
+    KDL::ChainIkSolverPos_LMA lma(k, weights, settings.tolerance,
+                                  static_cast<int>(settings.max_iterations));
+    PositionOnlyFk fk(k);
+    PositionOnlyPinv velocity(k);
+    KDL::ChainIkSolverPos_NR_JL nr_jl(k, lower, upper, fk, velocity, settings.max_iterations,
+                                      settings.tolerance);
+    KDL::ChainIkSolverPos& solver =
+        which == KdlSolver::Lma ? static_cast<KDL::ChainIkSolverPos&>(lma) : nr_jl;
+    for (std::uint64_t c = begin; c < end; ++c) {
+      for (unsigned i = 0; i < n; ++i) q(i) = std::clamp(rest[i], lower(i), upper(i));
+      const std::uint64_t first = rp.clip_first_point(c);
+      for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f) {
+        const glm::dvec3& goal = t.local[first + f];
+        // A failure code (iteration cap, small gradient) still leaves its best q in `out`.
+        solver.CartToJnt(q, KDL::Frame(KDL::Vector(goal.x, goal.y, goal.z)), out);
+        q = out;
+        for (unsigned i = 0; i < n; ++i) joints[(first + f) * n + i] = q(i);
+      }
+    }
+  });
+  SolverRun run;
+  run.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  run.cpu_seconds = bench::process_cpu_seconds() - cpu_start;
+  for (std::uint64_t p = 0; p < rp.point_count(); ++p) {
+    run.accuracy.add(frame_error(plan, t, p, std::span<const double>(&joints[p * n], n)),
+                     t.reachable[p] != 0);
+  }
+  return run;
+}
+
+std::vector<std::uint64_t> parse_list(const char* text) {
+  std::vector<std::uint64_t> values;
+  std::stringstream in(text);
+  for (std::string item; std::getline(in, item, ',');) values.push_back(std::stoull(item));
+  return values;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::uint64_t> sizes{30, 300, 3000};
+  int repeats = 3;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (std::strcmp(argv[i], "--clips") == 0) sizes = parse_list(argv[i + 1]);
+    if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
+  }
+  const unsigned threads = resolve_thread_count(0);
+  const bench::Limits limits = bench::measure_limits();
+  nlohmann::json report = {{"benchmark", "ik peers"},
+                           {"chain", "built-in human RightArm:RightHand_end"},
+                           {"limits", bench::to_json(limits)},
+                           {"threads", threads},
+                           {"repeats", repeats}};
+  const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+
+  for (const std::uint64_t wanted : sizes) {
+    const JobPlan plan =
+        random_reach_plan(std::max<std::uint64_t>(1, wanted / default_demos().demos.size()), 0, 11);
+    const std::uint64_t frames = plan.retarget.point_count();
+    const KDL::Chain k = kdl_chain(plan.ik->chain);
+    const double disagreement = fk_disagreement(plan.ik->chain, k);
+    if (disagreement > 1e-12) {
+      std::fprintf(stderr, "KDL's FK differs from massreach's by %g m: not the same arm\n",
+                   disagreement);
+      return 1;
+    }
+    const Targets targets = make_targets(plan);
+    const double iterations = bench::reference_iterations_per_frame(plan);
+    nlohmann::json row = {{"clips", plan.retarget.clip_count()},
+                          {"frames", frames},
+                          {"dofs", plan.ik->chain.dofs.size()},
+                          {"tolerance_m", plan.ik->settings.tolerance},
+                          {"max_iterations", plan.ik->settings.max_iterations},
+                          {"kdl_fk_max_difference_m", disagreement},
+                          {"reference_iterations_per_frame", iterations}};
+    const auto record = [&](const std::string& name, const SolverRun& run) {
+      const double rate = double(frames) / run.seconds;
+      row["solvers"][name] = {{"seconds", run.seconds},
+                              {"frame_solves_per_s", rate},
+                              {"cpu_seconds", run.cpu_seconds},
+                              {"frame_solves_per_cpu_s", double(frames) / run.cpu_seconds}};
+      row["solvers"][name].update(run.accuracy.json());
+    };
+    for (const bench::NamedBackend& e : backends) {
+      record(e.name, run_massreach(*e.backend, plan, targets, repeats));
+      // The FLOP count is massreach's kernel's, with the reference's iterations per frame.
+      row["solvers"][e.name].update(
+          bench::ik_limit(limits, row["solvers"][e.name]["frame_solves_per_s"].get<double>(),
+                          iterations, plan.ik->chain.dofs.size()));
+    }
+    record("kdl-lma-1-thread", run_kdl(KdlSolver::Lma, plan, targets, 1));
+    record("kdl-lma-all-threads", run_kdl(KdlSolver::Lma, plan, targets, threads));
+    record("kdl-nr-jl-1-thread", run_kdl(KdlSolver::NrJl, plan, targets, 1));
+    record("kdl-nr-jl-all-threads", run_kdl(KdlSolver::NrJl, plan, targets, threads));
+    const double kdl_one = row["solvers"]["kdl-lma-1-thread"]["frame_solves_per_s"].get<double>();
+    const double kdl_one_cpu =
+        row["solvers"]["kdl-lma-1-thread"]["frame_solves_per_cpu_s"].get<double>();
+    for (auto& [name, solver] : row["solvers"].items()) {
+      solver["ratio_to_kdl_lma_1_thread"] = solver["frame_solves_per_s"].get<double>() / kdl_one;
+      solver["cpu_time_ratio_to_kdl_lma_1_thread"] =
+          solver["frame_solves_per_cpu_s"].get<double>() / kdl_one_cpu;
+    }
+    report["sizes"].push_back(row);
+    std::fprintf(stderr, "%llu clips done\n",
+                 static_cast<unsigned long long>(plan.retarget.clip_count()));
+  }
+  std::printf("%s\n", report.dump(2).c_str());
+  return 0;
+}
