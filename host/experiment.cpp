@@ -10,6 +10,7 @@
 
 #include "io/json_output.hpp"
 #include "io/staged_directory.hpp"
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
@@ -165,6 +166,8 @@ Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir
   const Skeleton human = default_human();
   ChainModel chain = make_chain(human, "(built-in human)", "RightArm", "RightHand_end");
   apply_default_limits(chain, human);
+  const std::vector<double> body_pose = natural_body_pose(human);
+  follow_body_pose(chain, human, body_pose);
   const Actor actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
   const glm::dmat4 base = chain_base(chain, actor);
   const glm::dvec3 rest_hand = effector_position(chain, base, rest_posture(chain));
@@ -204,6 +207,7 @@ Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir
     run.verify_clips = kAllClips;
     run.bvh_clips = kAllClips;
     run.skeleton = &human;
+    run.body_pose = body_pose;
     run.target_actors.assign(targets.targets.size(), actor);
     result.verify[k] = run_job(plan, backend, run).verify;
 

@@ -181,7 +181,8 @@ SequenceResult play_sequence(const DemoSet& demos, const SequenceSpec& spec,
 
 void write_sequence(const SequenceResult& result, const DemoSet& demos, const SequenceSpec& spec,
                     const Skeleton& skeleton, const ChainModel& chain,
-                    const SequenceOptions& options, const SequenceOutput& output) {
+                    std::span<const double> body_pose, const SequenceOptions& options,
+                    const SequenceOutput& output) {
   StagedDirectory dir(output.out_dir);
   const std::uint64_t frames = result.hand.size();
   const std::uint64_t dofs = chain.dofs.size();
@@ -208,7 +209,8 @@ void write_sequence(const SequenceResult& result, const DemoSet& demos, const Se
   write_npy("joints.npy", NpyType::Float32, {frames, dofs}, joints);
   write_npy("ik_error.npy", NpyType::Float32, {frames}, ik_error);
   write_npy("ik_status.npy", NpyType::UInt8, {frames}, ik_status);
-  write_clip_bvh(dir.path("sequence.bvh"), skeleton, chain, spec.actor, joints, result.frame_time);
+  write_clip_bvh(dir.path("sequence.bvh"), skeleton, chain, spec.actor, joints, result.frame_time,
+                 body_pose);
 
   json dof_names = json::array();
   for (const ChainDof& dof : chain.dofs) dof_names.push_back(dof.name);

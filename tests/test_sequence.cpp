@@ -303,6 +303,35 @@ TEST_CASE("massreach sequence on Vulkan writes one continuous BVH that assimp re
   for (const Joint& j : human.joints) animated += j.channels.empty() ? 0 : 1;
   CHECK(view.nodes == static_cast<long>(human.joints.size()));
   CHECK(view.animation_channels == animated);
+
+  // Blender's own importer (the shared script of test_blender_import.cpp): the frame count, and
+  // the hand where hand.npy says on every converged frame.
+  if (!have_command("blender")) {
+    WARN("blender (Debian's blender package) is not installed: sequence.bvh not imported");
+    return;
+  }
+  const fs::path track_file = dir / "blender.json";
+  const ShellResult blender =
+      run_shell("blender -b --factory-startup -noaudio --python-exit-code 1 --python " +
+                shell_quote(std::string(MASSREACH_SOURCE_DIR) + "/scripts/blender_effector.py") +
+                " -- " + shell_quote(track_file.string()) + " " +
+                shell_quote((out / "sequence.bvh").string()) + " RightHand_end");
+  INFO(blender.output);
+  REQUIRE(blender.status == 0);
+  const nlohmann::json track =
+      nlohmann::json::parse(read_text(track_file))["files"][0]["positions"];
+  REQUIRE(track.size() == std::size_t(frames));
+  const NpyArray hand = read_npy(out / "hand.npy");
+  const NpyArray status = read_npy(out / "ik_status.npy");
+  double largest = 0.0;
+  for (long f = 0; f < frames; ++f) {
+    if (status.bytes()[f] != 0) continue;
+    const glm::dvec3 blender_hand(track[f][0].get<double>(), track[f][1].get<double>(),
+                                  track[f][2].get<double>());
+    const float* p = hand.floats().data() + 3 * f;
+    largest = std::max(largest, glm::length(blender_hand - glm::dvec3(p[0], p[1], p[2])));
+  }
+  CHECK(largest < 1e-4);
 }
 
 TEST_CASE("massreach sequence refuses bad input with exit 2 and no output", "[cpu][sequence]") {

@@ -5,6 +5,7 @@
 
 #include "cli/command.hpp"
 #include "cli/options.hpp"
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
@@ -22,6 +23,7 @@ struct SequenceArgs {
   std::string axis = "up";
   bool no_scale = false;
   double blend = 0.0;
+  std::string body_pose = "natural";
   std::string out = "massreach-sequence";
   BackendArgs backend;
   ArmArgs arm;
@@ -38,7 +40,10 @@ int run_sequence(const SequenceArgs& args) {
   const std::string skeleton_name =
       args.arm.skeleton.empty() ? "(built-in human)" : args.arm.skeleton;
   const Skeleton skeleton = load_skeleton(args.arm.skeleton, args.arm.skeleton_units);
-  const ChainModel chain = load_chain(skeleton, skeleton_name, args.arm.chain, args.arm.limits);
+  ChainModel chain = load_chain(skeleton, skeleton_name, args.arm.chain, args.arm.limits);
+  const std::vector<double> body_pose =
+      load_body_pose(skeleton, args.arm.skeleton, args.body_pose, std::nullopt);
+  follow_body_pose(chain, skeleton, body_pose);
 
   SequenceOptions options;
   options.retarget.frame =
@@ -51,7 +56,7 @@ int run_sequence(const SequenceArgs& args) {
   const std::unique_ptr<Backend> backend =
       make_backend(args.backend.backend, args.backend.device, args.backend.threads);
   const SequenceResult result = play_sequence(demos, spec, chain, options, *backend, args.objects);
-  write_sequence(result, demos, spec, skeleton, chain, options,
+  write_sequence(result, demos, spec, skeleton, chain, body_pose, options,
                  {args.out, demos_name, args.objects, backend->name(), backend->device_name()});
 
   std::uint64_t counts[4] = {0, 0, 0, 0};
@@ -114,6 +119,10 @@ Command add_sequence_command(CLI::App& app) {
   cmd->add_option("--out", args->out, "Result directory")->capture_default_str();
   add_backend_options(cmd, args->backend);
   add_arm_options(cmd, args->arm);
+  cmd->add_option("--body-pose", args->body_pose,
+                  "Pose of the joints the IK does not move: natural (standing) or zero")
+      ->check(CLI::IsMember({"natural", "zero"}))
+      ->capture_default_str();
   cmd->add_option("--max-iterations", args->settings.max_iterations, "IK iteration cap per frame")
       ->capture_default_str();
   cmd->add_option("--tolerance", args->settings.tolerance, "IK position tolerance (m)")

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -92,9 +93,12 @@ struct SequenceOutput {
 
 // Writes the result directory as `retarget --ik` does (clips.json with one clip per reach and the
 // junction table, hand.npy, joints.npy, ik_error.npy, ik_status.npy) and sequence.bvh, the whole
-// sequence as one animation of `skeleton`. Whole or absent, like run_job.
+// sequence as one animation of `skeleton` with the joints the IK does not move at `body_pose`
+// (massreach/body_pose.hpp; empty: the zero pose; the chain must follow it, follow_body_pose).
+// Whole or absent, like run_job.
 void write_sequence(const SequenceResult& result, const DemoSet& demos, const SequenceSpec& spec,
                     const Skeleton& skeleton, const ChainModel& chain,
-                    const SequenceOptions& options, const SequenceOutput& output);
+                    std::span<const double> body_pose, const SequenceOptions& options,
+                    const SequenceOutput& output);
 
 }  // namespace massreach
