@@ -11,7 +11,9 @@
 #include <nlohmann/json.hpp>
 
 #include "io/clip_bvh.hpp"
+#include "io/result_dir.hpp"
 #include "massreach/error.hpp"
+#include "massreach/interrupt.hpp"
 #include "massreach/io.hpp"
 
 namespace massreach {
@@ -41,49 +43,6 @@ std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_p
 }
 
 namespace {
-
-// The result directory is built under NAME.partial and renamed into place only when complete,
-// so a failed run leaves nothing half-written behind.
-class StagedDirectory {
- public:
-  explicit StagedDirectory(fs::path target) : target_(std::move(target)) {
-    if (target_.filename().empty()) target_ = target_.parent_path();
-    if (fs::exists(target_) && !(fs::is_directory(target_) &&
-                                 (fs::is_empty(target_) || fs::exists(target_ / "clips.json")))) {
-      throw Error(target_.string() +
-                  ": exists and is not an earlier massreach result; refusing to replace it");
-    }
-    staging_ = target_;
-    staging_ += ".partial";
-    std::error_code ec;
-    fs::remove_all(staging_, ec);
-    fs::create_directories(staging_, ec);
-    if (ec) throw Error(staging_.string() + ": cannot create directory: " + ec.message());
-  }
-  ~StagedDirectory() {
-    if (!committed_) {
-      std::error_code ec;
-      fs::remove_all(staging_, ec);
-    }
-  }
-  StagedDirectory(const StagedDirectory&) = delete;
-  StagedDirectory& operator=(const StagedDirectory&) = delete;
-
-  fs::path path(const std::string& name) const { return staging_ / name; }
-
-  void commit() {
-    std::error_code ec;
-    fs::remove_all(target_, ec);
-    fs::rename(staging_, target_, ec);
-    if (ec) throw Error(target_.string() + ": cannot move the result into place: " + ec.message());
-    committed_ = true;
-  }
-
- private:
-  fs::path target_;
-  fs::path staging_;
-  bool committed_ = false;
-};
 
 // clips.json is streamed one clip at a time: a job of millions of clips never holds them all.
 class ClipsJsonWriter {
@@ -224,7 +183,7 @@ nlohmann::json clip_entry(const JobPlan& plan, std::uint64_t clip, const ChunkRe
 RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options) {
   const auto start = std::chrono::steady_clock::now();
   const RetargetPlan& rp = plan.retarget;
-  StagedDirectory dir(options.out_dir);
+  ResultDirectory dir(options.out_dir);
   const std::uint64_t points = rp.point_count();
   const std::uint64_t dofs = plan.ik ? plan.ik->chain.dofs.size() : 0;
 
@@ -251,6 +210,7 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
   summary.clips = rp.clip_count();
   summary.points = points;
   for (const ClipRange& range : plan_chunks(rp, max_points)) {
+    throw_if_interrupted();
     const ChunkResult result = backend.run(plan, range);
     hand.write(result.hand);
     if (plan.ik) {

@@ -14,5 +14,8 @@ target_compile_definitions(massreach_tests PRIVATE
   MASSREACH_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   MASSREACH_SHARED_DIR="${CMAKE_SOURCE_DIR}/../shared"
   MASSREACH_BVH_DIR="/usr/share/assimp/models/BVH")
+if(MASSREACH_SANITIZE)
+  target_compile_definitions(massreach_tests PRIVATE MASSREACH_SANITIZED)
+endif()
 add_dependencies(massreach_tests massreach)
 catch_discover_tests(massreach_tests PROPERTIES ENVIRONMENT "MASSREACH_VALIDATION=1")

@@ -2,6 +2,7 @@
 // What tests need around the code under test: scratch directories, whole files, shell commands,
 // what assimp makes of a BVH file, and the massreach binary run the way a user runs it.
 #include <fcntl.h>
+#include <signal.h>
 #include <spawn.h>
 #include <stdlib.h>
 #include <sys/resource.h>
@@ -10,6 +11,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <random>
 #include <regex>
 #include <sstream>
@@ -60,6 +62,17 @@ inline std::string read_text(const std::filesystem::path& path) {
   std::stringstream s;
   s << in.rdbuf();
   return s.str();
+}
+
+// Every file under `dir` (relative path -> bytes): two results are byte-identical when these are.
+inline std::map<std::string, std::string> directory_files(const std::filesystem::path& dir) {
+  std::map<std::string, std::string> files;
+  for (const auto& entry : std::filesystem::recursive_directory_iterator(dir)) {
+    if (entry.is_regular_file()) {
+      files[std::filesystem::relative(entry.path(), dir).string()] = read_text(entry.path());
+    }
+  }
+  return files;
 }
 
 // Returns `path`, so a test can write a file where it passes it on.
@@ -192,35 +205,78 @@ struct CliRun {
   long max_rss_kib = 0;
 };
 
-// Runs the massreach binary with `args` and reports what it did: exit code, output, and peak
-// resident memory. Spawned directly (no shell), so the memory is the binary's own.
-inline CliRun run_cli(const std::vector<std::string>& args) {
-  std::vector<std::string> argv_storage{MASSREACH_CLI};
-  argv_storage.insert(argv_storage.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (std::string& a : argv_storage) argv.push_back(a.data());
-  argv.push_back(nullptr);
+// The massreach binary started in the background, stdin from /dev/null, stdout and stderr to a
+// log. Spawned directly (no shell), so the memory is the binary's own, and with SIGINT and SIGTERM
+// at their default dispositions (a child of a non-interactive shell would ignore SIGINT), so tests
+// can interrupt it. A Vulkan validation message in its output fails the test (wait() throws).
+class CliProcess {
+ public:
+  explicit CliProcess(const std::vector<std::string>& args) {
+    std::vector<std::string> argv_storage{MASSREACH_CLI};
+    argv_storage.insert(argv_storage.end(), args.begin(), args.end());
+    std::vector<char*> argv;
+    for (std::string& a : argv_storage) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_addopen(&actions, 1, log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_adddup2(&actions, 1, 2);
+    posix_spawn_file_actions_addopen(&actions, 0, "/dev/null", O_RDONLY, 0);
+    posix_spawnattr_t attr;
+    posix_spawnattr_init(&attr);
+    sigset_t defaults;
+    sigemptyset(&defaults);
+    sigaddset(&defaults, SIGINT);
+    sigaddset(&defaults, SIGTERM);
+    posix_spawnattr_setsigdefault(&attr, &defaults);
+    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGDEF);
+    const int spawned = posix_spawn(&pid_, argv[0], &actions, &attr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&actions);
+    posix_spawnattr_destroy(&attr);
+    if (spawned != 0) throw std::runtime_error(std::string("cannot start ") + MASSREACH_CLI);
+  }
+  ~CliProcess() {
+    if (pid_ > 0) {
+      ::kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+  }
+  CliProcess(const CliProcess&) = delete;
+  CliProcess& operator=(const CliProcess&) = delete;
 
-  const TempDir scratch;
-  const std::filesystem::path log = scratch / "log.txt";
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_adddup2(&actions, 1, 2);
-  posix_spawn_file_actions_addopen(&actions, 0, "/dev/null", O_RDONLY, 0);
-  pid_t pid = 0;
-  CliRun run;
-  const int spawned = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  if (spawned != 0) return run;
-  int status = 0;
-  rusage usage{};
-  wait4(pid, &status, 0, &usage);
-  run.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  run.max_rss_kib = usage.ru_maxrss;
-  run.output = read_text(log);
-  return run;
+  void signal(int sig) const { ::kill(pid_, sig); }
+
+  // Waits for the exit; exit_code is 128 + the signal number when a signal ended it.
+  CliRun wait() {
+    int status = 0;
+    rusage usage{};
+    wait4(pid_, &status, 0, &usage);
+    pid_ = -1;
+    CliRun run;
+    run.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    run.max_rss_kib = usage.ru_maxrss;
+    run.output = read_text(log_);
+    if (run.output.find("massreach: vulkan validation") != std::string::npos) {
+      throw std::runtime_error("Vulkan validation messages from massreach:\n" + run.output);
+    }
+    return run;
+  }
+
+ private:
+  TempDir scratch_;
+  std::filesystem::path log_ = scratch_ / "log.txt";
+  pid_t pid_ = -1;
+};
+
+// Runs the massreach binary with `args` and reports what it did: exit code, output, and peak
+// resident memory.
+inline CliRun run_cli(const std::vector<std::string>& args) {
+  return CliProcess(args).wait();
 }
+
+// Validation messages that tests provoked on purpose; tests/main.cpp fails the run when the
+// layer reported more than these.
+inline std::uint64_t g_expected_validation_messages = 0;
 
 // A point uniformly in the cube [-extent, extent]^3.
 inline glm::dvec3 random_point(std::mt19937_64& rng, double extent) {

@@ -122,6 +122,12 @@ TEST_CASE("massreach retarget on bad input: clear error, exit 2, no output", "[c
 }
 
 TEST_CASE("resident memory does not grow with the job size", "[cpu][cli][memory]") {
+#ifdef MASSREACH_SANITIZED
+  // AddressSanitizer keeps freed memory in quarantine (up to 256 MB) and shadows every byte, so
+  // peak RSS there measures the sanitizer, not massreach: the plain build's run checks it.
+  WARN("skipped in the sanitizer build: ASan's quarantine and shadow memory dominate RSS");
+  return;
+#endif
   TempDir dir;
   // 10^6 points (1000 frames x 1000 targets) against 1.6 x 10^7 (4000 x 4000), same chunk size.
   std::vector<long> rss;

@@ -1,14 +1,32 @@
-// Internals of the Vulkan backend that need host/vk: the device ranking on made-up devices, and
-// the validation message counter on a real validation error. The one test file that includes
-// Vulkan-Hpp (through vk/context.hpp).
+// Internals of the Vulkan backend that need host/vk: the device ranking on made-up devices, the
+// validation message counter on a real validation error and a real synchronization hazard, and a
+// lost device injected at submission. The one test file that includes Vulkan-Hpp (through
+// vk/context.hpp).
+#include <array>
+
 #include <catch2/catch.hpp>
 
+#include "massreach/backend.hpp"
+#include "massreach/defaults.hpp"
+#include "massreach/engine.hpp"
 #include "massreach/vulkan.hpp"
+#include "support.hpp"
 #include "vk/context.hpp"
+#include "vk/resources.hpp"
+#include "vk/vulkan_backend.hpp"
 
 using namespace massreach;
+using massreach::test::directory_files;
+using massreach::test::TempDir;
+namespace fs = std::filesystem;
 
 namespace {
+
+int g_submissions_before_loss = 0;
+
+bool lose_device_after_some() {
+  return --g_submissions_before_loss < 0;
+}
 
 std::vector<DeviceInfo> fake_devices() {
   std::vector<DeviceInfo> devices;
@@ -106,4 +124,64 @@ TEST_CASE("the validation counter counts a deliberate validation error", "[gpu]"
   // still create it, so only the layer notices.
   const vk::raii::Buffer buffer(context.device(), vk::BufferCreateInfo{.size = 16});
   CHECK(vulkan_validation_messages() > before);
+  test::g_expected_validation_messages += vulkan_validation_messages() - before;
+}
+
+TEST_CASE("synchronization validation sees two writes to one buffer without a barrier", "[gpu]") {
+  VulkanOptions options;
+  options.validation = true;
+  const vkx::Context context(options);
+  if (!context.validation_enabled()) {
+    WARN("VK_LAYER_KHRONOS_validation is not installed: nothing to count");
+    return;
+  }
+  const std::array<vk::DeviceSize, 1> sizes{256};
+  const vkx::BufferArena arena(context, sizes, vkx::MemoryUse::Readback);
+  vkx::Submission submission(context);
+  const auto two_fills = [&](bool barrier) {
+    const std::uint64_t before = vulkan_validation_messages();
+    const vk::raii::CommandBuffer& cmd = submission.begin();
+    cmd.fillBuffer(arena.buffer(0), 0, VK_WHOLE_SIZE, 1u);
+    if (barrier) {
+      const vk::MemoryBarrier write_then_write{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
+                                               .dstAccessMask = vk::AccessFlagBits::eTransferWrite};
+      cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer,
+                          vk::PipelineStageFlagBits::eTransfer, {}, write_then_write, nullptr,
+                          nullptr);
+    }
+    cmd.fillBuffer(arena.buffer(0), 0, VK_WHOLE_SIZE, 2u);
+    submission.submit_and_wait();
+    return vulkan_validation_messages() - before;
+  };
+  // The control first: with the barrier the same two writes are clean.
+  CHECK(two_fills(true) == 0);
+  const std::uint64_t hazards = two_fills(false);
+  CHECK(hazards > 0);  // SYNC-HAZARD-WRITE-AFTER-WRITE
+  test::g_expected_validation_messages += hazards;
+}
+
+TEST_CASE("a lost device ends the job with its error and leaves the earlier result whole",
+          "[gpu]") {
+  const TempDir dir;
+  const JobPlan plan = random_reach_plan(20, 30, 1);
+  RunOptions options;
+  options.out_dir = dir / "out";
+  options.max_chunk_points = 200;
+  run_job(plan, *make_cpu_backend(1), options);
+  const auto earlier = directory_files(dir / "out");
+
+  VulkanBackend backend(VulkanOptions{});
+  g_submissions_before_loss = 2;
+  vkx::Submission::set_fault_hook_for_testing(&lose_device_after_some);
+  try {
+    run_job(plan, backend, options);
+    FAIL("the job ran through a lost device");
+  } catch (const VulkanError& e) {
+    CHECK(e.result() == "ErrorDeviceLost");
+    CHECK_THAT(e.what(), Catch::Contains("vkQueueSubmit"));
+  }
+  vkx::Submission::set_fault_hook_for_testing(nullptr);
+  CHECK(g_submissions_before_loss < 0);  // it failed mid-job, after two chunks
+  CHECK(directory_files(dir / "out") == earlier);
+  CHECK_FALSE(fs::exists(dir / "out.partial"));
 }

@@ -7,6 +7,7 @@
 
 #include "cli/command.hpp"
 #include "massreach/error.hpp"
+#include "massreach/interrupt.hpp"
 #include "massreach/vulkan.hpp"
 
 int main(int argc, char** argv) {
@@ -14,6 +15,7 @@ int main(int argc, char** argv) {
   using namespace massreach::cli;
   CLI::App app{"massreach: retarget recorded reaching motions to new targets in bulk"};
   app.require_subcommand(1);
+  install_interrupt_handlers();
 
   const std::vector<Command> commands = {
       add_retarget_command(app),
@@ -31,6 +33,20 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "massreach: Vulkan unavailable: %s\n(--backend cpu runs without it)\n",
                  e.what());
     return kExitNoVulkan;
+  } catch (const Interrupted& e) {
+    std::fprintf(stderr,
+                 "massreach: %s: stopped; what this run wrote was removed, any earlier result is "
+                 "untouched\n",
+                 e.what());
+    return e.exit_code();
+  } catch (const VulkanError& e) {
+    std::fprintf(stderr, "massreach: error: %s\n", e.what());
+    if (e.result() == "ErrorDeviceLost") {
+      std::fprintf(stderr,
+                   "massreach: the Vulkan device was lost (driver crash, GPU reset or timeout); "
+                   "the job stopped, any earlier result is untouched\n");
+    }
+    return kExitFailure;
   } catch (const InputError& e) {
     std::fprintf(stderr, "massreach: error: %s\n", e.what());
     return kExitBadInput;

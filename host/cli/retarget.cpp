@@ -32,6 +32,7 @@ struct RetargetArgs {
   double verify_tolerance = 1e-5;
   double verify_ik_tolerance = 1e-4;
   std::uint64_t chunk_points = 0;
+  std::uint64_t memory_limit = 0;
   // IK
   bool ik = false;
   std::string skeleton;
@@ -44,7 +45,8 @@ struct RetargetArgs {
 
 std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
   if (args.backend == "cpu") return make_cpu_backend(args.threads);
-  return make_vulkan_backend(VulkanOptions{.device = args.device});
+  return make_vulkan_backend(
+      VulkanOptions{.device = args.device, .memory_limit = args.memory_limit});
 }
 
 // The chain the user named, or the arm of a known naming scheme.
@@ -210,6 +212,8 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
       ->capture_default_str();
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
+  cmd->add_option("--memory-limit", args.memory_limit,
+                  "Most bytes of Vulkan memory to use; chunks shrink to fit (0: no cap)");
   cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
   cmd->add_option("--skeleton", args.skeleton, "BVH file of the virtual human (default: built-in)");
   cmd->add_option("--skeleton-units", args.skeleton_units,

@@ -47,9 +47,8 @@ class CpuBackend final : public Backend {
   explicit CpuBackend(unsigned threads) : threads_(resolve_thread_count(threads)) {}
 
   std::string name() const override { return "cpu"; }
-  std::string device_name() const override {
-    return "CPU reference (double, " + std::to_string(threads_) + " threads)";
-  }
+  // No thread count: it lands in clips.json, and results are byte-identical whatever it is.
+  std::string device_name() const override { return "CPU reference (double)"; }
   std::uint64_t max_chunk_points(const JobPlan&) const override { return kCpuChunkPoints; }
 
   ChunkResult run(const JobPlan& plan, ClipRange clips) override {

@@ -17,6 +17,8 @@ namespace {
 
 std::atomic<std::uint64_t> g_validation_messages{0};
 
+// Only the layer's validation (and performance) messages arrive here: the messenger does not
+// subscribe to general messages, which are the loader's notices, not findings.
 VKAPI_ATTR VkBool32 VKAPI_CALL on_validation_message(
     VkDebugUtilsMessageSeverityFlagBitsEXT severity, VkDebugUtilsMessageTypeFlagsEXT,
     const VkDebugUtilsMessengerCallbackDataEXT* data, void*) {
@@ -223,17 +225,38 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
     extension_names.push_back(VK_KHR_PORTABILITY_ENUMERATION_EXTENSION_NAME);
     flags |= vk::InstanceCreateFlagBits::eEnumeratePortabilityKHR;
   }
+  // Synchronization validation on top of the core checks: a missing barrier is a finding too.
+  const std::array<vk::ValidationFeatureEnableEXT, 1> validation_enables{
+      vk::ValidationFeatureEnableEXT::eSynchronizationValidation};
+  bool validation_features = false;
   if (validation) {
     layer_names.push_back("VK_LAYER_KHRONOS_validation");
     extension_names.push_back(VK_EXT_DEBUG_UTILS_EXTENSION_NAME);
+    const auto layer_extensions = guarded([&] {
+      return context_.enumerateInstanceExtensionProperties(
+          std::string("VK_LAYER_KHRONOS_validation"));
+    });
+    validation_features =
+        has_extension(layer_extensions, VK_EXT_VALIDATION_FEATURES_EXTENSION_NAME);
+    if (validation_features) {
+      extension_names.push_back(VK_EXT_VALIDATION_FEATURES_EXTENSION_NAME);
+    } else {
+      std::fprintf(stderr,
+                   "massreach: the validation layer lacks %s; synchronization validation is off\n",
+                   VK_EXT_VALIDATION_FEATURES_EXTENSION_NAME);
+    }
   }
   const vk::DebugUtilsMessengerCreateInfoEXT messenger_info{
       .messageSeverity = vk::DebugUtilsMessageSeverityFlagBitsEXT::eWarning |
                          vk::DebugUtilsMessageSeverityFlagBitsEXT::eError,
-      .messageType = vk::DebugUtilsMessageTypeFlagBitsEXT::eGeneral |
-                     vk::DebugUtilsMessageTypeFlagBitsEXT::eValidation |
+      .messageType = vk::DebugUtilsMessageTypeFlagBitsEXT::eValidation |
                      vk::DebugUtilsMessageTypeFlagBitsEXT::ePerformance,
       .pfnUserCallback = &on_validation_message,
+  };
+  const vk::ValidationFeaturesEXT features_info{
+      .pNext = &messenger_info,
+      .enabledValidationFeatureCount = static_cast<std::uint32_t>(validation_enables.size()),
+      .pEnabledValidationFeatures = validation_enables.data(),
   };
   const vk::ApplicationInfo app{
       .pApplicationName = "massreach",
@@ -244,7 +267,9 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
   };
   const vk::InstanceCreateInfo create_info{
       // Chained so instance creation and destruction are validated too.
-      .pNext = validation ? &messenger_info : nullptr,
+      .pNext = !validation           ? nullptr
+               : validation_features ? static_cast<const void*>(&features_info)
+                                     : static_cast<const void*>(&messenger_info),
       .flags = flags,
       .pApplicationInfo = &app,
       .enabledLayerCount = static_cast<std::uint32_t>(layer_names.size()),
@@ -326,7 +351,19 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
   chosen_ = choose_device(devices_, unusable, override_text);
 }
 
-Context::Context(const VulkanOptions& options) : instance_(options) {
+void Context::charge(vk::DeviceSize bytes) const {
+  if (memory_limit_ > 0 && allocated_ + bytes > memory_limit_) {
+    throw DeviceOutOfMemory(
+        "vkAllocateMemory",
+        std::to_string(bytes) + " bytes more would exceed the memory limit of " +
+            std::to_string(memory_limit_) + " bytes (" + std::to_string(allocated_) + " in use)",
+        "Context::charge");
+  }
+  allocated_ += bytes;
+}
+
+Context::Context(const VulkanOptions& options)
+    : instance_(options), memory_limit_(options.memory_limit) {
   const vk::raii::PhysicalDevice& pd = instance_.chosen_physical();
   properties_ = pd.getProperties();
   memory_ = pd.getMemoryProperties();

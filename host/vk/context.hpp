@@ -107,8 +107,16 @@ class Context {
   const DeviceInfo& info() const { return instance_.devices()[instance_.chosen()]; }
   bool validation_enabled() const { return instance_.validation_enabled(); }
 
+  // Device memory bookkeeping against VulkanOptions::memory_limit: charge() throws
+  // DeviceOutOfMemory when `bytes` more would exceed it; release() gives them back.
+  void charge(vk::DeviceSize bytes) const;
+  void release(vk::DeviceSize bytes) const { allocated_ -= bytes; }
+  vk::DeviceSize allocated() const { return allocated_; }
+
  private:
   Instance instance_;
+  vk::DeviceSize memory_limit_ = 0;
+  mutable vk::DeviceSize allocated_ = 0;  // one backend per context, used from one thread
   vk::PhysicalDeviceProperties properties_;
   vk::PhysicalDeviceMemoryProperties memory_;
   vk::DeviceSize max_allocation_size_ = 0;

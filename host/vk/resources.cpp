@@ -7,6 +7,8 @@ namespace massreach::vkx {
 
 namespace {
 
+Submission::FaultHook g_fault_hook = nullptr;
+
 vk::DeviceSize align_up(vk::DeviceSize value, vk::DeviceSize alignment) {
   return (value + alignment - 1) / alignment * alignment;
 }
@@ -69,10 +71,18 @@ BufferArena::BufferArena(const Context& context, std::span<const vk::DeviceSize>
   }
   coherent_ =
       (context.memory().memoryTypes[*type].propertyFlags & F::eHostCoherent) == F::eHostCoherent;
-  memory_ = guarded([&] {
-    return vk::raii::DeviceMemory(
+  charge_ = MemoryCharge(context, total);
+  try {
+    memory_ = vk::raii::DeviceMemory(
         device, vk::MemoryAllocateInfo{.allocationSize = total, .memoryTypeIndex = *type});
-  });
+  } catch (const vk::SystemError& e) {
+    const auto result = static_cast<vk::Result>(e.code().value());
+    if (result == vk::Result::eErrorOutOfDeviceMemory ||
+        result == vk::Result::eErrorOutOfHostMemory) {
+      throw DeviceOutOfMemory("vkAllocateMemory", vk::to_string(result), "BufferArena");
+    }
+    rethrow(e, std::source_location::current());
+  }
   for (std::size_t i = 0; i < buffers_.size(); ++i) {
     guarded([&] { buffers_[i].bindMemory(*memory_, offsets_[i]); });
   }
@@ -229,6 +239,8 @@ void Submission::submit_and_wait() {
     command_.writeTimestamp(vk::PipelineStageFlagBits::eBottomOfPipe, **timestamps_, 1);
   }
   guarded([&] { command_.end(); });
+  if (g_fault_hook != nullptr && g_fault_hook())
+    check(vk::Result::eErrorDeviceLost, "vkQueueSubmit");
   const vk::CommandBuffer command = *command_;
   guarded([&] {
     context_->queue().submit(vk::SubmitInfo{.commandBufferCount = 1, .pCommandBuffers = &command},
@@ -254,6 +266,10 @@ void Submission::submit_and_wait() {
     gpu_seconds_ =
         static_cast<double>(delta) * context_->properties().limits.timestampPeriod * 1e-9;
   }
+}
+
+void Submission::set_fault_hook_for_testing(FaultHook hook) {
+  g_fault_hook = hook;
 }
 
 void compute_barrier(const vk::raii::CommandBuffer& command, vk::PipelineStageFlags dst_stage,

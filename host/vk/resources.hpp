@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <optional>
 #include <span>
+#include <utility>
 #include <vector>
 
 #include "vk/context.hpp"
@@ -19,7 +20,31 @@ enum class MemoryUse {
   // GPU would gain; lavapipe's memory is host memory, so it is not needed yet.
 };
 
-// Several storage buffers in one VkDeviceMemory allocation, persistently mapped.
+// Bytes charged to a context's memory bookkeeping, released when this goes.
+class MemoryCharge {
+ public:
+  MemoryCharge() = default;
+  MemoryCharge(const Context& context, vk::DeviceSize bytes) : context_(&context), bytes_(bytes) {
+    context.charge(bytes);
+  }
+  MemoryCharge(MemoryCharge&& other) noexcept
+      : context_(std::exchange(other.context_, nullptr)), bytes_(other.bytes_) {}
+  MemoryCharge& operator=(MemoryCharge&& other) noexcept {
+    std::swap(context_, other.context_);
+    std::swap(bytes_, other.bytes_);
+    return *this;
+  }
+  ~MemoryCharge() {
+    if (context_ != nullptr) context_->release(bytes_);
+  }
+
+ private:
+  const Context* context_ = nullptr;
+  vk::DeviceSize bytes_ = 0;
+};
+
+// Several storage buffers in one VkDeviceMemory allocation, persistently mapped. An allocation
+// that does not fit (driver out of memory, or over the memory limit) throws DeviceOutOfMemory.
 class BufferArena {
  public:
   BufferArena(const Context& context, std::span<const vk::DeviceSize> sizes, MemoryUse use);
@@ -36,7 +61,8 @@ class BufferArena {
   void invalidate() const;
 
  private:
-  vk::raii::DeviceMemory memory_{nullptr};  // declared first so the buffers go before it
+  MemoryCharge charge_;
+  vk::raii::DeviceMemory memory_{nullptr};  // declared before the buffers so they go first
   std::vector<vk::raii::Buffer> buffers_;
   std::vector<vk::DeviceSize> sizes_;
   std::vector<vk::DeviceSize> offsets_;
@@ -92,6 +118,9 @@ class Submission {
   const vk::raii::CommandBuffer& begin();
   // Writes the second timestamp, submits, waits for the fence and reads the GPU time.
   void submit_and_wait();
+  // Test-only: when set and returning true, the next submission fails as a lost device would.
+  using FaultHook = bool (*)();
+  static void set_fault_hook_for_testing(FaultHook hook);
   // Seconds between the two timestamps of the last submission; nullopt without timestamps.
   std::optional<double> gpu_seconds() const { return gpu_seconds_; }
 

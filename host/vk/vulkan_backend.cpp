@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstdio>
 #include <cstring>
 
 #include "ik.spv.h"
@@ -257,8 +258,48 @@ struct VulkanBackend::Impl {
     const vk::DeviceSize widest =
         std::max<vk::DeviceSize>(kHandBytesPerPoint, dofs * sizeof(float));
     const vk::DeviceSize per_point = kHandBytesPerPoint + (job.ik ? ik_bytes_per_point(dofs) : 0);
-    const std::uint64_t points = std::min(range / widest, kOutputBudgetBytes / per_point);
+    std::uint64_t points = std::min(range / widest, kOutputBudgetBytes / per_point);
+    if (fitted_for == &job) points = std::min(points, fitted_points);
     return options.max_chunk_points > 0 ? std::min(points, options.max_chunk_points) : points;
+  }
+
+  // The chunk size whose buffers were allocated: the largest the limits allow (no more than the
+  // job needs) is tried first, and each allocation that does not fit halves it, down to the
+  // longest clip. Later chunks reuse these buffers, so nothing is allocated mid-job.
+  std::uint64_t fit_chunk_limit(const JobPlan& job) {
+    const RetargetPlan& plan = job.retarget;
+    upload(job);  // the inputs are needed whatever the chunk size
+    std::uint64_t shortest = UINT32_MAX;
+    std::uint64_t longest = 1;
+    for (std::uint64_t d = 0; d < plan.demo_count(); ++d) {
+      const std::uint64_t frames = plan.demo_first_point[d + 1] - plan.demo_first_point[d];
+      shortest = std::min(shortest, std::max<std::uint64_t>(frames, 1));
+      longest = std::max(longest, frames);
+    }
+    fitted_for = nullptr;
+    std::uint64_t points = std::min(chunk_limit(job), std::max(plan.point_count(), longest));
+    for (;;) {
+      fitted_for = &job;
+      fitted_points = points;
+      try {
+        reserve(job, std::max<std::uint64_t>(1, points / shortest), points);
+        return chunk_limit(job);
+      } catch (const DeviceOutOfMemory& e) {
+        if (points / 2 < longest) {
+          throw DeviceOutOfMemory(e.call(),
+                                  e.result() + "; not even a chunk of " + std::to_string(points) +
+                                      " points fits (the longest clip has " +
+                                      std::to_string(longest) + ")",
+                                  e.place());
+        }
+        std::fprintf(stderr,
+                     "massreach: a chunk of %llu points does not fit in memory (%s); retrying "
+                     "with %llu\n",
+                     static_cast<unsigned long long>(points), e.result().c_str(),
+                     static_cast<unsigned long long>(points / 2));
+        points /= 2;
+      }
+    }
   }
 
   ChunkResult run(const JobPlan& job, ClipRange range) {
@@ -376,6 +417,8 @@ struct VulkanBackend::Impl {
   std::optional<Chunks> chunks;
   std::uint32_t slot = 0;
   std::optional<double> gpu_seconds;
+  const JobPlan* fitted_for = nullptr;  // the job fit_chunk_limit() sized the buffers for
+  std::uint64_t fitted_points = 0;
   bool sets_stale = true;  // descriptor sets not yet pointed at the current buffers
 };
 
@@ -389,7 +432,7 @@ std::string VulkanBackend::device_name() const {
 }
 
 std::uint64_t VulkanBackend::max_chunk_points(const JobPlan& plan) const {
-  return impl_->chunk_limit(plan);
+  return impl_->fit_chunk_limit(plan);
 }
 
 ChunkResult VulkanBackend::run(const JobPlan& plan, ClipRange clips) {

@@ -59,8 +59,9 @@ struct RunSummary {
 
 // Runs every clip of `plan` on `backend` and writes clips.json, hand.npy (and with IK joints.npy,
 // ik_error.npy, ik_status.npy, bvh/). The directory appears whole or not at all: it is written
-// beside the target as NAME.partial and renamed at the end. An existing directory is replaced
-// only if it is empty or holds an earlier result (clips.json).
+// beside the target as NAME.partial and swapped in at the end (host/io/result_dir.hpp). An
+// existing directory is replaced only if it is empty or holds an earlier result. SIGINT/SIGTERM
+// (install_interrupt_handlers) stop it between chunks with Interrupted, removing NAME.partial.
 RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options);
 
 // The clip ranges run_job uses: consecutive clips, at most `max_points` output points each.

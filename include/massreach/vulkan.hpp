@@ -36,6 +36,13 @@ class VulkanError : public Error {
   std::string place_;
 };
 
+// An allocation did not fit: the driver ran out of memory, or VulkanOptions::memory_limit would
+// be exceeded. The backend shrinks its chunks and retries before it lets this out.
+class DeviceOutOfMemory : public VulkanError {
+ public:
+  using VulkanError::VulkanError;
+};
+
 struct VulkanOptions {
   // Device override: an index, or a case-insensitive substring of the name. Empty: the
   // environment variable MASSREACH_DEVICE, and without it the ranking picks.
@@ -47,6 +54,9 @@ struct VulkanOptions {
   std::uint64_t max_chunk_points = 0;
   // Invocations per work-group (0: chosen for the device). For benchmarks.
   std::uint32_t work_group_size = 0;
+  // The most bytes of Vulkan memory the backend may allocate (0: no cap beyond the device's own).
+  // Chunks shrink until the outputs fit beside the inputs.
+  std::uint64_t memory_limit = 0;
 };
 
 // One physical device as `massreach devices` shows it.
