@@ -6,7 +6,6 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
-#include <cstring>
 #include <fstream>
 #include <iterator>
 #include <memory>
@@ -46,7 +45,11 @@ std::vector<Token> tokenize(std::string_view text) {
       ++i;
     } else {
       const std::size_t start = i;
-      while (i < text.size() && std::strchr(" \t\r\n\f\v", text[i]) == nullptr) ++i;
+      // Not strchr: it finds a NUL byte (the terminator), which made an empty token forever.
+      while (i < text.size() &&
+             std::string_view(" \t\r\n\f\v").find(text[i]) == std::string_view::npos) {
+        ++i;
+      }
       tokens.push_back({text.substr(start, i - start), line});
     }
   }
