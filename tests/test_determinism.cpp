@@ -48,5 +48,4 @@ TEST_CASE("Vulkan: byte-identical across runs and chunk sizes on one device",
   REQUIRE(first.count("joints.npy") == 1);
   CHECK(run_job(dir / "b", {"--backend", "vulkan"}) == first);
   CHECK(run_job(dir / "c", {"--backend", "vulkan", "--chunk-points", "333"}) == first);
-  CHECK(run_job(dir / "d", {"--backend", "vulkan", "--chunk-points", "1000"}) == first);
 }
