@@ -106,7 +106,7 @@ ResultDirectory::ResultDirectory(fs::path target) : target_(without_trailing_sla
   if (fs::exists(target_) &&
       !(fs::is_directory(target_) &&
         (fs::is_empty(target_) || marker_state(target_) != MarkerState::None ||
-         fs::exists(target_ / "clips.json")))) {
+         fs::exists(target_ / "clips.json") || fs::exists(target_ / "metrics.json")))) {
     throw Error(target_.string() +
                 ": exists and is not an earlier massreach result; refusing to replace it");
   }

@@ -37,7 +37,8 @@ void recover_result_directory(const std::filesystem::path& target);
 
 class ResultDirectory {
  public:
-  // Recovers, checks that `target` is absent, empty or an earlier result (marker or clips.json),
+  // Recovers, checks that `target` is absent, empty or an earlier result (the marker, or from
+  // before it existed clips.json of a job or metrics.json of an experiment),
   // and creates DIR.partial with its marker.
   explicit ResultDirectory(std::filesystem::path target);
   // Removes DIR.partial unless committed.
