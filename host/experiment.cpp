@@ -9,7 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "io/json_output.hpp"
-#include "io/staged_directory.hpp"
+#include "io/result_dir.hpp"
 #include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
@@ -162,7 +162,7 @@ std::vector<glm::dvec3> points(std::span<const float> xyz) {
 
 Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir,
                           const std::function<void(const std::filesystem::path&)>& before_commit) {
-  StagedDirectory dir(out_dir);
+  ResultDirectory dir(out_dir);
   const Skeleton human = default_human();
   ChainModel chain = make_chain(human, "(built-in human)", "RightArm", "RightHand_end");
   apply_default_limits(chain, human);
