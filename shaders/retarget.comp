@@ -15,8 +15,9 @@
 //   repeats every fourth clip of a run (the clips of a demo are contiguous in the output, each
 //   frame_count points long): the run is walked in four passes, one per residue of the clip index,
 //   each with its own preloaded points.
-// - A clip's table entry and target frame are read with one lane per word and handed to all
-//   lanes by subgroupBroadcast, a register move: 3 loads instead of 20 per-lane ones.
+// - A run's clips are consecutive targets written one after another, so only the run's first
+//   table entry is read; a clip's target frame is read with one lane per word and handed to all
+//   lanes by subgroupBroadcast, a register move: 2 loads instead of 16 per-lane ones.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_ballot : require
@@ -39,9 +40,6 @@ layout(std430, set = 0, binding = 1) readonly buffer TargetFrameWords {
 layout(std430, set = 0, binding = 2) readonly buffer Clips {
   ClipGpu clips[];
 };
-layout(std430, set = 0, binding = 2) readonly buffer ClipWords {
-  uint clip_words[];
-};
 layout(std430, set = 0, binding = 3) writeonly buffer Hand {
   float hand[];
 };
@@ -55,18 +53,10 @@ layout(push_constant) uniform Push {
 
 #include "decode.glsl"
 
-// Whether the subgroup can share reads by broadcast: all of its lanes exist and at least one per
-// word of a ClipGpu and eight per half TargetFrameGpu.
+// Whether the subgroup can share reads by broadcast: all of its lanes exist, at least eight (one
+// per word of half a TargetFrameGpu).
 bool shares_reads() {
   return gl_SubgroupSize >= 8u && gl_WorkGroupSize.x % gl_SubgroupSize == 0u;
-}
-
-// A clip's target and first output point; target = ~0u when outside the table.
-uvec2 clip_target_and_output(uint clip) {
-  if (clip >= clips.length()) return uvec2(~0u, 0u);
-  if (!shares_reads()) return uvec2(clips[clip].target, clips[clip].output_first_point);
-  const uint word = clip_words[4u * clip + (gl_SubgroupInvocationID & 3u)];
-  return uvec2(subgroupBroadcast(word, 2u), subgroupBroadcast(word, 3u));
 }
 
 TargetFrameGpu target_frame(uint target) {
@@ -86,9 +76,10 @@ TargetFrameGpu target_frame(uint target) {
   return f;
 }
 
-// The clips [first, last) of one demo: `frame_count` points each from `demo_first`, the first
-// clip's output starting at `output_first`.
-void decode_run(uint first, uint last, uint demo_first, uint frame_count, uint output_first) {
+// The clips [first, last) of one demo, targets from `first_target` on: `frame_count` points each
+// from `demo_first`, the first clip's output starting at `output_first`, the others after it.
+void decode_run(uint first, uint last, uint first_target, uint demo_first, uint frame_count,
+                uint output_first) {
   const uint lane = gl_SubgroupInvocationID;
   const uint lanes = gl_SubgroupSize;
   const uint out_points = uint(hand.length()) / 3u;
@@ -110,11 +101,11 @@ void decode_run(uint first, uint last, uint demo_first, uint frame_count, uint o
         }
       }
       for (uint clip = first + residue; clip < last; clip += 4u) {
-        const uvec2 to = clip_target_and_output(clip);
-        // Bounds: a clip whose target or output lies outside the buffers, or that breaks the
-        // layout (output not where the run puts it), is skipped whole.
-        if (to.x >= frames.length() || to.y > out_points || frame_count > out_points - to.y ||
-            (to.y & 3u) != phase) {
+        // The run's clips are consecutive targets with consecutive outputs: no table read.
+        const uvec2 to =
+            uvec2(first_target + clip - first, output_first + (clip - first) * frame_count);
+        // Bounds: a clip whose target or output lies outside the buffers is skipped whole.
+        if (to.x >= frames.length() || to.y > out_points || frame_count > out_points - to.y) {
           continue;
         }
         const TargetFrameGpu f = target_frame(to.x);
@@ -161,7 +152,8 @@ void main() {
       const uint frame_count = clips[begin].frame_count;
       const uint demo_len = uint(demo_points.length());
       if (frame_count > 0u && demo_first <= demo_len && frame_count <= demo_len - demo_first) {
-        decode_run(begin, end, demo_first, frame_count, clips[begin].output_first_point);
+        decode_run(begin, end, clips[begin].target, demo_first, frame_count,
+                   clips[begin].output_first_point);
       }
     }
     begin = end;
