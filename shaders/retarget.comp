@@ -81,7 +81,8 @@ TargetFrameGpu target_frame(uint target) {
 void decode_run(uint first, uint last, uint first_target, uint demo_first, uint frame_count,
                 uint output_first) {
   const uint lane = gl_SubgroupInvocationID;
-  const uint lanes = gl_SubgroupSize;
+  // The subgroup's invocations: the last one of a work-group may be partly filled.
+  const uint lanes = min(gl_SubgroupSize, gl_WorkGroupSize.x - gl_SubgroupID * gl_SubgroupSize);
   const uint out_points = uint(hand.length()) / 3u;
   for (uint residue = 0u; residue < 4u && first + residue < last; ++residue) {
     // Every clip of this pass starts at the same output position modulo 4.

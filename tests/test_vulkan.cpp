@@ -310,3 +310,24 @@ TEST_CASE("GPU retarget of more clips than one grid row holds", "[gpu]") {
   CHECK(diff.max < 1e-5);
   CHECK(watch.messages() == 0);
 }
+
+TEST_CASE("GPU retarget with work-groups of several subgroups and of part of one", "[gpu]") {
+  // 24 lanes: three subgroups of 8 on lavapipe share a work-group's clips; 4 lanes: part of a
+  // subgroup, where retarget.comp reads each lane's own frame instead of broadcasting.
+  const ValidationWatch watch;
+  std::mt19937_64 rng(10);
+  const JobPlan job = random_plan(rng, {7, 130, 2, 515}, 37, {});
+  for (const std::uint32_t lanes : {24u, 4u}) {
+    VulkanOptions options = options_for("", 3000);
+    options.work_group_size = lanes;
+    VulkanBackend backend(options);
+    REQUIRE(backend.work_group_size() == lanes);
+    INFO("work-group size " << lanes);
+    Difference diff;
+    compare_with_host(backend, job, diff);
+    CHECK(diff.points == job.retarget.point_count());
+    CHECK(diff.chunks > 1);
+    CHECK(diff.max < 1e-5);
+  }
+  CHECK(watch.messages() == 0);
+}
