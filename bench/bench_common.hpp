@@ -172,32 +172,43 @@ inline MachinePeak machine_peak() {
   return m;
 }
 
-// memcpy of a buffer far larger than the caches, split across `threads`; bytes copied per second.
-inline double memcpy_bandwidth(unsigned threads, int repeats) {
+// memcpy of a buffer far larger than the caches, split across `threads`: bytes copied per wall
+// second, and per CPU second of the process (the rate a loaded machine still shows), medians.
+struct CopyRate {
+  double per_s = 0.0;
+  double per_cpu_s = 0.0;
+};
+
+inline CopyRate memcpy_bandwidth(unsigned threads, int repeats) {
   const std::size_t bytes = std::size_t{512} << 20;
   std::vector<char> src(bytes, 1), dst(bytes, 0);
-  std::vector<double> rates;
+  std::vector<double> rates, cpu_rates;
   for (int r = 0; r < repeats; ++r) {
     const auto start = std::chrono::steady_clock::now();
+    const double cpu_start = process_cpu_seconds();
     parallel_for(bytes >> 20, threads, [&](std::uint64_t begin, std::uint64_t end) {
       std::memcpy(dst.data() + (begin << 20), src.data() + (begin << 20), (end - begin) << 20);
     });
+    cpu_rates.push_back(double(bytes) / (process_cpu_seconds() - cpu_start));
     rates.push_back(
         double(bytes) /
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   }
-  return median(rates);
+  return {median(rates), median(cpu_rates)};
 }
 
 // The limits every report carries: FP32 peak and memcpy bandwidth, with how they were found.
 struct Limits {
   MachinePeak peak;
-  double memcpy_all = 0.0;  // bytes/s, all threads
-  double memcpy_one = 0.0;  // bytes/s, one thread
+  double memcpy_all = 0.0;          // bytes/s, all threads
+  double memcpy_one = 0.0;          // bytes/s, one thread
+  double memcpy_one_per_cpu = 0.0;  // bytes per CPU second, one thread
 };
 
 inline Limits measure_limits() {
-  return {machine_peak(), memcpy_bandwidth(resolve_thread_count(0), 5), memcpy_bandwidth(1, 5)};
+  const CopyRate one = memcpy_bandwidth(1, 5);
+  return {machine_peak(), memcpy_bandwidth(resolve_thread_count(0), 5).per_s, one.per_s,
+          one.per_cpu_s};
 }
 
 inline nlohmann::json to_json(const Limits& l) {
@@ -208,7 +219,8 @@ inline nlohmann::json to_json(const Limits& l) {
           {"fp32_lanes", l.peak.fp32_lanes},
           {"fp32_peak_gflops", l.peak.fp32_flops() / 1e9},
           {"fp32_peak_formula", "cores x clock x lanes x 2 (FMA)"},
-          {"memcpy_bytes_per_s", {{"all_threads", l.memcpy_all}, {"one_thread", l.memcpy_one}}}};
+          {"memcpy_bytes_per_s", {{"all_threads", l.memcpy_all}, {"one_thread", l.memcpy_one}}},
+          {"memcpy_bytes_per_cpu_s", {{"one_thread", l.memcpy_one_per_cpu}}}};
 }
 
 // The distance of an IK rate to the FP32 peak: achieved GFLOP/s by the count above.
@@ -220,9 +232,12 @@ inline nlohmann::json ik_limit(const Limits& l, double frame_solves_per_s,
 }
 
 // The distance of a decode rate to the limits: bytes/s beside memcpy, GFLOP/s beside the peak.
-inline nlohmann::json decode_limit(const Limits& l, double points_per_s) {
+// `points_per_cpu_s` (work per CPU second) against memcpy's bytes per CPU second.
+inline nlohmann::json decode_limit(const Limits& l, double points_per_s, double points_per_cpu_s) {
   return {{"bytes_per_s", points_per_s * kDecodeBytesPerPoint},
           {"fraction_of_memcpy", points_per_s * kDecodeBytesPerPoint / l.memcpy_all},
+          {"cpu_time_fraction_of_memcpy",
+           points_per_cpu_s * kDecodeBytesPerPoint / l.memcpy_one_per_cpu},
           {"gflops", points_per_s * kDecodeFlopsPerPoint / 1e9},
           {"fraction_of_fp32_peak", points_per_s * kDecodeFlopsPerPoint / l.peak.fp32_flops()}};
 }

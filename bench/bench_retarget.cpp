@@ -86,7 +86,8 @@ int main(int argc, char** argv) {
                      {"points_per_s", rate},
                      {"cpu_seconds", t.cpu},
                      {"points_per_cpu_s", double(plan.retarget.point_count()) / t.cpu}};
-      row[e.name].update(bench::decode_limit(limits, rate));
+      row[e.name].update(
+          bench::decode_limit(limits, rate, double(plan.retarget.point_count()) / t.cpu));
       if (t.gpu > 0.0) {
         row[e.name]["gpu_seconds"] = t.gpu;
         row[e.name]["gpu_points_per_s"] = double(plan.retarget.point_count()) / t.gpu;

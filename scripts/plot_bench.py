@@ -6,8 +6,10 @@
 
 --peers takes bench_peers' output (IK frame-solves/s of massreach and KDL against frames per
 batch), --retarget bench_retarget's (decode points/s against points per batch, with the memcpy
-bound: memcpy bytes/s over the 12 bytes a point writes). Either may be left out. Uses Debian's
-python3-matplotlib and python3-numpy.
+bound: memcpy bytes/s over the 12 bytes a point writes). Either may be left out. --rate cpu plots
+work per CPU second of the whole process instead of per wall second (what stays meaningful on a
+loaded machine; the memcpy bound is then one thread's bytes per CPU second). Uses Debian's python3-matplotlib and
+python3-numpy.
 """
 import argparse
 import json
@@ -27,37 +29,41 @@ def device_label(report, name):
     return f"{name} ({device})" if device and not name.startswith("kdl") else name
 
 
-def plot_peers(ax, report):
+def plot_peers(ax, report, rate):
     sizes = report["sizes"]
     names = list(sizes[0]["solvers"].keys())
     for name in names:
         x = np.array([s["frames"] for s in sizes if name in s["solvers"]], dtype=float)
-        y = np.array([s["solvers"][name]["frame_solves_per_s"] for s in sizes
-                      if name in s["solvers"]], dtype=float)
+        key = "frame_solves_per_cpu_s" if rate == "cpu" else "frame_solves_per_s"
+        y = np.array([s["solvers"][name][key] for s in sizes if name in s["solvers"]],
+                     dtype=float)
         style = "--" if name.startswith("kdl") else "-"
         ax.loglog(x, y, style, marker="o", label=device_label(report, name))
     ax.set_xlabel("frames per batch")
-    ax.set_ylabel("IK frame-solves / s")
+    ax.set_ylabel("IK frame-solves / CPU s" if rate == "cpu" else "IK frame-solves / s")
     ax.set_title("IK, 7-DOF arm, warm-started reaches")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
 
 
-def plot_retarget(ax, report):
+def plot_retarget(ax, report, rate):
     sizes = report["sizes"]
     names = [k for k in sizes[0].keys() if k != "points"]
     for name in names:
         x = np.array([s["points"] for s in sizes], dtype=float)
-        y = np.array([s[name]["points_per_s"] for s in sizes], dtype=float)
+        key = "points_per_cpu_s" if rate == "cpu" else "points_per_s"
+        y = np.array([s[name][key] for s in sizes], dtype=float)
         ax.loglog(x, y, marker="o", label=device_label(report, name))
     limits = report.get("limits", {})
-    copy = limits.get("memcpy_bytes_per_s", report.get("memcpy_bytes_per_s", {}))
-    if "all_threads" in copy:
-        bound = copy["all_threads"] / BYTES_PER_POINT
-        ax.axhline(bound, color="k", linestyle=":", label="memcpy bound (all threads)")
+    copy = limits.get("memcpy_bytes_per_cpu_s" if rate == "cpu" else "memcpy_bytes_per_s", {})
+    which = "one_thread" if rate == "cpu" else "all_threads"
+    if which in copy:
+        bound = copy[which] / BYTES_PER_POINT
+        ax.axhline(bound, color="k", linestyle=":",
+                   label=f"memcpy bound ({which.replace('_', ' ')})")
         ax.axhline(0.5 * bound, color="grey", linestyle=":", label="50% of memcpy bound")
     ax.set_xlabel("points per batch")
-    ax.set_ylabel("decoded points / s")
+    ax.set_ylabel("decoded points / CPU s" if rate == "cpu" else "decoded points / s")
     ax.set_title("retarget decode")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
@@ -68,6 +74,8 @@ def main():
     parser.add_argument("--peers", help="bench_peers JSON")
     parser.add_argument("--retarget", help="bench_retarget JSON")
     parser.add_argument("--out", required=True, help="PNG to write")
+    parser.add_argument("--rate", choices=("wall", "cpu"), default="wall",
+                        help="work per wall second (default) or per CPU second")
     args = parser.parse_args()
     panels = [(path, draw) for path, draw in ((args.peers, plot_peers),
                                               (args.retarget, plot_retarget)) if path]
@@ -78,7 +86,7 @@ def main():
         try:
             with open(path) as f:
                 report = json.load(f)
-            draw(ax, report)
+            draw(ax, report, args.rate)
         except (OSError, ValueError, KeyError, IndexError) as e:
             sys.exit(f"plot_bench.py: {path}: {e}")
     fig.tight_layout()
