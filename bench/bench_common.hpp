@@ -223,15 +223,21 @@ inline nlohmann::json to_json(const Limits& l) {
           {"memcpy_bytes_per_cpu_s", {{"one_thread", l.memcpy_one_per_cpu}}}};
 }
 
-// The distance of an IK rate to the FP32 peak: achieved GFLOP/s by the count above.
+// The distance of an IK rate to the FP32 peak: achieved GFLOP/s by the count above, per wall
+// second against the machine's peak, and per CPU second against one core's.
 inline nlohmann::json ik_limit(const Limits& l, double frame_solves_per_s,
-                               double iterations_per_frame, std::uint64_t dofs) {
-  const double flops =
-      frame_solves_per_s * (iterations_per_frame * ik_flops_per_iteration(dofs) + kIkFlopsPerFrame);
-  return {{"gflops", flops / 1e9}, {"fraction_of_fp32_peak", flops / l.peak.fp32_flops()}};
+                               double frame_solves_per_cpu_s, double iterations_per_frame,
+                               std::uint64_t dofs) {
+  const double per_frame = iterations_per_frame * ik_flops_per_iteration(dofs) + kIkFlopsPerFrame;
+  const double core_peak = l.peak.fp32_flops() / l.peak.cores;
+  return {{"flops_per_frame", per_frame},
+          {"gflops", frame_solves_per_s * per_frame / 1e9},
+          {"fraction_of_fp32_peak", frame_solves_per_s * per_frame / l.peak.fp32_flops()},
+          {"gflops_per_cpu_s", frame_solves_per_cpu_s * per_frame / 1e9},
+          {"cpu_time_fraction_of_core_fp32_peak", frame_solves_per_cpu_s * per_frame / core_peak}};
 }
 
-// The distance of a decode rate to the limits: bytes/s beside memcpy, GFLOP/s beside the peak.
+// The distance of a decode rate to the limits: bytes/s beside memcpy, GFLOP/s beside the peak;
 // `points_per_cpu_s` (work per CPU second) against memcpy's bytes per CPU second.
 inline nlohmann::json decode_limit(const Limits& l, double points_per_s, double points_per_cpu_s) {
   return {{"bytes_per_s", points_per_s * kDecodeBytesPerPoint},

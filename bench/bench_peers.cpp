@@ -332,9 +332,10 @@ int main(int argc, char** argv) {
     for (const bench::NamedBackend& e : backends) {
       record(e.name, run_massreach(*e.backend, plan, targets, repeats));
       // The FLOP count is massreach's kernel's, with the reference's iterations per frame.
-      row["solvers"][e.name].update(
-          bench::ik_limit(limits, row["solvers"][e.name]["frame_solves_per_s"].get<double>(),
-                          iterations, plan.ik->chain.dofs.size()));
+      nlohmann::json& solver = row["solvers"][e.name];
+      solver.update(bench::ik_limit(limits, solver["frame_solves_per_s"].get<double>(),
+                                    solver["frame_solves_per_cpu_s"].get<double>(), iterations,
+                                    plan.ik->chain.dofs.size()));
     }
     record("kdl-lma-1-thread", run_kdl(KdlSolver::Lma, plan, targets, 1));
     record("kdl-lma-all-threads", run_kdl(KdlSolver::Lma, plan, targets, threads));
