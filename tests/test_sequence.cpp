@@ -123,7 +123,7 @@ TEST_CASE("object-hand sequences start every reach at the hand; object-shoulder 
   }
 }
 
-TEST_CASE("--blend moves each next reach's start onto the last reach's end, then lets go",
+TEST_CASE("sequence --blend moves each next reach's start onto the last reach's end, then lets go",
           "[cpu][sequence]") {
   constexpr double kBlend = 0.25;
   const SequenceResult raw = play(FrameKind::ObjectShoulder);
