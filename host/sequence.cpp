@@ -10,7 +10,7 @@
 #include "io/clip_bvh.hpp"
 #include "io/json_fields.hpp"
 #include "io/json_output.hpp"
-#include "io/staged_directory.hpp"
+#include "io/result_dir.hpp"
 #include "massreach/error.hpp"
 #include "massreach/frames.hpp"
 #include "massreach/io.hpp"
@@ -182,7 +182,7 @@ SequenceResult play_sequence(const DemoSet& demos, const SequenceSpec& spec,
 void write_sequence(const SequenceResult& result, const DemoSet& demos, const SequenceSpec& spec,
                     const Skeleton& skeleton, const ChainModel& chain,
                     const SequenceOptions& options, const SequenceOutput& output) {
-  StagedDirectory dir(output.out_dir);
+  ResultDirectory dir(output.out_dir);
   const std::uint64_t frames = result.hand.size();
   const std::uint64_t dofs = chain.dofs.size();
 
