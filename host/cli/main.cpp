@@ -1,6 +1,7 @@
 // The massreach command: one subcommand per file in host/cli/, errors mapped to exit codes here.
 #include <cstdio>
 #include <exception>
+#include <string>
 #include <vector>
 
 #include <CLI/CLI.hpp>
@@ -15,7 +16,6 @@ int main(int argc, char** argv) {
   using namespace massreach::cli;
   CLI::App app{"massreach: retarget recorded reaching motions to new targets in bulk"};
   app.require_subcommand(1);
-  install_interrupt_handlers();
 
   const std::vector<Command> commands = {
       add_retarget_command(app),
@@ -27,7 +27,12 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
     for (const Command& command : commands) {
-      if (command.app->parsed()) return command.run();
+      if (!command.app->parsed()) continue;
+      // Only commands whose work checks for a signal (run_job, once per chunk) take SIGINT and
+      // SIGTERM as a request to stop; the others end at once, as by default.
+      const std::string& name = command.app->get_name();
+      if (name == "retarget" || name == "experiment") install_interrupt_handlers();
+      return command.run();
     }
   } catch (const CLI::ParseError& e) {
     // Help and version exit 0; every malformed command line is bad input.
