@@ -2,6 +2,7 @@
 // a frame of a take, and the chain's base following whichever is chosen.
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -9,8 +10,10 @@
 #include <glm/gtc/quaternion.hpp>
 
 #include "massreach/body_pose.hpp"
+#include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
 #include "massreach/ik.hpp"
+#include "massreach/io.hpp"
 #include "massreach/skeleton.hpp"
 #include "support.hpp"
 
@@ -154,4 +157,54 @@ TEST_CASE("a frame of a take poses the body, and the chain's base follows it", "
   CHECK(glm::length(effector_position(chain, chain.base_in_root, q) - by_fk) < 1e-12);
   // The take bends the spine at that frame: the zero-pose base would miss by centimetres.
   CHECK(glm::length(effector_position(zero_pose, zero_pose.base_in_root, q) - by_fk) > 0.01);
+}
+
+TEST_CASE("with --body-frame the Vulkan IK matches the reference and the clip lands on hand.npy",
+          "[gpu][body]") {
+  // Objects in front of the shoulder where frame 200 of the take puts it, for an actor turned away
+  // from the axes.
+  const BvhFile take = read_bvh(kBvhDir / "01_01.bvh");
+  Skeleton cmu = take.skeleton;
+  scale_skeleton(cmu, 0.056444);
+  ChainModel chain = make_chain(cmu, "test", "RightArm", "RightHand");
+  follow_body_pose(chain, cmu, motion_frame(cmu, take.motion, "01_01.bvh", 200));
+  const Actor actor{{0.3, 0.95, -0.2}, glm::angleAxis(-0.5, glm::dvec3(0.0, 1.0, 0.0))};
+  const glm::dvec3 shoulder(chain_base(chain, actor) * glm::dvec4(chain.dofs[0].offset, 1.0));
+  TargetSet targets;
+  for (const glm::dvec3& at : {glm::dvec3(-0.3, -0.3, 0.7), glm::dvec3(0.1, 0.0, 0.8)}) {
+    Target target;
+    target.object.position = shoulder + actor.root_orientation * at * chain_reach(chain);
+    target.actor = actor;
+    targets.targets.push_back(target);
+  }
+  const TempDir dir;
+  const std::filesystem::path out = dir / "out";
+  const CliRun run =
+      run_cli({"retarget", "--demos",
+               write_text(dir / "demos.json", demos_json(default_demos()).dump()).string(),
+               "--targets", write_text(dir / "targets.json", targets_json(targets).dump()).string(),
+               "--ik", "--skeleton", (kBvhDir / "01_01.bvh").string(), "--skeleton-units",
+               "0.056444", "--body-frame", "200", "--bvh", "1", "--backend", "vulkan", "--verify",
+               "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+  CHECK_THAT(run.output, Catch::Contains("backend:  vulkan") && Catch::Contains("verify:   ok"));
+  const BvhFile clip = read_bvh(out / "bvh" / "clip_0.bvh");
+  const NpyArray hand = read_npy(out / "hand.npy"), error = read_npy(out / "ik_error.npy");
+  const int effector = clip.skeleton.find("RightHand");
+  REQUIRE(effector >= 0);
+  const std::size_t width = clip.skeleton.channel_count;
+  double worst_excess = 0.0;
+  for (std::uint64_t f = 0; f < clip.motion.frame_count; ++f) {
+    const auto row = clip.motion.values.begin() + static_cast<std::ptrdiff_t>(f * width);
+    const glm::dvec3 fk(
+        forward_kinematics(clip.skeleton, std::vector<double>(row, row + width))[effector][3]);
+    const glm::dvec3 target(hand.floats()[f * 3], hand.floats()[f * 3 + 1],
+                            hand.floats()[f * 3 + 2]);
+    worst_excess =
+        std::max(worst_excess, glm::length(fk - target) - static_cast<double>(error.floats()[f]));
+  }
+  // The GPU solves in float: its joint angles, FK'd in double, differ from its own error by
+  // micrometres; a base that ignored the body pose would miss by centimetres.
+  CHECK(worst_excess < 1e-5);
 }
