@@ -7,6 +7,7 @@
 #include <glm/gtc/matrix_transform.hpp>
 #include <glm/gtc/quaternion.hpp>
 
+#include "io/json_fields.hpp"
 #include "massreach/error.hpp"
 
 namespace massreach {
@@ -129,6 +130,37 @@ std::vector<double> motion_frame(const Skeleton& skeleton, const Motion& motion,
   const auto first =
       motion.values.begin() + static_cast<std::ptrdiff_t>(frame * skeleton.channel_count);
   return {first, first + skeleton.channel_count};
+}
+
+void apply_body_rest(const std::filesystem::path& limits_file, const Skeleton& skeleton,
+                     const ChainModel& chain, std::vector<double>& pose) {
+  namespace jf = json_fields;
+  const jf::Context root{limits_file.string(), {}};
+  const nlohmann::json doc = jf::parse_document(limits_file, "massreach.limits/1");
+  const nlohmann::json* body = jf::optional(doc, "body", root);
+  if (body == nullptr) return;
+  const jf::Context body_ctx = root.field("body");
+  for (const auto& item : jf::object(*body, body_ctx).items()) {
+    const jf::Context ctx = body_ctx.field(item.key());
+    const std::size_t dot = item.key().rfind('.');
+    const int j = dot == std::string::npos ? -1 : skeleton.find(item.key().substr(0, dot));
+    if (j < 0) ctx.fail("expected JOINT.CHANNEL with a joint of the skeleton");
+    const Joint& joint = skeleton.joints[j];
+    const std::string channel = item.key().substr(dot + 1);
+    const auto c = std::find_if(joint.channels.begin(), joint.channels.end(),
+                                [&](Channel ch) { return channel == to_string(ch); });
+    if (c == joint.channels.end() || rotation_axis(*c) < 0) {
+      ctx.fail("joint " + joint.name + " has no rotation channel " + channel);
+    }
+    if (j == 0) ctx.fail("the root's channels are the actor's");
+    const std::uint32_t at =
+        joint.first_channel + static_cast<std::uint32_t>(c - joint.channels.begin());
+    if (std::any_of(chain.dofs.begin(), chain.dofs.end(),
+                    [&](const ChainDof& dof) { return dof.channel == at; })) {
+      ctx.fail("a DOF of the chain: its rest posture goes in \"dofs\"");
+    }
+    pose[at] = jf::number(item.value(), ctx);
+  }
 }
 
 void follow_body_pose(ChainModel& chain, const Skeleton& skeleton,

@@ -599,3 +599,47 @@ TEST_CASE("by default a clip's body stands naturally: the left hand hangs below 
   CHECK(world[clip.skeleton.find("LeftHand_end")][3].y ==
         Approx(world[clip.skeleton.find("LeftArm")][3].y).margin(1e-9));
 }
+
+TEST_CASE("a limits file's \"body\" sets the rest posture of joints outside the chain",
+          "[cpu][cli][ik][body]") {
+  TempDir dir;
+  const fs::path out = dir / "out";
+  const auto limits = [&](const std::string& name, const std::string& body) {
+    return write_text(dir / name,
+                      R"({"format": "massreach.limits/1", "dofs": {}, "body": )" + body + "}")
+        .string();
+  };
+  const CliRun run = run_cli(
+      {"retarget", "--ik", "--bvh", "1", "--backend", "cpu", "--out", out.string(), "--limits",
+       limits("body.json", R"({"LeftArm.Zrotation": -60, "Neck.Xrotation": 10})")});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+  const Skeleton human = default_human();
+  std::vector<double> pose = natural_body_pose(human);
+  const auto channel = [&](const Skeleton& s, const char* joint, std::size_t k) {
+    return s.joints[s.find(joint)].first_channel + k;
+  };
+  pose[channel(human, "LeftArm", 0)] = -60.0;  // Z Y X
+  pose[channel(human, "Neck", 1)] = 10.0;      // Z X Y
+  const BvhFile clip = read_bvh(out / "bvh" / "clip_0.bvh");
+  std::vector<bool> added;
+  const std::vector<std::uint32_t> at = written_channels(human, clip.skeleton, added);
+  CHECK(clip.motion.values[at[channel(human, "LeftArm", 0)]] == -60.0);
+  CHECK(clip.motion.values[at[channel(human, "Neck", 1)]] == 10.0);
+  // The rest of the left arm keeps the natural pose.
+  CHECK(clip.motion.values[at[channel(human, "LeftArm", 1)]] ==
+        Approx(pose[channel(human, "LeftArm", 1)]).margin(1e-6));
+  fs::remove_all(out);
+
+  for (const auto& [body, message] :
+       {std::pair{R"({"RightArm.Zrotation": 10})", "body.RightArm.Zrotation: a DOF of the chain"},
+        std::pair{R"({"Nek.Xrotation": 10})", "body.Nek.Xrotation: expected JOINT.CHANNEL"},
+        std::pair{R"({"Hips.Zrotation": 10})", "the root's channels are the actor's"},
+        std::pair{R"({"Hips.Xposition": 1})", "joint Hips has no rotation channel Xposition"},
+        std::pair{R"({"LeftCollar.Xrotation": 5})",
+                  "joint LeftCollar has no rotation channel Xrotation"}}) {
+    const std::string file = limits("bad.json", body);
+    check_refused({"retarget", "--ik", "--backend", "cpu", "--out", out.string(), "--limits", file},
+                  out, {file, message});
+  }
+}

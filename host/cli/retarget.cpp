@@ -106,6 +106,7 @@ int run_retarget(const RetargetArgs& args) {
     } else {
       body_pose.assign(skeleton->channel_count, 0.0);
     }
+    if (!args.limits.empty()) apply_body_rest(args.limits, *skeleton, *chain, body_pose);
     follow_body_pose(*chain, *skeleton, body_pose);
   }
 

@@ -162,7 +162,8 @@ void apply_limits(ChainModel& chain, const std::filesystem::path& limits_file) {
   namespace jf = json_fields;
   const jf::Context root{limits_file.string(), {}};
   const nlohmann::json doc = jf::parse_document(limits_file, "massreach.limits/1");
-  jf::only_fields(doc, {"format", "dofs"}, root);
+  // "body" is the rest posture of the joints outside the chain (apply_body_rest).
+  jf::only_fields(doc, {"format", "dofs", "body"}, root);
   const jf::Context dofs_ctx = root.field("dofs");
   const nlohmann::json& dofs = jf::object(jf::require(doc, "dofs", root), dofs_ctx);
 

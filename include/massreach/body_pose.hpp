@@ -3,6 +3,7 @@
 // A body pose holds a value for every channel of the skeleton, in BVH frame layout (degrees for
 // rotations); the root's channels are left to the actor and the chain's DOFs to the IK.
 #include <cstdint>
+#include <filesystem>
 #include <optional>
 #include <span>
 #include <string>
@@ -38,6 +39,13 @@ std::vector<double> natural_body_pose(const Skeleton& skeleton);
 // `file` when the motion has no such frame.
 std::vector<double> motion_frame(const Skeleton& skeleton, const Motion& motion,
                                  const std::string& file, std::uint64_t frame);
+
+// Sets the channels a limits file's optional "body" object names ({"LeftArm.Zrotation": -75},
+// degrees), the rest posture of joints outside `chain`, in `pose`. Throws InputError naming the
+// file and the field for an unknown joint or channel, a position channel, the root's channels
+// (the actor places the root) and the chain's DOFs (their rest belongs in "dofs").
+void apply_body_rest(const std::filesystem::path& limits_file, const Skeleton& skeleton,
+                     const ChainModel& chain, std::vector<double>& pose);
 
 // Moves the chain's base (base_in_root) to where `body_pose` puts the joints above it, so that IK
 // solved in chain_base() and the clip written with that body pose agree. The root's channels do
