@@ -263,7 +263,7 @@ TEST_CASE("apply_limits reads massreach.limits/1 in degrees", "[cpu][chain]") {
         "expected an object, found an array of 1");
   fails(R"(["massreach.limits/1"])", "top level", "expected an object, found an array of 1");
   fails(R"({"format": "massreach.limits/1", "dofs": {}, "extra": 1})", "extra",
-        "unknown field (expected one of: format, dofs)");
+        "unknown field (expected one of: format, dofs, body)");
   // Entries are read in key order: RightArm.Xrotation is applied to the copy before the
   // misspelt RightArm.Zrot fails.
   fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Xrotation": {"upper": 5},
