@@ -6,6 +6,7 @@
 #include <string>
 
 #include "cli/command.hpp"
+#include "cli/options.hpp"
 #include "massreach/backend.hpp"
 #include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
@@ -40,30 +41,9 @@ struct RetargetArgs {
   std::string chain;
   std::string limits;
   std::string bvh = "8";
-  std::string body_pose = "natural";
-  std::uint64_t body_frame = 0;
-  bool body_frame_given = false;
+  BodyArgs body;
   IkSettings settings;
 };
-
-std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
-  if (args.backend == "cpu") return make_cpu_backend(args.threads);
-  return make_vulkan_backend(VulkanOptions{.device = args.device});
-}
-
-// The chain the user named, or the arm of a known naming scheme.
-std::pair<std::string, std::string> chain_names(const RetargetArgs& args, const Skeleton& skeleton,
-                                                const std::string& file) {
-  if (!args.chain.empty()) {
-    const auto colon = args.chain.find(':');
-    if (colon == std::string::npos || colon == 0 || colon + 1 == args.chain.size()) {
-      throw InputError("--chain", args.chain, "expected BASE:EFFECTOR joint names");
-    }
-    return {args.chain.substr(0, colon), args.chain.substr(colon + 1)};
-  }
-  if (auto names = known_arm_chain(skeleton, false)) return *names;
-  throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
-}
 
 std::uint64_t bvh_count(const std::string& value) {
   if (value == "all") return kAllClips;
@@ -88,24 +68,9 @@ int run_retarget(const RetargetArgs& args) {
   std::vector<double> body_pose;
   const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
   if (!args.skeleton.empty() || args.ik || built_in) {
-    BvhFile file = args.skeleton.empty() ? BvhFile{default_human(), {}} : read_bvh(args.skeleton);
-    skeleton = std::move(file.skeleton);
-    if (args.skeleton_units != 1.0) scale_skeleton(*skeleton, args.skeleton_units);
-    const auto [base, effector] = chain_names(args, *skeleton, skeleton_name);
-    chain = make_chain(*skeleton, skeleton_name, base, effector);
-    if (args.limits.empty()) {
-      apply_default_limits(*chain, *skeleton);
-    } else {
-      apply_limits(*chain, args.limits);
-    }
-    // --body-frame needs --skeleton: the built-in human has no recorded frames.
-    if (args.body_frame_given) {
-      body_pose = motion_frame(*skeleton, file.motion, skeleton_name, args.body_frame);
-    } else if (args.body_pose == "natural") {
-      body_pose = natural_body_pose(*skeleton);
-    } else {
-      body_pose.assign(skeleton->channel_count, 0.0);
-    }
+    skeleton = load_skeleton(args.skeleton, args.skeleton_units);
+    chain = load_chain(*skeleton, skeleton_name, args.chain, args.limits);
+    body_pose = load_body_pose(*skeleton, args.skeleton, args.body.pose, args.body.chosen_frame());
     if (!args.limits.empty()) apply_body_rest(args.limits, *skeleton, *chain, body_pose);
     follow_body_pose(*chain, *skeleton, body_pose);
   }
@@ -134,7 +99,7 @@ int run_retarget(const RetargetArgs& args) {
     run.body_pose = body_pose;
   }
 
-  std::unique_ptr<Backend> backend = make_backend(args);
+  std::unique_ptr<Backend> backend = make_backend(args.backend, args.device, args.threads);
   run.out_dir = args.out;
   run.demos_file = built_in ? "(built-in)" : args.demos;
   run.targets_file = targets_name;
@@ -243,16 +208,7 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_option("--bvh", args.bvh, "BVH clips to write with --ik: all or the first N")
       ->capture_default_str()
       ->needs(ik);
-  CLI::Option* body_pose =
-      cmd->add_option("--body-pose", args.body_pose,
-                      "Pose of the joints the IK does not move: natural (standing) or zero")
-          ->check(CLI::IsMember({"natural", "zero"}))
-          ->capture_default_str();
-  cmd->add_option("--body-frame", args.body_frame,
-                  "Pose the joints the IK does not move as in this frame (from 0) of --skeleton")
-      ->each([&args](const std::string&) { args.body_frame_given = true; })
-      ->needs(skeleton)
-      ->excludes(body_pose);
+  add_body_options(cmd, args.body, skeleton);
   cmd->add_option("--max-iterations", args.settings.max_iterations, "IK iteration cap per frame")
       ->capture_default_str()
       ->needs(ik);
