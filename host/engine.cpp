@@ -11,8 +11,9 @@
 #include <nlohmann/json.hpp>
 
 #include "io/clip_bvh.hpp"
-#include "io/staged_directory.hpp"
+#include "io/result_dir.hpp"
 #include "massreach/error.hpp"
+#include "massreach/interrupt.hpp"
 #include "massreach/io.hpp"
 
 namespace massreach {
@@ -182,7 +183,7 @@ nlohmann::json clip_entry(const JobPlan& plan, std::uint64_t clip, const ChunkRe
 RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options) {
   const auto start = std::chrono::steady_clock::now();
   const RetargetPlan& rp = plan.retarget;
-  StagedDirectory dir(options.out_dir);
+  ResultDirectory dir(options.out_dir);
   const std::uint64_t points = rp.point_count();
   const std::uint64_t dofs = plan.ik ? plan.ik->chain.dofs.size() : 0;
 
@@ -209,6 +210,7 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
   summary.clips = rp.clip_count();
   summary.points = points;
   for (const ClipRange& range : plan_chunks(rp, max_points)) {
+    throw_if_interrupted();
     const ChunkResult result = backend.run(plan, range);
     hand.write(result.hand);
     if (plan.ik) {

@@ -57,9 +57,8 @@ int run_sequence(const SequenceArgs& args) {
   const std::unique_ptr<Backend> backend =
       make_backend(args.backend.backend, args.backend.device, args.backend.threads);
   const SequenceResult result = play_sequence(demos, spec, chain, options, *backend, args.objects);
-  write_sequence(
-      result, demos, spec, skeleton, chain, options,
-      {args.out, demos_name, args.objects, backend->name(), backend->device_name(), body_pose});
+  write_sequence(result, demos, spec, skeleton, chain, body_pose, options,
+                 {args.out, demos_name, args.objects, backend->name(), backend->device_name()});
 
   std::uint64_t counts[4] = {0, 0, 0, 0};
   for (const FrameSolve& s : result.solves) ++counts[static_cast<int>(s.status)];
