@@ -123,9 +123,32 @@ std::vector<WrittenClip> write_clips(const ClipKind& kind, const fs::path& dir) 
   return written;
 }
 
+// `massreach sequence`: the built-in human reaching for three objects in turn, one BVH for all.
+WrittenClip write_sequence_clip(const fs::path& dir) {
+  const fs::path objects = write_text(dir / "objects.json", R"({"format": "massreach.sequence/1",
+      "actor": {"position": [0, 0.98, 0], "orientation": [1, 0, 0, 0]},
+      "objects": [{"position": [-0.42, 1.02, 0.36]}, {"position": [-0.12, 1.10, 0.50]},
+                  {"position": [-0.30, 1.25, 0.42]}]})");
+  const fs::path out = dir / "sequence";
+  const CliRun run = run_cli(
+      {"sequence", "--objects", objects.string(), "--backend", "cpu", "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+  const NpyArray hand = read_npy(out / "hand.npy"), error = read_npy(out / "ik_error.npy"),
+                 status = read_npy(out / "ik_status.npy");
+  WrittenClip w{out / "sequence.bvh", "RightHand_end", {}, {}, {}};
+  for (std::size_t f = 0; f < error.floats().size(); ++f) {
+    w.hand.emplace_back(hand.floats()[f * 3], hand.floats()[f * 3 + 1], hand.floats()[f * 3 + 2]);
+    w.error.push_back(error.floats()[f]);
+    w.status.push_back(status.bytes()[f]);
+  }
+  return w;
+}
+
 // Every kind of BVH massreach writes: the built-in human (collars and wrists with two rotation
 // channels, knees with one), the CMU take's skeleton, Boxing_Toes' skeleton, and the CMU skeleton
-// with its body posed from a frame of the take (spine and collar turned above the arm).
+// with its body posed from a frame of the take (spine and collar turned above the arm), and a
+// sequence of reaches.
 std::vector<WrittenClip> all_kinds(const fs::path& dir) {
   const std::vector<ClipKind> kinds{
       {"human", {}, 1.0, std::nullopt},
@@ -138,6 +161,7 @@ std::vector<WrittenClip> all_kinds(const fs::path& dir) {
     INFO(kind.name);
     for (WrittenClip& clip : write_clips(kind, dir)) all.push_back(std::move(clip));
   }
+  all.push_back(write_sequence_clip(dir));
   return all;
 }
 

@@ -73,13 +73,29 @@ void add_backend_options(CLI::App* cmd, BackendArgs& args) {
   cmd->add_option("--threads", args.threads, "CPU backend threads (0: all cores)");
 }
 
-void add_arm_options(CLI::App* cmd, ArmArgs& args) {
-  cmd->add_option("--skeleton", args.skeleton, "BVH file of the virtual human (default: built-in)");
+CLI::Option* add_arm_options(CLI::App* cmd, ArmArgs& args) {
+  CLI::Option* skeleton = cmd->add_option("--skeleton", args.skeleton,
+                                          "BVH file of the virtual human (default: built-in)");
   cmd->add_option("--skeleton-units", args.skeleton_units,
                   "Metres per BVH unit (0.01 for centimetres)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(skeleton);
   cmd->add_option("--chain", args.chain, "BASE:EFFECTOR joint names (default: the right arm)");
   cmd->add_option("--limits", args.limits, "massreach.limits/1 JSON of per-DOF limits (degrees)");
+  return skeleton;
+}
+
+void add_body_options(CLI::App* cmd, BodyArgs& args, CLI::Option* skeleton) {
+  CLI::Option* pose =
+      cmd->add_option("--body-pose", args.pose,
+                      "Pose of the joints the IK does not move: natural (standing) or zero")
+          ->check(CLI::IsMember({"natural", "zero"}))
+          ->capture_default_str();
+  cmd->add_option("--body-frame", args.frame,
+                  "Pose the joints the IK does not move as in this frame (from 0) of --skeleton")
+      ->each([&args](const std::string&) { args.frame_given = true; })
+      ->needs(skeleton)
+      ->excludes(pose);
 }
 
 }  // namespace massreach::cli

@@ -44,13 +44,25 @@ struct BackendArgs {
 };
 void add_backend_options(CLI::App* cmd, BackendArgs& args);
 
-// --skeleton, --skeleton-units, --chain, --limits as `retarget` documents them.
+// --skeleton, --skeleton-units, --chain, --limits as `retarget` documents them. Returns the
+// --skeleton option, which others may need.
 struct ArmArgs {
   std::string skeleton;
   double skeleton_units = 1.0;
   std::string chain;
   std::string limits;
 };
-void add_arm_options(CLI::App* cmd, ArmArgs& args);
+CLI::Option* add_arm_options(CLI::App* cmd, ArmArgs& args);
+
+// --body-pose, --body-frame as `retarget` documents them; --body-frame needs `skeleton`.
+struct BodyArgs {
+  std::string pose = "natural";
+  std::uint64_t frame = 0;
+  bool frame_given = false;
+  std::optional<std::uint64_t> chosen_frame() const {
+    return frame_given ? std::optional(frame) : std::nullopt;
+  }
+};
+void add_body_options(CLI::App* cmd, BodyArgs& args, CLI::Option* skeleton);
 
 }  // namespace massreach::cli

@@ -42,9 +42,7 @@ struct RetargetArgs {
   std::string chain;
   std::string limits;
   std::string bvh = "8";
-  std::string body_pose = "natural";
-  std::uint64_t body_frame = 0;
-  bool body_frame_given = false;
+  BodyArgs body;
   IkSettings settings;
 };
 
@@ -73,9 +71,8 @@ int run_retarget(const RetargetArgs& args) {
   if (!args.skeleton.empty() || args.ik || built_in) {
     skeleton = load_skeleton(args.skeleton, args.skeleton_units);
     chain = load_chain(*skeleton, skeleton_name, args.chain, args.limits);
-    body_pose =
-        load_body_pose(*skeleton, args.skeleton, args.body_pose,
-                       args.body_frame_given ? std::optional(args.body_frame) : std::nullopt);
+    body_pose = load_body_pose(*skeleton, args.skeleton, args.body.pose, args.body.chosen_frame());
+    if (!args.limits.empty()) apply_body_rest(args.limits, *skeleton, *chain, body_pose);
     follow_body_pose(*chain, *skeleton, body_pose);
   }
 
@@ -215,16 +212,7 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_option("--bvh", args.bvh, "BVH clips to write with --ik: all or the first N")
       ->capture_default_str()
       ->needs(ik);
-  CLI::Option* body_pose =
-      cmd->add_option("--body-pose", args.body_pose,
-                      "Pose of the joints the IK does not move: natural (standing) or zero")
-          ->check(CLI::IsMember({"natural", "zero"}))
-          ->capture_default_str();
-  cmd->add_option("--body-frame", args.body_frame,
-                  "Pose the joints the IK does not move as in this frame (from 0) of --skeleton")
-      ->each([&args](const std::string&) { args.body_frame_given = true; })
-      ->needs(skeleton)
-      ->excludes(body_pose);
+  add_body_options(cmd, args.body, skeleton);
   cmd->add_option("--max-iterations", args.settings.max_iterations, "IK iteration cap per frame")
       ->capture_default_str()
       ->needs(ik);

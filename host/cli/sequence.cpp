@@ -23,10 +23,10 @@ struct SequenceArgs {
   std::string axis = "up";
   bool no_scale = false;
   double blend = 0.0;
-  std::string body_pose = "natural";
   std::string out = "massreach-sequence";
   BackendArgs backend;
   ArmArgs arm;
+  BodyArgs body;
   IkSettings settings;
 };
 
@@ -41,8 +41,9 @@ int run_sequence(const SequenceArgs& args) {
       args.arm.skeleton.empty() ? "(built-in human)" : args.arm.skeleton;
   const Skeleton skeleton = load_skeleton(args.arm.skeleton, args.arm.skeleton_units);
   ChainModel chain = load_chain(skeleton, skeleton_name, args.arm.chain, args.arm.limits);
-  const std::vector<double> body_pose =
-      load_body_pose(skeleton, args.arm.skeleton, args.body_pose, std::nullopt);
+  std::vector<double> body_pose =
+      load_body_pose(skeleton, args.arm.skeleton, args.body.pose, args.body.chosen_frame());
+  if (!args.arm.limits.empty()) apply_body_rest(args.arm.limits, skeleton, chain, body_pose);
   follow_body_pose(chain, skeleton, body_pose);
 
   SequenceOptions options;
@@ -118,11 +119,7 @@ Command add_sequence_command(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--out", args->out, "Result directory")->capture_default_str();
   add_backend_options(cmd, args->backend);
-  add_arm_options(cmd, args->arm);
-  cmd->add_option("--body-pose", args->body_pose,
-                  "Pose of the joints the IK does not move: natural (standing) or zero")
-      ->check(CLI::IsMember({"natural", "zero"}))
-      ->capture_default_str();
+  add_body_options(cmd, args->body, add_arm_options(cmd, args->arm));
   cmd->add_option("--max-iterations", args->settings.max_iterations, "IK iteration cap per frame")
       ->capture_default_str();
   cmd->add_option("--tolerance", args->settings.tolerance, "IK position tolerance (m)")
