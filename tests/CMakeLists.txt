@@ -1,10 +1,12 @@
 find_package(Catch2 2 REQUIRED)
+# The assimp library reads the BVH takes independently of massreach's reader (test_take.cpp).
+find_package(assimp REQUIRED)
 include(Catch)
 
 file(GLOB test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 add_executable(massreach_tests ${test_sources})
 target_link_libraries(massreach_tests PRIVATE massreach_core Catch2::Catch2 nlohmann_json::nlohmann_json
-                      Vulkan::Headers)
+                      Vulkan::Headers assimp::assimp)
 target_include_directories(massreach_tests PRIVATE ${CMAKE_SOURCE_DIR}/host ${CMAKE_SOURCE_DIR}/shaders
                            ${CMAKE_BINARY_DIR}/shaders)
 target_compile_options(massreach_tests PRIVATE ${massreach_warnings})

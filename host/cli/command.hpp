@@ -23,5 +23,6 @@ struct Command {
 
 Command add_retarget_command(CLI::App& app);
 Command add_devices_command(CLI::App& app);
+Command add_segment_command(CLI::App& app);
 
 }  // namespace massreach::cli

@@ -18,6 +18,7 @@ int main(int argc, char** argv) {
   const std::vector<Command> commands = {
       add_retarget_command(app),
       add_devices_command(app),
+      add_segment_command(app),
   };
 
   try {

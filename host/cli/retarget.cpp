@@ -1,6 +1,7 @@
 // massreach retarget: every demonstration replayed against every target, with IK and verification.
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <memory>
 #include <optional>
 #include <string>
@@ -12,6 +13,7 @@
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 #include "massreach/skeleton.hpp"
+#include "massreach/take.hpp"
 #include "massreach/vulkan.hpp"
 
 namespace massreach::cli {
@@ -19,6 +21,7 @@ namespace {
 
 struct RetargetArgs {
   std::string demos;
+  std::string demos_units = "m";  // when the demos are a BVH take
   std::string targets;
   std::string frame = "object-hand";
   std::string axis = "up";
@@ -57,12 +60,17 @@ std::pair<std::string, std::string> chain_names(const RetargetArgs& args, const 
     }
     return {args.chain.substr(0, colon), args.chain.substr(colon + 1)};
   }
-  for (const auto& [base, effector] :
-       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
-        std::pair{"RightShoulder", "RightWrist"}}) {
-    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) return {base, effector};
-  }
+  if (auto known = known_right_arm(skeleton)) return *std::move(known);
   throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
+}
+
+// A massreach.demos/1 file, or a BVH take segmented with the default rules.
+DemoSet read_demo_source(const RetargetArgs& args) {
+  const std::string extension = std::filesystem::path(args.demos).extension().string();
+  if (extension != ".bvh" && extension != ".BVH") return read_demos(args.demos);
+  TakeOptions take;
+  take.joints.metres_per_unit = parse_units(args.demos_units, "--demos-units");
+  return read_take_demos(args.demos, take);
 }
 
 std::uint64_t bvh_count(const std::string& value) {
@@ -79,7 +87,7 @@ int run_retarget(const RetargetArgs& args) {
   if (args.demos.empty() != args.targets.empty()) {
     throw Error("give both --demos and --targets, or neither for the built-in job");
   }
-  const DemoSet demos = built_in ? default_demos() : read_demos(args.demos);
+  const DemoSet demos = built_in ? default_demos() : read_demo_source(args);
   const TargetSet targets = built_in ? default_targets() : read_targets(args.targets);
   const std::string targets_name = built_in ? "(built-in)" : args.targets;
 
@@ -183,7 +191,12 @@ int run_retarget(const RetargetArgs& args) {
 }
 
 void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
-  cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
+  cmd->add_option("--demos", args.demos,
+                  "massreach.demos/1 JSON file, or a BVH take cut into reaches by the default "
+                  "rules of `massreach segment`");
+  cmd->add_option("--demos-units", args.demos_units,
+                  "With a BVH take: metres per unit (m, cm, mm, inch or a number)")
+      ->capture_default_str();
   cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
   cmd->add_option("--frame", args.frame, "Coordinate system")
       ->check(CLI::IsMember({"object-shoulder", "object-hand"}))

@@ -321,6 +321,36 @@ glm::dvec3 read_up(const json& value, const jf::Context& ctx) {
   return glm::normalize(up / largest);
 }
 
+// A frame number: a whole number that a double holds exactly.
+std::uint64_t read_frame(const json& value, const jf::Context& ctx) {
+  const double x = jf::number(value, ctx);
+  if (x < 0.0 || x != std::floor(x) || x > 9007199254740992.0) {
+    ctx.fail("expected a frame number (a whole number >= 0), found " + value.dump());
+  }
+  return static_cast<std::uint64_t>(x);
+}
+
+DemoSource read_source(const json& value, const jf::Context& ctx) {
+  jf::only_fields(value, {"file", "frames"}, ctx);
+  DemoSource source;
+  const jf::Context file_ctx = ctx.field("file");
+  source.file = jf::string(jf::require(value, "file", ctx), file_ctx);
+  if (source.file.empty()) file_ctx.fail("expected a non-empty file name, found \"\"");
+  const jf::Context frames_ctx = ctx.field("frames");
+  const json& frames = jf::require(value, "frames", ctx);
+  if (!frames.is_array() || frames.size() != 2) {
+    frames_ctx.fail("expected [first, last] frame numbers, found " + jf::describe(frames));
+  }
+  source.first_frame = read_frame(frames[0], frames_ctx.index(0));
+  source.last_frame = read_frame(frames[1], frames_ctx.index(1));
+  if (source.last_frame <= source.first_frame) {
+    frames_ctx.index(1).fail("expected a last frame after the first (" +
+                             std::to_string(source.first_frame) + "), found " +
+                             std::to_string(source.last_frame));
+  }
+  return source;
+}
+
 Demo read_demo(const json& value, const jf::Context& ctx) {
   Demo demo;
   const jf::Context name_ctx = ctx.field("name");
@@ -356,6 +386,21 @@ Demo read_demo(const json& value, const jf::Context& ctx) {
 
   demo.shoulder = jf::vec3(jf::require(value, "shoulder", ctx), ctx.field("shoulder"));
   demo.object = read_pose(jf::require(value, "object", ctx), ctx.field("object"));
+
+  if (const json* orientation = jf::optional(value, "hand_orientation", ctx)) {
+    const jf::Context orientation_ctx = ctx.field("hand_orientation");
+    if (jf::array(*orientation, orientation_ctx).size() != time.size()) {
+      orientation_ctx.fail("expected one rotation per time sample (" + std::to_string(time.size()) +
+                           "), found " + std::to_string(orientation->size()));
+    }
+    demo.hand_orientation.reserve(orientation->size());
+    for (std::size_t i = 0; i < orientation->size(); ++i) {
+      demo.hand_orientation.push_back(jf::quaternion((*orientation)[i], orientation_ctx.index(i)));
+    }
+  }
+  if (const json* source = jf::optional(value, "source", ctx)) {
+    demo.source = read_source(*source, ctx.field("source"));
+  }
   return demo;
 }
 

@@ -17,6 +17,10 @@ namespace massreach {
 DemoSet read_demos(const std::filesystem::path& path);
 TargetSet read_targets(const std::filesystem::path& path);
 
+// Writes `massreach.demos/1` that read_demos reads back to the same values (hand_orientation and
+// source where a demo has them). Written as PATH.partial and renamed: whole or absent.
+void write_demos(const std::filesystem::path& path, const DemoSet& demos);
+
 enum class NpyType { Float32, UInt8 };
 
 // Streams a C-order array of a known shape into a NumPy .npy file, chunk by chunk, so a result of

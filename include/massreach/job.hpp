@@ -15,6 +15,13 @@ struct ObjectPose {
   glm::dquat orientation{1.0, 0.0, 0.0, 0.0};  // w, x, y, z
 };
 
+// Where a demo was cut from: a motion-capture take and its frames (first to last, inclusive).
+struct DemoSource {
+  std::string file;
+  std::uint64_t first_frame = 0;
+  std::uint64_t last_frame = 0;
+};
+
 // One recorded reach: hand positions over time, with the situation it was recorded in.
 struct Demo {
   std::string name;
@@ -22,6 +29,10 @@ struct Demo {
   std::vector<glm::dvec3> hand;  // world positions, one per time sample
   glm::dvec3 shoulder{0.0};
   ObjectPose object;
+  // The effector's world rotation per time sample (empty when the file has none). Recorded for
+  // orientation-aware IK; nothing uses it yet.
+  std::vector<glm::dquat> hand_orientation;
+  std::optional<DemoSource> source;
 };
 
 struct DemoSet {
