@@ -42,9 +42,15 @@ std::vector<glm::dvec3> smooth(const std::vector<glm::dvec3>& path, double sigma
   return out;
 }
 
+std::string number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.3g", v);
+  return buf;
+}
+
 void check_rule(double value, bool ok, const char* option, const char* expected) {
   if (!std::isfinite(value) || !ok) {
-    throw InputError(option, std::to_string(value), std::string("expected ") + expected);
+    throw InputError(option, number(value), std::string("expected ") + expected);
   }
 }
 
@@ -57,12 +63,6 @@ void check_rules(const SegmentRules& r) {
   check_rule(r.min_path, r.min_path >= 0.0, "--min-path", "metres >= 0");
   check_rule(r.min_extension, true, "--min-extension", "a finite number of metres");
   check_rule(r.min_displacement, r.min_displacement >= 0.0, "--min-displacement", "metres >= 0");
-}
-
-std::string metres(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.3g", v);
-  return buf;
 }
 
 }  // namespace
@@ -142,16 +142,16 @@ std::vector<FrameRange> segment_reaches(const SegmentProfile& profile, double fr
   if (reaches.empty()) {
     std::string what = "no reach found: ";
     if (candidates == 0) {
-      what += "no speed peak reaches --min-peak-speed " + metres(rules.min_peak_speed) +
-              " m/s (the fastest is " + metres(fastest) + " m/s)";
+      what += "no speed peak reaches --min-peak-speed " + number(rules.min_peak_speed) +
+              " m/s (the fastest is " + number(fastest) + " m/s)";
     } else {
       what +=
           std::to_string(candidates) + " candidate(s) rejected: " + std::to_string(short_duration) +
-          " shorter than --min-duration " + metres(rules.min_duration) + " s, " +
-          std::to_string(short_path) + " with a path below --min-path " + metres(rules.min_path) +
+          " shorter than --min-duration " + number(rules.min_duration) + " s, " +
+          std::to_string(short_path) + " with a path below --min-path " + number(rules.min_path) +
           " m, " + std::to_string(no_extension) + " extending the arm less than --min-extension " +
-          metres(rules.min_extension) + " m, " + std::to_string(no_displacement) +
-          " moving less than --min-displacement " + metres(rules.min_displacement) + " m";
+          number(rules.min_extension) + " m, " + std::to_string(no_displacement) +
+          " moving less than --min-displacement " + number(rules.min_displacement) + " m";
     }
     throw InputError(file, "segmentation", what);
   }

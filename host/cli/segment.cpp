@@ -68,8 +68,8 @@ int run_segment(const SegmentArgs& args) {
   const std::vector<FrameRange> ranges =
       frames ? std::vector<FrameRange>{*frames}
              : segment_reaches(profile, samples.frame_time, args.rules, args.take);
-  const DemoSet demos =
-      take_demos(samples, ranges, args.take, args.objects.empty() ? nullptr : &objects);
+  const DemoSet demos = take_demos(samples, ranges, args.take,
+                                   args.objects.empty() ? nullptr : &objects, args.objects);
   if (!args.profile.empty()) write_profile(args.profile, profile, samples.frame_time, ranges);
   write_demos(args.out, demos);
 

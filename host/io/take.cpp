@@ -162,12 +162,14 @@ TakeSamples sample_take(const BvhFile& take, const std::string& file, const Take
 }
 
 DemoSet take_demos(const TakeSamples& samples, const std::vector<FrameRange>& ranges,
-                   const std::filesystem::path& take_file, const std::vector<ObjectPose>* objects) {
+                   const std::filesystem::path& take_file, const std::vector<ObjectPose>* objects,
+                   const std::string& objects_file) {
   const std::string file = take_file.string();
   if (objects != nullptr && objects->size() != ranges.size()) {
-    throw InputError(file, "objects",
-                     std::to_string(objects->size()) + " objects given for " +
-                         std::to_string(ranges.size()) + " reaches: give one per reach");
+    throw InputError(objects_file, "targets",
+                     std::to_string(objects->size()) + " objects given for the " +
+                         std::to_string(ranges.size()) + " reach(es) found in " + file +
+                         ": give one per reach");
   }
   DemoSet set;
   for (std::size_t r = 0; r < ranges.size(); ++r) {

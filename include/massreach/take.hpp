@@ -75,10 +75,11 @@ std::vector<FrameRange> segment_reaches(const SegmentProfile& profile, double fr
 
 // One demo per range: name "STEM:FIRST-LAST", time from 0 at the take's frame time, hand and
 // hand_orientation per frame, shoulder at the first frame, object at the last hand position
-// (identity orientation) unless `objects` gives one per range.
+// (identity orientation) unless `objects` (read from `objects_file`) gives one per range.
 DemoSet take_demos(const TakeSamples& samples, const std::vector<FrameRange>& ranges,
                    const std::filesystem::path& take_file,
-                   const std::vector<ObjectPose>* objects = nullptr);
+                   const std::vector<ObjectPose>* objects = nullptr,
+                   const std::string& objects_file = "objects");
 
 // What `massreach segment` and `retarget --demos TAKE.bvh` do: read, FK, segment (or take
 // `frames`), and build the demos.
