@@ -14,6 +14,7 @@
 #include <glm/gtc/quaternion.hpp>
 #include <nlohmann/json.hpp>
 
+#include "massreach/body_pose.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 #include "massreach/skeleton.hpp"
@@ -116,14 +117,11 @@ TEST_CASE("FK of the installed takes agrees with the assimp library", "[cpu][tak
     const BvhFile take = read_bvh(kBvhDir / name);
     const AssimpTake assimp(kBvhDir / name);
     REQUIRE(assimp.frames() == take.motion.frame_count);
-    const std::size_t width = take.skeleton.channel_count;
     double worst = 0.0;   // take units
     double extent = 0.0;  // the farthest joint from the origin, take units
     for (const unsigned f : sample_frames(assimp.frames(), 20)) {
-      const std::vector<double> row(
-          take.motion.values.begin() + static_cast<long>(f * width),
-          take.motion.values.begin() + static_cast<long>((f + 1) * width));
-      const std::vector<glm::dmat4> ours = forward_kinematics(take.skeleton, row);
+      const std::vector<glm::dmat4> ours =
+          forward_kinematics(take.skeleton, motion_frame(take.skeleton, take.motion, name, f));
       const std::map<std::string, glm::dmat4> theirs = assimp.world(f);
       for (std::size_t j = 0; j < take.skeleton.joints.size(); ++j) {
         const Joint& joint = take.skeleton.joints[j];
@@ -215,10 +213,8 @@ TEST_CASE("--frames takes one range by hand", "[cpu][take]") {
   CHECK(demo.time.back() == Approx(119 * 0.0083333).epsilon(1e-12));
   // The CMU naming's defaults: the shoulder joint RightArm and the effector RightHand.
   const BvhFile take = read_bvh(kBvhDir / "01_01.bvh");
-  const std::size_t width = take.skeleton.channel_count;
-  const std::vector<double> row(take.motion.values.begin() + 100 * static_cast<long>(width),
-                                take.motion.values.begin() + 101 * static_cast<long>(width));
-  const std::vector<glm::dmat4> world = forward_kinematics(take.skeleton, row);
+  const std::vector<glm::dmat4> world =
+      forward_kinematics(take.skeleton, motion_frame(take.skeleton, take.motion, "01_01", 100));
   CHECK(glm::distance(demo.shoulder,
                       0.056444 * glm::dvec3(world[take.skeleton.find("RightArm")][3])) < 1e-12);
   CHECK(glm::distance(demo.hand[0],

@@ -7,7 +7,9 @@
 #include <string>
 
 #include "cli/command.hpp"
+#include "cli/options.hpp"
 #include "massreach/backend.hpp"
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/error.hpp"
@@ -42,27 +44,11 @@ struct RetargetArgs {
   std::string chain;
   std::string limits;
   std::string bvh = "8";
+  std::string body_pose = "natural";
+  std::uint64_t body_frame = 0;
+  bool body_frame_given = false;
   IkSettings settings;
 };
-
-std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
-  if (args.backend == "cpu") return make_cpu_backend(args.threads);
-  return make_vulkan_backend(VulkanOptions{.device = args.device});
-}
-
-// The chain the user named, or the arm of a known naming scheme.
-std::pair<std::string, std::string> chain_names(const RetargetArgs& args, const Skeleton& skeleton,
-                                                const std::string& file) {
-  if (!args.chain.empty()) {
-    const auto colon = args.chain.find(':');
-    if (colon == std::string::npos || colon == 0 || colon + 1 == args.chain.size()) {
-      throw InputError("--chain", args.chain, "expected BASE:EFFECTOR joint names");
-    }
-    return {args.chain.substr(0, colon), args.chain.substr(colon + 1)};
-  }
-  if (auto known = known_right_arm(skeleton)) return *std::move(known);
-  throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
-}
 
 // A massreach.demos/1 file, or a BVH take segmented with the default rules.
 DemoSet read_demo_source(const RetargetArgs& args) {
@@ -83,10 +69,8 @@ std::uint64_t bvh_count(const std::string& value) {
 }
 
 int run_retarget(const RetargetArgs& args) {
-  const bool built_in = args.demos.empty() && args.targets.empty();
-  if (args.demos.empty() != args.targets.empty()) {
-    throw Error("give both --demos and --targets, or neither for the built-in job");
-  }
+  // --demos and --targets need each other (add_retarget_options).
+  const bool built_in = args.demos.empty();
   const DemoSet demos = built_in ? default_demos() : read_demo_source(args);
   const TargetSet targets = built_in ? default_targets() : read_targets(args.targets);
   const std::string targets_name = built_in ? "(built-in)" : args.targets;
@@ -95,17 +79,15 @@ int run_retarget(const RetargetArgs& args) {
   // targets need its shoulder and hand.
   std::optional<Skeleton> skeleton;
   std::optional<ChainModel> chain;
+  std::vector<double> body_pose;
   const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
   if (!args.skeleton.empty() || args.ik || built_in) {
-    skeleton = args.skeleton.empty() ? default_human() : read_bvh(args.skeleton).skeleton;
-    if (args.skeleton_units != 1.0) scale_skeleton(*skeleton, args.skeleton_units);
-    const auto [base, effector] = chain_names(args, *skeleton, skeleton_name);
-    chain = make_chain(*skeleton, skeleton_name, base, effector);
-    if (args.limits.empty()) {
-      apply_default_limits(*chain, *skeleton);
-    } else {
-      apply_limits(*chain, args.limits);
-    }
+    skeleton = load_skeleton(args.skeleton, args.skeleton_units);
+    chain = load_chain(*skeleton, skeleton_name, args.chain, args.limits);
+    body_pose =
+        load_body_pose(*skeleton, args.skeleton, args.body_pose,
+                       args.body_frame_given ? std::optional(args.body_frame) : std::nullopt);
+    follow_body_pose(*chain, *skeleton, body_pose);
   }
 
   RetargetOptions options;
@@ -129,9 +111,10 @@ int run_retarget(const RetargetArgs& args) {
     plan.ik = std::move(ik);
     run.skeleton = &*skeleton;
     run.bvh_clips = bvh_count(args.bvh);
+    run.body_pose = body_pose;
   }
 
-  std::unique_ptr<Backend> backend = make_backend(args);
+  std::unique_ptr<Backend> backend = make_backend(args.backend, args.device, args.threads);
   run.out_dir = args.out;
   run.demos_file = built_in ? "(built-in)" : args.demos;
   run.targets_file = targets_name;
@@ -190,14 +173,19 @@ int run_retarget(const RetargetArgs& args) {
   return status;
 }
 
+// Options that mean nothing without another one are refused (exit 2) rather than ignored.
 void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
-  cmd->add_option("--demos", args.demos,
-                  "massreach.demos/1 JSON file, or a BVH take cut into reaches by the default "
-                  "rules of `massreach segment`");
+  CLI::Option* demos = cmd->add_option("--demos", args.demos,
+                                       "massreach.demos/1 JSON file, or a BVH take cut into "
+                                       "reaches by the default rules of `massreach segment`");
   cmd->add_option("--demos-units", args.demos_units,
                   "With a BVH take: metres per unit (m, cm, mm, inch or a number)")
-      ->capture_default_str();
-  cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+      ->capture_default_str()
+      ->needs(demos);
+  CLI::Option* targets =
+      cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+  demos->needs(targets);
+  targets->needs(demos);
   cmd->add_option("--frame", args.frame, "Coordinate system")
       ->check(CLI::IsMember({"object-shoulder", "object-hand"}))
       ->capture_default_str();
@@ -213,29 +201,50 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
                   "best ranked");
   cmd->add_option("--threads", args.threads, "CPU backend threads (0: all cores)");
   cmd->add_option("--out", args.out, "Result directory")->capture_default_str();
-  cmd->add_flag("--verify", args.verify,
-                "Recompute a sample of clips on the CPU reference and compare");
-  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")->capture_default_str();
+  CLI::Option* verify = cmd->add_flag(
+      "--verify", args.verify, "Recompute a sample of clips on the CPU reference and compare");
+  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")
+      ->capture_default_str()
+      ->needs(verify);
   cmd->add_option("--verify-tolerance", args.verify_tolerance, "Largest hand difference (m)")
-      ->capture_default_str();
-  cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
-                  "Largest effector difference (m)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(verify);
+  CLI::Option* verify_ik_tolerance =
+      cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
+                      "Largest effector difference (m)")
+          ->capture_default_str()
+          ->needs(verify);
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
-  cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
-  cmd->add_option("--skeleton", args.skeleton, "BVH file of the virtual human (default: built-in)");
+  CLI::Option* ik = cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
+  verify_ik_tolerance->needs(ik);
+  CLI::Option* skeleton = cmd->add_option("--skeleton", args.skeleton,
+                                          "BVH file of the virtual human (default: built-in)");
   cmd->add_option("--skeleton-units", args.skeleton_units,
                   "Metres per BVH unit (0.01 for centimetres)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(skeleton);
   cmd->add_option("--chain", args.chain, "BASE:EFFECTOR joint names (default: the right arm)");
   cmd->add_option("--limits", args.limits, "massreach.limits/1 JSON of per-DOF limits (degrees)");
   cmd->add_option("--bvh", args.bvh, "BVH clips to write with --ik: all or the first N")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
+  CLI::Option* body_pose =
+      cmd->add_option("--body-pose", args.body_pose,
+                      "Pose of the joints the IK does not move: natural (standing) or zero")
+          ->check(CLI::IsMember({"natural", "zero"}))
+          ->capture_default_str();
+  cmd->add_option("--body-frame", args.body_frame,
+                  "Pose the joints the IK does not move as in this frame (from 0) of --skeleton")
+      ->each([&args](const std::string&) { args.body_frame_given = true; })
+      ->needs(skeleton)
+      ->excludes(body_pose);
   cmd->add_option("--max-iterations", args.settings.max_iterations, "IK iteration cap per frame")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
 }
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include <glm/gtc/quaternion.hpp>
 #include <glm/mat3x3.hpp>
 
+#include "massreach/body_pose.hpp"
 #include "massreach/error.hpp"
 #include "massreach/take.hpp"
 
@@ -72,17 +73,6 @@ std::uint64_t frame_number(const std::string& text, const std::string& option,
 
 }  // namespace
 
-std::optional<std::pair<std::string, std::string>> known_right_arm(const Skeleton& skeleton) {
-  for (const auto& [base, effector] :
-       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
-        std::pair{"RightShoulder", "RightWrist"}}) {
-    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) {
-      return std::pair<std::string, std::string>{base, effector};
-    }
-  }
-  return std::nullopt;
-}
-
 double parse_units(const std::string& text, const std::string& option) {
   if (text == "m") return 1.0;
   if (text == "cm") return 0.01;
@@ -116,7 +106,7 @@ TakeSamples sample_take(const BvhFile& take, const std::string& file, const Take
   std::string effector_name = joints.effector;
   std::string shoulder_name = joints.shoulder;
   if (effector_name.empty() || shoulder_name.empty()) {
-    const auto known = known_right_arm(skeleton);
+    const auto known = known_arm_chain(skeleton, false);
     if (!known) {
       throw InputError(file, "hierarchy",
                        "no known right-arm joint names; give --shoulder and --effector (the "
@@ -138,17 +128,15 @@ TakeSamples sample_take(const BvhFile& take, const std::string& file, const Take
   }
 
   const Motion& motion = take.motion;
-  const std::size_t width = skeleton.channel_count;
   TakeSamples samples;
   samples.frame_time = motion.frame_time;
   samples.effector.reserve(motion.frame_count);
   samples.shoulder.reserve(motion.frame_count);
   samples.effector_rotation.reserve(motion.frame_count);
-  std::vector<double> row(width);
   for (std::uint64_t f = 0; f < motion.frame_count; ++f) {
-    std::copy_n(motion.values.begin() + static_cast<std::ptrdiff_t>(f * width), width, row.begin());
     // FK in the take's units: position channels are in them too; only positions scale to metres.
-    const std::vector<glm::dmat4> world = forward_kinematics(skeleton, row);
+    const std::vector<glm::dmat4> world =
+        forward_kinematics(skeleton, motion_frame(skeleton, motion, file, f));
     samples.effector.emplace_back(glm::dvec3(world[effector][3]) * joints.metres_per_unit);
     samples.shoulder.emplace_back(glm::dvec3(world[shoulder][3]) * joints.metres_per_unit);
     glm::dquat q = glm::normalize(glm::quat_cast(glm::dmat3(world[effector])));

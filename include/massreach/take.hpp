@@ -5,7 +5,6 @@
 #include <filesystem>
 #include <optional>
 #include <string>
-#include <utility>
 #include <vector>
 
 #include <glm/gtc/quaternion.hpp>
@@ -15,11 +14,6 @@
 #include "massreach/skeleton.hpp"
 
 namespace massreach {
-
-// The right arm of a known naming scheme as (base, effector) joint names: the built-in human
-// (RightArm, RightHand_end), CMU (RightArm, RightHand), RightShoulder/RightElbow/RightWrist
-// (RightShoulder, RightWrist); nullopt for any other skeleton.
-std::optional<std::pair<std::string, std::string>> known_right_arm(const Skeleton& skeleton);
 
 // Metres per BVH unit from "m", "cm", "mm", "inch" or a positive number. Throws InputError
 // naming `option`.
@@ -33,7 +27,8 @@ struct TakeSamples {
   std::vector<glm::dquat> effector_rotation;  // world rotations [w, x, y, z]
 };
 
-// Which joints of the take to follow; empty names take known_right_arm()'s.
+// Which joints of the take to follow; empty names take the right arm of known_arm_chain()
+// (massreach/body_pose.hpp).
 struct TakeJoints {
   std::string effector;
   std::string shoulder;
