@@ -16,9 +16,10 @@
 namespace massreach::cli {
 
 // "cpu": the CPU reference on `threads` threads (0: all cores); otherwise Vulkan on `device` (a
-// name substring or index; empty: MASSREACH_DEVICE, else the best ranked).
+// name substring or index; empty: MASSREACH_DEVICE, else the best ranked), allocating at most
+// `memory_limit` bytes (0: no cap).
 std::unique_ptr<Backend> make_backend(const std::string& backend, const std::string& device,
-                                      unsigned threads);
+                                      unsigned threads, std::uint64_t memory_limit = 0);
 
 // The skeleton in `file` (empty: the built-in human), converted to metres.
 Skeleton load_skeleton(const std::string& file, double metres_per_unit);

@@ -37,6 +37,7 @@ struct RetargetArgs {
   double verify_tolerance = 1e-5;
   double verify_ik_tolerance = 1e-4;
   std::uint64_t chunk_points = 0;
+  std::uint64_t memory_limit = 0;
   // IK
   bool ik = false;
   std::string skeleton;
@@ -114,7 +115,8 @@ int run_retarget(const RetargetArgs& args) {
     run.body_pose = body_pose;
   }
 
-  std::unique_ptr<Backend> backend = make_backend(args.backend, args.device, args.threads);
+  std::unique_ptr<Backend> backend =
+      make_backend(args.backend, args.device, args.threads, args.memory_limit);
   run.out_dir = args.out;
   run.demos_file = built_in ? "(built-in)" : args.demos;
   run.targets_file = targets_name;
@@ -216,6 +218,8 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
           ->needs(verify);
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
+  cmd->add_option("--memory-limit", args.memory_limit,
+                  "Most bytes of Vulkan memory to use; chunks shrink to fit (0: no cap)");
   CLI::Option* ik = cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
   verify_ik_tolerance->needs(ik);
   CLI::Option* skeleton = cmd->add_option("--skeleton", args.skeleton,
