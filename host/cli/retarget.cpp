@@ -1,6 +1,7 @@
 // massreach retarget: every demonstration replayed against every target, with IK and verification.
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <memory>
 #include <optional>
 #include <string>
@@ -14,6 +15,7 @@
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 #include "massreach/skeleton.hpp"
+#include "massreach/take.hpp"
 #include "massreach/vulkan.hpp"
 
 namespace massreach::cli {
@@ -21,6 +23,7 @@ namespace {
 
 struct RetargetArgs {
   std::string demos;
+  std::string demos_units = "m";  // when the demos are a BVH take
   std::string targets;
   std::string frame = "object-hand";
   std::string axis = "up";
@@ -46,6 +49,15 @@ struct RetargetArgs {
   IkSettings settings;
 };
 
+// A massreach.demos/1 file, or a BVH take segmented with the default rules.
+DemoSet read_demo_source(const RetargetArgs& args) {
+  const std::string extension = std::filesystem::path(args.demos).extension().string();
+  if (extension != ".bvh" && extension != ".BVH") return read_demos(args.demos);
+  TakeOptions take;
+  take.joints.metres_per_unit = parse_units(args.demos_units, "--demos-units");
+  return read_take_demos(args.demos, take);
+}
+
 std::uint64_t bvh_count(const std::string& value) {
   if (value == "all") return kAllClips;
   // Digits only: strtoull would also take a sign or spaces.
@@ -58,7 +70,7 @@ std::uint64_t bvh_count(const std::string& value) {
 int run_retarget(const RetargetArgs& args) {
   // --demos and --targets need each other (add_retarget_options).
   const bool built_in = args.demos.empty();
-  const DemoSet demos = built_in ? default_demos() : read_demos(args.demos);
+  const DemoSet demos = built_in ? default_demos() : read_demo_source(args);
   const TargetSet targets = built_in ? default_targets() : read_targets(args.targets);
   const std::string targets_name = built_in ? "(built-in)" : args.targets;
 
@@ -162,7 +174,13 @@ int run_retarget(const RetargetArgs& args) {
 
 // Options that mean nothing without another one are refused (exit 2) rather than ignored.
 void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
-  CLI::Option* demos = cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
+  CLI::Option* demos = cmd->add_option("--demos", args.demos,
+                                       "massreach.demos/1 JSON file, or a BVH take cut into "
+                                       "reaches by the default rules of `massreach segment`");
+  cmd->add_option("--demos-units", args.demos_units,
+                  "With a BVH take: metres per unit (m, cm, mm, inch or a number)")
+      ->capture_default_str()
+      ->needs(demos);
   CLI::Option* targets =
       cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
   demos->needs(targets);
