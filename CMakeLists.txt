@@ -51,7 +51,8 @@ foreach(shader ${shader_sources})
 endforeach()
 add_custom_target(massreach_shaders DEPENDS ${shader_headers})
 
-file(GLOB core_sources CONFIGURE_DEPENDS host/*.cpp host/cpu/*.cpp host/io/*.cpp host/vk/*.cpp)
+file(GLOB core_sources CONFIGURE_DEPENDS host/*.cpp host/cpu/*.cpp host/io/*.cpp host/reference/*.cpp
+     host/vk/*.cpp)
 add_library(massreach_core STATIC ${core_sources})
 add_dependencies(massreach_core massreach_shaders)
 target_include_directories(massreach_core

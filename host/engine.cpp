@@ -11,8 +11,10 @@
 #include <nlohmann/json.hpp>
 
 #include "io/clip_bvh.hpp"
+#include "io/job_json.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
+#include "massreach/verify.hpp"
 
 namespace massreach {
 
@@ -128,8 +130,6 @@ nlohmann::json job_description(const JobPlan& plan, const Backend& backend,
       {"scale", rp.options.scale},
       {"backend", backend.name()},
       {"device", backend.device_name()},
-      {"demos_file", options.demos_file},
-      {"targets_file", options.targets_file},
       {"demo_count", rp.demo_count()},
       {"target_count", rp.target_count},
       {"clip_count", rp.clip_count()},
@@ -147,45 +147,15 @@ nlohmann::json job_description(const JobPlan& plan, const Backend& backend,
     files["ik_status"] = "ik_status.npy";
   }
   job["files"] = files;
+  if (options.spec != nullptr) {
+    std::string chain;
+    if (plan.ik && options.skeleton != nullptr) {
+      chain = options.skeleton->joints[plan.ik->chain.base_joint].name + ":" +
+              options.skeleton->joints[plan.ik->chain.effector_joint].name;
+    }
+    record_job_spec(*options.spec, chain, job);
+  }
   return job;
-}
-
-// Which clips the reference recomputes: `wanted` of them, spread evenly over the job.
-bool is_verified(std::uint64_t clip, std::uint64_t clip_count, std::uint64_t wanted) {
-  if (wanted == 0) return false;
-  if (wanted >= clip_count) return true;
-  return clip % (clip_count / wanted) == 0 && clip / (clip_count / wanted) < wanted;
-}
-
-// Compares one clip of the backend's chunk with the reference computed afresh in double.
-void verify_clip(const JobPlan& plan, std::uint64_t clip, const ChunkResult& result,
-                 std::uint64_t at, IkWorkspace& ws, VerifyReport& r) {
-  ClipReference ref;
-  reference_clip(plan, clip, ws, ref);
-  for (std::size_t f = 0; f < ref.hand.size(); ++f) {
-    for (int k = 0; k < 3; ++k) {
-      r.hand.add(std::abs(static_cast<double>(result.hand[(at + f) * 3 + k]) - ref.hand[f][k]));
-    }
-  }
-  ++r.clips;
-  r.points += ref.hand.size();
-  if (!plan.ik) return;
-  const ChainModel& chain = plan.ik->chain;
-  const std::size_t dofs = chain.dofs.size();
-  const glm::dmat4& base = plan.ik->target_base[plan.retarget.target_of(clip)];
-  std::vector<double> q(dofs);
-  for (std::size_t f = 0; f < ref.hand.size(); ++f) {
-    for (std::size_t k = 0; k < dofs; ++k) {
-      q[k] = result.joints[(at + f) * dofs + k];
-      r.joints.add(std::abs(q[k] - ref.joints[f * dofs + k]));
-    }
-    const std::span<const double> ref_q(ref.joints.data() + f * dofs, dofs);
-    r.effector.add(
-        glm::length(effector_position(chain, base, q) - effector_position(chain, base, ref_q)));
-    if (result.ik_status[at + f] == static_cast<std::uint8_t>(ref.ik_status[f])) {
-      ++r.status_matches;
-    }
-  }
 }
 
 // One clip's entry in clips.json (its rows start at `at` in the chunk's result); counts its flags
@@ -246,7 +216,6 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
   std::uint64_t max_points = backend.max_chunk_points(plan);
   if (options.max_chunk_points != 0) max_points = std::min(max_points, options.max_chunk_points);
 
-  IkWorkspace ws;
   RunSummary summary;
   summary.clips = rp.clip_count();
   summary.points = points;
@@ -274,10 +243,8 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
         ++summary.bvh_written;
       }
       clips.add(entry);
-      if (is_verified(c, rp.clip_count(), options.verify_clips)) {
-        verify_clip(plan, c, result, first - chunk_first, ws, summary.verify);
-      }
     }
+    if (options.verify != nullptr) options.verify->check_chunk(range, result);
     ++summary.chunks;
   }
   hand.finish();

@@ -1,8 +1,14 @@
 #include "massreach/plan.hpp"
 
+#include <algorithm>
+#include <cstdio>
 #include <string>
 
+#include <glm/geometric.hpp>
+
+#include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
+#include "massreach/io.hpp"
 
 namespace massreach {
 
@@ -44,6 +50,27 @@ RetargetPlan make_retarget_plan(const DemoSet& demos, const std::vector<Situatio
   return plan;
 }
 
+namespace {
+
+// The actor's own anchor, unless the target gives one: then the two must agree (a shoulder given
+// for another body would have the arm solve the wrong situation).
+glm::dvec3 checked_anchor(const std::optional<glm::dvec3>& given, const glm::dvec3& actors,
+                          const std::string& file, std::size_t target, const char* field) {
+  if (!given) return actors;
+  const double distance = glm::length(*given - actors);
+  if (!(distance <= kSituationTolerance)) {
+    char what[320];
+    std::snprintf(what, sizeof what,
+                  "is %.3g m from the actor's %s by the skeleton (%.4g, %.4g, %.4g), more than "
+                  "%.3g m: give the actor whose %s it is, or leave it out",
+                  distance, field, actors.x, actors.y, actors.z, kSituationTolerance, field);
+    throw InputError(file, "targets[" + std::to_string(target) + "]." + field, what);
+  }
+  return *given;
+}
+
+}  // namespace
+
 std::vector<Situation> resolve_situations(const TargetSet& targets, const std::string& file,
                                           FrameKind kind, const ChainModel* chain) {
   std::vector<Situation> situations;
@@ -55,8 +82,9 @@ std::vector<Situation> resolve_situations(const TargetSet& targets, const std::s
     if (chain != nullptr) {
       const glm::dmat4 base = chain_base(*chain, target.actor.value_or(Actor{}));
       s.shoulder =
-          target.shoulder.value_or(glm::dvec3(base * glm::dvec4(chain->dofs[0].offset, 1.0)));
-      s.hand = target.hand.value_or(effector_position(*chain, base, rest));
+          checked_anchor(target.shoulder, glm::dvec3(base * glm::dvec4(chain->dofs[0].offset, 1.0)),
+                         file, i, "shoulder");
+      s.hand = checked_anchor(target.hand, effector_position(*chain, base, rest), file, i, "hand");
     } else {
       const auto& needed = kind == FrameKind::ObjectShoulder ? target.shoulder : target.hand;
       if (!needed) {
@@ -71,6 +99,65 @@ std::vector<Situation> resolve_situations(const TargetSet& targets, const std::s
     situations.push_back(s);
   }
   return situations;
+}
+
+std::pair<std::string, std::string> chain_names(const std::string& chain, const Skeleton& skeleton,
+                                                const std::string& file) {
+  if (!chain.empty()) {
+    const auto colon = chain.find(':');
+    if (colon == std::string::npos || colon == 0 || colon + 1 == chain.size()) {
+      throw InputError("--chain", chain, "expected BASE:EFFECTOR joint names");
+    }
+    return {chain.substr(0, colon), chain.substr(colon + 1)};
+  }
+  for (const auto& [base, effector] :
+       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
+        std::pair{"RightShoulder", "RightWrist"}}) {
+    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) return {base, effector};
+  }
+  throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
+}
+
+PreparedJob prepare_job(const JobSpec& spec) {
+  PreparedJob job;
+  job.spec = spec;
+  const bool built_in_targets = spec.targets_file.empty();
+  job.demos = spec.demos_file.empty() ? default_demos() : read_demos(spec.demos_file);
+  job.targets = built_in_targets ? default_targets() : read_targets(spec.targets_file);
+  const std::string targets_name = built_in_targets ? "(built-in)" : spec.targets_file.string();
+
+  // The virtual human: the given skeleton, or the built-in one when IK runs or a target leaves
+  // its shoulder or hand to the actor.
+  job.skeleton_name = spec.skeleton_file.empty() ? "(built-in human)" : spec.skeleton_file.string();
+  const bool anchors_from_actor =
+      std::any_of(job.targets.targets.begin(), job.targets.targets.end(),
+                  [](const Target& t) { return !t.shoulder || !t.hand; });
+  if (!spec.skeleton_file.empty() || spec.ik || anchors_from_actor) {
+    job.skeleton =
+        spec.skeleton_file.empty() ? default_human() : read_bvh(spec.skeleton_file).skeleton;
+    if (spec.skeleton_units != 1.0) scale_skeleton(*job.skeleton, spec.skeleton_units);
+    const auto [base, effector] = chain_names(spec.chain, *job.skeleton, job.skeleton_name);
+    job.chain = make_chain(*job.skeleton, job.skeleton_name, base, effector);
+    if (spec.limits_file.empty()) {
+      apply_default_limits(*job.chain, *job.skeleton);
+    } else {
+      apply_limits(*job.chain, spec.limits_file);
+    }
+  }
+
+  job.situations = resolve_situations(job.targets, targets_name, spec.options.frame,
+                                      job.chain ? &*job.chain : nullptr);
+  job.plan.retarget = make_retarget_plan(job.demos, job.situations, spec.options);
+  if (spec.ik) {
+    IkPlan ik{*job.chain, spec.settings, {}};
+    for (const Target& target : job.targets.targets) {
+      const Actor actor = target.actor.value_or(Actor{});
+      ik.target_base.push_back(chain_base(*job.chain, actor));
+      job.actors.push_back(actor);
+    }
+    job.plan.ik = std::move(ik);
+  }
+  return job;
 }
 
 }  // namespace massreach

@@ -6,6 +6,8 @@
 
 #include <CLI/CLI.hpp>
 
+#include "massreach/verify.hpp"
+
 namespace massreach::cli {
 
 // Exit codes, documented in README.md.
@@ -23,5 +25,10 @@ struct Command {
 
 Command add_retarget_command(CLI::App& app);
 Command add_devices_command(CLI::App& app);
+Command add_verify_command(CLI::App& app);
+Command add_compare_command(CLI::App& app);
+
+// The comparison rules' options, the same in retarget --verify, verify and compare.
+void add_verify_rules(CLI::App* cmd, VerifyRules& rules);
 
 }  // namespace massreach::cli

@@ -18,6 +18,8 @@ int main(int argc, char** argv) {
   const std::vector<Command> commands = {
       add_retarget_command(app),
       add_devices_command(app),
+      add_verify_command(app),
+      add_compare_command(app),
   };
 
   try {

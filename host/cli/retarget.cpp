@@ -12,6 +12,7 @@
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 #include "massreach/skeleton.hpp"
+#include "massreach/verify.hpp"
 #include "massreach/vulkan.hpp"
 
 namespace massreach::cli {
@@ -29,8 +30,7 @@ struct RetargetArgs {
   std::string out = "massreach-out";
   bool verify = false;
   std::uint64_t verify_clips = 1000;
-  double verify_tolerance = 1e-5;
-  double verify_ik_tolerance = 1e-4;
+  VerifyRules verify_rules;
   std::uint64_t chunk_points = 0;
   // IK
   bool ik = false;
@@ -47,24 +47,6 @@ std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
   return make_vulkan_backend(VulkanOptions{.device = args.device});
 }
 
-// The chain the user named, or the arm of a known naming scheme.
-std::pair<std::string, std::string> chain_names(const RetargetArgs& args, const Skeleton& skeleton,
-                                                const std::string& file) {
-  if (!args.chain.empty()) {
-    const auto colon = args.chain.find(':');
-    if (colon == std::string::npos || colon == 0 || colon + 1 == args.chain.size()) {
-      throw InputError("--chain", args.chain, "expected BASE:EFFECTOR joint names");
-    }
-    return {args.chain.substr(0, colon), args.chain.substr(colon + 1)};
-  }
-  for (const auto& [base, effector] :
-       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
-        std::pair{"RightShoulder", "RightWrist"}}) {
-    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) return {base, effector};
-  }
-  throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
-}
-
 std::uint64_t bvh_count(const std::string& value) {
   if (value == "all") return kAllClips;
   // Digits only: strtoull would also take a sign or spaces.
@@ -79,63 +61,42 @@ int run_retarget(const RetargetArgs& args) {
   if (args.demos.empty() != args.targets.empty()) {
     throw Error("give both --demos and --targets, or neither for the built-in job");
   }
-  const DemoSet demos = built_in ? default_demos() : read_demos(args.demos);
-  const TargetSet targets = built_in ? default_targets() : read_targets(args.targets);
-  const std::string targets_name = built_in ? "(built-in)" : args.targets;
-
-  // The virtual human: the given skeleton, or the built-in one when IK runs or the built-in
-  // targets need its shoulder and hand.
-  std::optional<Skeleton> skeleton;
-  std::optional<ChainModel> chain;
-  const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
-  if (!args.skeleton.empty() || args.ik || built_in) {
-    skeleton = args.skeleton.empty() ? default_human() : read_bvh(args.skeleton).skeleton;
-    if (args.skeleton_units != 1.0) scale_skeleton(*skeleton, args.skeleton_units);
-    const auto [base, effector] = chain_names(args, *skeleton, skeleton_name);
-    chain = make_chain(*skeleton, skeleton_name, base, effector);
-    if (args.limits.empty()) {
-      apply_default_limits(*chain, *skeleton);
-    } else {
-      apply_limits(*chain, args.limits);
-    }
-  }
-
-  RetargetOptions options;
-  options.frame =
+  JobSpec spec;
+  spec.demos_file = args.demos;
+  spec.targets_file = args.targets;
+  spec.options.frame =
       args.frame == "object-shoulder" ? FrameKind::ObjectShoulder : FrameKind::ObjectHand;
-  options.axis = args.axis == "object" ? AxisMode::Object : AxisMode::Up;
-  options.scale = !args.no_scale;
-
-  JobPlan plan;
-  plan.retarget = make_retarget_plan(
-      demos, resolve_situations(targets, targets_name, options.frame, chain ? &*chain : nullptr),
-      options);
+  spec.options.axis = args.axis == "object" ? AxisMode::Object : AxisMode::Up;
+  spec.options.scale = !args.no_scale;
+  spec.ik = args.ik;
+  spec.skeleton_file = args.skeleton;
+  spec.skeleton_units = args.skeleton_units;
+  spec.chain = args.chain;
+  spec.limits_file = args.limits;
+  spec.settings = args.settings;
+  const PreparedJob job = prepare_job(spec);
+  const JobPlan& plan = job.plan;
+  const RetargetOptions& options = spec.options;
   RunOptions run;
+  run.spec = &spec;
   if (args.ik) {
-    IkPlan ik{*chain, args.settings, {}};
-    for (const Target& target : targets.targets) {
-      const Actor actor = target.actor.value_or(Actor{});
-      ik.target_base.push_back(chain_base(*chain, actor));
-      run.target_actors.push_back(actor);
-    }
-    plan.ik = std::move(ik);
-    run.skeleton = &*skeleton;
+    run.target_actors = job.actors;
+    run.skeleton = &*job.skeleton;
     run.bvh_clips = bvh_count(args.bvh);
   }
+  std::optional<ReferenceCheck> check;
+  if (args.verify) run.verify = &check.emplace(job, args.verify_clips, args.verify_rules);
 
   std::unique_ptr<Backend> backend = make_backend(args);
   run.out_dir = args.out;
-  run.demos_file = built_in ? "(built-in)" : args.demos;
-  run.targets_file = targets_name;
   run.max_chunk_points = args.chunk_points;
-  run.verify_clips = args.verify ? args.verify_clips : 0;
   const RunSummary s = run_job(plan, *backend, run);
 
   std::printf("massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s\n",
-              demos.demos.size(), targets.targets.size(), static_cast<unsigned long long>(s.clips),
-              static_cast<unsigned long long>(s.points), to_string(options.frame),
-              to_string(options.axis), options.scale ? "scaled" : "unscaled",
-              built_in ? " [built-in demo data]" : "");
+              job.demos.demos.size(), job.targets.targets.size(),
+              static_cast<unsigned long long>(s.clips), static_cast<unsigned long long>(s.points),
+              to_string(options.frame), to_string(options.axis),
+              options.scale ? "scaled" : "unscaled", built_in ? " [built-in demo data]" : "");
   std::printf("backend:  %s on %s\n", backend->name().c_str(), backend->device_name().c_str());
   std::printf("time:     %.3f s, %.3g points/s, %llu chunk(s)\n", s.seconds,
               static_cast<double>(s.points) / s.seconds, static_cast<unsigned long long>(s.chunks));
@@ -145,33 +106,18 @@ int run_retarget(const RetargetArgs& args) {
     std::printf(
         "ik:       %s, chain %s -> %s, %zu DOFs: converged %llu, iteration cap %llu, "
         "unreachable %llu, limit-bound %llu frames\n",
-        skeleton_name.c_str(), skeleton->joints[chain->base_joint].name.c_str(),
-        skeleton->joints[chain->effector_joint].name.c_str(), chain->dofs.size(),
+        job.skeleton_name.c_str(), job.skeleton->joints[job.chain->base_joint].name.c_str(),
+        job.skeleton->joints[job.chain->effector_joint].name.c_str(), job.chain->dofs.size(),
         static_cast<unsigned long long>(s.status_counts[0]),
         static_cast<unsigned long long>(s.status_counts[1]),
         static_cast<unsigned long long>(s.status_counts[2]),
         static_cast<unsigned long long>(s.status_counts[3]));
   }
   int status = 0;
-  if (args.verify) {
-    const VerifyReport& v = s.verify;
-    bool ok = v.hand.max <= args.verify_tolerance;
-    std::printf(
-        "verify:   %llu clips, %llu points vs CPU reference (double): hand max %.3g m, "
-        "mean %.3g m (tolerance %.3g m)\n",
-        static_cast<unsigned long long>(v.clips), static_cast<unsigned long long>(v.points),
-        v.hand.max, v.hand.mean, args.verify_tolerance);
-    if (plan.ik) {
-      ok = ok && v.effector.max <= args.verify_ik_tolerance;
-      std::printf(
-          "          effector max %.3g m, mean %.3g m (tolerance %.3g m); joints max %.3g "
-          "rad; statuses agree on %.4f%% of frames\n",
-          v.effector.max, v.effector.mean, args.verify_ik_tolerance, v.joints.max,
-          100.0 * static_cast<double>(v.status_matches) /
-              static_cast<double>(std::max<std::uint64_t>(1, v.points)));
-    }
-    std::printf("verify:   %s\n", ok ? "ok" : "FAILED");
-    if (!ok) status = kExitVerifyFailed;
+  if (check) {
+    print_report(check->report(), "CPU reference (double, independent)",
+                 backend->name() + " on " + backend->device_name());
+    if (!check->report().passed()) status = kExitVerifyFailed;
   }
   std::printf("wrote:    %s/ (clips.json, hand.npy%s", args.out.c_str(),
               plan.ik ? ", joints.npy, ik_error.npy, ik_status.npy" : "");
@@ -203,11 +149,7 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_flag("--verify", args.verify,
                 "Recompute a sample of clips on the CPU reference and compare");
   cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")->capture_default_str();
-  cmd->add_option("--verify-tolerance", args.verify_tolerance, "Largest hand difference (m)")
-      ->capture_default_str();
-  cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
-                  "Largest effector difference (m)")
-      ->capture_default_str();
+  add_verify_rules(cmd, args.verify_rules);
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
   cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");

@@ -261,7 +261,7 @@ std::span<const std::uint8_t> NpyArray::bytes() const {
   return {reinterpret_cast<const std::uint8_t*>(data.data()), data.size()};
 }
 
-NpyArray read_npy(const std::filesystem::path& path) {
+NpyReader::NpyReader(const std::filesystem::path& path) : path_(path) {
   const std::string file = path.string();
   File stream(std::fopen(file.c_str(), "rb"), &std::fclose);
   if (!stream) throw InputError(file, "file", std::string("cannot open: ") + std::strerror(errno));
@@ -292,20 +292,46 @@ NpyArray read_npy(const std::filesystem::path& path) {
     throw InputError(file, "header", "header does not end with a newline");
   }
 
-  NpyArray array;
-  HeaderParser(header, file).parse(array.type, array.shape);
-  const auto count = element_count(array.shape);
+  HeaderParser(header, file).parse(type_, shape_);
+  const auto count = element_count(shape_);
   const std::uintmax_t data_size = size - kPreambleSize - header_size;
-  if (!count || *count > data_size / item_size(array.type) ||
-      *count * item_size(array.type) != data_size) {
+  if (!count || *count > data_size / item_size(type_) || *count * item_size(type_) != data_size) {
     throw InputError(file, "data",
-                     "shape " + shape_literal(array.shape) + " of " + descr(array.type) +
+                     "shape " + shape_literal(shape_) + " of " + descr(type_) +
                          " does not match the " + std::to_string(data_size) + " data bytes");
   }
-  array.data.resize(static_cast<std::size_t>(data_size));
-  if (std::fread(array.data.data(), 1, array.data.size(), stream.get()) != array.data.size()) {
+  elements_ = *count;
+  data_offset_ = kPreambleSize + header_size;
+  file_ = stream.release();
+}
+
+NpyReader::~NpyReader() {
+  if (file_) std::fclose(file_);
+}
+
+void NpyReader::read(std::uint64_t first, std::uint64_t count, void* out) {
+  const std::string file = path_.string();
+  if (first > elements_ || count > elements_ - first) {
+    throw InputError(file, "data",
+                     "elements [" + std::to_string(first) + ", " + std::to_string(first + count) +
+                         ") asked for, the array holds " + std::to_string(elements_));
+  }
+  const std::uint64_t offset = data_offset_ + first * item_size(type_);
+  const std::size_t bytes = static_cast<std::size_t>(count * item_size(type_));
+  if (offset > static_cast<std::uint64_t>(std::numeric_limits<long>::max()) ||
+      std::fseek(file_, static_cast<long>(offset), SEEK_SET) != 0 ||
+      std::fread(out, 1, bytes, file_) != bytes) {
     throw InputError(file, "data", std::string("cannot read: ") + std::strerror(errno));
   }
+}
+
+NpyArray read_npy(const std::filesystem::path& path) {
+  NpyReader reader(path);
+  NpyArray array;
+  array.type = reader.type();
+  array.shape = reader.shape();
+  array.data.resize(static_cast<std::size_t>(reader.elements() * item_size(array.type)));
+  reader.read(0, reader.elements(), array.data.data());
   return array;
 }
 

@@ -13,37 +13,20 @@ namespace massreach {
 
 inline constexpr std::uint64_t kAllClips = std::numeric_limits<std::uint64_t>::max();
 
+class ReferenceCheck;
+
 struct RunOptions {
   std::filesystem::path out_dir;
-  std::string demos_file;    // recorded in clips.json
-  std::string targets_file;  // recorded in clips.json
-  // Clips recomputed on the CPU reference and compared (evenly spread; kAllClips for all).
-  std::uint64_t verify_clips = 0;
+  // How the job was made, recorded in clips.json so that `massreach verify DIR` can make it again.
+  const JobSpec* spec = nullptr;
+  // With it, every chunk is also checked (include/massreach/verify.hpp).
+  ReferenceCheck* verify = nullptr;
   // Caps the backend's chunk size (0: the backend's own limit). Tests use it to force chunking.
   std::uint64_t max_chunk_points = 0;
   // With IK: the first N clips also written as BVH (kAllClips for all), animating `skeleton`.
   std::uint64_t bvh_clips = 0;
   const Skeleton* skeleton = nullptr;
   std::vector<Actor> target_actors;  // root pose per target, for the BVH clips
-};
-
-struct Difference {
-  double max = 0.0;
-  double mean = 0.0;
-  std::uint64_t count = 0;
-  void add(double d) {
-    max = d > max ? d : max;
-    mean += (d - mean) / static_cast<double>(++count);
-  }
-};
-
-struct VerifyReport {
-  std::uint64_t clips = 0;
-  std::uint64_t points = 0;
-  Difference hand;                   // metres, per coordinate
-  Difference joints;                 // radians, per DOF (IK)
-  Difference effector;               // metres, |FK(backend joints) - FK(reference joints)| (IK)
-  std::uint64_t status_matches = 0;  // frames whose IK status agrees (IK)
 };
 
 struct RunSummary {
@@ -54,7 +37,6 @@ struct RunSummary {
   double seconds = 0.0;
   std::uint64_t status_counts[4] = {0, 0, 0, 0};  // frames per IkStatus (IK)
   std::uint64_t bvh_written = 0;
-  VerifyReport verify;
 };
 
 // Runs every clip of `plan` on `backend` and writes clips.json, hand.npy (and with IK joints.npy,

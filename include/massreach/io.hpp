@@ -51,4 +51,29 @@ struct NpyArray {
 };
 NpyArray read_npy(const std::filesystem::path& path);
 
+// Reads parts of a .npy file without loading it whole: a sample of a result of any size. A bad
+// header, a size that does not match the shape, or a read outside the array throws InputError
+// naming the file.
+class NpyReader {
+ public:
+  explicit NpyReader(const std::filesystem::path& path);
+  ~NpyReader();
+  NpyReader(const NpyReader&) = delete;
+  NpyReader& operator=(const NpyReader&) = delete;
+
+  NpyType type() const { return type_; }
+  const std::vector<std::uint64_t>& shape() const { return shape_; }
+  std::uint64_t elements() const { return elements_; }
+  // `count` elements from element `first` on, into `out` (room for count elements of type()).
+  void read(std::uint64_t first, std::uint64_t count, void* out);
+
+ private:
+  std::filesystem::path path_;
+  NpyType type_ = NpyType::Float32;
+  std::vector<std::uint64_t> shape_;
+  std::uint64_t elements_ = 0;
+  std::uint64_t data_offset_ = 0;
+  std::FILE* file_ = nullptr;
+};
+
 }  // namespace massreach

@@ -2,13 +2,16 @@
 // A job prepared once on the host, in double precision, for the backends to run chunk by chunk:
 // each demonstration encoded once in its own frame, each target's frame built once.
 #include <cstdint>
+#include <filesystem>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "massreach/frames.hpp"
 #include "massreach/ik.hpp"
 #include "massreach/job.hpp"
+#include "massreach/skeleton.hpp"
 
 namespace massreach {
 
@@ -66,11 +69,52 @@ Situation demo_situation(const Demo& demo);
 RetargetPlan make_retarget_plan(const DemoSet& demos, const std::vector<Situation>& targets,
                                 const RetargetOptions& options);
 
-// Resolves each target's shoulder and start hand: given values win; without them the actor's own
-// anchors by FK through `chain` (its base joint, and its effector at the rest posture). Without a
-// chain only the anchor `kind` needs is required (the other copies it); a missing one throws
-// InputError naming `file` and the target.
+// How far (metres) a target's given shoulder or start hand may lie from the actor's own, by the
+// skeleton's FK, before the situation counts as inconsistent.
+inline constexpr double kSituationTolerance = 0.01;
+
+// Resolves each target's shoulder and start hand. With a chain, they are the actor's own by FK
+// (its base joint, and its effector at the rest posture); a given one must agree with it within
+// kSituationTolerance, else InputError names `file`, the target and the distance. Without a chain
+// only the anchor `kind` needs is required (the other copies it); a missing one throws InputError
+// naming `file` and the target.
 std::vector<Situation> resolve_situations(const TargetSet& targets, const std::string& file,
                                           FrameKind kind, const ChainModel* chain = nullptr);
+
+// How a job is made from its inputs: what `retarget` is told, recorded in clips.json's "job" so
+// that `massreach verify DIR` can make the same job again. Empty file names mean the built-in data.
+struct JobSpec {
+  std::filesystem::path demos_file;
+  std::filesystem::path targets_file;
+  RetargetOptions options;
+  bool ik = false;
+  std::filesystem::path skeleton_file;  // empty: the built-in human
+  double skeleton_units = 1.0;          // metres per BVH unit
+  std::string chain;                    // "BASE:EFFECTOR"; empty: the right arm of a known scheme
+  std::filesystem::path limits_file;    // empty: the human-arm defaults
+  IkSettings settings;
+};
+
+// A job made from its spec: the inputs as read, the virtual human where one is needed (IK, or
+// targets that take their anchors from it), and the plan the backends run.
+struct PreparedJob {
+  JobSpec spec;
+  DemoSet demos;
+  TargetSet targets;
+  std::string skeleton_name;  // the file, or "(built-in human)"
+  std::optional<Skeleton> skeleton;
+  std::optional<ChainModel> chain;
+  std::vector<Situation> situations;  // one per target, resolved
+  std::vector<Actor> actors;          // one per target (IK)
+  JobPlan plan;
+};
+
+// Reads the inputs and builds the plan. Throws InputError on bad input, naming the file.
+PreparedJob prepare_job(const JobSpec& spec);
+
+// The chain `spec.chain` names ("BASE:EFFECTOR"), or the right arm of a known naming scheme in
+// `skeleton`. Throws InputError naming `file` when neither works.
+std::pair<std::string, std::string> chain_names(const std::string& chain, const Skeleton& skeleton,
+                                                const std::string& file);
 
 }  // namespace massreach

@@ -1,0 +1,20 @@
+#pragma once
+// How a job was made, in clips.json's "job" object: written by run_job, read back by the result
+// reader, so that `massreach verify DIR` makes the same job again (host/io/result_reader.cpp).
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "massreach/plan.hpp"
+
+namespace massreach {
+
+// Adds the spec's fields to `job`: input files as absolute paths ("(built-in)" for the built-in
+// data), skeleton and its units, chain (the joint names it resolved to, `chain_names` when
+// given), limits file, IK on or off and its settings.
+void record_job_spec(const JobSpec& spec, const std::string& chain_names, nlohmann::json& job);
+
+// The spec recorded in `job` (from `file`); a field missing or wrong throws InputError naming it.
+JobSpec read_job_spec(const nlohmann::json& job, const std::string& file);
+
+}  // namespace massreach

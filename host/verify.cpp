@@ -1,0 +1,339 @@
+// The comparison rules of include/massreach/verify.hpp, and the three ways in: a backend's chunks
+// against the independent reference, a finished result against it, two results.
+#include "massreach/verify.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <limits>
+#include <span>
+
+#include <glm/geometric.hpp>
+#include <nlohmann/json.hpp>
+
+#include "io/job_json.hpp"
+#include "massreach/error.hpp"
+#include "massreach/reference.hpp"
+#include "massreach/result.hpp"
+
+namespace massreach {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+void CheckResult::add(double value, const FrameLocation& at) {
+  if (!std::isfinite(value)) value = std::numeric_limits<double>::infinity();
+  if (frames == 0 || value > max) {
+    max = value;
+    worst = at;
+  }
+  ++frames;
+  mean += (value - mean) / static_cast<double>(frames);
+}
+
+double VerifyReport::status_agreement() const {
+  if (!ik || frames == 0) return 1.0;
+  return static_cast<double>(status_matches) / static_cast<double>(frames);
+}
+
+bool VerifyReport::passed() const {
+  return hand_ok() && (!ik || (effector_ok() && residual_ok() && status_ok()));
+}
+
+bool in_spread_sample(std::uint64_t clip, std::uint64_t clip_count, std::uint64_t wanted) {
+  if (wanted == 0) return false;
+  if (wanted >= clip_count) return true;
+  return clip % (clip_count / wanted) == 0 && clip / (clip_count / wanted) < wanted;
+}
+
+std::vector<std::uint64_t> clip_offsets(const DemoSet& demos, std::uint64_t target_count) {
+  std::vector<std::uint64_t> offsets{0};
+  offsets.reserve(demos.demos.size() * target_count + 1);
+  for (const Demo& demo : demos.demos) {
+    for (std::uint64_t t = 0; t < target_count; ++t) {
+      offsets.push_back(offsets.back() + demo.hand.size());
+    }
+  }
+  return offsets;
+}
+
+void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReference& baseline,
+                  const ClipReference& checked, VerifyReport& report) {
+  const std::size_t frames = baseline.hand.size();
+  if (checked.hand.size() != frames) {
+    throw Error("clip " + std::to_string(clip) + ": " + std::to_string(checked.hand.size()) +
+                " frames against " + std::to_string(frames));
+  }
+  ++report.clips;
+  report.frames += frames;
+  static const char* const kAxes[] = {"x", "y", "z"};
+  for (std::size_t f = 0; f < frames; ++f) {
+    for (int k = 0; k < 3; ++k) {
+      report.hand.add(std::abs(checked.hand[f][k] - baseline.hand[f][k]),
+                      {clip, static_cast<std::uint32_t>(f), kAxes[k]});
+    }
+  }
+  if (!job.plan.ik) return;
+  report.ik = true;
+  const ChainModel& chain = job.plan.ik->chain;
+  const glm::dmat4& base = job.plan.ik->target_base[clip % job.situations.size()];
+  const std::size_t dofs = chain.dofs.size();
+  for (std::size_t f = 0; f < frames; ++f) {
+    const std::span<const double> qb(baseline.joints.data() + f * dofs, dofs);
+    const std::span<const double> qc(checked.joints.data() + f * dofs, dofs);
+    // The frame's differences are located at the DOF that differs most.
+    double joint = -1.0;
+    std::size_t worst = 0;
+    for (std::size_t k = 0; k < dofs; ++k) {
+      double d = std::abs(qc[k] - qb[k]);
+      if (!std::isfinite(d)) d = std::numeric_limits<double>::infinity();
+      if (d > joint) {
+        joint = d;
+        worst = k;
+      }
+    }
+    const FrameLocation at{clip, static_cast<std::uint32_t>(f), chain.dofs[worst].name};
+    const glm::dvec3 effector_b = effector_position(chain, base, qb);
+    const glm::dvec3 effector_c = effector_position(chain, base, qc);
+    if (baseline.ik_status[f] == IkStatus::Converged &&
+        checked.ik_status[f] == IkStatus::Converged) {
+      report.effector.add(glm::length(effector_c - effector_b), at);
+      report.joints.add(joint, at);
+    } else {
+      // Residuals from the joints, against the baseline's target: a recorded error is not trusted.
+      const glm::dvec3& target = baseline.hand[f];
+      const double excess = glm::length(effector_c - target) - glm::length(effector_b - target);
+      report.residual.add(excess > 0.0 || std::isnan(excess) ? excess : 0.0, at);
+    }
+    if (baseline.ik_status[f] == checked.ik_status[f]) {
+      ++report.status_matches;
+    } else if (!report.first_status_mismatch) {
+      report.first_status_mismatch = at;
+      const auto name = [](IkStatus s) {
+        return static_cast<std::uint8_t>(s) <= 3 ? std::string(to_string(s))
+                                                 : "code " + std::to_string(static_cast<int>(s));
+      };
+      report.first_status_mismatch_statuses =
+          "baseline " + name(baseline.ik_status[f]) + ", checked " + name(checked.ik_status[f]);
+    }
+  }
+}
+
+namespace {
+
+// Frames [at, at + frames) of a backend's chunk, as doubles.
+void chunk_clip(const ChunkResult& result, std::uint64_t at, std::size_t frames, std::size_t dofs,
+                ClipReference& out) {
+  out.hand.resize(frames);
+  for (std::size_t f = 0; f < frames; ++f) {
+    const float* p = result.hand.data() + (at + f) * 3;
+    out.hand[f] = glm::dvec3(p[0], p[1], p[2]);
+  }
+  if (dofs == 0) return;
+  const auto joints = result.joints.subspan(at * dofs, frames * dofs);
+  out.joints.assign(joints.begin(), joints.end());
+  const auto errors = result.ik_error.subspan(at, frames);
+  out.ik_error.assign(errors.begin(), errors.end());
+  out.ik_status.resize(frames);
+  for (std::size_t f = 0; f < frames; ++f) {
+    out.ik_status[f] = static_cast<IkStatus>(result.ik_status[at + f]);
+  }
+}
+
+std::uint64_t target_count(const PreparedJob& job) {
+  return job.situations.size();
+}
+
+// The job made again must be the one the result holds: a changed input file would otherwise be
+// reported as differences in every frame.
+void check_same_job(const PreparedJob& job, const ResultReader& result) {
+  const std::string file = (result.dir() / "clips.json").string();
+  const RetargetPlan& rp = job.plan.retarget;
+  if (rp.clip_count() != result.job().clip_count || rp.point_count() != result.job().point_count) {
+    throw InputError(file, "job",
+                     "its inputs now make " + std::to_string(rp.clip_count()) + " clips of " +
+                         std::to_string(rp.point_count()) + " points, the result holds " +
+                         std::to_string(result.job().clip_count) + " of " +
+                         std::to_string(result.job().point_count) + ": were they changed?");
+  }
+  std::vector<std::string> dofs;
+  if (job.plan.ik) {
+    for (const ChainDof& dof : job.plan.ik->chain.dofs) dofs.push_back(dof.name);
+  }
+  if (dofs != result.job().dofs) {
+    throw InputError(file, "job.dofs", "the chain made again has other DOFs than the result");
+  }
+}
+
+}  // namespace
+
+ReferenceCheck::ReferenceCheck(const PreparedJob& job, std::uint64_t clips,
+                               const VerifyRules& rules)
+    : job_(job), wanted_(clips), offsets_(clip_offsets(job.demos, target_count(job))) {
+  report_.rules = rules;
+}
+
+void ReferenceCheck::check_chunk(ClipRange range, const ChunkResult& result) {
+  const std::uint64_t clip_count = offsets_.size() - 1;
+  const std::size_t dofs = job_.plan.ik ? job_.plan.ik->chain.dofs.size() : 0;
+  for (std::uint64_t c = range.first; c < range.first + range.count; ++c) {
+    if (!in_spread_sample(c, clip_count, wanted_)) continue;
+    independent_reference_clip(job_, c, ws_, reference_);
+    chunk_clip(result, offsets_[c] - offsets_[range.first], offsets_[c + 1] - offsets_[c], dofs,
+               checked_);
+    compare_clip(job_, c, reference_, checked_, report_);
+  }
+}
+
+VerifyReport verify_result(const fs::path& dir, std::uint64_t clips, const VerifyRules& rules) {
+  ResultReader result(dir);
+  const PreparedJob job = prepare_job(result.job().spec);
+  check_same_job(job, result);
+  const std::vector<std::uint64_t> offsets = clip_offsets(job.demos, target_count(job));
+  VerifyReport report;
+  report.rules = rules;
+  IkWorkspace ws;
+  ClipReference reference, recorded;
+  for (std::uint64_t c = 0; c + 1 < offsets.size(); ++c) {
+    if (!in_spread_sample(c, offsets.size() - 1, clips)) continue;
+    independent_reference_clip(job, c, ws, reference);
+    result.read(offsets[c], static_cast<std::uint32_t>(offsets[c + 1] - offsets[c]), recorded);
+    compare_clip(job, c, reference, recorded, report);
+  }
+  return report;
+}
+
+VerifyReport compare_results(const fs::path& baseline, const fs::path& checked, std::uint64_t clips,
+                             const VerifyRules& rules) {
+  ResultReader a(baseline), b(checked);
+  // The same job: every recorded input and setting equal (backend and device may differ).
+  json ja, jb;
+  record_job_spec(a.job().spec, "", ja);
+  record_job_spec(b.job().spec, "", jb);
+  for (const auto& [key, value] : ja.items()) {
+    if (jb[key] != value) {
+      throw InputError((checked / "clips.json").string(), "job." + key,
+                       jb[key].dump() + " here, " + value.dump() + " in " +
+                           (baseline / "clips.json").string() + ": not the same job");
+    }
+  }
+  const PreparedJob job = prepare_job(a.job().spec);
+  check_same_job(job, a);
+  check_same_job(job, b);
+  const std::vector<std::uint64_t> offsets = clip_offsets(job.demos, target_count(job));
+  VerifyReport report;
+  report.rules = rules;
+  ClipReference from_a, from_b;
+  for (std::uint64_t c = 0; c + 1 < offsets.size(); ++c) {
+    if (!in_spread_sample(c, offsets.size() - 1, clips)) continue;
+    const auto frames = static_cast<std::uint32_t>(offsets[c + 1] - offsets[c]);
+    a.read(offsets[c], frames, from_a);
+    b.read(offsets[c], frames, from_b);
+    compare_clip(job, c, from_a, from_b, report);
+  }
+  return report;
+}
+
+namespace {
+
+std::string where(const CheckResult& check) {
+  if (check.frames == 0) return "-";
+  return "clip " + std::to_string(check.worst.clip) + ", frame " +
+         std::to_string(check.worst.frame) + ", " + check.worst.component;
+}
+
+void print_row(const char* name, const CheckResult& check, const char* unit, const char* what,
+               const std::string& limit, const char* verdict) {
+  std::printf("  %-9s %9llu  %-22s %10.3g %-3s %10.3g %-3s %-12s %-9s %s\n", name,
+              static_cast<unsigned long long>(check.frames), what, check.max, unit, check.mean,
+              unit, limit.c_str(), verdict, where(check).c_str());
+}
+
+std::string limit_text(const char* op, double value, const char* unit) {
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "%s %.3g %s", op, value, unit);
+  return buf;
+}
+
+json location_json(const FrameLocation& at) {
+  return {{"clip", at.clip}, {"frame", at.frame}, {"component", at.component}};
+}
+
+json check_json(const CheckResult& check, const char* limit_name, double limit, bool passed) {
+  json j = {{"frames", check.frames}, {"max", check.max}, {"mean", check.mean}};
+  if (limit_name != nullptr) {
+    j[limit_name] = limit;
+    j["passed"] = passed;
+  } else {
+    j["judged"] = false;
+  }
+  if (check.frames > 0) j["worst"] = location_json(check.worst);
+  return j;
+}
+
+}  // namespace
+
+void print_report(const VerifyReport& r, const std::string& baseline, const std::string& checked) {
+  std::printf("verify:   %s (checked) against %s (baseline): %llu clips, %llu frames\n",
+              checked.c_str(), baseline.c_str(), static_cast<unsigned long long>(r.clips),
+              static_cast<unsigned long long>(r.frames));
+  std::printf("  %-9s %9s  %-22s %14s %14s %-12s %-9s %s\n", "check", "frames", "compared",
+              "max     ", "mean     ", "limit", "verdict", "largest at");
+  const auto verdict = [](bool ok) { return ok ? "ok" : "FAILED"; };
+  const VerifyRules& rules = r.rules;
+  print_row("hand", r.hand, "m", "every frame, per axis",
+            limit_text("<=", rules.hand_tolerance, "m"), verdict(r.hand_ok()));
+  if (r.ik) {
+    print_row("effector", r.effector, "m", "both converged",
+              limit_text("<=", rules.effector_tolerance, "m"), verdict(r.effector_ok()));
+    print_row("joints", r.joints, "rad", "both converged", "not judged", "-");
+    print_row("residual", r.residual, "m", "not both converged",
+              limit_text("<=", rules.residual_epsilon, "m"), verdict(r.residual_ok()));
+    char agreement[40];
+    std::snprintf(agreement, sizeof agreement, "%.4f%% agree", 100.0 * r.status_agreement());
+    std::string first = "-";
+    if (r.first_status_mismatch) {
+      first = "first differs: clip " + std::to_string(r.first_status_mismatch->clip) + ", frame " +
+              std::to_string(r.first_status_mismatch->frame) + " (" +
+              r.first_status_mismatch_statuses + ")";
+    }
+    std::printf("  %-9s %9llu  %-22s %29s %-12s %-9s %s\n", "status",
+                static_cast<unsigned long long>(r.frames), "every frame", agreement,
+                limit_text(">=", 100.0 * rules.status_agreement, "%").c_str(),
+                verdict(r.status_ok()), first.c_str());
+  }
+  std::printf("verify:   %s\n", r.passed() ? "ok" : "FAILED");
+}
+
+void write_report(const fs::path& path, const VerifyReport& r, const std::string& baseline,
+                  const std::string& checked) {
+  const VerifyRules& rules = r.rules;
+  json checks = {{"hand", check_json(r.hand, "tolerance", rules.hand_tolerance, r.hand_ok())}};
+  if (r.ik) {
+    checks["effector"] =
+        check_json(r.effector, "tolerance", rules.effector_tolerance, r.effector_ok());
+    checks["joints"] = check_json(r.joints, nullptr, 0.0, true);
+    checks["residual"] = check_json(r.residual, "epsilon", rules.residual_epsilon, r.residual_ok());
+    checks["status"] = {{"frames", r.frames},
+                        {"matching", r.status_matches},
+                        {"agreement", r.status_agreement()},
+                        {"threshold", rules.status_agreement},
+                        {"passed", r.status_ok()}};
+    if (r.first_status_mismatch) {
+      checks["status"]["first_mismatch"] = location_json(*r.first_status_mismatch);
+      checks["status"]["first_mismatch"]["statuses"] = r.first_status_mismatch_statuses;
+    }
+  }
+  const json report = {{"format", "massreach.verify/1"},
+                       {"baseline", baseline},
+                       {"checked", checked},
+                       {"passed", r.passed()},
+                       {"clips", r.clips},
+                       {"frames", r.frames},
+                       {"checks", checks}};
+  std::ofstream out(path);
+  out << report.dump(1) << "\n";
+  if (!out.good()) throw Error(path.string() + ": cannot write the report");
+}
+
+}  // namespace massreach

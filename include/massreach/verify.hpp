@@ -1,0 +1,115 @@
+#pragma once
+// Checking one result against another on every frame, by rules that hold on any job (DESIGN.md
+// s.2): hand positions always; where both sides converged, the effector positions their joints
+// give; where they did not, the residuals (the checked side no worse than the baseline plus an
+// epsilon); statuses everywhere, by their agreement rate. One set of rules serves
+// `retarget --verify` (the backend against the independent reference), `massreach verify DIR`
+// (a finished result against it) and `massreach compare DIR_A DIR_B` (B against A).
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "massreach/backend.hpp"
+#include "massreach/plan.hpp"
+
+namespace massreach {
+
+struct VerifyRules {
+  double hand_tolerance = 1e-5;      // metres, per coordinate, every frame
+  double effector_tolerance = 1e-4;  // metres, |FK(checked) - FK(baseline)|, both converged
+  // metres: where not both converged, |FK(checked) - target| <= |FK(baseline) - target| + this.
+  double residual_epsilon = 1e-4;
+  double status_agreement = 0.99;  // the least fraction of frames whose statuses agree
+};
+
+// Where a difference is: the clip, its frame, and the coordinate (x, y, z) or DOF it is largest in.
+struct FrameLocation {
+  std::uint64_t clip = 0;
+  std::uint32_t frame = 0;
+  std::string component;
+};
+
+// One compared quantity: its largest and mean value, where the largest is, and its limit.
+struct CheckResult {
+  std::uint64_t frames = 0;  // frames compared
+  double max = 0.0;
+  double mean = 0.0;
+  FrameLocation worst;
+  void add(double value, const FrameLocation& at);  // non-finite values count as infinite
+};
+
+struct VerifyReport {
+  VerifyRules rules;
+  bool ik = false;
+  std::uint64_t clips = 0;
+  std::uint64_t frames = 0;
+  CheckResult hand;      // metres, per coordinate
+  CheckResult effector;  // metres, frames where both converged
+  CheckResult joints;    // radians, frames where both converged (reported, not judged: a 7-DOF
+                         // arm reaches one point in many postures)
+  CheckResult residual;  // metres, how much worse the checked side's error is (0 when better)
+  std::uint64_t status_matches = 0;
+  std::optional<FrameLocation> first_status_mismatch;
+  std::string first_status_mismatch_statuses;  // "baseline X, checked Y"
+
+  double status_agreement() const;
+  bool hand_ok() const { return hand.max <= rules.hand_tolerance; }
+  bool effector_ok() const { return effector.max <= rules.effector_tolerance; }
+  bool residual_ok() const { return residual.max <= rules.residual_epsilon; }
+  bool status_ok() const { return status_agreement() >= rules.status_agreement; }
+  bool passed() const;
+};
+
+// Whether `clip` is in the sample of `wanted` clips spread evenly over `clip_count`
+// (all of them when wanted >= clip_count).
+bool in_spread_sample(std::uint64_t clip, std::uint64_t clip_count, std::uint64_t wanted);
+
+// The first output point of every clip and the end: clips in index order (demo * targets +
+// target), each as long as its demo. Follows from the demos alone.
+std::vector<std::uint64_t> clip_offsets(const DemoSet& demos, std::uint64_t target_count);
+
+// Compares one clip of `job`, `checked` against `baseline` (hand, and with IK joints and
+// statuses), into `report`. Effectors and residuals come from the joints by FK in double through
+// job.plan.ik, the targets from the baseline's hand path.
+void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReference& baseline,
+                  const ClipReference& checked, VerifyReport& report);
+
+// retarget --verify: run_job hands it every chunk; it recomputes the sampled clips on the
+// independent reference and compares.
+class ReferenceCheck {
+ public:
+  ReferenceCheck(const PreparedJob& job, std::uint64_t clips, const VerifyRules& rules);
+  void check_chunk(ClipRange range, const ChunkResult& result);
+  const VerifyReport& report() const { return report_; }
+
+ private:
+  const PreparedJob& job_;
+  std::uint64_t wanted_;
+  std::vector<std::uint64_t> offsets_;
+  IkWorkspace ws_;
+  ClipReference reference_, checked_;
+  VerifyReport report_;
+};
+
+// massreach verify DIR: recomputes `clips` clips spread over a finished result on the
+// independent reference and compares the result's arrays with it.
+VerifyReport verify_result(const std::filesystem::path& dir, std::uint64_t clips,
+                           const VerifyRules& rules);
+
+// massreach compare DIR_A DIR_B: `checked` against `baseline` (the same job, run elsewhere), on
+// `clips` clips spread over the job. Throws InputError when the two are not the same job.
+VerifyReport compare_results(const std::filesystem::path& baseline,
+                             const std::filesystem::path& checked, std::uint64_t clips,
+                             const VerifyRules& rules);
+
+// The table the commands print (stdout), one row per check with its verdict; `baseline` and
+// `checked` name the two sides.
+void print_report(const VerifyReport& report, const std::string& baseline,
+                  const std::string& checked);
+// The same as JSON (format massreach.verify/1), for CI.
+void write_report(const std::filesystem::path& path, const VerifyReport& report,
+                  const std::string& baseline, const std::string& checked);
+
+}  // namespace massreach
