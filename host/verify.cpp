@@ -36,6 +36,11 @@ double VerifyReport::status_agreement() const {
   return static_cast<double>(status_matches) / static_cast<double>(frames);
 }
 
+double VerifyReport::residual_agreement() const {
+  if (residual.frames == 0) return 1.0;
+  return static_cast<double>(residual_within) / static_cast<double>(residual.frames);
+}
+
 bool VerifyReport::passed() const {
   return hand_ok() && (!ik || (effector_ok() && residual_ok() && status_ok()));
 }
@@ -104,6 +109,7 @@ void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReferenc
       const glm::dvec3& target = baseline.hand[f];
       const double excess = glm::length(effector_c - target) - glm::length(effector_b - target);
       report.residual.add(excess > 0.0 || std::isnan(excess) ? excess : 0.0, at);
+      if (excess <= report.rules.residual_epsilon) ++report.residual_within;
     }
     if (baseline.ik_status[f] == checked.ik_status[f]) {
       ++report.status_matches;
@@ -287,8 +293,14 @@ void print_report(const VerifyReport& r, const std::string& baseline, const std:
     print_row("effector", r.effector, "m", "both converged",
               limit_text("<=", rules.effector_tolerance, "m"), verdict(r.effector_ok()));
     print_row("joints", r.joints, "rad", "both converged", "not judged", "-");
-    print_row("residual", r.residual, "m", "not both converged",
-              limit_text("<=", rules.residual_epsilon, "m"), verdict(r.residual_ok()));
+    char residual[48];
+    std::snprintf(residual, sizeof residual, "%.3g%% <=%.3g", 100.0 * rules.residual_agreement,
+                  rules.residual_epsilon);
+    print_row("residual", r.residual, "m", "not both converged", residual,
+              verdict(r.residual_ok()));
+    std::printf("  %-9s %9llu  %-22s %29.4f%% of them within %.3g m\n", "",
+                static_cast<unsigned long long>(r.residual_within), "within epsilon",
+                100.0 * r.residual_agreement(), rules.residual_epsilon);
     char agreement[40];
     std::snprintf(agreement, sizeof agreement, "%.4f%% agree", 100.0 * r.status_agreement());
     std::string first = "-";
@@ -314,6 +326,9 @@ void write_report(const fs::path& path, const VerifyReport& r, const std::string
         check_json(r.effector, "tolerance", rules.effector_tolerance, r.effector_ok());
     checks["joints"] = check_json(r.joints, nullptr, 0.0, true);
     checks["residual"] = check_json(r.residual, "epsilon", rules.residual_epsilon, r.residual_ok());
+    checks["residual"]["within_epsilon"] = r.residual_within;
+    checks["residual"]["agreement"] = r.residual_agreement();
+    checks["residual"]["threshold"] = rules.residual_agreement;
     checks["status"] = {{"frames", r.frames},
                         {"matching", r.status_matches},
                         {"agreement", r.status_agreement()},

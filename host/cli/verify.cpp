@@ -19,6 +19,10 @@ void add_verify_rules(CLI::App* cmd, VerifyRules& rules) {
   cmd->add_option("--residual-epsilon", rules.residual_epsilon,
                   "Where not both converged, how much larger the checked error may be (m)")
       ->capture_default_str();
+  cmd->add_option("--residual-agreement", rules.residual_agreement,
+                  "Least fraction of those frames within the epsilon")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
   cmd->add_option("--status-agreement", rules.status_agreement,
                   "Least fraction of frames whose IK statuses agree")
       ->check(CLI::Range(0.0, 1.0))

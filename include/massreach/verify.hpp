@@ -19,8 +19,11 @@ namespace massreach {
 struct VerifyRules {
   double hand_tolerance = 1e-5;      // metres, per coordinate, every frame
   double effector_tolerance = 1e-4;  // metres, |FK(checked) - FK(baseline)|, both converged
-  // metres: where not both converged, |FK(checked) - target| <= |FK(baseline) - target| + this.
+  // metres: where not both converged, |FK(checked) - target| <= |FK(baseline) - target| + this
   double residual_epsilon = 1e-4;
+  // on at least this fraction of those frames. Not on all: on frames that do not converge, float
+  // and double can end in different local minima (either side better), and a clip stays there.
+  double residual_agreement = 0.99;
   double status_agreement = 0.99;  // the least fraction of frames whose statuses agree
 };
 
@@ -50,6 +53,7 @@ struct VerifyReport {
   CheckResult joints;    // radians, frames where both converged (reported, not judged: a 7-DOF
                          // arm reaches one point in many postures)
   CheckResult residual;  // metres, how much worse the checked side's error is (0 when better)
+  std::uint64_t residual_within = 0;  // of residual.frames, those within residual_epsilon
   std::uint64_t status_matches = 0;
   std::optional<FrameLocation> first_status_mismatch;
   std::string first_status_mismatch_statuses;  // "baseline X, checked Y"
@@ -57,7 +61,8 @@ struct VerifyReport {
   double status_agreement() const;
   bool hand_ok() const { return hand.max <= rules.hand_tolerance; }
   bool effector_ok() const { return effector.max <= rules.effector_tolerance; }
-  bool residual_ok() const { return residual.max <= rules.residual_epsilon; }
+  double residual_agreement() const;  // residual_within / residual.frames (1 with none)
+  bool residual_ok() const { return residual_agreement() >= rules.residual_agreement; }
   bool status_ok() const { return status_agreement() >= rules.status_agreement; }
   bool passed() const;
 };
