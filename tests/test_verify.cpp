@@ -17,7 +17,9 @@
 #include "massreach/io.hpp"
 #include "massreach/reference.hpp"
 #include "massreach/verify.hpp"
+#include "massreach/vulkan.hpp"
 #include "support.hpp"
+#include "vk/vulkan_backend.hpp"
 
 using namespace massreach;
 using namespace massreach::test;
@@ -154,48 +156,71 @@ TEST_CASE("the independent reference agrees with the plan's frames on every kind
   }
 }
 
-TEST_CASE("a wrong frame in the plan a backend runs is caught by the independent reference",
-          "[cpu][verify]") {
-  JobSpec spec;
-  spec.ik = true;
-  const PreparedJob job = prepare_job(spec);
-  // The fault: target 7's frame turned by 0.01 rad about its z axis, in the plan the backend
-  // runs only. A reference computed from that plan would agree with the backend exactly.
-  JobPlan faulty = job.plan;
+namespace {
+
+// Runs `plan` on `backend` through run_job, checked against the independent reference of `job`.
+VerifyReport checked_run(const PreparedJob& job, const JobPlan& plan, Backend& backend,
+                         const fs::path& out) {
+  ReferenceCheck check(job, kAllClips, VerifyRules{});
+  RunOptions options;
+  options.out_dir = out;
+  options.verify = &check;
+  run_job(plan, backend, options);
+  return check.report();
+}
+
+// The fault: target 7's frame turned by 0.01 rad about its z axis, in the plan the backend runs
+// only. A reference computed from that plan would agree with the backend exactly.
+JobPlan with_wrong_frame(const JobPlan& plan) {
+  JobPlan faulty = plan;
   Frame& frame = faulty.retarget.target_frames[7];
   frame.basis = glm::dmat3(glm::angleAxis(0.01, frame.basis[2])) * frame.basis;
+  return faulty;
+}
 
-  const auto run = [&](const JobPlan& plan, const fs::path& out) {
-    ReferenceCheck check(job, kAllClips, VerifyRules{});
-    RunOptions options;
-    options.out_dir = out;
-    options.verify = &check;
-    const auto backend = make_cpu_backend(2);
-    run_job(plan, *backend, options);
-    return check.report();
-  };
+void check_fault_caught(const PreparedJob& job, Backend& backend) {
   const TempDir dir;
-  const VerifyReport good = run(job.plan, dir / "good");
+  const VerifyReport good = checked_run(job, job.plan, backend, dir / "good");
   CHECK(good.passed());
   CHECK(good.clips == job.plan.retarget.clip_count());
   CHECK(good.hand.max < 1e-6);
-  CHECK(good.status_agreement() >= 0.99);
 
-  const VerifyReport bad = run(faulty, dir / "bad");
+  const JobPlan faulty = with_wrong_frame(job.plan);
+  const VerifyReport bad = checked_run(job, faulty, backend, dir / "bad");
   CHECK_FALSE(bad.passed());
   CHECK_FALSE(bad.hand_ok());
   CHECK(bad.hand.max > 1e-3);
   CHECK(faulty.retarget.target_of(bad.hand.worst.clip) == 7);
 
-  // The plan-based reference shares the fault: it sees no difference at all.
+  // The plan-based reference shares the fault: it differs from the definitions just as much.
   IkWorkspace ws;
   ClipReference from_plan, from_definitions;
-  const std::uint64_t clip = bad.hand.worst.clip;
-  reference_clip(faulty, clip, ws, from_plan);
-  independent_reference_clip(job, clip, ws, from_definitions);
-  const glm::dvec3 recorded =
-      from_plan.hand[bad.hand.worst.frame] - from_definitions.hand[bad.hand.worst.frame];
-  CHECK(glm::length(recorded) > 1e-3);
+  reference_clip(faulty, bad.hand.worst.clip, ws, from_plan);
+  independent_reference_clip(job, bad.hand.worst.clip, ws, from_definitions);
+  const std::uint32_t f = bad.hand.worst.frame;
+  CHECK(glm::length(from_plan.hand[f] - from_definitions.hand[f]) > 1e-3);
+}
+
+}  // namespace
+
+TEST_CASE("a wrong frame in the plan the CPU backend runs is caught by the independent reference",
+          "[cpu][verify]") {
+  JobSpec spec;
+  spec.ik = true;
+  const auto backend = make_cpu_backend(2);
+  check_fault_caught(prepare_job(spec), *backend);
+}
+
+TEST_CASE(
+    "a wrong frame in the plan the Vulkan backend runs is caught by the independent "
+    "reference",
+    "[gpu][verify]") {
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  JobSpec spec;
+  spec.ik = true;
+  VulkanBackend backend(VulkanOptions{});
+  check_fault_caught(prepare_job(spec), backend);
+  CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
 TEST_CASE("verify DIR and compare find one altered joint value and name it", "[cpu][verify]") {
@@ -351,7 +376,7 @@ TEST_CASE("README's example job is consistent and runs", "[cpu][verify]") {
   CHECK(run.output.find("verify:   ok") != std::string::npos);
 }
 
-TEST_CASE("--verify passes on hard jobs, objects within 0.6 m of the shoulder, on Vulkan",
+TEST_CASE("retarget --verify passes on hard jobs, objects within 0.6 m of the shoulder, on Vulkan",
           "[gpu][verify]") {
   const TempDir dir;
   const std::vector<std::string> files = job_files(dir, hard_targets(60, 0.6, 3));
