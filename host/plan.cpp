@@ -1,16 +1,23 @@
 #include "massreach/plan.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cstdio>
 #include <string>
 
 #include <glm/geometric.hpp>
 
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 
 namespace massreach {
+
+std::uint64_t PlanIdentity::next() {
+  static std::atomic<std::uint64_t> counter{0};
+  return ++counter;
+}
 
 Situation demo_situation(const Demo& demo) {
   return Situation{demo.object, demo.shoulder, demo.hand.empty() ? demo.shoulder : demo.hand[0]};
@@ -101,21 +108,53 @@ std::vector<Situation> resolve_situations(const TargetSet& targets, const std::s
   return situations;
 }
 
-std::pair<std::string, std::string> chain_names(const std::string& chain, const Skeleton& skeleton,
-                                                const std::string& file) {
-  if (!chain.empty()) {
-    const auto colon = chain.find(':');
-    if (colon == std::string::npos || colon == 0 || colon + 1 == chain.size()) {
-      throw InputError("--chain", chain, "expected BASE:EFFECTOR joint names");
+Skeleton load_skeleton(const std::string& file, double metres_per_unit) {
+  Skeleton skeleton = file.empty() ? default_human() : read_bvh(file).skeleton;
+  if (metres_per_unit != 1.0) scale_skeleton(skeleton, metres_per_unit);
+  return skeleton;
+}
+
+namespace {
+
+// The chain the user named, or the arm of a known naming scheme.
+std::pair<std::string, std::string> chain_names(const std::string& chain_arg,
+                                                const Skeleton& skeleton, const std::string& file) {
+  if (!chain_arg.empty()) {
+    const auto colon = chain_arg.find(':');
+    if (colon == std::string::npos || colon == 0 || colon + 1 == chain_arg.size()) {
+      throw InputError("--chain", chain_arg, "expected BASE:EFFECTOR joint names");
     }
-    return {chain.substr(0, colon), chain.substr(colon + 1)};
+    return {chain_arg.substr(0, colon), chain_arg.substr(colon + 1)};
   }
-  for (const auto& [base, effector] :
-       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
-        std::pair{"RightShoulder", "RightWrist"}}) {
-    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) return {base, effector};
-  }
+  if (auto names = known_arm_chain(skeleton, false)) return *names;
   throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
+}
+
+}  // namespace
+
+ChainModel load_chain(const Skeleton& skeleton, const std::string& skeleton_name,
+                      const std::string& chain_arg, const std::string& limits_file) {
+  const auto [base, effector] = chain_names(chain_arg, skeleton, skeleton_name);
+  ChainModel chain = make_chain(skeleton, skeleton_name, base, effector);
+  if (limits_file.empty()) {
+    apply_default_limits(chain, skeleton);
+  } else {
+    apply_limits(chain, limits_file);
+  }
+  return chain;
+}
+
+std::vector<double> load_body_pose(const Skeleton& skeleton, const std::string& skeleton_file,
+                                   const std::string& pose, std::optional<std::uint64_t> frame) {
+  if (frame) {
+    if (skeleton_file.empty()) {
+      throw InputError("--body-frame", std::to_string(*frame),
+                       "needs --skeleton: the built-in human has no recorded frames");
+    }
+    return motion_frame(skeleton, read_bvh(skeleton_file).motion, skeleton_file, *frame);
+  }
+  if (pose == "natural") return natural_body_pose(skeleton);
+  return std::vector<double>(skeleton.channel_count, 0.0);
 }
 
 PreparedJob prepare_job(const JobSpec& spec) {
@@ -133,16 +172,11 @@ PreparedJob prepare_job(const JobSpec& spec) {
       std::any_of(job.targets.targets.begin(), job.targets.targets.end(),
                   [](const Target& t) { return !t.shoulder || !t.hand; });
   if (!spec.skeleton_file.empty() || spec.ik || anchors_from_actor) {
-    job.skeleton =
-        spec.skeleton_file.empty() ? default_human() : read_bvh(spec.skeleton_file).skeleton;
-    if (spec.skeleton_units != 1.0) scale_skeleton(*job.skeleton, spec.skeleton_units);
-    const auto [base, effector] = chain_names(spec.chain, *job.skeleton, job.skeleton_name);
-    job.chain = make_chain(*job.skeleton, job.skeleton_name, base, effector);
-    if (spec.limits_file.empty()) {
-      apply_default_limits(*job.chain, *job.skeleton);
-    } else {
-      apply_limits(*job.chain, spec.limits_file);
-    }
+    job.skeleton = load_skeleton(spec.skeleton_file.string(), spec.skeleton_units);
+    job.chain = load_chain(*job.skeleton, job.skeleton_name, spec.chain, spec.limits_file.string());
+    job.body_pose =
+        load_body_pose(*job.skeleton, spec.skeleton_file.string(), spec.body_pose, spec.body_frame);
+    follow_body_pose(*job.chain, *job.skeleton, job.body_pose);
   }
 
   job.situations = resolve_situations(job.targets, targets_name, spec.options.frame,

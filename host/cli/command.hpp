@@ -3,6 +3,7 @@
 // function that runs it once the command line is parsed. main.cpp lists them and maps errors to
 // exit codes.
 #include <functional>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 
@@ -25,10 +26,13 @@ struct Command {
 
 Command add_retarget_command(CLI::App& app);
 Command add_devices_command(CLI::App& app);
+Command add_sequence_command(CLI::App& app);
+Command add_experiment_command(CLI::App& app);
 Command add_verify_command(CLI::App& app);
 Command add_compare_command(CLI::App& app);
 
-// The comparison rules' options, the same in retarget --verify, verify and compare.
-void add_verify_rules(CLI::App* cmd, VerifyRules& rules);
+// The comparison rules' options, the same in retarget --verify, verify and compare: the hand
+// tolerance first, then the IK rules.
+std::vector<CLI::Option*> add_verify_rules(CLI::App* cmd, VerifyRules& rules);
 
 }  // namespace massreach::cli

@@ -6,7 +6,9 @@
 #include <string>
 
 #include "cli/command.hpp"
+#include "cli/options.hpp"
 #include "massreach/backend.hpp"
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/error.hpp"
@@ -39,13 +41,11 @@ struct RetargetArgs {
   std::string chain;
   std::string limits;
   std::string bvh = "8";
+  std::string body_pose = "natural";
+  std::uint64_t body_frame = 0;
+  bool body_frame_given = false;
   IkSettings settings;
 };
-
-std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
-  if (args.backend == "cpu") return make_cpu_backend(args.threads);
-  return make_vulkan_backend(VulkanOptions{.device = args.device});
-}
 
 std::uint64_t bvh_count(const std::string& value) {
   if (value == "all") return kAllClips;
@@ -57,10 +57,8 @@ std::uint64_t bvh_count(const std::string& value) {
 }
 
 int run_retarget(const RetargetArgs& args) {
-  const bool built_in = args.demos.empty() && args.targets.empty();
-  if (args.demos.empty() != args.targets.empty()) {
-    throw Error("give both --demos and --targets, or neither for the built-in job");
-  }
+  // --demos and --targets need each other (add_retarget_options).
+  const bool built_in = args.demos.empty();
   JobSpec spec;
   spec.demos_file = args.demos;
   spec.targets_file = args.targets;
@@ -73,6 +71,8 @@ int run_retarget(const RetargetArgs& args) {
   spec.skeleton_units = args.skeleton_units;
   spec.chain = args.chain;
   spec.limits_file = args.limits;
+  spec.body_pose = args.body_pose;
+  if (args.body_frame_given) spec.body_frame = args.body_frame;
   spec.settings = args.settings;
   const PreparedJob job = prepare_job(spec);
   const JobPlan& plan = job.plan;
@@ -83,11 +83,12 @@ int run_retarget(const RetargetArgs& args) {
     run.target_actors = job.actors;
     run.skeleton = &*job.skeleton;
     run.bvh_clips = bvh_count(args.bvh);
+    run.body_pose = job.body_pose;
   }
   std::optional<ReferenceCheck> check;
   if (args.verify) run.verify = &check.emplace(job, args.verify_clips, args.verify_rules);
 
-  std::unique_ptr<Backend> backend = make_backend(args);
+  std::unique_ptr<Backend> backend = make_backend(args.backend, args.device, args.threads);
   run.out_dir = args.out;
   run.max_chunk_points = args.chunk_points;
   const RunSummary s = run_job(plan, *backend, run);
@@ -128,9 +129,13 @@ int run_retarget(const RetargetArgs& args) {
   return status;
 }
 
+// Options that mean nothing without another one are refused (exit 2) rather than ignored.
 void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
-  cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
-  cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+  CLI::Option* demos = cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
+  CLI::Option* targets =
+      cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+  demos->needs(targets);
+  targets->needs(demos);
   cmd->add_option("--frame", args.frame, "Coordinate system")
       ->check(CLI::IsMember({"object-shoulder", "object-hand"}))
       ->capture_default_str();
@@ -146,25 +151,45 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
                   "best ranked");
   cmd->add_option("--threads", args.threads, "CPU backend threads (0: all cores)");
   cmd->add_option("--out", args.out, "Result directory")->capture_default_str();
-  cmd->add_flag("--verify", args.verify,
-                "Recompute a sample of clips on the CPU reference and compare");
-  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")->capture_default_str();
-  add_verify_rules(cmd, args.verify_rules);
+  CLI::Option* verify = cmd->add_flag(
+      "--verify", args.verify, "Recompute a sample of clips on the CPU reference and compare");
+  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")
+      ->capture_default_str()
+      ->needs(verify);
+  const std::vector<CLI::Option*> rules = add_verify_rules(cmd, args.verify_rules);
+  for (CLI::Option* rule : rules) rule->needs(verify);
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
-  cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
-  cmd->add_option("--skeleton", args.skeleton, "BVH file of the virtual human (default: built-in)");
+  CLI::Option* ik = cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
+  // Only the hand rule applies without IK.
+  for (std::size_t r = 1; r < rules.size(); ++r) rules[r]->needs(ik);
+  CLI::Option* skeleton = cmd->add_option("--skeleton", args.skeleton,
+                                          "BVH file of the virtual human (default: built-in)");
   cmd->add_option("--skeleton-units", args.skeleton_units,
                   "Metres per BVH unit (0.01 for centimetres)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(skeleton);
   cmd->add_option("--chain", args.chain, "BASE:EFFECTOR joint names (default: the right arm)");
   cmd->add_option("--limits", args.limits, "massreach.limits/1 JSON of per-DOF limits (degrees)");
   cmd->add_option("--bvh", args.bvh, "BVH clips to write with --ik: all or the first N")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
+  CLI::Option* body_pose =
+      cmd->add_option("--body-pose", args.body_pose,
+                      "Pose of the joints the IK does not move: natural (standing) or zero")
+          ->check(CLI::IsMember({"natural", "zero"}))
+          ->capture_default_str();
+  cmd->add_option("--body-frame", args.body_frame,
+                  "Pose the joints the IK does not move as in this frame (from 0) of --skeleton")
+      ->each([&args](const std::string&) { args.body_frame_given = true; })
+      ->needs(skeleton)
+      ->excludes(body_pose);
   cmd->add_option("--max-iterations", args.settings.max_iterations, "IK iteration cap per frame")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
 }
 
 }  // namespace

@@ -9,24 +9,24 @@
 
 namespace massreach::cli {
 
-void add_verify_rules(CLI::App* cmd, VerifyRules& rules) {
-  cmd->add_option("--hand-tolerance,--verify-tolerance", rules.hand_tolerance,
-                  "Largest hand difference per coordinate (m)")
-      ->capture_default_str();
-  cmd->add_option("--effector-tolerance,--verify-ik-tolerance", rules.effector_tolerance,
-                  "Largest effector difference where both converged (m)")
-      ->capture_default_str();
-  cmd->add_option("--residual-epsilon", rules.residual_epsilon,
-                  "Where not both converged, how much larger the checked error may be (m)")
-      ->capture_default_str();
-  cmd->add_option("--residual-agreement", rules.residual_agreement,
-                  "Least fraction of those frames within the epsilon")
-      ->check(CLI::Range(0.0, 1.0))
-      ->capture_default_str();
-  cmd->add_option("--status-agreement", rules.status_agreement,
-                  "Least fraction of frames whose IK statuses agree")
-      ->check(CLI::Range(0.0, 1.0))
-      ->capture_default_str();
+std::vector<CLI::Option*> add_verify_rules(CLI::App* cmd, VerifyRules& rules) {
+  return {cmd->add_option("--hand-tolerance,--verify-tolerance", rules.hand_tolerance,
+                          "Largest hand difference per coordinate (m)")
+              ->capture_default_str(),
+          cmd->add_option("--effector-tolerance,--verify-ik-tolerance", rules.effector_tolerance,
+                          "Largest effector difference where both converged (m)")
+              ->capture_default_str(),
+          cmd->add_option("--residual-epsilon", rules.residual_epsilon,
+                          "Where not both converged, how much larger the checked error may be (m)")
+              ->capture_default_str(),
+          cmd->add_option("--residual-agreement", rules.residual_agreement,
+                          "Least fraction of those frames within the epsilon")
+              ->check(CLI::Range(0.0, 1.0))
+              ->capture_default_str(),
+          cmd->add_option("--status-agreement", rules.status_agreement,
+                          "Least fraction of frames whose IK statuses agree")
+              ->check(CLI::Range(0.0, 1.0))
+              ->capture_default_str()};
 }
 
 namespace {

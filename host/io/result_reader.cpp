@@ -56,6 +56,8 @@ void record_job_spec(const JobSpec& spec, const std::string& chain_names, json& 
   job["chain"] = chain_names.empty() ? spec.chain : chain_names;
   job["limits_file"] =
       spec.limits_file.empty() ? json(nullptr) : json(absolute_or(spec.limits_file, ""));
+  job["body_pose"] = spec.body_pose;
+  job["body_frame"] = spec.body_frame ? json(*spec.body_frame) : json(nullptr);
   job["ik"] = spec.ik;
   if (spec.ik) {
     job["ik_settings"] = {{"max_iterations", spec.settings.max_iterations},
@@ -93,6 +95,9 @@ JobSpec read_job_spec(const json& job, const std::string& file) {
       jf::number(jf::require(job, "skeleton_units", ctx), ctx.field("skeleton_units"));
   spec.chain = jf::string(jf::require(job, "chain", ctx), ctx.field("chain"));
   spec.limits_file = path_or_empty(job, "limits_file", "", ctx);
+  spec.body_pose = jf::string(jf::require(job, "body_pose", ctx), ctx.field("body_pose"));
+  if (!jf::require(job, "body_frame", ctx).is_null())
+    spec.body_frame = count(job, "body_frame", ctx);
   if (spec.ik) {
     const jf::Context sctx = ctx.field("ik_settings");
     const json& settings = jf::object(jf::require(job, "ik_settings", ctx), sctx);

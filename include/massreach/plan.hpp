@@ -56,10 +56,30 @@ struct RetargetPlan {
   }
 };
 
+// Tells one plan object from another: every JobPlan made (constructed, copied or moved) gets a new
+// value, so a backend that keeps a plan's inputs uploaded between run() calls never takes a new
+// plan for the last one, even one built at the same address. A plan must not change in place
+// between run() calls.
+class PlanIdentity {
+ public:
+  PlanIdentity() : value_(next()) {}
+  PlanIdentity(const PlanIdentity&) : value_(next()) {}
+  PlanIdentity& operator=(const PlanIdentity&) {
+    value_ = next();
+    return *this;
+  }
+  std::uint64_t value() const { return value_; }
+
+ private:
+  static std::uint64_t next();
+  std::uint64_t value_;
+};
+
 // Everything both backends need. `ik` is set when the job solves IK.
 struct JobPlan {
   RetargetPlan retarget;
   std::optional<IkPlan> ik;
+  PlanIdentity identity;
 };
 
 // The demo's own situation: its object, its shoulder, its first hand sample.
@@ -92,6 +112,8 @@ struct JobSpec {
   double skeleton_units = 1.0;          // metres per BVH unit
   std::string chain;                    // "BASE:EFFECTOR"; empty: the right arm of a known scheme
   std::filesystem::path limits_file;    // empty: the human-arm defaults
+  std::string body_pose = "natural";    // or "zero" (load_body_pose)
+  std::optional<std::uint64_t> body_frame;  // a frame of the skeleton file's motion instead
   IkSettings settings;
 };
 
@@ -106,15 +128,26 @@ struct PreparedJob {
   std::optional<ChainModel> chain;
   std::vector<Situation> situations;  // one per target, resolved
   std::vector<Actor> actors;          // one per target (IK)
+  std::vector<double> body_pose;      // with a skeleton: the joints the IK does not move
   JobPlan plan;
 };
 
 // Reads the inputs and builds the plan. Throws InputError on bad input, naming the file.
 PreparedJob prepare_job(const JobSpec& spec);
 
-// The chain `spec.chain` names ("BASE:EFFECTOR"), or the right arm of a known naming scheme in
-// `skeleton`. Throws InputError naming `file` when neither works.
-std::pair<std::string, std::string> chain_names(const std::string& chain, const Skeleton& skeleton,
-                                                const std::string& file);
+// The skeleton in `file` (empty: the built-in human), converted to metres.
+Skeleton load_skeleton(const std::string& file, double metres_per_unit);
+
+// The arm chain `chain_arg` names ("BASE:EFFECTOR"; empty: the right arm of a known naming
+// scheme), with the limits of `limits_file` (empty: the human-arm defaults). `skeleton_name` names
+// the skeleton in errors.
+ChainModel load_chain(const Skeleton& skeleton, const std::string& skeleton_name,
+                      const std::string& chain_arg, const std::string& limits_file);
+
+// The pose of the joints the IK does not move (massreach/body_pose.hpp): frame `frame` of the
+// skeleton file's own motion when given (it needs a skeleton file: the built-in human has no
+// recorded frames), else "natural" or "zero".
+std::vector<double> load_body_pose(const Skeleton& skeleton, const std::string& skeleton_file,
+                                   const std::string& pose, std::optional<std::uint64_t> frame);
 
 }  // namespace massreach

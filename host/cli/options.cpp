@@ -1,0 +1,32 @@
+#include "cli/options.hpp"
+
+#include "massreach/vulkan.hpp"
+
+namespace massreach::cli {
+
+std::unique_ptr<Backend> make_backend(const std::string& backend, const std::string& device,
+                                      unsigned threads) {
+  if (backend == "cpu") return make_cpu_backend(threads);
+  return make_vulkan_backend(VulkanOptions{.device = device});
+}
+
+void add_backend_options(CLI::App* cmd, BackendArgs& args) {
+  cmd->add_option("--backend", args.backend, "Where to compute")
+      ->check(CLI::IsMember({"vulkan", "cpu"}))
+      ->capture_default_str();
+  cmd->add_option("--device", args.device,
+                  "Vulkan device by name (substring) or index; default MASSREACH_DEVICE, else the "
+                  "best ranked");
+  cmd->add_option("--threads", args.threads, "CPU backend threads (0: all cores)");
+}
+
+void add_arm_options(CLI::App* cmd, ArmArgs& args) {
+  cmd->add_option("--skeleton", args.skeleton, "BVH file of the virtual human (default: built-in)");
+  cmd->add_option("--skeleton-units", args.skeleton_units,
+                  "Metres per BVH unit (0.01 for centimetres)")
+      ->capture_default_str();
+  cmd->add_option("--chain", args.chain, "BASE:EFFECTOR joint names (default: the right arm)");
+  cmd->add_option("--limits", args.limits, "massreach.limits/1 JSON of per-DOF limits (degrees)");
+}
+
+}  // namespace massreach::cli

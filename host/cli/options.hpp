@@ -1,0 +1,44 @@
+#pragma once
+// What several subcommands read from their options the same way: the backend, the virtual human's
+// skeleton and arm chain.
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "massreach/backend.hpp"
+#include "massreach/ik.hpp"
+#include "massreach/plan.hpp"
+#include "massreach/skeleton.hpp"
+
+namespace massreach::cli {
+
+// "cpu": the CPU reference on `threads` threads (0: all cores); otherwise Vulkan on `device` (a
+// name substring or index; empty: MASSREACH_DEVICE, else the best ranked).
+std::unique_ptr<Backend> make_backend(const std::string& backend, const std::string& device,
+                                      unsigned threads);
+
+// The skeleton, chain and body pose come from the library: load_skeleton(), load_chain(),
+// load_body_pose() (massreach/plan.hpp).
+
+// --backend, --device, --threads as `retarget` documents them.
+struct BackendArgs {
+  std::string backend = "vulkan";
+  std::string device;
+  unsigned threads = 0;
+};
+void add_backend_options(CLI::App* cmd, BackendArgs& args);
+
+// --skeleton, --skeleton-units, --chain, --limits as `retarget` documents them.
+struct ArmArgs {
+  std::string skeleton;
+  double skeleton_units = 1.0;
+  std::string chain;
+  std::string limits;
+};
+void add_arm_options(CLI::App* cmd, ArmArgs& args);
+
+}  // namespace massreach::cli
