@@ -212,11 +212,16 @@ VerifyReport verify_result(const fs::path& dir, std::uint64_t clips, const Verif
 VerifyReport compare_results(const fs::path& baseline, const fs::path& checked, std::uint64_t clips,
                              const VerifyRules& rules) {
   ResultReader a(baseline), b(checked);
-  // The same job: every recorded input and setting equal (backend and device may differ).
+  // The same job: every recorded setting equal (backend and device may differ).
   json ja, jb;
   record_job_spec(a.job().spec, "", ja);
   record_job_spec(b.job().spec, "", jb);
   for (const auto& [key, value] : ja.items()) {
+    // Paths are not compared: B may come from another machine. The job is made from A's inputs,
+    // and check_same_job holds B to its counts and DOFs.
+    if (key == "demos_file" || key == "targets_file" || key == "skeleton" || key == "limits_file") {
+      continue;
+    }
     if (jb[key] != value) {
       throw InputError((checked / "clips.json").string(), "job." + key,
                        jb[key].dump() + " here, " + value.dump() + " in " +

@@ -305,6 +305,22 @@ TEST_CASE("verify DIR and compare find one altered joint value and name it", "[c
   }
 }
 
+TEST_CASE("compare takes the same job run from inputs elsewhere (another machine)",
+          "[cpu][verify]") {
+  const TempDir here, there;
+  const TargetSet targets = hard_targets(4, 0.6, 5);
+  const fs::path a = here / "a", b = there / "b";
+  for (const auto& [dir, out] : {std::pair{&here, a}, std::pair{&there, b}}) {
+    const CliRun run = run_cli(
+        concat(job_files(*dir, targets), {"--ik", "--backend", "cpu", "--out", out.string()}));
+    REQUIRE(run.exit_code == 0);
+  }
+  const CliRun compare = run_cli({"compare", a.string(), b.string()});
+  INFO(compare.output);
+  CHECK(compare.exit_code == 0);
+  CHECK(compare.output.find("12 clips") != std::string::npos);
+}
+
 TEST_CASE("verify DIR refuses what is not a result, naming the file", "[cpu][verify]") {
   const TempDir dir;
   const CliRun run = run_cli({"verify", (dir / "nothing").string()});
