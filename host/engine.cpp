@@ -12,8 +12,9 @@
 
 #include "io/clip_bvh.hpp"
 #include "io/job_json.hpp"
-#include "io/staged_directory.hpp"
+#include "io/result_dir.hpp"
 #include "massreach/error.hpp"
+#include "massreach/interrupt.hpp"
 #include "massreach/io.hpp"
 #include "massreach/verify.hpp"
 
@@ -152,7 +153,7 @@ nlohmann::json clip_entry(const JobPlan& plan, std::uint64_t clip, const ChunkRe
 RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options) {
   const auto start = std::chrono::steady_clock::now();
   const RetargetPlan& rp = plan.retarget;
-  StagedDirectory dir(options.out_dir);
+  ResultDirectory dir(options.out_dir);
   const std::uint64_t points = rp.point_count();
   const std::uint64_t dofs = plan.ik ? plan.ik->chain.dofs.size() : 0;
 
@@ -178,6 +179,7 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
   summary.clips = rp.clip_count();
   summary.points = points;
   for (const ClipRange& range : plan_chunks(rp, max_points)) {
+    throw_if_interrupted();
     const ChunkResult result = backend.run(plan, range);
     hand.write(result.hand);
     if (plan.ik) {

@@ -9,7 +9,8 @@
 #include <nlohmann/json.hpp>
 
 #include "io/json_output.hpp"
-#include "io/staged_directory.hpp"
+#include "io/result_dir.hpp"
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
@@ -163,10 +164,12 @@ std::vector<glm::dvec3> points(std::span<const float> xyz) {
 
 Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir,
                           const std::function<void(const std::filesystem::path&)>& before_commit) {
-  StagedDirectory dir(out_dir);
+  ResultDirectory dir(out_dir);
   const Skeleton human = default_human();
   ChainModel chain = make_chain(human, "(built-in human)", "RightArm", "RightHand_end");
   apply_default_limits(chain, human);
+  const std::vector<double> body_pose = natural_body_pose(human);
+  follow_body_pose(chain, human, body_pose);
   const Actor actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
   const glm::dmat4 base = chain_base(chain, actor);
   const glm::dvec3 rest_hand = effector_position(chain, base, rest_posture(chain));
@@ -212,6 +215,7 @@ Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir
     run.verify = &check;
     run.bvh_clips = kAllClips;
     run.skeleton = &human;
+    run.body_pose = body_pose;
     run.target_actors.assign(targets.targets.size(), actor);
     run_job(plan, backend, run);
     result.verify[k] = check.report();

@@ -5,9 +5,9 @@
 namespace massreach::cli {
 
 std::unique_ptr<Backend> make_backend(const std::string& backend, const std::string& device,
-                                      unsigned threads) {
+                                      unsigned threads, std::uint64_t memory_limit) {
   if (backend == "cpu") return make_cpu_backend(threads);
-  return make_vulkan_backend(VulkanOptions{.device = device});
+  return make_vulkan_backend(VulkanOptions{.device = device, .memory_limit = memory_limit});
 }
 
 void add_backend_options(CLI::App* cmd, BackendArgs& args) {

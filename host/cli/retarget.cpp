@@ -34,6 +34,7 @@ struct RetargetArgs {
   std::uint64_t verify_clips = 1000;
   VerifyRules verify_rules;
   std::uint64_t chunk_points = 0;
+  std::uint64_t memory_limit = 0;
   // IK
   bool ik = false;
   std::string skeleton;
@@ -88,7 +89,8 @@ int run_retarget(const RetargetArgs& args) {
   std::optional<ReferenceCheck> check;
   if (args.verify) run.verify = &check.emplace(job, args.verify_clips, args.verify_rules);
 
-  std::unique_ptr<Backend> backend = make_backend(args.backend, args.device, args.threads);
+  std::unique_ptr<Backend> backend =
+      make_backend(args.backend, args.device, args.threads, args.memory_limit);
   run.out_dir = args.out;
   run.max_chunk_points = args.chunk_points;
   const RunSummary s = run_job(plan, *backend, run);
@@ -160,6 +162,8 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   for (CLI::Option* rule : rules) rule->needs(verify);
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
+  cmd->add_option("--memory-limit", args.memory_limit,
+                  "Most bytes of Vulkan memory to use; chunks shrink to fit (0: no cap)");
   CLI::Option* ik = cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
   // Only the hand rule applies without IK.
   for (std::size_t r = 1; r < rules.size(); ++r) rules[r]->needs(ik);
