@@ -16,6 +16,7 @@
 #include "massreach/io.hpp"
 #include "massreach/plan.hpp"
 #include "massreach/skeleton.hpp"
+#include "massreach/verify.hpp"
 
 namespace massreach {
 
@@ -141,7 +142,8 @@ nlohmann::json json_shape(const PathShape& s) {
 
 nlohmann::json json_verify(const VerifyReport& v) {
   return {{"clips", v.clips},
-          {"points", v.points},
+          {"points", v.frames},
+          {"passed", v.passed()},
           {"hand_max", v.hand.max},
           {"hand_mean", v.hand.mean},
           {"effector_max", v.effector.max},
@@ -195,21 +197,28 @@ Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir
   nlohmann::json frames_json = nlohmann::json::object();
   for (std::size_t k = 0; k < kFrames.size(); ++k) {
     const RetargetOptions options{kFrames[k], AxisMode::Up, true};
-    JobPlan plan;
-    plan.retarget = make_retarget_plan(
-        demos, resolve_situations(targets, "(figure 2)", options.frame, &chain), options);
-    plan.ik = IkPlan{chain, IkSettings{}, std::vector<glm::dmat4>(targets.targets.size(), base)};
+    // The job as prepare_job would make it, so that the independent reference checks it.
+    PreparedJob job;
+    job.spec.options = options;
+    job.spec.ik = true;
+    job.demos = demos;
+    job.targets = targets;
+    job.situations = resolve_situations(targets, "(figure 2)", options.frame, &chain);
+    job.plan.retarget = make_retarget_plan(demos, job.situations, options);
+    job.plan.ik =
+        IkPlan{chain, IkSettings{}, std::vector<glm::dmat4>(targets.targets.size(), base)};
+    const JobPlan& plan = job.plan;
+    ReferenceCheck check(job, kAllClips, VerifyRules{});
     RunOptions run;
     const std::string name = to_string(options.frame);
     run.out_dir = dir.path(name);
-    run.demos_file = "(built-in: " + demo.name + ")";
-    run.targets_file = "(figure 2 objects)";
-    run.verify_clips = kAllClips;
+    run.verify = &check;
     run.bvh_clips = kAllClips;
     run.skeleton = &human;
     run.body_pose = body_pose;
     run.target_actors.assign(targets.targets.size(), actor);
-    result.verify[k] = run_job(plan, backend, run).verify;
+    run_job(plan, backend, run);
+    result.verify[k] = check.report();
 
     const std::vector<glm::dvec3> hand = points(read_npy(run.out_dir / "hand.npy").floats());
     const NpyArray joints = read_npy(run.out_dir / "joints.npy");

@@ -11,6 +11,7 @@
 
 #include "massreach/backend.hpp"
 #include "massreach/ik.hpp"
+#include "massreach/plan.hpp"
 #include "massreach/skeleton.hpp"
 
 namespace massreach::cli {
@@ -21,20 +22,8 @@ namespace massreach::cli {
 std::unique_ptr<Backend> make_backend(const std::string& backend, const std::string& device,
                                       unsigned threads, std::uint64_t memory_limit = 0);
 
-// The skeleton in `file` (empty: the built-in human), converted to metres.
-Skeleton load_skeleton(const std::string& file, double metres_per_unit);
-
-// The arm chain `chain_arg` names ("BASE:EFFECTOR"; empty: the right arm of a known naming
-// scheme), with the limits of `limits_file` (empty: the human-arm defaults). `skeleton_name` names
-// the skeleton in errors.
-ChainModel load_chain(const Skeleton& skeleton, const std::string& skeleton_name,
-                      const std::string& chain_arg, const std::string& limits_file);
-
-// The pose of the joints the IK does not move (massreach/body_pose.hpp): frame `frame` of the
-// skeleton file's own motion when given (it needs a skeleton file: the built-in human has no
-// recorded frames), else "natural" or "zero".
-std::vector<double> load_body_pose(const Skeleton& skeleton, const std::string& skeleton_file,
-                                   const std::string& pose, std::optional<std::uint64_t> frame);
+// The skeleton, chain and body pose come from the library: load_skeleton(), load_chain(),
+// load_body_pose() (massreach/plan.hpp).
 
 // --backend, --device, --threads as `retarget` documents them.
 struct BackendArgs {

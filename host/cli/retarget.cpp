@@ -15,7 +15,7 @@
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 #include "massreach/skeleton.hpp"
-#include "massreach/take.hpp"
+#include "massreach/verify.hpp"
 #include "massreach/vulkan.hpp"
 
 namespace massreach::cli {
@@ -34,8 +34,7 @@ struct RetargetArgs {
   std::string out = "massreach-out";
   bool verify = false;
   std::uint64_t verify_clips = 1000;
-  double verify_tolerance = 1e-5;
-  double verify_ik_tolerance = 1e-4;
+  VerifyRules verify_rules;
   std::uint64_t chunk_points = 0;
   std::uint64_t memory_limit = 0;
   // IK
@@ -49,15 +48,6 @@ struct RetargetArgs {
   IkSettings settings;
 };
 
-// A massreach.demos/1 file, or a BVH take segmented with the default rules.
-DemoSet read_demo_source(const RetargetArgs& args) {
-  const std::string extension = std::filesystem::path(args.demos).extension().string();
-  if (extension != ".bvh" && extension != ".BVH") return read_demos(args.demos);
-  TakeOptions take;
-  take.joints.metres_per_unit = parse_units(args.demos_units, "--demos-units");
-  return read_take_demos(args.demos, take);
-}
-
 std::uint64_t bvh_count(const std::string& value) {
   if (value == "all") return kAllClips;
   // Digits only: strtoull would also take a sign or spaces.
@@ -70,62 +60,47 @@ std::uint64_t bvh_count(const std::string& value) {
 int run_retarget(const RetargetArgs& args) {
   // --demos and --targets need each other (add_retarget_options).
   const bool built_in = args.demos.empty();
-  const DemoSet demos = built_in ? default_demos() : read_demo_source(args);
-  const TargetSet targets = built_in ? default_targets() : read_targets(args.targets);
-  const std::string targets_name = built_in ? "(built-in)" : args.targets;
-
-  // The virtual human: the given skeleton, or the built-in one when IK runs or the built-in
-  // targets need its shoulder and hand.
-  std::optional<Skeleton> skeleton;
-  std::optional<ChainModel> chain;
-  std::vector<double> body_pose;
-  const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
-  if (!args.skeleton.empty() || args.ik || built_in) {
-    skeleton = load_skeleton(args.skeleton, args.skeleton_units);
-    chain = load_chain(*skeleton, skeleton_name, args.chain, args.limits);
-    body_pose = load_body_pose(*skeleton, args.skeleton, args.body.pose, args.body.chosen_frame());
-    if (!args.limits.empty()) apply_body_rest(args.limits, *skeleton, *chain, body_pose);
-    follow_body_pose(*chain, *skeleton, body_pose);
-  }
-
-  RetargetOptions options;
-  options.frame =
+  JobSpec spec;
+  spec.demos_file = args.demos;
+  spec.demos_units = args.demos_units;
+  spec.targets_file = args.targets;
+  spec.options.frame =
       args.frame == "object-shoulder" ? FrameKind::ObjectShoulder : FrameKind::ObjectHand;
-  options.axis = args.axis == "object" ? AxisMode::Object : AxisMode::Up;
-  options.scale = !args.no_scale;
-
-  JobPlan plan;
-  plan.retarget = make_retarget_plan(
-      demos, resolve_situations(targets, targets_name, options.frame, chain ? &*chain : nullptr),
-      options);
+  spec.options.axis = args.axis == "object" ? AxisMode::Object : AxisMode::Up;
+  spec.options.scale = !args.no_scale;
+  spec.ik = args.ik;
+  spec.skeleton_file = args.skeleton;
+  spec.skeleton_units = args.skeleton_units;
+  spec.chain = args.chain;
+  spec.limits_file = args.limits;
+  spec.body_pose = args.body.pose;
+  spec.body_frame = args.body.chosen_frame();
+  spec.settings = args.settings;
+  const PreparedJob job = prepare_job(spec);
+  const JobPlan& plan = job.plan;
+  const RetargetOptions& options = spec.options;
   RunOptions run;
+  run.spec = &spec;
   if (args.ik) {
-    IkPlan ik{*chain, args.settings, {}};
-    for (const Target& target : targets.targets) {
-      const Actor actor = target.actor.value_or(Actor{});
-      ik.target_base.push_back(chain_base(*chain, actor));
-      run.target_actors.push_back(actor);
-    }
-    plan.ik = std::move(ik);
-    run.skeleton = &*skeleton;
+    run.target_actors = job.actors;
+    run.skeleton = &*job.skeleton;
     run.bvh_clips = bvh_count(args.bvh);
-    run.body_pose = body_pose;
+    run.body_pose = job.body_pose;
   }
+  std::optional<ReferenceCheck> check;
+  if (args.verify) run.verify = &check.emplace(job, args.verify_clips, args.verify_rules);
 
   std::unique_ptr<Backend> backend =
       make_backend(args.backend, args.device, args.threads, args.memory_limit);
   run.out_dir = args.out;
-  run.demos_file = built_in ? "(built-in)" : args.demos;
-  run.targets_file = targets_name;
   run.max_chunk_points = args.chunk_points;
-  run.verify_clips = args.verify ? args.verify_clips : 0;
   const RunSummary s = run_job(plan, *backend, run);
 
   std::printf("massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s\n",
-              demos.demos.size(), targets.targets.size(), static_cast<unsigned long long>(s.clips),
-              static_cast<unsigned long long>(s.points), to_string(options.frame),
-              to_string(options.axis), options.scale ? "scaled" : "unscaled",
-              built_in ? " [built-in demo data]" : "");
+              job.demos.demos.size(), job.targets.targets.size(),
+              static_cast<unsigned long long>(s.clips), static_cast<unsigned long long>(s.points),
+              to_string(options.frame), to_string(options.axis),
+              options.scale ? "scaled" : "unscaled", built_in ? " [built-in demo data]" : "");
   std::printf("backend:  %s on %s\n", backend->name().c_str(), backend->device_name().c_str());
   std::printf("time:     %.3f s, %.3g points/s, %llu chunk(s)\n", s.seconds,
               static_cast<double>(s.points) / s.seconds, static_cast<unsigned long long>(s.chunks));
@@ -135,33 +110,18 @@ int run_retarget(const RetargetArgs& args) {
     std::printf(
         "ik:       %s, chain %s -> %s, %zu DOFs: converged %llu, iteration cap %llu, "
         "unreachable %llu, limit-bound %llu frames\n",
-        skeleton_name.c_str(), skeleton->joints[chain->base_joint].name.c_str(),
-        skeleton->joints[chain->effector_joint].name.c_str(), chain->dofs.size(),
+        job.skeleton_name.c_str(), job.skeleton->joints[job.chain->base_joint].name.c_str(),
+        job.skeleton->joints[job.chain->effector_joint].name.c_str(), job.chain->dofs.size(),
         static_cast<unsigned long long>(s.status_counts[0]),
         static_cast<unsigned long long>(s.status_counts[1]),
         static_cast<unsigned long long>(s.status_counts[2]),
         static_cast<unsigned long long>(s.status_counts[3]));
   }
   int status = 0;
-  if (args.verify) {
-    const VerifyReport& v = s.verify;
-    bool ok = v.hand.max <= args.verify_tolerance;
-    std::printf(
-        "verify:   %llu clips, %llu points vs CPU reference (double): hand max %.3g m, "
-        "mean %.3g m (tolerance %.3g m)\n",
-        static_cast<unsigned long long>(v.clips), static_cast<unsigned long long>(v.points),
-        v.hand.max, v.hand.mean, args.verify_tolerance);
-    if (plan.ik) {
-      ok = ok && v.effector.max <= args.verify_ik_tolerance;
-      std::printf(
-          "          effector max %.3g m, mean %.3g m (tolerance %.3g m); joints max %.3g "
-          "rad; statuses agree on %.4f%% of frames\n",
-          v.effector.max, v.effector.mean, args.verify_ik_tolerance, v.joints.max,
-          100.0 * static_cast<double>(v.status_matches) /
-              static_cast<double>(std::max<std::uint64_t>(1, v.points)));
-    }
-    std::printf("verify:   %s\n", ok ? "ok" : "FAILED");
-    if (!ok) status = kExitVerifyFailed;
+  if (check) {
+    print_report(check->report(), "CPU reference (double, independent)",
+                 backend->name() + " on " + backend->device_name());
+    if (!check->report().passed()) status = kExitVerifyFailed;
   }
   std::printf("wrote:    %s/ (clips.json, hand.npy%s", args.out.c_str(),
               plan.ik ? ", joints.npy, ik_error.npy, ik_status.npy" : "");
@@ -205,20 +165,15 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")
       ->capture_default_str()
       ->needs(verify);
-  cmd->add_option("--verify-tolerance", args.verify_tolerance, "Largest hand difference (m)")
-      ->capture_default_str()
-      ->needs(verify);
-  CLI::Option* verify_ik_tolerance =
-      cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
-                      "Largest effector difference (m)")
-          ->capture_default_str()
-          ->needs(verify);
+  const std::vector<CLI::Option*> rules = add_verify_rules(cmd, args.verify_rules);
+  for (CLI::Option* rule : rules) rule->needs(verify);
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
   cmd->add_option("--memory-limit", args.memory_limit,
                   "Most bytes of Vulkan memory to use; chunks shrink to fit (0: no cap)");
   CLI::Option* ik = cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
-  verify_ik_tolerance->needs(ik);
+  // Only the hand rule applies without IK.
+  for (std::size_t r = 1; r < rules.size(); ++r) rules[r]->needs(ik);
   CLI::Option* skeleton = cmd->add_option("--skeleton", args.skeleton,
                                           "BVH file of the virtual human (default: built-in)");
   cmd->add_option("--skeleton-units", args.skeleton_units,

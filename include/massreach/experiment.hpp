@@ -12,6 +12,7 @@
 #include "massreach/backend.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/job.hpp"
+#include "massreach/verify.hpp"
 
 namespace massreach {
 

@@ -2,13 +2,16 @@
 // A job prepared once on the host, in double precision, for the backends to run chunk by chunk:
 // each demonstration encoded once in its own frame, each target's frame built once.
 #include <cstdint>
+#include <filesystem>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "massreach/frames.hpp"
 #include "massreach/ik.hpp"
 #include "massreach/job.hpp"
+#include "massreach/skeleton.hpp"
 
 namespace massreach {
 
@@ -86,11 +89,66 @@ Situation demo_situation(const Demo& demo);
 RetargetPlan make_retarget_plan(const DemoSet& demos, const std::vector<Situation>& targets,
                                 const RetargetOptions& options);
 
-// Resolves each target's shoulder and start hand: given values win; without them the actor's own
-// anchors by FK through `chain` (its base joint, and its effector at the rest posture). Without a
-// chain only the anchor `kind` needs is required (the other copies it); a missing one throws
-// InputError naming `file` and the target.
+// How far (metres) a target's given shoulder or start hand may lie from the actor's own, by the
+// skeleton's FK, before the situation counts as inconsistent.
+inline constexpr double kSituationTolerance = 0.01;
+
+// Resolves each target's shoulder and start hand. With a chain, they are the actor's own by FK
+// (its base joint, and its effector at the rest posture); a given one must agree with it within
+// kSituationTolerance, else InputError names `file`, the target and the distance. Without a chain
+// only the anchor `kind` needs is required (the other copies it); a missing one throws InputError
+// naming `file` and the target.
 std::vector<Situation> resolve_situations(const TargetSet& targets, const std::string& file,
                                           FrameKind kind, const ChainModel* chain = nullptr);
+
+// How a job is made from its inputs: what `retarget` is told, recorded in clips.json's "job" so
+// that `massreach verify DIR` can make the same job again. Empty file names mean the built-in data.
+struct JobSpec {
+  std::filesystem::path demos_file;  // massreach.demos/1, or a BVH take (segmented, default rules)
+  std::string demos_units = "m";     // metres per unit of a BVH take (parse_units)
+  std::filesystem::path targets_file;
+  RetargetOptions options;
+  bool ik = false;
+  std::filesystem::path skeleton_file;  // empty: the built-in human
+  double skeleton_units = 1.0;          // metres per BVH unit
+  std::string chain;                    // "BASE:EFFECTOR"; empty: the right arm of a known scheme
+  std::filesystem::path limits_file;    // empty: the human-arm defaults
+  std::string body_pose = "natural";    // or "zero" (load_body_pose)
+  std::optional<std::uint64_t> body_frame;  // a frame of the skeleton file's motion instead
+  IkSettings settings;
+};
+
+// A job made from its spec: the inputs as read, the virtual human where one is needed (IK, or
+// targets that take their anchors from it), and the plan the backends run.
+struct PreparedJob {
+  JobSpec spec;
+  DemoSet demos;
+  TargetSet targets;
+  std::string skeleton_name;  // the file, or "(built-in human)"
+  std::optional<Skeleton> skeleton;
+  std::optional<ChainModel> chain;
+  std::vector<Situation> situations;  // one per target, resolved
+  std::vector<Actor> actors;          // one per target (IK)
+  std::vector<double> body_pose;      // with a skeleton: the joints the IK does not move
+  JobPlan plan;
+};
+
+// Reads the inputs and builds the plan. Throws InputError on bad input, naming the file.
+PreparedJob prepare_job(const JobSpec& spec);
+
+// The skeleton in `file` (empty: the built-in human), converted to metres.
+Skeleton load_skeleton(const std::string& file, double metres_per_unit);
+
+// The arm chain `chain_arg` names ("BASE:EFFECTOR"; empty: the right arm of a known naming
+// scheme), with the limits of `limits_file` (empty: the human-arm defaults). `skeleton_name` names
+// the skeleton in errors.
+ChainModel load_chain(const Skeleton& skeleton, const std::string& skeleton_name,
+                      const std::string& chain_arg, const std::string& limits_file);
+
+// The pose of the joints the IK does not move (massreach/body_pose.hpp): frame `frame` of the
+// skeleton file's own motion when given (it needs a skeleton file: the built-in human has no
+// recorded frames), else "natural" or "zero".
+std::vector<double> load_body_pose(const Skeleton& skeleton, const std::string& skeleton_file,
+                                   const std::string& pose, std::optional<std::uint64_t> frame);
 
 }  // namespace massreach
