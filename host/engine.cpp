@@ -1,16 +1,21 @@
 #include "massreach/engine.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <future>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
 #include <system_error>
+#include <type_traits>
 
 #include <nlohmann/json.hpp>
 
 #include "io/clip_bvh.hpp"
+#include "io/json_fields.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 
@@ -18,11 +23,12 @@ namespace massreach {
 
 namespace fs = std::filesystem;
 
-std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_points) {
+std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_points,
+                                   ClipRange clips) {
   std::vector<ClipRange> chunks;
-  ClipRange current;
+  ClipRange current{clips.first, 0};
   std::uint64_t points = 0;
-  for (std::uint64_t c = 0; c < plan.clip_count(); ++c) {
+  for (std::uint64_t c = clips.first; c < clips.first + clips.count; ++c) {
     const std::uint64_t frames = plan.clip_frames(c);
     if (frames > max_points) {
       throw Error("clip " + std::to_string(c) + " has " + std::to_string(frames) +
@@ -38,6 +44,61 @@ std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_p
   }
   if (current.count > 0) chunks.push_back(current);
   return chunks;
+}
+
+std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_points) {
+  return plan_chunks(plan, max_points, ClipRange{0, plan.clip_count()});
+}
+
+OutputSelection default_outputs(bool ik) {
+  return OutputSelection{true, ik, ik, ik};
+}
+
+OutputSelection parse_outputs(const std::string& list, bool ik) {
+  OutputSelection selected{false, false, false, false};
+  std::size_t begin = 0;
+  while (begin <= list.size()) {
+    const std::size_t comma = std::min(list.find(',', begin), list.size());
+    const std::string name = list.substr(begin, comma - begin);
+    bool* flag = name == "hand"        ? &selected.hand
+                 : name == "joints"    ? &selected.joints
+                 : name == "ik_error"  ? &selected.ik_error
+                 : name == "ik_status" ? &selected.ik_status
+                                       : nullptr;
+    if (flag == nullptr) {
+      throw InputError("--outputs", list,
+                       "unknown output '" + name + "' (expected hand, joints, ik_error, ik_status)");
+    }
+    if (*flag) throw InputError("--outputs", list, "'" + name + "' given twice");
+    if (!ik && flag != &selected.hand) {
+      throw InputError("--outputs", list, "'" + name + "' needs --ik");
+    }
+    *flag = true;
+    begin = comma + 1;
+  }
+  return selected;
+}
+
+Shard parse_shard(const std::string& text) {
+  const auto slash = text.find('/');
+  const auto digits = [](const std::string& s) {
+    return !s.empty() && s.size() < 8 && s.find_first_not_of("0123456789") == std::string::npos;
+  };
+  if (slash != std::string::npos && digits(text.substr(0, slash)) &&
+      digits(text.substr(slash + 1))) {
+    const Shard shard{std::stoull(text.substr(0, slash)), std::stoull(text.substr(slash + 1))};
+    if (shard.count > 0 && shard.count <= kMaxShards && shard.index < shard.count) return shard;
+  }
+  throw InputError("--shard", text, "expected I/N with 0 <= I < N <= 1000000 (e.g. 0/4)");
+}
+
+ClipRange shard_clips(std::uint64_t clip_count, Shard shard) {
+  // clip_count * index / count without overflowing (count <= kMaxShards).
+  const auto boundary = [&](std::uint64_t i) {
+    return clip_count / shard.count * i + clip_count % shard.count * i / shard.count;
+  };
+  const std::uint64_t first = boundary(shard.index);
+  return ClipRange{first, boundary(shard.index + 1) - first};
 }
 
 namespace {
@@ -85,38 +146,96 @@ class StagedDirectory {
   bool committed_ = false;
 };
 
-// clips.json is streamed one clip at a time: a job of millions of clips never holds them all.
-class ClipsJsonWriter {
+// clips.json: one top-level key per line, arrays one element per line, keys in nlohmann's
+// (sorted) order. merge_shards() writes the merged result through this same function, so a
+// merged clips.json is byte for byte the unsharded one.
+void write_clips_json(const fs::path& path, const nlohmann::json& doc) {
+  std::string text = "{";
+  bool first_key = true;
+  for (const auto& [key, value] : doc.items()) {
+    text += first_key ? "\n" : ",\n";
+    first_key = false;
+    text += nlohmann::json(key).dump();
+    text += ": ";
+    if (value.is_array()) {
+      text += "[";
+      for (std::size_t i = 0; i < value.size(); ++i) {
+        text += i == 0 ? "\n" : ",\n";
+        text += value[i].dump();
+      }
+      text += "\n]";
+    } else {
+      text += value.dump();
+    }
+  }
+  text += "\n}\n";
+  write_whole_file(path, text);
+}
+
+// FNV-1a over the plan's numbers: shards of one job agree on it, shards of jobs that differ in
+// any input (not only in file names) do not.
+class Fingerprint {
  public:
-  ClipsJsonWriter(const fs::path& path, const nlohmann::json& job) : path_(path) {
-    file_ = std::fopen(path.string().c_str(), "wb");
-    if (file_ == nullptr) throw Error(path.string() + ": cannot open for writing");
-    std::fprintf(file_, "{\"format\": \"massreach.clips/1\",\n\"job\": %s,\n\"clips\": [\n",
-                 job.dump().c_str());
+  template <typename T>
+  void add(const T& value) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    const auto* bytes = reinterpret_cast<const unsigned char*>(&value);
+    for (std::size_t i = 0; i < sizeof(T); ++i) hash_ = (hash_ ^ bytes[i]) * 0x100000001b3ull;
   }
-  ~ClipsJsonWriter() {
-    if (file_ != nullptr) std::fclose(file_);
+  template <typename T>
+  void add_all(const std::vector<T>& values) {
+    add(values.size());
+    for (const T& v : values) add(v);
   }
-  ClipsJsonWriter(const ClipsJsonWriter&) = delete;
-  ClipsJsonWriter& operator=(const ClipsJsonWriter&) = delete;
-
-  void add(const nlohmann::json& clip) {
-    std::fprintf(file_, "%s%s", first_ ? "" : ",\n", clip.dump().c_str());
-    first_ = false;
+  void add(const std::string& text) {
+    add(text.size());
+    for (const char ch : text) add(ch);
   }
-
-  void finish() {
-    std::fprintf(file_, "\n]}\n");
-    const bool failed = std::ferror(file_) != 0;
-    const bool close_failed = std::fclose(file_) != 0;
-    file_ = nullptr;
-    if (failed || close_failed) throw Error(path_.string() + ": write failed");
+  std::string hex() const {
+    char out[17];
+    std::snprintf(out, sizeof out, "%016llx", static_cast<unsigned long long>(hash_));
+    return out;
   }
 
  private:
-  fs::path path_;
-  std::FILE* file_ = nullptr;
-  bool first_ = true;
+  std::uint64_t hash_ = 0xcbf29ce484222325ull;
+};
+
+std::string plan_fingerprint(const JobPlan& plan) {
+  const RetargetPlan& rp = plan.retarget;
+  Fingerprint f;
+  f.add(rp.options);
+  f.add(rp.target_count);
+  f.add_all(rp.local_points);
+  f.add_all(rp.demo_first_point);
+  f.add_all(rp.demo_flags);
+  f.add_all(rp.demo_frame_time);
+  f.add(rp.demo_names.size());
+  for (const std::string& name : rp.demo_names) f.add(name);
+  f.add_all(rp.target_frames);
+  if (plan.ik) {
+    for (const ChainDof& dof : plan.ik->chain.dofs) {
+      f.add(dof.name);
+      f.add(dof.offset);
+      f.add(dof.axis);
+      f.add(dof.lower);
+      f.add(dof.upper);
+      f.add(dof.rest);
+    }
+    f.add(plan.ik->chain.effector_offset);
+    f.add(plan.ik->settings);
+    f.add_all(plan.ik->target_base);
+  }
+  return f.hex();
+}
+
+// The per-clip columns (README "Results"), one .npy each, named by their key in job.clip_columns.
+struct ClipColumnFiles {
+  static constexpr const char* kFrameOffset = "clip_frame_offset.npy";
+  static constexpr const char* kFlags = "clip_flags.npy";
+  static constexpr const char* kStatusCounts = "clip_ik_status_counts.npy";
+  static constexpr const char* kMaxError = "clip_ik_max_error.npy";
+  static constexpr const char* kMaxJointStep = "clip_max_joint_step.npy";
 };
 
 nlohmann::json job_description(const JobPlan& plan, const Backend& backend,
@@ -135,19 +254,53 @@ nlohmann::json job_description(const JobPlan& plan, const Backend& backend,
       {"clip_count", rp.clip_count()},
       {"point_count", rp.point_count()},
       {"clip_index", "demo * target_count + target"},
+      {"fingerprint", plan_fingerprint(plan)},
   };
-  nlohmann::json files = {{"hand", "hand.npy"}};
+  const OutputSelection outputs = options.outputs.value_or(default_outputs(plan.ik.has_value()));
+  nlohmann::json files = nlohmann::json::object();
+  if (outputs.hand) files["hand"] = "hand.npy";
+  nlohmann::json columns = {{"frame_offset", ClipColumnFiles::kFrameOffset},
+                            {"flags", ClipColumnFiles::kFlags}};
   if (plan.ik) {
     nlohmann::json dofs = nlohmann::json::array();
     for (const ChainDof& dof : plan.ik->chain.dofs) dofs.push_back(dof.name);
     job["dofs"] = dofs;
     job["ik_status_codes"] = {"converged", "iteration-cap", "unreachable", "limit-bound"};
-    files["joints"] = "joints.npy";
-    files["ik_error"] = "ik_error.npy";
-    files["ik_status"] = "ik_status.npy";
+    if (outputs.joints) files["joints"] = "joints.npy";
+    if (outputs.ik_error) files["ik_error"] = "ik_error.npy";
+    if (outputs.ik_status) files["ik_status"] = "ik_status.npy";
+    columns["ik_status_counts"] = ClipColumnFiles::kStatusCounts;
+    columns["ik_max_error"] = ClipColumnFiles::kMaxError;
+    columns["max_joint_step"] = ClipColumnFiles::kMaxJointStep;
+    if (options.skeleton != nullptr && options.bvh_clips > 0) {
+      job["bvh"] = {{"clips", std::min(options.bvh_clips, rp.clip_count())},
+                    {"path", "bvh/clip_{index}.bvh"}};
+    }
   }
   job["files"] = files;
+  job["clip_columns"] = columns;
   return job;
+}
+
+// The small tables of clips.json: per demo and per target, what the per-clip columns refer to.
+nlohmann::json demo_table(const RetargetPlan& rp) {
+  nlohmann::json demos = nlohmann::json::array();
+  for (std::uint64_t d = 0; d < rp.demo_count(); ++d) {
+    demos.push_back({{"name", rp.demo_names[d]},
+                     {"frame_count", rp.demo_first_point[d + 1] - rp.demo_first_point[d]},
+                     {"frame_time", rp.demo_frame_time[d]},
+                     {"flags", frame_flag_names(rp.demo_flags[d])}});
+  }
+  return demos;
+}
+
+nlohmann::json target_table(const RetargetPlan& rp) {
+  nlohmann::json targets = nlohmann::json::array();
+  for (const Frame& frame : rp.target_frames) {
+    targets.push_back({{"object", {frame.origin.x, frame.origin.y, frame.origin.z}},
+                       {"flags", frame_flag_names(frame.flags)}});
+  }
+  return targets;
 }
 
 // Which clips the reference recomputes: `wanted` of them, spread evenly over the job.
@@ -188,108 +341,299 @@ void verify_clip(const JobPlan& plan, std::uint64_t clip, const ChunkResult& res
   }
 }
 
-// One clip's entry in clips.json (its rows start at `at` in the chunk's result); counts its flags
-// and, with IK, its frames' statuses into `summary`.
-nlohmann::json clip_entry(const JobPlan& plan, std::uint64_t clip, const ChunkResult& result,
-                          std::uint64_t at, RunSummary& summary) {
-  const RetargetPlan& rp = plan.retarget;
-  const std::uint32_t flags = rp.clip_flags(clip);
-  if (flags != kFrameOk) ++summary.flagged_clips;
-  nlohmann::json entry = {{"index", clip},
-                          {"demo", rp.demo_of(clip)},
-                          {"demo_name", rp.demo_names[rp.demo_of(clip)]},
-                          {"target", rp.target_of(clip)},
-                          {"frame_offset", rp.clip_first_point(clip)},
-                          {"frame_count", rp.clip_frames(clip)},
-                          {"frame_time", rp.demo_frame_time[rp.demo_of(clip)]},
-                          {"flags", frame_flag_names(flags)}};
-  if (!plan.ik) return entry;
-  std::uint64_t counts[4] = {0, 0, 0, 0};
-  float max_error = 0.0f;
-  for (std::uint64_t f = at; f < at + rp.clip_frames(clip); ++f) {
-    ++counts[result.ik_status[f] & 3u];
-    max_error = std::max(max_error, result.ik_error[f]);
+// Writes a job's result chunk by chunk into a staged directory: the selected per-frame arrays, the
+// per-clip columns, BVH clips, and at finish() clips.json. add() runs on the writing thread.
+class ResultWriter {
+ public:
+  ResultWriter(const StagedDirectory& dir, const JobPlan& plan, const Backend& backend,
+               const RunOptions& options, ClipRange clips)
+      : dir_(dir),
+        plan_(plan),
+        options_(options),
+        outputs_(options.outputs.value_or(default_outputs(plan.ik.has_value()))),
+        clips_(clips),
+        dofs_(plan.ik ? plan.ik->chain.dofs.size() : 0),
+        doc_({{"format", "massreach.clips/2"},
+              {"job", job_description(plan, backend, options)},
+              {"demos", demo_table(plan.retarget)},
+              {"targets", target_table(plan.retarget)}}) {
+    const RetargetPlan& rp = plan.retarget;
+    const std::uint64_t first_point = clips.count > 0 ? rp.clip_first_point(clips.first) : 0;
+    const std::uint64_t end_point =
+        clips.count > 0 ? rp.clip_first_point(clips.first + clips.count - 1) +
+                              rp.clip_frames(clips.first + clips.count - 1)
+                        : 0;
+    points_ = end_point - first_point;
+    if (options.shard) {
+      doc_["shard"] = {{"index", options.shard->index},  {"count", options.shard->count},
+                       {"first_clip", clips.first},     {"clip_count", clips.count},
+                       {"first_point", first_point},    {"point_count", points_}};
+    }
+    const auto array = [&](const char* name, NpyType type, std::vector<std::uint64_t> shape) {
+      return std::make_unique<NpyWriter>(dir.path(name), type, std::move(shape));
+    };
+    if (outputs_.hand) hand_ = array("hand.npy", NpyType::Float32, {points_, 3});
+    if (plan.ik && outputs_.joints) joints_ = array("joints.npy", NpyType::Float32, {points_, dofs_});
+    if (plan.ik && outputs_.ik_error) ik_error_ = array("ik_error.npy", NpyType::Float32, {points_});
+    if (plan.ik && outputs_.ik_status) ik_status_ = array("ik_status.npy", NpyType::UInt8, {points_});
+    frame_offset_ = array(ClipColumnFiles::kFrameOffset, NpyType::UInt64, {clips.count});
+    flags_ = array(ClipColumnFiles::kFlags, NpyType::UInt8, {clips.count});
+    if (plan.ik) {
+      status_counts_ = array(ClipColumnFiles::kStatusCounts, NpyType::UInt32, {clips.count, 4});
+      max_error_ = array(ClipColumnFiles::kMaxError, NpyType::Float32, {clips.count});
+      max_joint_step_ = array(ClipColumnFiles::kMaxJointStep, NpyType::Float32, {clips.count});
+      if (options.skeleton != nullptr && options.bvh_clips > 0 &&
+          clips.first < options.bvh_clips && clips.count > 0) {
+        fs::create_directories(dir.path("bvh"));
+      }
+    }
   }
-  for (int k = 0; k < 4; ++k) summary.status_counts[k] += counts[k];
-  entry["ik"] = {{"max_error", max_error},
-                 {"converged", counts[0]},
-                 {"iteration_cap", counts[1]},
-                 {"unreachable", counts[2]},
-                 {"limit_bound", counts[3]}};
-  return entry;
-}
+
+  std::uint64_t points() const { return points_; }
+
+  // One chunk's rows, in clip order after the previous chunk's.
+  void add(ClipRange range, const ChunkResult& result, RunSummary& summary) {
+    if (hand_) hand_->write(result.hand);
+    if (joints_) joints_->write(result.joints);
+    if (ik_error_) ik_error_->write(result.ik_error);
+    if (ik_status_) ik_status_->write(result.ik_status);
+    add_clip_columns(range, result, summary);
+    const RetargetPlan& rp = plan_.retarget;
+    const std::uint64_t chunk_first = rp.clip_first_point(range.first);
+    for (std::uint64_t c = range.first; c < range.first + range.count; ++c) {
+      const std::uint64_t at = rp.clip_first_point(c) - chunk_first;
+      if (plan_.ik && options_.skeleton != nullptr && c < options_.bvh_clips) {
+        const Actor actor =
+            options_.target_actors.empty() ? Actor{} : options_.target_actors[rp.target_of(c)];
+        std::string name = "clip_";
+        name += std::to_string(c);
+        name += ".bvh";
+        write_clip_bvh(dir_.path("bvh") / name, *options_.skeleton, plan_.ik->chain, actor,
+                       result.joints.subspan(at * dofs_, rp.clip_frames(c) * dofs_),
+                       rp.demo_frame_time[rp.demo_of(c)]);
+        ++summary.bvh_written;
+      }
+      if (is_verified(c, rp.clip_count(), options_.verify_clips)) {
+        verify_clip(plan_, c, result, at, ws_, summary.verify);
+      }
+    }
+  }
+
+  void finish() {
+    for (auto* array : {&hand_, &joints_, &ik_error_, &ik_status_, &frame_offset_, &flags_,
+                        &status_counts_, &max_error_, &max_joint_step_}) {
+      if (*array) (*array)->finish();
+    }
+    write_clips_json(dir_.path("clips.json"), doc_);
+  }
+
+ private:
+  // Per clip: its first row, its flags, and with IK its status counts, largest error and largest
+  // joint step between consecutive frames. Counts the flagged clips and frame statuses.
+  void add_clip_columns(ClipRange range, const ChunkResult& result, RunSummary& summary) {
+    const RetargetPlan& rp = plan_.retarget;
+    std::vector<std::uint64_t> offsets(range.count);
+    std::vector<std::uint8_t> flags(range.count);
+    std::vector<std::uint32_t> counts(plan_.ik ? range.count * 4 : 0);
+    std::vector<float> max_error(plan_.ik ? range.count : 0);
+    std::vector<float> max_step(plan_.ik ? range.count : 0);
+    const std::uint64_t chunk_first = rp.clip_first_point(range.first);
+    for (std::uint64_t k = 0; k < range.count; ++k) {
+      const std::uint64_t c = range.first + k;
+      offsets[k] = rp.clip_first_point(c);
+      flags[k] = static_cast<std::uint8_t>(rp.clip_flags(c));
+      if (flags[k] != kFrameOk) ++summary.flagged_clips;
+      if (!plan_.ik) continue;
+      const std::uint64_t at = offsets[k] - chunk_first;
+      const std::uint64_t frames = rp.clip_frames(c);
+      for (std::uint64_t f = at; f < at + frames; ++f) {
+        ++counts[k * 4 + (result.ik_status[f] & 3u)];
+        max_error[k] = std::max(max_error[k], result.ik_error[f]);
+        for (std::uint64_t j = 0; f > at && j < dofs_; ++j) {
+          max_step[k] = std::max(
+              max_step[k], std::abs(result.joints[f * dofs_ + j] - result.joints[(f - 1) * dofs_ + j]));
+        }
+      }
+      for (int s = 0; s < 4; ++s) summary.status_counts[s] += counts[k * 4 + s];
+    }
+    frame_offset_->write(offsets);
+    flags_->write(flags);
+    if (!plan_.ik) return;
+    status_counts_->write(counts);
+    max_error_->write(max_error);
+    max_joint_step_->write(max_step);
+  }
+
+  const StagedDirectory& dir_;
+  const JobPlan& plan_;
+  const RunOptions& options_;
+  OutputSelection outputs_;
+  ClipRange clips_;
+  std::uint64_t dofs_ = 0;
+  std::uint64_t points_ = 0;
+  nlohmann::json doc_;
+  std::unique_ptr<NpyWriter> hand_, joints_, ik_error_, ik_status_;
+  std::unique_ptr<NpyWriter> frame_offset_, flags_, status_counts_, max_error_, max_joint_step_;
+  IkWorkspace ws_;
+};
 
 }  // namespace
 
 RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options) {
   const auto start = std::chrono::steady_clock::now();
   const RetargetPlan& rp = plan.retarget;
+  const ClipRange clips = shard_clips(rp.clip_count(), options.shard.value_or(Shard{}));
   StagedDirectory dir(options.out_dir);
-  const std::uint64_t points = rp.point_count();
-  const std::uint64_t dofs = plan.ik ? plan.ik->chain.dofs.size() : 0;
-
-  NpyWriter hand(dir.path("hand.npy"), NpyType::Float32, {points, 3});
-  std::optional<NpyWriter> joints, ik_error, ik_status;
-  if (plan.ik) {
-    joints.emplace(dir.path("joints.npy"), NpyType::Float32,
-                   std::vector<std::uint64_t>{points, dofs});
-    ik_error.emplace(dir.path("ik_error.npy"), NpyType::Float32,
-                     std::vector<std::uint64_t>{points});
-    ik_status.emplace(dir.path("ik_status.npy"), NpyType::UInt8,
-                      std::vector<std::uint64_t>{points});
-  }
-  ClipsJsonWriter clips(dir.path("clips.json"), job_description(plan, backend, options));
-  if (plan.ik && options.skeleton != nullptr && options.bvh_clips > 0) {
-    fs::create_directories(dir.path("bvh"));
-  }
+  ResultWriter writer(dir, plan, backend, options, clips);
 
   std::uint64_t max_points = backend.max_chunk_points(plan);
   if (options.max_chunk_points != 0) max_points = std::min(max_points, options.max_chunk_points);
 
-  IkWorkspace ws;
   RunSummary summary;
-  summary.clips = rp.clip_count();
-  summary.points = points;
-  for (const ClipRange& range : plan_chunks(rp, max_points)) {
+  summary.clips = clips.count;
+  summary.points = writer.points();
+  ProgressUpdate progress{0, clips.count, 0, 0.0};
+  // Chunk k is written on another thread while chunk k+1 is computed here: the backend keeps the
+  // views of one run() valid through the next (backend.hpp).
+  std::future<void> writing;
+  for (const ClipRange& range : plan_chunks(rp, max_points, clips)) {
     const ChunkResult result = backend.run(plan, range);
-    hand.write(result.hand);
-    if (plan.ik) {
-      joints->write(result.joints);
-      ik_error->write(result.ik_error);
-      ik_status->write(result.ik_status);
-    }
-    const std::uint64_t chunk_first = rp.clip_first_point(range.first);
-    for (std::uint64_t c = range.first; c < range.first + range.count; ++c) {
-      const std::uint64_t first = rp.clip_first_point(c);
-      nlohmann::json entry = clip_entry(plan, c, result, first - chunk_first, summary);
-      if (plan.ik && options.skeleton != nullptr && c < options.bvh_clips) {
-        const std::string name = "clip_" + std::to_string(c) + ".bvh";
-        const Actor actor =
-            options.target_actors.empty() ? Actor{} : options.target_actors[rp.target_of(c)];
-        write_clip_bvh(
-            dir.path("bvh") / name, *options.skeleton, plan.ik->chain, actor,
-            result.joints.subspan((first - chunk_first) * dofs, rp.clip_frames(c) * dofs),
-            rp.demo_frame_time[rp.demo_of(c)]);
-        entry["bvh"] = "bvh/" + name;
-        ++summary.bvh_written;
-      }
-      clips.add(entry);
-      if (is_verified(c, rp.clip_count(), options.verify_clips)) {
-        verify_clip(plan, c, result, first - chunk_first, ws, summary.verify);
-      }
-    }
+    if (writing.valid()) writing.get();
+    writing = std::async(std::launch::async, [&, range, result] {
+      writer.add(range, result, summary);
+      progress.clips_done += range.count;
+      progress.points_done += rp.clip_first_point(range.first + range.count - 1) +
+                              rp.clip_frames(range.first + range.count - 1) -
+                              rp.clip_first_point(range.first);
+      progress.seconds =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      if (options.progress) options.progress(progress);
+    });
     ++summary.chunks;
   }
-  hand.finish();
-  if (plan.ik) {
-    joints->finish();
-    ik_error->finish();
-    ik_status->finish();
-  }
-  clips.finish();
+  if (writing.valid()) writing.get();
+  writer.finish();
   dir.commit();
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return summary;
+}
+
+namespace {
+
+struct ShardResult {
+  fs::path dir;
+  nlohmann::json doc;  // clips.json without "shard"
+  std::uint64_t index = 0;
+  std::uint64_t count = 0;
+  std::uint64_t clip_count = 0;
+  std::uint64_t point_count = 0;
+};
+
+ShardResult read_shard(const fs::path& dir) {
+  const fs::path file = dir / "clips.json";
+  if (!fs::exists(file)) {
+    throw InputError(dir.string(), "directory", "no clips.json: not a massreach shard result");
+  }
+  ShardResult shard{dir, json_fields::parse_document(file, "massreach.clips/2")};
+  const json_fields::Context ctx{file.string(), ""};
+  const nlohmann::json* info = json_fields::optional(shard.doc, "shard", ctx);
+  if (info == nullptr) {
+    throw InputError(file.string(), "shard", "missing: a result run without --shard I/N");
+  }
+  const json_fields::Context at = ctx.field("shard");
+  const auto count = [&](const char* key) {
+    const nlohmann::json& v = json_fields::require(*info, key, at);
+    if (!v.is_number_unsigned()) at.field(key).fail("expected a non-negative integer");
+    return v.get<std::uint64_t>();
+  };
+  shard.index = count("index");
+  shard.count = count("count");
+  shard.clip_count = count("clip_count");
+  shard.point_count = count("point_count");
+  shard.doc.erase("shard");
+  return shard;
+}
+
+// The first top-level or job field in which two results differ, for the error message.
+std::string first_difference(const nlohmann::json& a, const nlohmann::json& b) {
+  for (const auto& [key, value] : a.items()) {
+    if (!b.contains(key)) return key;
+    if (value == b[key]) continue;
+    if (key == "job" && value.is_object()) return "job." + first_difference(value, b[key]);
+    return key;
+  }
+  for (const auto& [key, value] : b.items()) {
+    if (!a.contains(key)) return key;
+  }
+  return "shard.count";
+}
+
+}  // namespace
+
+std::uint64_t merge_shards(const fs::path& out_dir, const std::vector<fs::path>& shard_dirs) {
+  if (shard_dirs.empty()) throw Error("merge: no shard directories given");
+  std::vector<ShardResult> shards;
+  for (const fs::path& dir : shard_dirs) shards.push_back(read_shard(dir));
+  const ShardResult& reference = shards.front();
+  std::map<std::uint64_t, const ShardResult*> by_index;
+  for (const ShardResult& shard : shards) {
+    const std::string file = (shard.dir / "clips.json").string();
+    if (shard.doc != reference.doc || shard.count != reference.count) {
+      throw InputError(file, first_difference(reference.doc, shard.doc),
+                       "a shard of a different job than " + reference.dir.string());
+    }
+    const auto [at, inserted] = by_index.emplace(shard.index, &shard);
+    if (!inserted) {
+      throw InputError(file, "shard.index",
+                       "shard " + std::to_string(shard.index) + "/" + std::to_string(shard.count) +
+                           " given twice (also " + at->second->dir.string() + ")");
+    }
+  }
+  for (std::uint64_t i = 0; i < reference.count; ++i) {
+    if (by_index.count(i) == 0) {
+      throw InputError(reference.dir.string(), "shards",
+                       "shard " + std::to_string(i) + "/" + std::to_string(reference.count) +
+                           " is missing (" + std::to_string(shards.size()) + " of " +
+                           std::to_string(reference.count) + " given)");
+    }
+  }
+
+  StagedDirectory out(out_dir);
+  const nlohmann::json& job = reference.doc["job"];
+  const auto merge_arrays = [&](const nlohmann::json& files, bool per_point) {
+    for (const auto& [key, name_value] : files.items()) {
+      const std::string name = name_value.get<std::string>();
+      std::vector<std::uint64_t> shape;
+      for (const auto& [index, shard] : by_index) {
+        const NpyHeader header = read_npy_header(shard->dir / name);
+        const std::uint64_t rows = per_point ? shard->point_count : shard->clip_count;
+        if (header.shape.empty() || header.shape[0] != rows) {
+          throw InputError((shard->dir / name).string(), "shape",
+                           "does not hold the shard's " + std::to_string(rows) + " rows");
+        }
+        if (shape.empty()) {
+          shape = header.shape;
+          shape[0] = 0;
+        }
+        shape[0] += rows;
+      }
+      NpyWriter writer(out.path(name), read_npy_header(reference.dir / name).type, shape);
+      for (const auto& [index, shard] : by_index) copy_npy_data(shard->dir / name, writer);
+      writer.finish();
+    }
+  };
+  merge_arrays(job["files"], true);
+  merge_arrays(job["clip_columns"], false);
+  for (const auto& [index, shard] : by_index) {
+    if (!fs::exists(shard->dir / "bvh")) continue;
+    fs::create_directories(out.path("bvh"));
+    for (const fs::directory_entry& entry : fs::directory_iterator(shard->dir / "bvh")) {
+      fs::copy_file(entry.path(), out.path("bvh") / entry.path().filename());
+    }
+  }
+  write_clips_json(out.path("clips.json"), reference.doc);
+  out.commit();
+  return job.value("clip_count", std::uint64_t{0});
 }
 
 }  // namespace massreach

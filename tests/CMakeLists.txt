@@ -16,3 +16,8 @@ target_compile_definitions(massreach_tests PRIVATE
   MASSREACH_BVH_DIR="/usr/share/assimp/models/BVH")
 add_dependencies(massreach_tests massreach)
 catch_discover_tests(massreach_tests PROPERTIES ENVIRONMENT "MASSREACH_VALIDATION=1")
+# The Slurm example on a one-node cluster started on localhost (root, slurm-wlm and munge needed;
+# exit 77 = skipped otherwise).
+add_test(NAME slurm_local_cluster
+         COMMAND bash ${CMAKE_SOURCE_DIR}/examples/slurm/test-local-cluster.sh $<TARGET_FILE:massreach>)
+set_tests_properties(slurm_local_cluster PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)

@@ -21,6 +21,7 @@
 #include <glm/gtc/quaternion.hpp>
 #include <nlohmann/json.hpp>
 
+#include "massreach/io.hpp"
 #include "massreach/job.hpp"
 
 extern char** environ;
@@ -220,6 +221,54 @@ inline CliRun run_cli(const std::vector<std::string>& args) {
   run.max_rss_kib = usage.ru_maxrss;
   run.output = read_text(log);
   return run;
+}
+
+// One clip of a result directory, gathered from clips.json's tables and the clip_*.npy columns.
+struct ResultClip {
+  std::uint64_t index = 0, demo = 0, target = 0;
+  std::uint64_t frame_offset = 0, frame_count = 0;
+  double frame_time = 0.0;
+  std::uint8_t flags = 0;
+  // With IK: frames per status (converged, iteration cap, unreachable, limit-bound), the largest
+  // error and the largest joint step between consecutive frames.
+  std::uint32_t ik_counts[4] = {0, 0, 0, 0};
+  float ik_max_error = 0.0f;
+  float max_joint_step = 0.0f;
+  std::string bvh;  // "bvh/clip_N.bvh", or empty when the clip has none
+};
+
+inline std::vector<ResultClip> read_result_clips(const std::filesystem::path& dir) {
+  const nlohmann::json doc = nlohmann::json::parse(read_text(dir / "clips.json"));
+  const nlohmann::json& job = doc["job"];
+  const nlohmann::json& columns = job["clip_columns"];
+  const std::uint64_t targets = job["target_count"];
+  const std::uint64_t first_clip = doc.contains("shard") ? doc["shard"]["first_clip"].get<std::uint64_t>() : 0;
+  const NpyArray offsets = read_npy(dir / columns["frame_offset"].get<std::string>());
+  const NpyArray flags = read_npy(dir / columns["flags"].get<std::string>());
+  const bool ik = columns.contains("ik_status_counts");
+  const std::uint64_t bvh_clips = job.contains("bvh") ? job["bvh"]["clips"].get<std::uint64_t>() : 0;
+  std::vector<ResultClip> clips(offsets.shape.at(0));
+  for (std::uint64_t k = 0; k < clips.size(); ++k) {
+    ResultClip& c = clips[k];
+    c.index = first_clip + k;
+    c.demo = c.index / targets;
+    c.target = c.index % targets;
+    c.frame_offset = offsets.uint64s()[k];
+    c.frame_count = doc["demos"][c.demo]["frame_count"];
+    c.frame_time = doc["demos"][c.demo]["frame_time"];
+    c.flags = flags.bytes()[k];
+    if (c.index < bvh_clips) c.bvh = "bvh/clip_" + std::to_string(c.index) + ".bvh";
+  }
+  if (!ik) return clips;
+  const NpyArray counts = read_npy(dir / columns["ik_status_counts"].get<std::string>());
+  const NpyArray max_error = read_npy(dir / columns["ik_max_error"].get<std::string>());
+  const NpyArray max_step = read_npy(dir / columns["max_joint_step"].get<std::string>());
+  for (std::uint64_t k = 0; k < clips.size(); ++k) {
+    for (int s = 0; s < 4; ++s) clips[k].ik_counts[s] = counts.uint32s()[k * 4 + s];
+    clips[k].ik_max_error = max_error.floats()[k];
+    clips[k].max_joint_step = max_step.floats()[k];
+  }
+  return clips;
 }
 
 // A point uniformly in the cube [-extent, extent]^3.

@@ -64,16 +64,15 @@ void check_result(const fs::path& out, const SmallJob& job, FrameKind kind) {
   const NpyArray hand = read_npy(out / "hand.npy");
   REQUIRE(hand.type == NpyType::Float32);
   REQUIRE(hand.shape == std::vector<std::uint64_t>{plan.point_count(), 3});
-  const nlohmann::json clips = nlohmann::json::parse(read_text(out / "clips.json"));
-  REQUIRE(clips["clips"].size() == plan.clip_count());
+  const std::vector<ResultClip> clips = read_result_clips(out);
+  REQUIRE(clips.size() == plan.clip_count());
   double max_diff = 0.0;
   for (std::uint64_t c = 0; c < plan.clip_count(); ++c) {
-    const nlohmann::json& entry = clips["clips"][c];
-    REQUIRE(entry["index"] == c);
-    REQUIRE(entry["demo"] == plan.demo_of(c));
-    REQUIRE(entry["target"] == plan.target_of(c));
-    REQUIRE(entry["frame_offset"] == plan.clip_first_point(c));
-    REQUIRE(entry["frame_count"] == plan.clip_frames(c));
+    const ResultClip& entry = clips[c];
+    REQUIRE(entry.demo == plan.demo_of(c));
+    REQUIRE(entry.target == plan.target_of(c));
+    REQUIRE(entry.frame_offset == plan.clip_first_point(c));
+    REQUIRE(entry.frame_count == plan.clip_frames(c));
     const Frame& frame = plan.target_frames[plan.target_of(c)];
     for (std::uint32_t f = 0; f < plan.clip_frames(c); ++f) {
       const glm::dvec3 p =

@@ -62,14 +62,15 @@ glm::dvec3 rest_hand(const Skeleton& skeleton, const ChainModel& chain, const Ac
 struct IkResult {
   nlohmann::json clips;
   NpyArray hand, joints, ik_error, ik_status;
+  std::vector<ResultClip> rows;
 };
 
 // Reads a result directory and checks what holds for every IK result: shapes and types, statuses
-// 0..3, finite errors, and per-clip summaries in clips.json that match the arrays.
+// 0..3, finite errors, and per-clip columns (clip_*.npy) that match the arrays.
 IkResult read_ik_result(const fs::path& out, const ChainModel& chain) {
   IkResult r{read_json(out / "clips.json"), read_npy(out / "hand.npy"),
              read_npy(out / "joints.npy"), read_npy(out / "ik_error.npy"),
-             read_npy(out / "ik_status.npy")};
+             read_npy(out / "ik_status.npy"), read_result_clips(out)};
   const std::uint64_t points = r.clips["job"]["point_count"];
   const std::uint64_t dofs = chain.dofs.size();
   nlohmann::json dof_names = nlohmann::json::array();
@@ -86,8 +87,8 @@ IkResult read_ik_result(const fs::path& out, const ChainModel& chain) {
   CHECK(std::all_of(joints.begin(), joints.end(), [](float v) { return std::isfinite(v); }));
 
   std::uint64_t covered = 0;
-  for (const nlohmann::json& clip : r.clips["clips"]) {
-    const std::uint64_t first = clip["frame_offset"], count = clip["frame_count"];
+  for (const ResultClip& clip : r.rows) {
+    const std::uint64_t first = clip.frame_offset, count = clip.frame_count;
     REQUIRE(first == covered);
     REQUIRE(first + count <= points);
     covered += count;
@@ -102,27 +103,22 @@ IkResult read_ik_result(const fs::path& out, const ChainModel& chain) {
       ++counts[status];
       max_error = std::max(max_error, error);
     }
-    const nlohmann::json& ik = clip["ik"];
-    CHECK(ik["converged"] == counts[0]);
-    CHECK(ik["iteration_cap"] == counts[1]);
-    CHECK(ik["unreachable"] == counts[2]);
-    CHECK(ik["limit_bound"] == counts[3]);
-    CHECK(ik["max_error"].get<float>() == max_error);
+    for (int s = 0; s < 4; ++s) CHECK(clip.ik_counts[s] == counts[s]);
+    CHECK(clip.ik_max_error == max_error);
   }
   CHECK(covered == points);
   return r;
 }
 
-// The clips named in clips.json have BVH files, the others none, and bvh/ holds nothing else.
+// The clips clips.json's job.bvh names have BVH files, the others none, and bvh/ holds nothing
+// else.
 std::vector<std::uint64_t> bvh_clips(const fs::path& out, const IkResult& r) {
   std::vector<std::uint64_t> named;
   std::set<std::string> expected;
-  for (const nlohmann::json& clip : r.clips["clips"]) {
-    if (!clip.contains("bvh")) continue;
-    const std::uint64_t index = clip["index"];
-    CHECK(clip["bvh"] == "bvh/clip_" + std::to_string(index) + ".bvh");
-    named.push_back(index);
-    expected.insert(clip["bvh"].get<std::string>());
+  for (const ResultClip& clip : r.rows) {
+    if (clip.bvh.empty()) continue;
+    named.push_back(clip.index);
+    expected.insert(clip.bvh);
   }
   std::set<std::string> present;
   for (const auto& entry : fs::directory_iterator(out / "bvh")) {
@@ -151,9 +147,9 @@ void check_assimp_opens(const fs::path& bvh, const Skeleton& skeleton, std::uint
 // zero, and the effector (by FK of the frame) sits on the hand target as closely as the IK solved.
 void check_clip_bvh(const fs::path& out, const IkResult& r, std::uint64_t c,
                     const Skeleton& skeleton, const ChainModel& chain, const Actor& actor) {
-  const nlohmann::json& clip = r.clips["clips"][c];
-  const std::uint64_t first = clip["frame_offset"], frames = clip["frame_count"];
-  const fs::path path = out / clip["bvh"].get<std::string>();
+  const ResultClip& clip = r.rows[c];
+  const std::uint64_t first = clip.frame_offset, frames = clip.frame_count;
+  const fs::path path = out / clip.bvh;
   INFO(path);
   check_assimp_opens(path, skeleton, frames);
 
@@ -161,7 +157,7 @@ void check_clip_bvh(const fs::path& out, const IkResult& r, std::uint64_t c,
   REQUIRE(back.skeleton.joints.size() == skeleton.joints.size());
   REQUIRE(back.skeleton.channel_count == skeleton.channel_count);
   REQUIRE(back.motion.frame_count == frames);
-  CHECK(back.motion.frame_time == Approx(clip["frame_time"].get<double>()).epsilon(1e-9));
+  CHECK(back.motion.frame_time == Approx(clip.frame_time).epsilon(1e-9));
   const Joint& root = skeleton.joints.front();
   const glm::dmat4 actor_world = actor_root(actor.root_position, actor.root_orientation);
   const std::size_t dofs = chain.dofs.size();
@@ -241,7 +237,7 @@ TEST_CASE(
   const ChainModel chain = default_chain(human, "RightArm", "RightHand_end");
   REQUIRE(chain.dofs.size() == 7);
   const IkResult r = read_ik_result(out, chain);
-  CHECK(r.clips["clips"].size() == default_demos().demos.size() * default_targets().targets.size());
+  CHECK(r.rows.size() == default_demos().demos.size() * default_targets().targets.size());
   REQUIRE(bvh_clips(out, r) == std::vector<std::uint64_t>{0, 1, 2});
 
   // The built-in targets' actor stands at the origin, upright: its pelvis is the root.
@@ -308,7 +304,7 @@ TEST_CASE("retarget --ik drives the CMU motion-capture skeleton through the CLI"
 
   const IkResult r = read_ik_result(out, chain);
   const std::uint64_t clips = demos.demos.size() * targets.targets.size();
-  REQUIRE(r.clips["clips"].size() == clips);
+  REQUIRE(r.rows.size() == clips);
   const auto statuses = r.ik_status.bytes();
   const std::size_t converged =
       static_cast<std::size_t>(std::count(statuses.begin(), statuses.end(), std::uint8_t{0}));
@@ -324,11 +320,11 @@ TEST_CASE("retarget --ik drives the CMU motion-capture skeleton through the CLI"
 
   REQUIRE(bvh_clips(out, r).size() == clips);
   for (std::uint64_t c = 0; c < clips; ++c) {
-    const nlohmann::json& clip = r.clips["clips"][c];
-    const Actor& actor = actors[clip["target"].get<std::size_t>() / 4];
+    const ResultClip& clip = r.rows[c];
+    const Actor& actor = actors[clip.target / 4];
     check_clip_bvh(out, r, c, cmu, chain, actor);
     // Object-hand (the default): each clip starts at its own actor's rest hand.
-    const std::uint64_t first = clip["frame_offset"];
+    const std::uint64_t first = clip.frame_offset;
     const glm::dvec3 hand = rest_hand(cmu, chain, actor);
     for (int k = 0; k < 3; ++k) {
       CHECK(r.hand.floats()[first * 3 + k] == Approx(hand[k]).margin(1e-6));
@@ -448,25 +444,24 @@ TEST_CASE(
         run_cli({"retarget", "--frame", frame, "--backend", "cpu", "--out", out.string()});
     INFO(run.output);
     REQUIRE(run.exit_code == 0);
-    const nlohmann::json clips = read_json(out / "clips.json");
+    const std::vector<ResultClip> clips = read_result_clips(out);
     const NpyArray hand = read_npy(out / "hand.npy");
     double max_gap = 0.0;
     std::size_t gapped = 0;
-    for (const nlohmann::json& clip : clips["clips"]) {
-      const std::uint64_t first = clip["frame_offset"];
-      const glm::dvec3 rest =
-          rest_hand(human, chain, *targets.targets[clip["target"].get<std::size_t>()].actor);
+    for (const ResultClip& clip : clips) {
+      const std::uint64_t first = clip.frame_offset;
+      const glm::dvec3 rest = rest_hand(human, chain, *targets.targets[clip.target].actor);
       const auto row = hand.floats().subspan(first * 3, 3);
       const double gap = glm::length(glm::dvec3(row[0], row[1], row[2]) - rest);
       max_gap = std::max(max_gap, gap);
       gapped += gap > 0.01 ? 1 : 0;
     }
-    INFO(gapped << " of " << clips["clips"].size() << " clips start over 1 cm from the hand; "
+    INFO(gapped << " of " << clips.size() << " clips start over 1 cm from the hand; "
                 << "largest gap " << max_gap << " m");
     if (std::string(frame) == "object-hand") {
       CHECK(max_gap <= 1e-6);
     } else {
-      CHECK(gapped * 2 > clips["clips"].size());
+      CHECK(gapped * 2 > clips.size());
     }
   }
 }

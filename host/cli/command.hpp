@@ -23,5 +23,7 @@ struct Command {
 
 Command add_retarget_command(CLI::App& app);
 Command add_devices_command(CLI::App& app);
+Command add_merge_command(CLI::App& app);
+Command add_targets_command(CLI::App& app);
 
 }  // namespace massreach::cli

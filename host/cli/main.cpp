@@ -18,6 +18,8 @@ int main(int argc, char** argv) {
   const std::vector<Command> commands = {
       add_retarget_command(app),
       add_devices_command(app),
+      add_merge_command(app),
+      add_targets_command(app),
   };
 
   try {

@@ -1,16 +1,20 @@
 // massreach retarget: every demonstration replayed against every target, with IK and verification.
+#include <unistd.h>
+
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
 #include <optional>
 #include <string>
 
+#include "cli/arm.hpp"
 #include "cli/command.hpp"
 #include "massreach/backend.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
+#include "massreach/progress.hpp"
 #include "massreach/skeleton.hpp"
 #include "massreach/vulkan.hpp"
 
@@ -40,29 +44,15 @@ struct RetargetArgs {
   std::string limits;
   std::string bvh = "8";
   IkSettings settings;
+  // The mass job
+  std::optional<std::string> outputs;  // unset: all that apply
+  std::string shard;    // empty: the whole job
+  bool quiet = false;
 };
 
 std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
   if (args.backend == "cpu") return make_cpu_backend(args.threads);
   return make_vulkan_backend(VulkanOptions{.device = args.device});
-}
-
-// The chain the user named, or the arm of a known naming scheme.
-std::pair<std::string, std::string> chain_names(const RetargetArgs& args, const Skeleton& skeleton,
-                                                const std::string& file) {
-  if (!args.chain.empty()) {
-    const auto colon = args.chain.find(':');
-    if (colon == std::string::npos || colon == 0 || colon + 1 == args.chain.size()) {
-      throw InputError("--chain", args.chain, "expected BASE:EFFECTOR joint names");
-    }
-    return {args.chain.substr(0, colon), args.chain.substr(colon + 1)};
-  }
-  for (const auto& [base, effector] :
-       {std::pair{"RightArm", "RightHand_end"}, std::pair{"RightArm", "RightHand"},
-        std::pair{"RightShoulder", "RightWrist"}}) {
-    if (skeleton.find(base) >= 0 && skeleton.find(effector) >= 0) return {base, effector};
-  }
-  throw InputError(file, "hierarchy", "no known right-arm joint names; give --chain BASE:EFFECTOR");
 }
 
 std::uint64_t bvh_count(const std::string& value) {
@@ -75,24 +65,22 @@ std::uint64_t bvh_count(const std::string& value) {
 }
 
 int run_retarget(const RetargetArgs& args) {
-  const bool built_in = args.demos.empty() && args.targets.empty();
-  if (args.demos.empty() != args.targets.empty()) {
-    throw Error("give both --demos and --targets, or neither for the built-in job");
-  }
-  const DemoSet demos = built_in ? default_demos() : read_demos(args.demos);
-  const TargetSet targets = built_in ? default_targets() : read_targets(args.targets);
-  const std::string targets_name = built_in ? "(built-in)" : args.targets;
+  // Either input left out is the built-in one (the built-in demos with generated targets is the
+  // main job).
+  const bool built_in = args.demos.empty() || args.targets.empty();
+  const DemoSet demos = args.demos.empty() ? default_demos() : read_demos(args.demos);
+  const TargetSet targets = args.targets.empty() ? default_targets() : read_targets(args.targets);
+  const std::string targets_name = args.targets.empty() ? "(built-in)" : args.targets;
 
   // The virtual human: the given skeleton, or the built-in one when IK runs or the built-in
   // targets need its shoulder and hand.
   std::optional<Skeleton> skeleton;
   std::optional<ChainModel> chain;
   const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
-  if (!args.skeleton.empty() || args.ik || built_in) {
-    skeleton = args.skeleton.empty() ? default_human() : read_bvh(args.skeleton).skeleton;
-    if (args.skeleton_units != 1.0) scale_skeleton(*skeleton, args.skeleton_units);
-    const auto [base, effector] = chain_names(args, *skeleton, skeleton_name);
-    chain = make_chain(*skeleton, skeleton_name, base, effector);
+  if (!args.skeleton.empty() || args.ik || args.targets.empty()) {
+    Arm arm = load_arm(args.skeleton, args.skeleton_units, args.chain);
+    skeleton = std::move(arm.skeleton);
+    chain = std::move(arm.chain);
     if (args.limits.empty()) {
       apply_default_limits(*chain, *skeleton);
     } else {
@@ -125,21 +113,32 @@ int run_retarget(const RetargetArgs& args) {
 
   std::unique_ptr<Backend> backend = make_backend(args);
   run.out_dir = args.out;
-  run.demos_file = built_in ? "(built-in)" : args.demos;
+  run.demos_file = args.demos.empty() ? "(built-in)" : args.demos;
   run.targets_file = targets_name;
   run.max_chunk_points = args.chunk_points;
   run.verify_clips = args.verify ? args.verify_clips : 0;
+  if (args.outputs) run.outputs = parse_outputs(*args.outputs, plan.ik.has_value());
+  if (!args.shard.empty()) run.shard = parse_shard(args.shard);
+  ProgressPrinter progress(stderr, isatty(fileno(stderr)) != 0);
+  if (!args.quiet) run.progress = [&](const ProgressUpdate& p) { progress.update(p); };
   const RunSummary s = run_job(plan, *backend, run);
+  progress.finish();
+  std::string shard_note;
+  if (!args.shard.empty()) {
+    shard_note += " [shard ";
+    shard_note += args.shard;
+    shard_note += "]";
+  }
 
-  std::printf("massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s\n",
+  std::printf("massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s%s\n",
               demos.demos.size(), targets.targets.size(), static_cast<unsigned long long>(s.clips),
               static_cast<unsigned long long>(s.points), to_string(options.frame),
               to_string(options.axis), options.scale ? "scaled" : "unscaled",
-              built_in ? " [built-in demo data]" : "");
+              built_in ? " [built-in demo data]" : "", shard_note.c_str());
   std::printf("backend:  %s on %s\n", backend->name().c_str(), backend->device_name().c_str());
   std::printf("time:     %.3f s, %.3g points/s, %llu chunk(s)\n", s.seconds,
               static_cast<double>(s.points) / s.seconds, static_cast<unsigned long long>(s.chunks));
-  std::printf("flagged:  %llu clip(s) with a degenerate frame (see \"flags\" in clips.json)\n",
+  std::printf("flagged:  %llu clip(s) with a degenerate frame (see clip_flags.npy)\n",
               static_cast<unsigned long long>(s.flagged_clips));
   if (plan.ik) {
     std::printf(
@@ -173,8 +172,16 @@ int run_retarget(const RetargetArgs& args) {
     std::printf("verify:   %s\n", ok ? "ok" : "FAILED");
     if (!ok) status = kExitVerifyFailed;
   }
-  std::printf("wrote:    %s/ (clips.json, hand.npy%s", args.out.c_str(),
-              plan.ik ? ", joints.npy, ik_error.npy, ik_status.npy" : "");
+  const OutputSelection written = run.outputs.value_or(default_outputs(plan.ik.has_value()));
+  std::string files = "clips.json";
+  for (const auto& [wanted, name] : {std::pair{written.hand, ", hand.npy"},
+                                     std::pair{written.joints, ", joints.npy"},
+                                     std::pair{written.ik_error, ", ik_error.npy"},
+                                     std::pair{written.ik_status, ", ik_status.npy"}}) {
+    if (wanted) files += name;
+  }
+  files += ", clip_*.npy";
+  std::printf("wrote:    %s/ (%s", args.out.c_str(), files.c_str());
   if (s.bvh_written > 0) {
     std::printf(", %llu BVH clip(s) in bvh/", static_cast<unsigned long long>(s.bvh_written));
   }
@@ -223,6 +230,13 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
       ->capture_default_str();
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
       ->capture_default_str();
+  cmd->add_option("--outputs", args.outputs,
+                  "Per-frame arrays to write: hand,joints,ik_error,ik_status (default: all that "
+                  "apply)");
+  cmd->add_option("--shard", args.shard,
+                  "I/N: compute only the I-th (from 0) of N slices of the clips (massreach merge "
+                  "joins them)");
+  cmd->add_flag("--quiet", args.quiet, "No progress output");
 }
 
 }  // namespace

@@ -1,5 +1,6 @@
 // The CPU reference backend: the method in double precision on all cores.
 #include <algorithm>
+#include <array>
 #include <string>
 #include <thread>
 #include <vector>
@@ -58,10 +59,12 @@ class CpuBackend final : public Backend {
     const std::uint64_t last = clips.first + clips.count - 1;
     const std::uint64_t points = rp.clip_first_point(last) + rp.clip_frames(last) - chunk_first;
     const std::size_t dofs = plan.ik ? plan.ik->chain.dofs.size() : 0;
-    hand_.resize(points * 3);
-    joints_.resize(points * dofs);
-    ik_error_.resize(plan.ik ? points : 0);
-    ik_status_.resize(plan.ik ? points : 0);
+    slot_ = (slot_ + 1) % kSlots;
+    Slot& out = slots_[slot_];
+    out.hand.resize(points * 3);
+    out.joints.resize(points * dofs);
+    out.ik_error.resize(plan.ik ? points : 0);
+    out.ik_status.resize(plan.ik ? points : 0);
     // A thread start costs about as much as decoding tens of thousands of points.
     const unsigned threads = static_cast<unsigned>(
         std::clamp<std::uint64_t>(points * (plan.ik ? 64 : 1) / kPointsPerThread, 1, threads_));
@@ -72,31 +75,37 @@ class CpuBackend final : public Backend {
         reference_clip(plan, c, ws, clip);
         const std::uint64_t at = rp.clip_first_point(c) - chunk_first;
         for (std::size_t f = 0; f < clip.hand.size(); ++f) {
-          for (int k = 0; k < 3; ++k) hand_[(at + f) * 3 + k] = static_cast<float>(clip.hand[f][k]);
+          for (int k = 0; k < 3; ++k) out.hand[(at + f) * 3 + k] = static_cast<float>(clip.hand[f][k]);
         }
         if (!plan.ik) continue;
-        std::transform(clip.joints.begin(), clip.joints.end(), joints_.begin() + at * dofs,
+        std::transform(clip.joints.begin(), clip.joints.end(), out.joints.begin() + at * dofs,
                        [](double v) { return static_cast<float>(v); });
         for (std::size_t f = 0; f < clip.hand.size(); ++f) {
-          ik_error_[at + f] = static_cast<float>(clip.ik_error[f]);
-          ik_status_[at + f] = static_cast<std::uint8_t>(clip.ik_status[f]);
+          out.ik_error[at + f] = static_cast<float>(clip.ik_error[f]);
+          out.ik_status[at + f] = static_cast<std::uint8_t>(clip.ik_status[f]);
         }
       }
     });
     ChunkResult result;
-    result.hand = hand_;
-    result.joints = joints_;
-    result.ik_error = ik_error_;
-    result.ik_status = ik_status_;
+    result.hand = out.hand;
+    result.joints = out.joints;
+    result.ik_error = out.ik_error;
+    result.ik_status = out.ik_status;
     return result;
   }
 
  private:
+  // The two output slots of the Backend contract, used in turn.
+  struct Slot {
+    std::vector<float> hand;
+    std::vector<float> joints;
+    std::vector<float> ik_error;
+    std::vector<std::uint8_t> ik_status;
+  };
+  static constexpr std::uint32_t kSlots = 2;
   unsigned threads_;
-  std::vector<float> hand_;
-  std::vector<float> joints_;
-  std::vector<float> ik_error_;
-  std::vector<std::uint8_t> ik_status_;
+  std::array<Slot, kSlots> slots_;
+  std::uint32_t slot_ = 0;
 };
 
 }  // namespace

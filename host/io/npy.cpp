@@ -1,4 +1,5 @@
 // NumPy .npy format version 1.0, so that numpy.load(path, mmap_mode="r") opens any result.
+#include <algorithm>
 #include <bit>
 #include <cctype>
 #include <cerrno>
@@ -28,11 +29,24 @@ constexpr std::size_t kMagicSize = sizeof kMagic - 1;
 constexpr std::size_t kPreambleSize = kMagicSize + 2 + 2;  // magic, version, header length
 constexpr std::size_t kAlignment = 64;
 
+struct TypeInfo {
+  NpyType type;
+  const char* descr;
+  std::size_t size;
+};
+constexpr TypeInfo kTypes[] = {{NpyType::Float32, "<f4", 4},
+                               {NpyType::UInt8, "|u1", 1},
+                               {NpyType::UInt32, "<u4", 4},
+                               {NpyType::UInt64, "<u8", 8}};
+
+const TypeInfo& info(NpyType type) {
+  return kTypes[static_cast<std::size_t>(type)];
+}
 std::size_t item_size(NpyType type) {
-  return type == NpyType::Float32 ? 4 : 1;
+  return info(type).size;
 }
 const char* descr(NpyType type) {
-  return type == NpyType::Float32 ? "<f4" : "|u1";
+  return info(type).descr;
 }
 
 // The product of `shape`, or nothing when it does not fit in 64 bits.
@@ -75,13 +89,12 @@ class HeaderParser {
       expect(':');
       if (key == "descr" && !have_descr) {
         const std::string d = quoted();
-        if (d == "<f4") {
-          type = NpyType::Float32;
-        } else if (d == "|u1") {
-          type = NpyType::UInt8;
-        } else {
-          fail("unsupported descr '" + d + "' (massreach reads '<f4' and '|u1')");
+        const auto known = std::find_if(std::begin(kTypes), std::end(kTypes),
+                                        [&](const TypeInfo& t) { return d == t.descr; });
+        if (known == std::end(kTypes)) {
+          fail("unsupported descr '" + d + "' (massreach reads '<f4', '|u1', '<u4' and '<u8')");
         }
+        type = known->type;
         have_descr = true;
       } else if (key == "fortran_order" && !have_order) {
         if (word() != "False") fail("fortran_order must be False: only C order is supported");
@@ -219,13 +232,31 @@ NpyWriter::~NpyWriter() {
 }
 
 void NpyWriter::write(std::span<const float> values) {
-  if (type_ != NpyType::Float32) throw Error(path_.string() + ": float data for a uint8 array");
-  write_bytes(values.data(), values.size_bytes(), values.size());
+  write_typed(NpyType::Float32, values.data(), values.size());
+}
+void NpyWriter::write(std::span<const std::uint8_t> values) {
+  write_typed(NpyType::UInt8, values.data(), values.size());
+}
+void NpyWriter::write(std::span<const std::uint32_t> values) {
+  write_typed(NpyType::UInt32, values.data(), values.size());
+}
+void NpyWriter::write(std::span<const std::uint64_t> values) {
+  write_typed(NpyType::UInt64, values.data(), values.size());
 }
 
-void NpyWriter::write(std::span<const std::uint8_t> values) {
-  if (type_ != NpyType::UInt8) throw Error(path_.string() + ": uint8 data for a float32 array");
-  write_bytes(values.data(), values.size_bytes(), values.size());
+void NpyWriter::write_raw(std::span<const std::byte> bytes) {
+  if (bytes.size() % item_size(type_) != 0) {
+    throw Error(path_.string() + ": " + std::to_string(bytes.size()) +
+                " bytes are not whole elements of " + descr(type_));
+  }
+  write_bytes(bytes.data(), bytes.size(), bytes.size() / item_size(type_));
+}
+
+void NpyWriter::write_typed(NpyType type, const void* data, std::uint64_t elements) {
+  if (type_ != type) {
+    throw Error(path_.string() + ": " + descr(type) + " data for a " + descr(type_) + " array");
+  }
+  write_bytes(data, elements * item_size(type), elements);
 }
 
 void NpyWriter::write_bytes(const void* data, std::size_t bytes, std::uint64_t elements) {
@@ -261,17 +292,28 @@ std::span<const std::uint8_t> NpyArray::bytes() const {
   return {reinterpret_cast<const std::uint8_t*>(data.data()), data.size()};
 }
 
-NpyArray read_npy(const std::filesystem::path& path) {
+std::span<const std::uint32_t> NpyArray::uint32s() const {
+  if (type != NpyType::UInt32) throw Error("NpyArray::uint32s() on an array of another type");
+  return {reinterpret_cast<const std::uint32_t*>(data.data()), data.size() / 4};
+}
+
+std::span<const std::uint64_t> NpyArray::uint64s() const {
+  if (type != NpyType::UInt64) throw Error("NpyArray::uint64s() on an array of another type");
+  return {reinterpret_cast<const std::uint64_t*>(data.data()), data.size() / 8};
+}
+
+namespace {
+
+// Reads and checks the header of an open .npy stream, leaving it at the first data byte.
+NpyHeader read_header(std::FILE* stream, const std::filesystem::path& path) {
   const std::string file = path.string();
-  File stream(std::fopen(file.c_str(), "rb"), &std::fclose);
-  if (!stream) throw InputError(file, "file", std::string("cannot open: ") + std::strerror(errno));
   std::error_code ec;
   const std::uintmax_t size = std::filesystem::file_size(path, ec);
   if (ec) throw InputError(file, "file", "cannot get the size: " + ec.message());
 
   unsigned char preamble[kPreambleSize];
   if (size < kPreambleSize ||
-      std::fread(preamble, 1, kPreambleSize, stream.get()) != kPreambleSize) {
+      std::fread(preamble, 1, kPreambleSize, stream) != kPreambleSize) {
     throw InputError(file, "header", "file too short for a .npy header");
   }
   if (std::memcmp(preamble, kMagic, kMagicSize) != 0) {
@@ -285,28 +327,67 @@ NpyArray read_npy(const std::filesystem::path& path) {
   const std::size_t header_size = preamble[8] | (std::size_t{preamble[9]} << 8);
   if (size < kPreambleSize + header_size) throw InputError(file, "header", "header truncated");
   std::string header(header_size, '\0');
-  if (std::fread(header.data(), 1, header_size, stream.get()) != header_size) {
+  if (std::fread(header.data(), 1, header_size, stream) != header_size) {
     throw InputError(file, "header", "header truncated");
   }
   if (header.empty() || header.back() != '\n') {
     throw InputError(file, "header", "header does not end with a newline");
   }
 
-  NpyArray array;
-  HeaderParser(header, file).parse(array.type, array.shape);
-  const auto count = element_count(array.shape);
+  NpyHeader result;
+  HeaderParser(header, file).parse(result.type, result.shape);
+  const auto count = element_count(result.shape);
   const std::uintmax_t data_size = size - kPreambleSize - header_size;
-  if (!count || *count > data_size / item_size(array.type) ||
-      *count * item_size(array.type) != data_size) {
+  if (!count || *count > data_size / item_size(result.type) ||
+      *count * item_size(result.type) != data_size) {
     throw InputError(file, "data",
-                     "shape " + shape_literal(array.shape) + " of " + descr(array.type) +
+                     "shape " + shape_literal(result.shape) + " of " + descr(result.type) +
                          " does not match the " + std::to_string(data_size) + " data bytes");
   }
-  array.data.resize(static_cast<std::size_t>(data_size));
+  result.data_bytes = data_size;
+  return result;
+}
+
+File open_for_reading(const std::filesystem::path& path) {
+  File stream(std::fopen(path.string().c_str(), "rb"), &std::fclose);
+  if (!stream) {
+    throw InputError(path.string(), "file", std::string("cannot open: ") + std::strerror(errno));
+  }
+  return stream;
+}
+
+}  // namespace
+
+NpyHeader read_npy_header(const std::filesystem::path& path) {
+  const File stream = open_for_reading(path);
+  return read_header(stream.get(), path);
+}
+
+NpyArray read_npy(const std::filesystem::path& path) {
+  const File stream = open_for_reading(path);
+  const NpyHeader header = read_header(stream.get(), path);
+  NpyArray array;
+  array.type = header.type;
+  array.shape = header.shape;
+  array.data.resize(static_cast<std::size_t>(header.data_bytes));
   if (std::fread(array.data.data(), 1, array.data.size(), stream.get()) != array.data.size()) {
-    throw InputError(file, "data", std::string("cannot read: ") + std::strerror(errno));
+    throw InputError(path.string(), "data", std::string("cannot read: ") + std::strerror(errno));
   }
   return array;
+}
+
+void copy_npy_data(const std::filesystem::path& path, NpyWriter& out) {
+  const File stream = open_for_reading(path);
+  const NpyHeader header = read_header(stream.get(), path);
+  std::vector<std::byte> block(std::size_t{8} << 20);
+  for (std::uintmax_t left = header.data_bytes; left > 0;) {
+    const std::size_t n = static_cast<std::size_t>(std::min<std::uintmax_t>(left, block.size()));
+    if (std::fread(block.data(), 1, n, stream.get()) != n) {
+      throw InputError(path.string(), "data", std::string("cannot read: ") + std::strerror(errno));
+    }
+    out.write_raw({block.data(), n});
+    left -= n;
+  }
 }
 
 }  // namespace massreach

@@ -232,6 +232,8 @@ struct VulkanBackend::Impl {
       output_sizes[s * kOutputCount + kOutErrors] = ik_points * sizeof(float);
       output_sizes[s * kOutputCount + kOutStatuses] = ik_points * sizeof(std::uint32_t);
     }
+    // The other slot may hold the previous call's result, which stays valid through this call.
+    retired = std::move(chunks);
     chunks.reset();
     sets_stale = true;
     chunks = Chunks{clip_bytes / sizeof(gpu::ClipGpu),
@@ -277,6 +279,7 @@ struct VulkanBackend::Impl {
       throw Error("a chunk of " + std::to_string(points) + " points exceeds max_chunk_points " +
                   std::to_string(chunk_limit(job)));
     }
+    retired.reset();  // holds at most the result before the previous one: no longer needed
     upload(job);
     reserve(job, range.count, points);
     slot = (slot + 1) % kSlots;
@@ -374,6 +377,7 @@ struct VulkanBackend::Impl {
   std::uint32_t ik_axes = 0;
   std::optional<Inputs> inputs;
   std::optional<Chunks> chunks;
+  std::optional<Chunks> retired;  // replaced by reserve(), kept one call for the previous result
   std::uint32_t slot = 0;
   std::optional<double> gpu_seconds;
   bool sets_stale = true;  // descriptor sets not yet pointed at the current buffers

@@ -11,7 +11,9 @@
 namespace massreach {
 
 // Results of one chunk, laid out as in the job's output files (clips in index order, frames in
-// order). The views stay valid until the next call to run() on the same backend.
+// order). Backends keep two output slots used in turn: the views of one call stay valid through
+// the next call and until the one after it starts, so a caller may write chunk k out while chunk
+// k+1 is computed (run_job does).
 struct ChunkResult {
   std::span<const float> hand;              // 3 per point
   std::span<const float> joints;            // dofs per point (IK only)

@@ -2,7 +2,9 @@
 // Runs a prepared job chunk by chunk on a backend and writes the result directory (DESIGN.md s.4).
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -12,6 +14,38 @@
 namespace massreach {
 
 inline constexpr std::uint64_t kAllClips = std::numeric_limits<std::uint64_t>::max();
+
+// Which per-frame arrays a job writes (the per-clip columns and clips.json are always written).
+struct OutputSelection {
+  bool hand = true;
+  bool joints = true;     // IK only
+  bool ik_error = true;   // IK only
+  bool ik_status = true;  // IK only
+};
+// "hand,joints,ik_error,ik_status" (any non-empty subset, any order). Throws InputError naming
+// --outputs for unknown or repeated names, and for IK outputs when the job has no IK.
+OutputSelection parse_outputs(const std::string& list, bool ik);
+// Everything that applies: hand, and with IK the three IK arrays.
+OutputSelection default_outputs(bool ik);
+
+// The I-th of N disjoint slices of the clip index space (index in [0, count)).
+struct Shard {
+  std::uint64_t index = 0;
+  std::uint64_t count = 1;
+};
+inline constexpr std::uint64_t kMaxShards = 1000000;
+// "I/N" with 0 <= I < N <= kMaxShards; throws InputError naming --shard otherwise.
+Shard parse_shard(const std::string& text);
+// The clips of `shard`: consecutive, in the whole job's numbering, as even as integers allow.
+ClipRange shard_clips(std::uint64_t clip_count, Shard shard);
+
+// How far a job is, reported after each chunk is written.
+struct ProgressUpdate {
+  std::uint64_t clips_done = 0;
+  std::uint64_t clips_total = 0;
+  std::uint64_t points_done = 0;
+  double seconds = 0.0;  // since run_job started
+};
 
 struct RunOptions {
   std::filesystem::path out_dir;
@@ -25,6 +59,10 @@ struct RunOptions {
   std::uint64_t bvh_clips = 0;
   const Skeleton* skeleton = nullptr;
   std::vector<Actor> target_actors;  // root pose per target, for the BVH clips
+  std::optional<OutputSelection> outputs;  // unset: default_outputs(plan has IK)
+  std::optional<Shard> shard;  // unset: the whole job (clips.json then has no "shard")
+  // Called after each chunk is written (from the writing thread); empty: no progress.
+  std::function<void(const ProgressUpdate&)> progress;
 };
 
 struct Difference {
@@ -57,13 +95,24 @@ struct RunSummary {
   VerifyReport verify;
 };
 
-// Runs every clip of `plan` on `backend` and writes clips.json, hand.npy (and with IK joints.npy,
-// ik_error.npy, ik_status.npy, bvh/). The directory appears whole or not at all: it is written
-// beside the target as NAME.partial and renamed at the end. An existing directory is replaced
-// only if it is empty or holds an earlier result (clips.json).
+// Runs the clips of `plan` (those of options.shard) on `backend` and writes the result directory
+// (README "Results"): clips.json (the job, the demo and target tables), the selected per-frame
+// arrays, the per-clip columns, bvh/. Chunk k+1 is computed while chunk k is written, each .npy
+// written incrementally, so memory stays bounded whatever the job size. The directory appears
+// whole or not at all: it is written beside the target as NAME.partial and renamed at the end. An
+// existing directory is replaced only if it is empty or holds an earlier result (clips.json).
 RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options);
 
-// The clip ranges run_job uses: consecutive clips, at most `max_points` output points each.
+// The clip ranges run_job uses: consecutive clips of `clips`, at most `max_points` output points
+// each.
+std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_points,
+                                   ClipRange clips);
 std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_points);
+
+// Joins the results of the N shards of one job (run_job with --shard I/N) into `out_dir`, file
+// for file and byte for byte the result of the unsharded run. Throws InputError naming the shard
+// directory for shards of different jobs, missing or duplicated shards. Returns the clip count.
+std::uint64_t merge_shards(const std::filesystem::path& out_dir,
+                           const std::vector<std::filesystem::path>& shard_dirs);
 
 }  // namespace massreach

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "massreach/job.hpp"
@@ -17,7 +18,11 @@ namespace massreach {
 DemoSet read_demos(const std::filesystem::path& path);
 TargetSet read_targets(const std::filesystem::path& path);
 
-enum class NpyType { Float32, UInt8 };
+// float32 '<f4', uint8 '|u1', uint32 '<u4', uint64 '<u8'.
+// Writes `text` as the whole file; throws Error naming the file when it cannot.
+void write_whole_file(const std::filesystem::path& path, std::string_view text);
+
+enum class NpyType { Float32, UInt8, UInt32, UInt64 };
 
 // Streams a C-order array of a known shape into a NumPy .npy file, chunk by chunk, so a result of
 // any size is written with bounded memory. finish() checks every element arrived.
@@ -30,9 +35,14 @@ class NpyWriter {
 
   void write(std::span<const float> values);
   void write(std::span<const std::uint8_t> values);
+  void write(std::span<const std::uint32_t> values);
+  void write(std::span<const std::uint64_t> values);
+  // Whole elements of the array's own type, as bytes (copying from another .npy).
+  void write_raw(std::span<const std::byte> bytes);
   void finish();
 
  private:
+  void write_typed(NpyType type, const void* data, std::uint64_t elements);
   void write_bytes(const void* data, std::size_t bytes, std::uint64_t elements);
   std::filesystem::path path_;
   NpyType type_;
@@ -48,7 +58,19 @@ struct NpyArray {
   std::vector<std::byte> data;
   std::span<const float> floats() const;
   std::span<const std::uint8_t> bytes() const;
+  std::span<const std::uint32_t> uint32s() const;
+  std::span<const std::uint64_t> uint64s() const;
 };
 NpyArray read_npy(const std::filesystem::path& path);
+
+// A .npy file's header, checked against its size; throws InputError naming the file.
+struct NpyHeader {
+  NpyType type = NpyType::Float32;
+  std::vector<std::uint64_t> shape;
+  std::uintmax_t data_bytes = 0;
+};
+NpyHeader read_npy_header(const std::filesystem::path& path);
+// Appends the data of the .npy at `path` to `out` in blocks (bounded memory, any size).
+void copy_npy_data(const std::filesystem::path& path, NpyWriter& out);
 
 }  // namespace massreach
