@@ -23,6 +23,11 @@ namespace massreach {
 
 namespace fs = std::filesystem;
 
+namespace {
+constexpr std::uint64_t kMinChunks = 16;
+constexpr std::uint64_t kMinChunkPoints = 1 << 16;
+}  // namespace
+
 std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_points,
                                    ClipRange clips) {
   std::vector<ClipRange> chunks;
@@ -488,6 +493,14 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
 
   std::uint64_t max_points = backend.max_chunk_points(plan);
   if (options.max_chunk_points != 0) max_points = std::min(max_points, options.max_chunk_points);
+  // Enough chunks for writing to overlap computing and for progress to move, none so small that
+  // per-chunk costs show (the results do not depend on the chunking).
+  std::uint64_t longest_clip = 0;
+  for (std::uint64_t d = 0; d < rp.demo_count(); ++d) {
+    longest_clip = std::max(longest_clip, rp.demo_first_point[d + 1] - rp.demo_first_point[d]);
+  }
+  max_points = std::min(
+      max_points, std::max({writer.points() / kMinChunks, kMinChunkPoints, longest_clip}));
 
   RunSummary summary;
   summary.clips = clips.count;

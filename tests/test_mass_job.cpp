@@ -265,7 +265,7 @@ TEST_CASE("merge refuses missing, duplicated and foreign shards, writing nothing
   CHECK(run_cli({"retarget", "--shard", "3/3", "--out", out}).exit_code == 2);
 }
 
-TEST_CASE("--outputs writes exactly the arrays asked for", "[cpu][cli][outputs]") {
+TEST_CASE("retarget --outputs writes exactly the arrays asked for", "[cpu][cli][outputs]") {
   TempDir dir;
   const ShardJob job(dir.path(), 4);
   const fs::path all = dir / "all";
