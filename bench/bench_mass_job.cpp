@@ -75,7 +75,7 @@ DemoSet bank_demos(std::uint64_t count, std::uint32_t frames) {
 
 // The same bytes run_job writes for `plan`'s arrays and clip columns, in the same chunks, from
 // buffers filled once: what the disk costs without the compute.
-void write_only(const JobPlan& plan, std::uint64_t max_points, const fs::path& dir) {
+void write_only(const JobPlan& plan, const std::vector<ClipRange>& chunks, const fs::path& dir) {
   const RetargetPlan& rp = plan.retarget;
   const std::uint64_t points = rp.point_count(), clips = rp.clip_count();
   const std::uint64_t dofs = plan.ik->chain.dofs.size();
@@ -89,12 +89,18 @@ void write_only(const JobPlan& plan, std::uint64_t max_points, const fs::path& d
   NpyWriter flags(dir / "clip_flags.npy", NpyType::UInt8, {clips});
   NpyWriter max_error(dir / "clip_ik_max_error.npy", NpyType::Float32, {clips});
   NpyWriter max_step(dir / "clip_max_joint_step.npy", NpyType::Float32, {clips});
+  std::uint64_t max_points = 0;
+  for (const ClipRange& range : chunks) {
+    const std::uint64_t last = range.first + range.count - 1;
+    max_points = std::max(max_points, rp.clip_first_point(last) + rp.clip_frames(last) -
+                                          rp.clip_first_point(range.first));
+  }
   std::vector<float> floats(max_points * std::max<std::uint64_t>(3, dofs), 0.5f);
   std::vector<std::uint8_t> bytes(max_points, 1);
   std::vector<std::uint64_t> longs;
   std::vector<std::uint32_t> words;
   const std::span<const float> f(floats);
-  for (const ClipRange& range : plan_chunks(rp, max_points)) {
+  for (const ClipRange& range : chunks) {
     const std::uint64_t last = range.first + range.count - 1;
     const std::uint64_t n =
         rp.clip_first_point(last) + rp.clip_frames(last) - rp.clip_first_point(range.first);
@@ -158,9 +164,11 @@ int main(int argc, char** argv) {
 
   std::unique_ptr<Backend> backend =
       backend_name == "cpu" ? make_cpu_backend() : make_vulkan_backend();
-  const std::uint64_t max_points = backend->max_chunk_points(plan);
+  RunOptions run;
+  run.out_dir = dir / "whole";
+  const std::vector<ClipRange> chunks = job_chunks(plan, *backend, run);
   // Untimed: lavapipe compiles its shaders and the backend sizes its buffers.
-  backend->run(plan, plan_chunks(plan.retarget, max_points).front());
+  backend->run(plan, chunks.front());
 
   nlohmann::json report = {{"benchmark", "mass job"},
                            {"backend", backend->name()},
@@ -169,10 +177,8 @@ int main(int argc, char** argv) {
                            {"targets", target_count},
                            {"clips", plan.retarget.clip_count()},
                            {"frames", plan.retarget.point_count()},
-                           {"chunk_points", max_points}};
+                           {"chunks", chunks.size()}};
 
-  RunOptions run;
-  run.out_dir = dir / "whole";
   auto start = Clock::now();
   const RunSummary summary = run_job(plan, *backend, run);
   const double whole = seconds_since(start);
@@ -181,17 +187,16 @@ int main(int argc, char** argv) {
                      {"frames_per_second", double(summary.points) / whole},
                      {"bytes_written", bytes},
                      {"bytes_per_second", double(bytes) / whole},
-                     {"chunks", summary.chunks},
                      {"peak_rss_mib", double(peak_rss_kib()) / 1024.0}};
   fs::remove_all(run.out_dir);
 
   start = Clock::now();
-  for (const ClipRange& range : plan_chunks(plan.retarget, max_points)) backend->run(plan, range);
+  for (const ClipRange& range : chunks) backend->run(plan, range);
   const double compute = seconds_since(start);
   report["compute_only_seconds"] = compute;
 
   start = Clock::now();
-  write_only(plan, max_points, dir / "write-only");
+  write_only(plan, chunks, dir / "write-only");
   const double write = seconds_since(start);
   report["write_only_seconds"] = write;
   report["write_only_bytes"] = bytes_under(dir / "write-only");

@@ -484,13 +484,10 @@ class ResultWriter {
 
 }  // namespace
 
-RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options) {
-  const auto start = std::chrono::steady_clock::now();
+std::vector<ClipRange> job_chunks(const JobPlan& plan, const Backend& backend,
+                                  const RunOptions& options) {
   const RetargetPlan& rp = plan.retarget;
   const ClipRange clips = shard_clips(rp.clip_count(), options.shard.value_or(Shard{}));
-  StagedDirectory dir(options.out_dir);
-  ResultWriter writer(dir, plan, backend, options, clips);
-
   std::uint64_t max_points = backend.max_chunk_points(plan);
   if (options.max_chunk_points != 0) max_points = std::min(max_points, options.max_chunk_points);
   // Enough chunks for writing to overlap computing and for progress to move, none so small that
@@ -499,8 +496,22 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
   for (std::uint64_t d = 0; d < rp.demo_count(); ++d) {
     longest_clip = std::max(longest_clip, rp.demo_first_point[d + 1] - rp.demo_first_point[d]);
   }
-  max_points = std::min(
-      max_points, std::max({writer.points() / kMinChunks, kMinChunkPoints, longest_clip}));
+  const std::uint64_t points =
+      clips.count == 0 ? 0
+                       : rp.clip_first_point(clips.first + clips.count - 1) +
+                             rp.clip_frames(clips.first + clips.count - 1) -
+                             rp.clip_first_point(clips.first);
+  max_points =
+      std::min(max_points, std::max({points / kMinChunks, kMinChunkPoints, longest_clip}));
+  return plan_chunks(rp, max_points, clips);
+}
+
+RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options) {
+  const auto start = std::chrono::steady_clock::now();
+  const RetargetPlan& rp = plan.retarget;
+  const ClipRange clips = shard_clips(rp.clip_count(), options.shard.value_or(Shard{}));
+  StagedDirectory dir(options.out_dir);
+  ResultWriter writer(dir, plan, backend, options, clips);
 
   RunSummary summary;
   summary.clips = clips.count;
@@ -509,7 +520,7 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
   // Chunk k is written on another thread while chunk k+1 is computed here: the backend keeps the
   // views of one run() valid through the next (backend.hpp).
   std::future<void> writing;
-  for (const ClipRange& range : plan_chunks(rp, max_points, clips)) {
+  for (const ClipRange& range : job_chunks(plan, backend, options)) {
     const ChunkResult result = backend.run(plan, range);
     if (writing.valid()) writing.get();
     writing = std::async(std::launch::async, [&, range, result] {

@@ -108,6 +108,10 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
 std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_points,
                                    ClipRange clips);
 std::vector<ClipRange> plan_chunks(const RetargetPlan& plan, std::uint64_t max_points);
+// The chunks run_job runs `options`' clips in: within the backend's and the options' limits, and
+// at least 16 of them where chunks of 65,536 points allow (so writing overlaps computing).
+std::vector<ClipRange> job_chunks(const JobPlan& plan, const Backend& backend,
+                                  const RunOptions& options);
 
 // Joins the results of the N shards of one job (run_job with --shard I/N) into `out_dir`, file
 // for file and byte for byte the result of the unsharded run. Throws InputError naming the shard
