@@ -116,8 +116,8 @@ void write_only(const JobPlan& plan, const std::vector<ClipRange>& chunks, const
     max_error.write(f.first(range.count));
     max_step.write(f.first(range.count));
   }
-  for (NpyWriter* w : {&hand, &joints, &error, &status, &offsets, &counts, &flags, &max_error,
-                       &max_step}) {
+  for (NpyWriter* w :
+       {&hand, &joints, &error, &status, &offsets, &counts, &flags, &max_error, &max_step}) {
     w->finish();
   }
 }

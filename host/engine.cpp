@@ -71,8 +71,9 @@ OutputSelection parse_outputs(const std::string& list, bool ik) {
                  : name == "ik_status" ? &selected.ik_status
                                        : nullptr;
     if (flag == nullptr) {
-      throw InputError("--outputs", list,
-                       "unknown output '" + name + "' (expected hand, joints, ik_error, ik_status)");
+      throw InputError(
+          "--outputs", list,
+          "unknown output '" + name + "' (expected hand, joints, ik_error, ik_status)");
     }
     if (*flag) throw InputError("--outputs", list, "'" + name + "' given twice");
     if (!ik && flag != &selected.hand) {
@@ -364,13 +365,13 @@ class ResultWriter {
               {"targets", target_table(plan.retarget)}}) {
     const RetargetPlan& rp = plan.retarget;
     const std::uint64_t first_point = clips.count > 0 ? rp.clip_first_point(clips.first) : 0;
-    const std::uint64_t end_point =
-        clips.count > 0 ? rp.clip_first_point(clips.first + clips.count - 1) +
-                              rp.clip_frames(clips.first + clips.count - 1)
-                        : 0;
+    const std::uint64_t end_point = clips.count > 0
+                                        ? rp.clip_first_point(clips.first + clips.count - 1) +
+                                              rp.clip_frames(clips.first + clips.count - 1)
+                                        : 0;
     points_ = end_point - first_point;
     if (options.shard) {
-      doc_["shard"] = {{"index", options.shard->index},  {"count", options.shard->count},
+      doc_["shard"] = {{"index", options.shard->index}, {"count", options.shard->count},
                        {"first_clip", clips.first},     {"clip_count", clips.count},
                        {"first_point", first_point},    {"point_count", points_}};
     }
@@ -378,17 +379,20 @@ class ResultWriter {
       return std::make_unique<NpyWriter>(dir.path(name), type, std::move(shape));
     };
     if (outputs_.hand) hand_ = array("hand.npy", NpyType::Float32, {points_, 3});
-    if (plan.ik && outputs_.joints) joints_ = array("joints.npy", NpyType::Float32, {points_, dofs_});
-    if (plan.ik && outputs_.ik_error) ik_error_ = array("ik_error.npy", NpyType::Float32, {points_});
-    if (plan.ik && outputs_.ik_status) ik_status_ = array("ik_status.npy", NpyType::UInt8, {points_});
+    if (plan.ik && outputs_.joints)
+      joints_ = array("joints.npy", NpyType::Float32, {points_, dofs_});
+    if (plan.ik && outputs_.ik_error)
+      ik_error_ = array("ik_error.npy", NpyType::Float32, {points_});
+    if (plan.ik && outputs_.ik_status)
+      ik_status_ = array("ik_status.npy", NpyType::UInt8, {points_});
     frame_offset_ = array(ClipColumnFiles::kFrameOffset, NpyType::UInt64, {clips.count});
     flags_ = array(ClipColumnFiles::kFlags, NpyType::UInt8, {clips.count});
     if (plan.ik) {
       status_counts_ = array(ClipColumnFiles::kStatusCounts, NpyType::UInt32, {clips.count, 4});
       max_error_ = array(ClipColumnFiles::kMaxError, NpyType::Float32, {clips.count});
       max_joint_step_ = array(ClipColumnFiles::kMaxJointStep, NpyType::Float32, {clips.count});
-      if (options.skeleton != nullptr && options.bvh_clips > 0 &&
-          clips.first < options.bvh_clips && clips.count > 0) {
+      if (options.skeleton != nullptr && options.bvh_clips > 0 && clips.first < options.bvh_clips &&
+          clips.count > 0) {
         fs::create_directories(dir.path("bvh"));
       }
     }
@@ -455,8 +459,8 @@ class ResultWriter {
         ++counts[k * 4 + (result.ik_status[f] & 3u)];
         max_error[k] = std::max(max_error[k], result.ik_error[f]);
         for (std::uint64_t j = 0; f > at && j < dofs_; ++j) {
-          max_step[k] = std::max(
-              max_step[k], std::abs(result.joints[f * dofs_ + j] - result.joints[(f - 1) * dofs_ + j]));
+          max_step[k] = std::max(max_step[k], std::abs(result.joints[f * dofs_ + j] -
+                                                       result.joints[(f - 1) * dofs_ + j]));
         }
       }
       for (int s = 0; s < 4; ++s) summary.status_counts[s] += counts[k * 4 + s];
@@ -496,13 +500,12 @@ std::vector<ClipRange> job_chunks(const JobPlan& plan, const Backend& backend,
   for (std::uint64_t d = 0; d < rp.demo_count(); ++d) {
     longest_clip = std::max(longest_clip, rp.demo_first_point[d + 1] - rp.demo_first_point[d]);
   }
-  const std::uint64_t points =
-      clips.count == 0 ? 0
-                       : rp.clip_first_point(clips.first + clips.count - 1) +
-                             rp.clip_frames(clips.first + clips.count - 1) -
-                             rp.clip_first_point(clips.first);
-  max_points =
-      std::min(max_points, std::max({points / kMinChunks, kMinChunkPoints, longest_clip}));
+  const std::uint64_t points = clips.count == 0
+                                   ? 0
+                                   : rp.clip_first_point(clips.first + clips.count - 1) +
+                                         rp.clip_frames(clips.first + clips.count - 1) -
+                                         rp.clip_first_point(clips.first);
+  max_points = std::min(max_points, std::max({points / kMinChunks, kMinChunkPoints, longest_clip}));
   return plan_chunks(rp, max_points, clips);
 }
 

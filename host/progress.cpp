@@ -7,8 +7,8 @@ namespace massreach {
 
 namespace {
 
-constexpr double kRedrawSeconds = 0.1;     // on a terminal
-constexpr double kPlainLineSeconds = 10.0; // otherwise, besides every 10%
+constexpr double kRedrawSeconds = 0.1;      // on a terminal
+constexpr double kPlainLineSeconds = 10.0;  // otherwise, besides every 10%
 constexpr int kBarWidth = 30;
 
 std::string clock_text(double seconds) {

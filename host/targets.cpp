@@ -57,8 +57,8 @@ glm::dquat random_rotation(SplitMix64& rng) {
   const double u1 = rng.uniform(), u2 = rng.uniform(), u3 = rng.uniform();
   const double two_pi = 2.0 * glm::pi<double>();
   const double a = std::sqrt(1.0 - u1), b = std::sqrt(u1);
-  return glm::dquat(b * std::cos(two_pi * u3), a * std::sin(two_pi * u2),
-                    a * std::cos(two_pi * u2), b * std::sin(two_pi * u3));
+  return glm::dquat(b * std::cos(two_pi * u3), a * std::sin(two_pi * u2), a * std::cos(two_pi * u2),
+                    b * std::sin(two_pi * u3));
 }
 
 }  // namespace
@@ -121,9 +121,9 @@ std::vector<Actor> actor_grid(std::uint32_t nx, std::uint32_t nz, double spacing
   std::vector<Actor> actors;
   for (std::uint32_t ix = 0; ix < nx; ++ix) {
     for (std::uint32_t iz = 0; iz < nz; ++iz) {
-      actors.push_back(Actor{{spacing * (ix - (nx - 1) / 2.0), root_height,
-                              spacing * (iz - (nz - 1) / 2.0)},
-                             {1.0, 0.0, 0.0, 0.0}});
+      actors.push_back(
+          Actor{{spacing * (ix - (nx - 1) / 2.0), root_height, spacing * (iz - (nz - 1) / 2.0)},
+                {1.0, 0.0, 0.0, 0.0}});
     }
   }
   return actors;
@@ -158,7 +158,8 @@ void write_targets(const std::filesystem::path& path, const TargetSet& targets) 
   for (std::size_t i = 0; i < targets.targets.size(); ++i) {
     const Target& t = targets.targets[i];
     nlohmann::json entry = {
-        {"object", {{"position", vec3(t.object.position)}, {"orientation", quat(t.object.orientation)}}}};
+        {"object",
+         {{"position", vec3(t.object.position)}, {"orientation", quat(t.object.orientation)}}}};
     if (t.shoulder) entry["shoulder"] = vec3(*t.shoulder);
     if (t.hand) entry["hand"] = vec3(*t.hand);
     if (t.actor) {

@@ -242,11 +242,13 @@ inline std::vector<ResultClip> read_result_clips(const std::filesystem::path& di
   const nlohmann::json& job = doc["job"];
   const nlohmann::json& columns = job["clip_columns"];
   const std::uint64_t targets = job["target_count"];
-  const std::uint64_t first_clip = doc.contains("shard") ? doc["shard"]["first_clip"].get<std::uint64_t>() : 0;
+  const std::uint64_t first_clip =
+      doc.contains("shard") ? doc["shard"]["first_clip"].get<std::uint64_t>() : 0;
   const NpyArray offsets = read_npy(dir / columns["frame_offset"].get<std::string>());
   const NpyArray flags = read_npy(dir / columns["flags"].get<std::string>());
   const bool ik = columns.contains("ik_status_counts");
-  const std::uint64_t bvh_clips = job.contains("bvh") ? job["bvh"]["clips"].get<std::uint64_t>() : 0;
+  const std::uint64_t bvh_clips =
+      job.contains("bvh") ? job["bvh"]["clips"].get<std::uint64_t>() : 0;
   std::vector<ResultClip> clips(offsets.shape.at(0));
   for (std::uint64_t k = 0; k < clips.size(); ++k) {
     ResultClip& c = clips[k];

@@ -68,8 +68,8 @@ struct IkResult {
 // Reads a result directory and checks what holds for every IK result: shapes and types, statuses
 // 0..3, finite errors, and per-clip columns (clip_*.npy) that match the arrays.
 IkResult read_ik_result(const fs::path& out, const ChainModel& chain) {
-  IkResult r{read_json(out / "clips.json"), read_npy(out / "hand.npy"),
-             read_npy(out / "joints.npy"), read_npy(out / "ik_error.npy"),
+  IkResult r{read_json(out / "clips.json"),   read_npy(out / "hand.npy"),
+             read_npy(out / "joints.npy"),    read_npy(out / "ik_error.npy"),
              read_npy(out / "ik_status.npy"), read_result_clips(out)};
   const std::uint64_t points = r.clips["job"]["point_count"];
   const std::uint64_t dofs = chain.dofs.size();

@@ -80,14 +80,14 @@ struct ShardJob {
     }
     demos = write_text(dir / "demos.json", demos_json(set).dump());
     targets = dir / "targets.json";
-    const CliRun run = run_cli({"targets", "--samples", std::to_string(target_count), "--seed",
-                                "3", "--out", targets.string()});
+    const CliRun run = run_cli({"targets", "--samples", std::to_string(target_count), "--seed", "3",
+                                "--out", targets.string()});
     INFO(run.output);
     REQUIRE(run.exit_code == 0);
   }
   std::vector<std::string> retarget(const fs::path& out, const std::string& bvh = "5") const {
     return {"retarget", "--demos", demos.string(), "--targets", targets.string(), "--ik",
-            "--bvh",    bvh,       "--backend",    "cpu",          "--chunk-points", "200",
+            "--bvh",    bvh,       "--backend",    "cpu",       "--chunk-points", "200",
             "--quiet",  "--out",   out.string()};
   }
 };
@@ -172,16 +172,16 @@ TEST_CASE("targets: bad ranges and actors files are bad input (exit 2), naming t
           "[cpu][cli][targets]") {
   TempDir dir;
   const std::string out = (dir / "t.json").string();
-  for (const auto& [args, message] :
-       std::vector<std::pair<std::vector<std::string>, std::string>>{
+  for (const auto& [args, message] : std::vector<std::pair<std::vector<std::string>, std::string>>{
            {{"--samples", "5", "--reach", "0.9:0.2"}, "reach"},
            {{"--samples", "5", "--sector", "400"}, "sector"},
            {{"--grid", "2,0,2"}, "--grid"},
            {{"--samples", "5", "--grid", "2,2,2"}, "either a grid or a sample count"},
-           {{"--samples", "5", "--actors", write_text(dir / "a.json",
-                                                      "{\"format\": \"massreach.actors/1\", "
-                                                      "\"actors\": [{\"position\": [0, 1]}]}")
-                                               .string()},
+           {{"--samples", "5", "--actors",
+             write_text(dir / "a.json",
+                        "{\"format\": \"massreach.actors/1\", "
+                        "\"actors\": [{\"position\": [0, 1]}]}")
+                 .string()},
             "actors[0].position"}}) {
     const CliRun run = run_cli(with(with({"targets"}, args), {"--out", out}));
     INFO(run.output);
@@ -209,8 +209,7 @@ TEST_CASE("shards merged are the whole job byte for byte (N = 1, 3, 7; 22 clips)
     std::vector<std::string> merge{"merge", (dir / "merged").string() + std::to_string(n)};
     for (int i = 0; i < n; ++i) {
       const fs::path shard = (dir / "shard").string() + std::to_string(n) + "_" + std::to_string(i);
-      const CliRun s = run_cli(
-          with(job.retarget(shard), {"--shard", shard_of(i, n)}));
+      const CliRun s = run_cli(with(job.retarget(shard), {"--shard", shard_of(i, n)}));
       INFO(s.output);
       REQUIRE(s.exit_code == 0);
       // A shard holds its own slice only.
@@ -240,8 +239,7 @@ TEST_CASE("merge refuses missing, duplicated and foreign shards, writing nothing
   std::vector<std::string> shards;
   for (int i = 0; i < 3; ++i) {
     shards.push_back((dir / "s").string() + std::to_string(i));
-    REQUIRE(run_cli(with(job.retarget(shards.back()), {"--shard", shard_of(i, 3)}))
-                .exit_code == 0);
+    REQUIRE(run_cli(with(job.retarget(shards.back()), {"--shard", shard_of(i, 3)})).exit_code == 0);
   }
   const std::string foreign = (dir / "foreign").string();
   REQUIRE(run_cli(with(other.retarget(foreign), {"--shard", "2/3"})).exit_code == 0);
@@ -249,8 +247,7 @@ TEST_CASE("merge refuses missing, duplicated and foreign shards, writing nothing
   REQUIRE(run_cli(job.retarget(whole)).exit_code == 0);
 
   const std::string out = (dir / "merged").string();
-  for (const auto& [given, message] :
-       std::vector<std::pair<std::vector<std::string>, std::string>>{
+  for (const auto& [given, message] : std::vector<std::pair<std::vector<std::string>, std::string>>{
            {{shards[0], shards[2]}, "shard 1/3 is missing"},
            {{shards[0], shards[1], shards[1], shards[2]}, "given twice"},
            {{shards[0], shards[1], foreign}, "a shard of a different job"},

@@ -1,6 +1,6 @@
 // massreach targets: generated target sets for crowds (grids or seeded samples within reach).
-#include <cstdio>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <memory>
 #include <string>

@@ -312,8 +312,7 @@ NpyHeader read_header(std::FILE* stream, const std::filesystem::path& path) {
   if (ec) throw InputError(file, "file", "cannot get the size: " + ec.message());
 
   unsigned char preamble[kPreambleSize];
-  if (size < kPreambleSize ||
-      std::fread(preamble, 1, kPreambleSize, stream) != kPreambleSize) {
+  if (size < kPreambleSize || std::fread(preamble, 1, kPreambleSize, stream) != kPreambleSize) {
     throw InputError(file, "header", "file too short for a .npy header");
   }
   if (std::memcmp(preamble, kMagic, kMagicSize) != 0) {

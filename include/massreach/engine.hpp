@@ -58,9 +58,9 @@ struct RunOptions {
   // With IK: the first N clips also written as BVH (kAllClips for all), animating `skeleton`.
   std::uint64_t bvh_clips = 0;
   const Skeleton* skeleton = nullptr;
-  std::vector<Actor> target_actors;  // root pose per target, for the BVH clips
+  std::vector<Actor> target_actors;        // root pose per target, for the BVH clips
   std::optional<OutputSelection> outputs;  // unset: default_outputs(plan has IK)
-  std::optional<Shard> shard;  // unset: the whole job (clips.json then has no "shard")
+  std::optional<Shard> shard;              // unset: the whole job (clips.json then has no "shard")
   // Called after each chunk is written (from the writing thread); empty: no progress.
   std::function<void(const ProgressUpdate&)> progress;
 };
