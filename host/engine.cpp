@@ -16,6 +16,7 @@
 
 #include "io/clip_bvh.hpp"
 #include "io/json_fields.hpp"
+#include "io/staged_directory.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
 
@@ -108,49 +109,6 @@ ClipRange shard_clips(std::uint64_t clip_count, Shard shard) {
 }
 
 namespace {
-
-// The result directory is built under NAME.partial and renamed into place only when complete,
-// so a failed run leaves nothing half-written behind.
-class StagedDirectory {
- public:
-  explicit StagedDirectory(fs::path target) : target_(std::move(target)) {
-    if (target_.filename().empty()) target_ = target_.parent_path();
-    if (fs::exists(target_) && !(fs::is_directory(target_) &&
-                                 (fs::is_empty(target_) || fs::exists(target_ / "clips.json")))) {
-      throw Error(target_.string() +
-                  ": exists and is not an earlier massreach result; refusing to replace it");
-    }
-    staging_ = target_;
-    staging_ += ".partial";
-    std::error_code ec;
-    fs::remove_all(staging_, ec);
-    fs::create_directories(staging_, ec);
-    if (ec) throw Error(staging_.string() + ": cannot create directory: " + ec.message());
-  }
-  ~StagedDirectory() {
-    if (!committed_) {
-      std::error_code ec;
-      fs::remove_all(staging_, ec);
-    }
-  }
-  StagedDirectory(const StagedDirectory&) = delete;
-  StagedDirectory& operator=(const StagedDirectory&) = delete;
-
-  fs::path path(const std::string& name) const { return staging_ / name; }
-
-  void commit() {
-    std::error_code ec;
-    fs::remove_all(target_, ec);
-    fs::rename(staging_, target_, ec);
-    if (ec) throw Error(target_.string() + ": cannot move the result into place: " + ec.message());
-    committed_ = true;
-  }
-
- private:
-  fs::path target_;
-  fs::path staging_;
-  bool committed_ = false;
-};
 
 // clips.json: one top-level key per line, arrays one element per line, keys in nlohmann's
 // (sorted) order. merge_shards() writes the merged result through this same function, so a
@@ -419,7 +377,7 @@ class ResultWriter {
         name += ".bvh";
         write_clip_bvh(dir_.path("bvh") / name, *options_.skeleton, plan_.ik->chain, actor,
                        result.joints.subspan(at * dofs_, rp.clip_frames(c) * dofs_),
-                       rp.demo_frame_time[rp.demo_of(c)]);
+                       rp.demo_frame_time[rp.demo_of(c)], options_.body_pose);
         ++summary.bvh_written;
       }
       if (is_verified(c, rp.clip_count(), options_.verify_clips)) {

@@ -25,5 +25,7 @@ Command add_retarget_command(CLI::App& app);
 Command add_devices_command(CLI::App& app);
 Command add_merge_command(CLI::App& app);
 Command add_targets_command(CLI::App& app);
+Command add_sequence_command(CLI::App& app);
+Command add_experiment_command(CLI::App& app);
 
 }  // namespace massreach::cli

@@ -7,9 +7,10 @@
 #include <optional>
 #include <string>
 
-#include "cli/arm.hpp"
 #include "cli/command.hpp"
+#include "cli/options.hpp"
 #include "massreach/backend.hpp"
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/error.hpp"
@@ -43,17 +44,15 @@ struct RetargetArgs {
   std::string chain;
   std::string limits;
   std::string bvh = "8";
+  std::string body_pose = "natural";
+  std::uint64_t body_frame = 0;
+  bool body_frame_given = false;
   IkSettings settings;
   // The mass job
   std::optional<std::string> outputs;  // unset: all that apply
   std::string shard;                   // empty: the whole job
   bool quiet = false;
 };
-
-std::unique_ptr<Backend> make_backend(const RetargetArgs& args) {
-  if (args.backend == "cpu") return make_cpu_backend(args.threads);
-  return make_vulkan_backend(VulkanOptions{.device = args.device});
-}
 
 std::uint64_t bvh_count(const std::string& value) {
   if (value == "all") return kAllClips;
@@ -65,10 +64,10 @@ std::uint64_t bvh_count(const std::string& value) {
 }
 
 int run_retarget(const RetargetArgs& args) {
-  // Either input left out is the built-in one (the built-in demos with generated targets is the
-  // main job).
-  const bool built_in = args.demos.empty() || args.targets.empty();
-  const DemoSet demos = args.demos.empty() ? default_demos() : read_demos(args.demos);
+  // --demos needs --targets (add_retarget_options); --targets alone replays the built-in demos
+  // (the main job: the built-in demos against a generated crowd target set).
+  const bool built_in = args.demos.empty();
+  const DemoSet demos = built_in ? default_demos() : read_demos(args.demos);
   const TargetSet targets = args.targets.empty() ? default_targets() : read_targets(args.targets);
   const std::string targets_name = args.targets.empty() ? "(built-in)" : args.targets;
 
@@ -76,16 +75,15 @@ int run_retarget(const RetargetArgs& args) {
   // targets need its shoulder and hand.
   std::optional<Skeleton> skeleton;
   std::optional<ChainModel> chain;
+  std::vector<double> body_pose;
   const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
   if (!args.skeleton.empty() || args.ik || args.targets.empty()) {
-    Arm arm = load_arm(args.skeleton, args.skeleton_units, args.chain);
-    skeleton = std::move(arm.skeleton);
-    chain = std::move(arm.chain);
-    if (args.limits.empty()) {
-      apply_default_limits(*chain, *skeleton);
-    } else {
-      apply_limits(*chain, args.limits);
-    }
+    skeleton = load_skeleton(args.skeleton, args.skeleton_units);
+    chain = load_chain(*skeleton, skeleton_name, args.chain, args.limits);
+    body_pose =
+        load_body_pose(*skeleton, args.skeleton, args.body_pose,
+                       args.body_frame_given ? std::optional(args.body_frame) : std::nullopt);
+    follow_body_pose(*chain, *skeleton, body_pose);
   }
 
   RetargetOptions options;
@@ -109,11 +107,12 @@ int run_retarget(const RetargetArgs& args) {
     plan.ik = std::move(ik);
     run.skeleton = &*skeleton;
     run.bvh_clips = bvh_count(args.bvh);
+    run.body_pose = body_pose;
   }
 
-  std::unique_ptr<Backend> backend = make_backend(args);
+  std::unique_ptr<Backend> backend = make_backend(args.backend, args.device, args.threads);
   run.out_dir = args.out;
-  run.demos_file = args.demos.empty() ? "(built-in)" : args.demos;
+  run.demos_file = built_in ? "(built-in)" : args.demos;
   run.targets_file = targets_name;
   run.max_chunk_points = args.chunk_points;
   run.verify_clips = args.verify ? args.verify_clips : 0;
@@ -130,12 +129,11 @@ int run_retarget(const RetargetArgs& args) {
     shard_note += "]";
   }
 
-  std::printf(
-      "massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s%s\n",
-      demos.demos.size(), targets.targets.size(), static_cast<unsigned long long>(s.clips),
-      static_cast<unsigned long long>(s.points), to_string(options.frame), to_string(options.axis),
-      options.scale ? "scaled" : "unscaled", built_in ? " [built-in demo data]" : "",
-      shard_note.c_str());
+  std::printf("massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s%s\n",
+              demos.demos.size(), targets.targets.size(), static_cast<unsigned long long>(s.clips),
+              static_cast<unsigned long long>(s.points), to_string(options.frame),
+              to_string(options.axis), options.scale ? "scaled" : "unscaled",
+              built_in ? " [built-in demo data]" : "", shard_note.c_str());
   std::printf("backend:  %s on %s\n", backend->name().c_str(), backend->device_name().c_str());
   std::printf("time:     %.3f s, %.3g points/s, %llu chunk(s)\n", s.seconds,
               static_cast<double>(s.points) / s.seconds, static_cast<unsigned long long>(s.chunks));
@@ -175,10 +173,10 @@ int run_retarget(const RetargetArgs& args) {
   }
   const OutputSelection written = run.outputs.value_or(default_outputs(plan.ik.has_value()));
   std::string files = "clips.json";
-  for (const auto& [wanted, name] :
-       {std::pair{written.hand, ", hand.npy"}, std::pair{written.joints, ", joints.npy"},
-        std::pair{written.ik_error, ", ik_error.npy"},
-        std::pair{written.ik_status, ", ik_status.npy"}}) {
+  for (const auto& [wanted, name] : {std::pair{written.hand, ", hand.npy"},
+                                     std::pair{written.joints, ", joints.npy"},
+                                     std::pair{written.ik_error, ", ik_error.npy"},
+                                     std::pair{written.ik_status, ", ik_status.npy"}}) {
     if (wanted) files += name;
   }
   files += ", clip_*.npy";
@@ -190,9 +188,12 @@ int run_retarget(const RetargetArgs& args) {
   return status;
 }
 
+// Options that mean nothing without another one are refused (exit 2) rather than ignored.
 void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
-  cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
-  cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+  CLI::Option* demos = cmd->add_option("--demos", args.demos, "massreach.demos/1 JSON file");
+  CLI::Option* targets =
+      cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
+  demos->needs(targets);
   cmd->add_option("--frame", args.frame, "Coordinate system")
       ->check(CLI::IsMember({"object-shoulder", "object-hand"}))
       ->capture_default_str();
@@ -208,29 +209,50 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
                   "best ranked");
   cmd->add_option("--threads", args.threads, "CPU backend threads (0: all cores)");
   cmd->add_option("--out", args.out, "Result directory")->capture_default_str();
-  cmd->add_flag("--verify", args.verify,
-                "Recompute a sample of clips on the CPU reference and compare");
-  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")->capture_default_str();
+  CLI::Option* verify = cmd->add_flag(
+      "--verify", args.verify, "Recompute a sample of clips on the CPU reference and compare");
+  cmd->add_option("--verify-clips", args.verify_clips, "Clips to verify")
+      ->capture_default_str()
+      ->needs(verify);
   cmd->add_option("--verify-tolerance", args.verify_tolerance, "Largest hand difference (m)")
-      ->capture_default_str();
-  cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
-                  "Largest effector difference (m)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(verify);
+  CLI::Option* verify_ik_tolerance =
+      cmd->add_option("--verify-ik-tolerance", args.verify_ik_tolerance,
+                      "Largest effector difference (m)")
+          ->capture_default_str()
+          ->needs(verify);
   cmd->add_option("--chunk-points", args.chunk_points,
                   "Cap on points per chunk (0: the backend's limit)");
-  cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
-  cmd->add_option("--skeleton", args.skeleton, "BVH file of the virtual human (default: built-in)");
+  CLI::Option* ik = cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
+  verify_ik_tolerance->needs(ik);
+  CLI::Option* skeleton = cmd->add_option("--skeleton", args.skeleton,
+                                          "BVH file of the virtual human (default: built-in)");
   cmd->add_option("--skeleton-units", args.skeleton_units,
                   "Metres per BVH unit (0.01 for centimetres)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(skeleton);
   cmd->add_option("--chain", args.chain, "BASE:EFFECTOR joint names (default: the right arm)");
   cmd->add_option("--limits", args.limits, "massreach.limits/1 JSON of per-DOF limits (degrees)");
   cmd->add_option("--bvh", args.bvh, "BVH clips to write with --ik: all or the first N")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
+  CLI::Option* body_pose =
+      cmd->add_option("--body-pose", args.body_pose,
+                      "Pose of the joints the IK does not move: natural (standing) or zero")
+          ->check(CLI::IsMember({"natural", "zero"}))
+          ->capture_default_str();
+  cmd->add_option("--body-frame", args.body_frame,
+                  "Pose the joints the IK does not move as in this frame (from 0) of --skeleton")
+      ->each([&args](const std::string&) { args.body_frame_given = true; })
+      ->needs(skeleton)
+      ->excludes(body_pose);
   cmd->add_option("--max-iterations", args.settings.max_iterations, "IK iteration cap per frame")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->needs(ik);
   cmd->add_option("--outputs", args.outputs,
                   "Per-frame arrays to write: hand,joints,ik_error,ik_status (default: all that "
                   "apply)");

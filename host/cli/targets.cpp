@@ -6,8 +6,8 @@
 #include <string>
 #include <vector>
 
-#include "cli/arm.hpp"
 #include "cli/command.hpp"
+#include "cli/options.hpp"
 #include "massreach/error.hpp"
 #include "massreach/skeleton.hpp"
 #include "massreach/targets.hpp"
@@ -99,12 +99,14 @@ int run_targets(const TargetsArgs& args) {
                         positive_count("--actor-grid", args.actor_grid, n[1]), args.actor_spacing,
                         args.actor_height);
   }
-  const Arm arm = load_arm(args.skeleton, args.skeleton_units, args.chain);
-  const TargetSet targets = generate_targets(spec, arm.chain, actors);
+  const std::string skeleton_name = args.skeleton.empty() ? "(built-in human)" : args.skeleton;
+  const Skeleton skeleton = load_skeleton(args.skeleton, args.skeleton_units);
+  const ChainModel chain = load_chain(skeleton, skeleton_name, args.chain, "");
+  const TargetSet targets = generate_targets(spec, chain, actors);
   write_targets(args.out, targets);
   std::printf("targets:  %zu (%zu actor(s) x %zu), reach %s of %.3f m (%s), sector %g deg -> %s\n",
               targets.targets.size(), actors.size(), targets.targets.size() / actors.size(),
-              args.reach.c_str(), chain_reach(arm.chain), arm.skeleton_name.c_str(), args.sector,
+              args.reach.c_str(), chain_reach(chain), skeleton_name.c_str(), args.sector,
               args.out.c_str());
   return 0;
 }

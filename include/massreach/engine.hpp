@@ -58,7 +58,10 @@ struct RunOptions {
   // With IK: the first N clips also written as BVH (kAllClips for all), animating `skeleton`.
   std::uint64_t bvh_clips = 0;
   const Skeleton* skeleton = nullptr;
-  std::vector<Actor> target_actors;        // root pose per target, for the BVH clips
+  std::vector<Actor> target_actors;  // root pose per target, for the BVH clips
+  // The joints the IK does not move, per channel of `skeleton` (massreach/body_pose.hpp; empty:
+  // the zero pose). The chain's base must follow it (follow_body_pose).
+  std::vector<double> body_pose;
   std::optional<OutputSelection> outputs;  // unset: default_outputs(plan has IK)
   std::optional<Shard> shard;              // unset: the whole job (clips.json then has no "shard")
   // Called after each chunk is written (from the writing thread); empty: no progress.
