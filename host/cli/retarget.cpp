@@ -129,11 +129,12 @@ int run_retarget(const RetargetArgs& args) {
     shard_note += "]";
   }
 
-  std::printf("massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s%s\n",
-              demos.demos.size(), targets.targets.size(), static_cast<unsigned long long>(s.clips),
-              static_cast<unsigned long long>(s.points), to_string(options.frame),
-              to_string(options.axis), options.scale ? "scaled" : "unscaled",
-              built_in ? " [built-in demo data]" : "", shard_note.c_str());
+  std::printf(
+      "massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s%s\n",
+      demos.demos.size(), targets.targets.size(), static_cast<unsigned long long>(s.clips),
+      static_cast<unsigned long long>(s.points), to_string(options.frame), to_string(options.axis),
+      options.scale ? "scaled" : "unscaled", built_in ? " [built-in demo data]" : "",
+      shard_note.c_str());
   std::printf("backend:  %s on %s\n", backend->name().c_str(), backend->device_name().c_str());
   std::printf("time:     %.3f s, %.3g points/s, %llu chunk(s)\n", s.seconds,
               static_cast<double>(s.points) / s.seconds, static_cast<unsigned long long>(s.chunks));
@@ -173,10 +174,10 @@ int run_retarget(const RetargetArgs& args) {
   }
   const OutputSelection written = run.outputs.value_or(default_outputs(plan.ik.has_value()));
   std::string files = "clips.json";
-  for (const auto& [wanted, name] : {std::pair{written.hand, ", hand.npy"},
-                                     std::pair{written.joints, ", joints.npy"},
-                                     std::pair{written.ik_error, ", ik_error.npy"},
-                                     std::pair{written.ik_status, ", ik_status.npy"}}) {
+  for (const auto& [wanted, name] :
+       {std::pair{written.hand, ", hand.npy"}, std::pair{written.joints, ", joints.npy"},
+        std::pair{written.ik_error, ", ik_error.npy"},
+        std::pair{written.ik_status, ", ik_status.npy"}}) {
     if (wanted) files += name;
   }
   files += ", clip_*.npy";
