@@ -168,7 +168,10 @@ class Fingerprint {
 std::string plan_fingerprint(const JobPlan& plan) {
   const RetargetPlan& rp = plan.retarget;
   Fingerprint f;
-  f.add(rp.options);
+  // Field by field: struct padding holds arbitrary bytes.
+  f.add(static_cast<int>(rp.options.frame));
+  f.add(static_cast<int>(rp.options.axis));
+  f.add(rp.options.scale);
   f.add(rp.target_count);
   f.add_all(rp.local_points);
   f.add_all(rp.demo_first_point);
@@ -176,7 +179,12 @@ std::string plan_fingerprint(const JobPlan& plan) {
   f.add_all(rp.demo_frame_time);
   f.add(rp.demo_names.size());
   for (const std::string& name : rp.demo_names) f.add(name);
-  f.add_all(rp.target_frames);
+  for (const Frame& frame : rp.target_frames) {
+    f.add(frame.origin);
+    f.add(frame.basis);
+    f.add(frame.scale);
+    f.add(frame.flags);
+  }
   if (plan.ik) {
     for (const ChainDof& dof : plan.ik->chain.dofs) {
       f.add(dof.name);
@@ -187,7 +195,11 @@ std::string plan_fingerprint(const JobPlan& plan) {
       f.add(dof.rest);
     }
     f.add(plan.ik->chain.effector_offset);
-    f.add(plan.ik->settings);
+    const IkSettings& settings = plan.ik->settings;
+    f.add(settings.max_iterations);
+    f.add(settings.tolerance);
+    f.add(settings.null_space_gain);
+    f.add(settings.max_step);
     f.add_all(plan.ik->target_base);
   }
   return f.hex();
