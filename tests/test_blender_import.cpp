@@ -104,14 +104,13 @@ std::vector<WrittenClip> write_clips(const ClipKind& kind, const fs::path& dir) 
   INFO(run.output);
   REQUIRE(run.exit_code == 0);
 
-  const nlohmann::json clips = nlohmann::json::parse(read_text(out / "clips.json"));
   const NpyArray hand = read_npy(out / "hand.npy"), error = read_npy(out / "ik_error.npy"),
                  status = read_npy(out / "ik_status.npy");
   std::vector<WrittenClip> written;
-  for (const nlohmann::json& clip : clips["clips"]) {
-    if (!clip.contains("bvh")) continue;
-    WrittenClip w{out / clip["bvh"].get<std::string>(), names->second, {}, {}, {}};
-    const std::uint64_t first = clip["frame_offset"], count = clip["frame_count"];
+  for (const ResultClip& clip : read_result_clips(out)) {
+    if (clip.bvh.empty()) continue;
+    WrittenClip w{out / clip.bvh, names->second, {}, {}, {}};
+    const std::uint64_t first = clip.frame_offset, count = clip.frame_count;
     for (std::uint64_t f = first; f < first + count; ++f) {
       w.hand.emplace_back(hand.floats()[f * 3], hand.floats()[f * 3 + 1], hand.floats()[f * 3 + 2]);
       w.error.push_back(error.floats()[f]);

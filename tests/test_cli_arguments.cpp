@@ -19,15 +19,12 @@ TEST_CASE("retarget refuses option combinations that mean nothing, with exit 2",
   const fs::path out = dir / "out";
   const std::string demos =
       write_text(dir / "demos.json", demos_json(default_demos()).dump()).string();
-  const std::string targets =
-      write_text(dir / "targets.json", targets_json(default_targets()).dump()).string();
   const std::string cmu = (kBvhDir / "01_01.bvh").string();
   struct Refused {
     std::vector<std::string> args;
     std::vector<std::string> message;
   };
   const std::vector<Refused> cases{
-      {{"--targets", targets}, {"--targets requires --demos"}},
       {{"--demos", demos}, {"--demos requires --targets"}},
       {{"--skeleton-units", "0.01"}, {"--skeleton-units requires --skeleton"}},
       {{"--ik", "--body-frame", "3"}, {"--body-frame requires --skeleton"}},

@@ -26,6 +26,8 @@ struct Command {
 
 Command add_retarget_command(CLI::App& app);
 Command add_devices_command(CLI::App& app);
+Command add_merge_command(CLI::App& app);
+Command add_targets_command(CLI::App& app);
 Command add_sequence_command(CLI::App& app);
 Command add_experiment_command(CLI::App& app);
 Command add_segment_command(CLI::App& app);

@@ -1,4 +1,6 @@
 // massreach retarget: every demonstration replayed against every target, with IK and verification.
+#include <unistd.h>
+
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -14,6 +16,7 @@
 #include "massreach/engine.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
+#include "massreach/progress.hpp"
 #include "massreach/skeleton.hpp"
 #include "massreach/verify.hpp"
 #include "massreach/vulkan.hpp"
@@ -46,6 +49,10 @@ struct RetargetArgs {
   std::string bvh = "8";
   BodyArgs body;
   IkSettings settings;
+  // The mass job
+  std::optional<std::string> outputs;  // unset: all that apply
+  std::string shard;                   // empty: the whole job
+  bool quiet = false;
 };
 
 std::uint64_t bvh_count(const std::string& value) {
@@ -58,7 +65,8 @@ std::uint64_t bvh_count(const std::string& value) {
 }
 
 int run_retarget(const RetargetArgs& args) {
-  // --demos and --targets need each other (add_retarget_options).
+  // --demos needs --targets (add_retarget_options); --targets alone replays the built-in demos
+  // (the main job: the built-in demos against a generated crowd target set).
   const bool built_in = args.demos.empty();
   JobSpec spec;
   spec.demos_file = args.demos;
@@ -94,17 +102,30 @@ int run_retarget(const RetargetArgs& args) {
       make_backend(args.backend, args.device, args.threads, args.memory_limit);
   run.out_dir = args.out;
   run.max_chunk_points = args.chunk_points;
+  if (args.outputs) run.outputs = parse_outputs(*args.outputs, plan.ik.has_value());
+  if (!args.shard.empty()) run.shard = parse_shard(args.shard);
+  ProgressPrinter progress(stderr, isatty(fileno(stderr)) != 0);
+  if (!args.quiet) run.progress = [&](const ProgressUpdate& p) { progress.update(p); };
   const RunSummary s = run_job(plan, *backend, run);
+  progress.finish();
+  std::string shard_note;
+  if (!args.shard.empty()) {
+    shard_note += " [shard ";
+    shard_note += args.shard;
+    shard_note += "]";
+  }
 
-  std::printf("massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s\n",
-              job.demos.demos.size(), job.targets.targets.size(),
-              static_cast<unsigned long long>(s.clips), static_cast<unsigned long long>(s.points),
-              to_string(options.frame), to_string(options.axis),
-              options.scale ? "scaled" : "unscaled", built_in ? " [built-in demo data]" : "");
+  std::printf(
+      "massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s%s
+",
+      job.demos.demos.size(), job.targets.targets.size(), static_cast<unsigned long long>(s.clips),
+      static_cast<unsigned long long>(s.points), to_string(options.frame), to_string(options.axis),
+      options.scale ? "scaled" : "unscaled", built_in ? " [built-in demo data]" : "",
+      shard_note.c_str());
   std::printf("backend:  %s on %s\n", backend->name().c_str(), backend->device_name().c_str());
   std::printf("time:     %.3f s, %.3g points/s, %llu chunk(s)\n", s.seconds,
               static_cast<double>(s.points) / s.seconds, static_cast<unsigned long long>(s.chunks));
-  std::printf("flagged:  %llu clip(s) with a degenerate frame (see \"flags\" in clips.json)\n",
+  std::printf("flagged:  %llu clip(s) with a degenerate frame (see clip_flags.npy)\n",
               static_cast<unsigned long long>(s.flagged_clips));
   if (plan.ik) {
     std::printf(
@@ -123,8 +144,16 @@ int run_retarget(const RetargetArgs& args) {
                  backend->name() + " on " + backend->device_name());
     if (!check->report().passed()) status = kExitVerifyFailed;
   }
-  std::printf("wrote:    %s/ (clips.json, hand.npy%s", args.out.c_str(),
-              plan.ik ? ", joints.npy, ik_error.npy, ik_status.npy" : "");
+  const OutputSelection written = run.outputs.value_or(default_outputs(plan.ik.has_value()));
+  std::string files = "clips.json";
+  for (const auto& [wanted, name] :
+       {std::pair{written.hand, ", hand.npy"}, std::pair{written.joints, ", joints.npy"},
+        std::pair{written.ik_error, ", ik_error.npy"},
+        std::pair{written.ik_status, ", ik_status.npy"}}) {
+    if (wanted) files += name;
+  }
+  files += ", clip_*.npy";
+  std::printf("wrote:    %s/ (%s", args.out.c_str(), files.c_str());
   if (s.bvh_written > 0) {
     std::printf(", %llu BVH clip(s) in bvh/", static_cast<unsigned long long>(s.bvh_written));
   }
@@ -144,7 +173,6 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   CLI::Option* targets =
       cmd->add_option("--targets", args.targets, "massreach.targets/1 JSON file");
   demos->needs(targets);
-  targets->needs(demos);
   cmd->add_option("--frame", args.frame, "Coordinate system")
       ->check(CLI::IsMember({"object-shoulder", "object-hand"}))
       ->capture_default_str();
@@ -192,6 +220,13 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
       ->capture_default_str()
       ->needs(ik);
+  cmd->add_option("--outputs", args.outputs,
+                  "Per-frame arrays to write: hand,joints,ik_error,ik_status (default: all that "
+                  "apply)");
+  cmd->add_option("--shard", args.shard,
+                  "I/N: compute only the I-th (from 0) of N slices of the clips (massreach merge "
+                  "joins them)");
+  cmd->add_flag("--quiet", args.quiet, "No progress output");
 }
 
 }  // namespace
