@@ -206,16 +206,21 @@ nlohmann::json clip_entry(const JobPlan& plan, std::uint64_t clip, const ChunkRe
   if (!plan.ik) return entry;
   std::uint64_t counts[4] = {0, 0, 0, 0};
   float max_error = 0.0f;
+  float max_joint_step = 0.0f;  // radians, between consecutive frames
+  const std::size_t dofs = plan.ik->chain.dofs.size();
   for (std::uint64_t f = at; f < at + rp.clip_frames(clip); ++f) {
     ++counts[result.ik_status[f] & 3u];
     max_error = std::max(max_error, result.ik_error[f]);
+    for (std::size_t k = 0; f > at && k < dofs; ++k) {
+      max_joint_step = std::max(max_joint_step, std::abs(result.joints[f * dofs + k] -
+                                                         result.joints[(f - 1) * dofs + k]));
+    }
   }
   for (int k = 0; k < 4; ++k) summary.status_counts[k] += counts[k];
-  entry["ik"] = {{"max_error", max_error},
-                 {"converged", counts[0]},
-                 {"iteration_cap", counts[1]},
-                 {"unreachable", counts[2]},
-                 {"limit_bound", counts[3]}};
+  summary.max_joint_step = std::max(summary.max_joint_step, double(max_joint_step));
+  entry["ik"] = {{"max_error", max_error},   {"max_joint_step", max_joint_step},
+                 {"converged", counts[0]},   {"iteration_cap", counts[1]},
+                 {"unreachable", counts[2]}, {"limit_bound", counts[3]}};
   return entry;
 }
 

@@ -5,6 +5,8 @@
 #include <optional>
 #include <string>
 
+#include <glm/trigonometric.hpp>
+
 #include "cli/command.hpp"
 #include "massreach/backend.hpp"
 #include "massreach/defaults.hpp"
@@ -144,13 +146,13 @@ int run_retarget(const RetargetArgs& args) {
   if (plan.ik) {
     std::printf(
         "ik:       %s, chain %s -> %s, %zu DOFs: converged %llu, iteration cap %llu, "
-        "unreachable %llu, limit-bound %llu frames\n",
+        "unreachable %llu, limit-bound %llu frames; largest joint step %.3g deg/frame\n",
         skeleton_name.c_str(), skeleton->joints[chain->base_joint].name.c_str(),
         skeleton->joints[chain->effector_joint].name.c_str(), chain->dofs.size(),
         static_cast<unsigned long long>(s.status_counts[0]),
         static_cast<unsigned long long>(s.status_counts[1]),
         static_cast<unsigned long long>(s.status_counts[2]),
-        static_cast<unsigned long long>(s.status_counts[3]));
+        static_cast<unsigned long long>(s.status_counts[3]), glm::degrees(s.max_joint_step));
   }
   int status = 0;
   if (args.verify) {

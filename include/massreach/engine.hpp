@@ -53,6 +53,7 @@ struct RunSummary {
   std::uint64_t flagged_clips = 0;
   double seconds = 0.0;
   std::uint64_t status_counts[4] = {0, 0, 0, 0};  // frames per IkStatus (IK)
+  double max_joint_step = 0.0;  // radians, the largest DOF change between frames of a clip (IK)
   std::uint64_t bvh_written = 0;
   VerifyReport verify;
 };
