@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstdio>
 #include <cstring>
 
 #include "ik.spv.h"
@@ -93,6 +94,13 @@ std::uint32_t axes_of(const ChainModel& chain) {
   return axes;
 }
 
+// retarget.comp's groups of four points per lane: a block of 128 frames per subgroup (a clip of the
+// built-in demos, about 125 frames, is one block) where subgroups are narrow, one group per lane on
+// wide ones.
+std::array<std::uint32_t, 1> retarget_constants(const vkx::Context& context) {
+  return {std::max(1u, 32u / std::max(context.info().subgroup_size, 1u))};
+}
+
 // A 2-D grid of `groups` work-groups, since one dimension holds at most 65535 on many devices.
 std::array<std::uint32_t, 2> grid(const vkx::Context& context, std::uint32_t groups,
                                   std::uint32_t clips) {
@@ -112,14 +120,14 @@ struct VulkanBackend::Impl {
       : options(o),
         context(o),
         retarget(context, retarget_spv, kBindingCount, sizeof(gpu::RetargetPush),
-                 pick_work_group_size(context, o)),
+                 pick_work_group_size(context, o), retarget_constants(context)),
         retarget_sets(context, retarget, kSlots),
         submission(context) {}
 
   // The plan's demo points and target frames, and with IK its chain and per-target bases,
   // uploaded once per plan.
   struct Inputs {
-    const JobPlan* plan = nullptr;
+    std::uint64_t plan = 0;  // PlanIdentity: a new plan at an old address is still new
     std::size_t points = 0;
     std::size_t frames = 0;
     bool ik = false;
@@ -159,8 +167,9 @@ struct VulkanBackend::Impl {
 
   void upload(const JobPlan& job) {
     const RetargetPlan& plan = job.retarget;
-    if (inputs && inputs->plan == &job && inputs->points == plan.local_points.size() &&
-        inputs->frames == plan.target_frames.size() && inputs->ik == job.ik.has_value()) {
+    if (inputs && inputs->plan == job.identity.value() &&
+        inputs->points == plan.local_points.size() && inputs->frames == plan.target_frames.size() &&
+        inputs->ik == job.ik.has_value()) {
       return;
     }
     if (job.ik && job.ik->target_base.size() != plan.target_frames.size()) {
@@ -184,8 +193,8 @@ struct VulkanBackend::Impl {
     if (chain) prepare_ik(chain->dof_count, axes_of(job.ik->chain));
     inputs.reset();  // free the old plan's memory before allocating the new one's
     sets_stale = true;
-    inputs = Inputs{&job, plan.local_points.size(), plan.target_frames.size(), job.ik.has_value(),
-                    vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
+    inputs = Inputs{job.identity.value(), plan.local_points.size(), plan.target_frames.size(),
+                    job.ik.has_value(), vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
     auto* points = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputPoints));
     for (std::size_t i = 0; i < plan.local_points.size(); ++i)
       points[i] = to_vec4(plan.local_points[i]);
@@ -257,8 +266,48 @@ struct VulkanBackend::Impl {
     const vk::DeviceSize widest =
         std::max<vk::DeviceSize>(kHandBytesPerPoint, dofs * sizeof(float));
     const vk::DeviceSize per_point = kHandBytesPerPoint + (job.ik ? ik_bytes_per_point(dofs) : 0);
-    const std::uint64_t points = std::min(range / widest, kOutputBudgetBytes / per_point);
+    std::uint64_t points = std::min(range / widest, kOutputBudgetBytes / per_point);
+    if (fitted_for == job.identity.value()) points = std::min(points, fitted_points);
     return options.max_chunk_points > 0 ? std::min(points, options.max_chunk_points) : points;
+  }
+
+  // The chunk size whose buffers were allocated: the largest the limits allow (no more than the
+  // job needs) is tried first, and each allocation that does not fit halves it, down to the
+  // longest clip. Later chunks reuse these buffers, so nothing is allocated mid-job.
+  std::uint64_t fit_chunk_limit(const JobPlan& job) {
+    const RetargetPlan& plan = job.retarget;
+    upload(job);  // the inputs are needed whatever the chunk size
+    std::uint64_t shortest = UINT32_MAX;
+    std::uint64_t longest = 1;
+    for (std::uint64_t d = 0; d < plan.demo_count(); ++d) {
+      const std::uint64_t frames = plan.demo_first_point[d + 1] - plan.demo_first_point[d];
+      shortest = std::min(shortest, std::max<std::uint64_t>(frames, 1));
+      longest = std::max(longest, frames);
+    }
+    fitted_for = 0;
+    std::uint64_t points = std::min(chunk_limit(job), std::max(plan.point_count(), longest));
+    for (;;) {
+      fitted_for = job.identity.value();
+      fitted_points = points;
+      try {
+        reserve(job, std::max<std::uint64_t>(1, points / shortest), points);
+        return chunk_limit(job);
+      } catch (const DeviceOutOfMemory& e) {
+        if (points / 2 < longest) {
+          throw DeviceOutOfMemory(e.call(),
+                                  e.result() + "; not even a chunk of " + std::to_string(points) +
+                                      " points fits (the longest clip has " +
+                                      std::to_string(longest) + ")",
+                                  e.place());
+        }
+        std::fprintf(stderr,
+                     "massreach: a chunk of %llu points does not fit in memory (%s); retrying "
+                     "with %llu\n",
+                     static_cast<unsigned long long>(points), e.result().c_str(),
+                     static_cast<unsigned long long>(points / 2));
+        points /= 2;
+      }
+    }
   }
 
   ChunkResult run(const JobPlan& job, ClipRange range) {
@@ -296,14 +345,22 @@ struct VulkanBackend::Impl {
     chunks->clips.flush();
     if (sets_stale) write_descriptor_sets(job);
 
-    // Retarget: work-groups of several clips, about points_per_group() points each.
+    // Retarget: work-groups of several clips, about points_per_group() points each; a subgroup
+    // loads a demo's points once for all of its clips of that demo.
     const std::uint32_t clip_count = checked_u32(range.count, "the clips in one chunk");
     const std::uint64_t mean_frames = std::max<std::uint64_t>(1, points / range.count);
     const std::uint32_t clips_per_group = static_cast<std::uint32_t>(
         std::clamp<std::uint64_t>(points_per_group() / mean_frames, 1, clip_count));
     const auto [groups_x, groups_y] =
         grid(context, (clip_count + clips_per_group - 1) / clips_per_group, clip_count);
-    const gpu::RetargetPush push{clip_count, groups_x, clips_per_group, 0};
+    const gpu::RetargetPush push{clip_count,
+                                 groups_x,
+                                 clips_per_group,
+                                 checked_u32(plan.target_count, "the number of targets"),
+                                 static_cast<std::uint32_t>(plan.target_of(range.first)),
+                                 0,
+                                 0,
+                                 0};
 
     const vk::raii::CommandBuffer& cmd = submission.begin();
     cmd.bindPipeline(vk::PipelineBindPoint::eCompute, retarget.pipeline());
@@ -381,6 +438,8 @@ struct VulkanBackend::Impl {
   std::optional<Chunks> chunks;
   std::uint32_t slot = 0;
   std::optional<double> gpu_seconds;
+  std::uint64_t fitted_for = 0;  // PlanIdentity of the job fit_chunk_limit() sized buffers for
+  std::uint64_t fitted_points = 0;
   bool sets_stale = true;  // descriptor sets not yet pointed at the current buffers
 };
 
@@ -394,7 +453,7 @@ std::string VulkanBackend::device_name() const {
 }
 
 std::uint64_t VulkanBackend::max_chunk_points(const JobPlan& plan) const {
-  return impl_->chunk_limit(plan);
+  return impl_->fit_chunk_limit(plan);
 }
 
 ChunkResult VulkanBackend::run(const JobPlan& plan, ClipRange clips) {

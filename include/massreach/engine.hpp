@@ -25,6 +25,9 @@ struct RunOptions {
   std::uint64_t bvh_clips = 0;
   const Skeleton* skeleton = nullptr;
   std::vector<Actor> target_actors;  // root pose per target, for the BVH clips
+  // The joints the IK does not move, per channel of `skeleton` (massreach/body_pose.hpp; empty:
+  // the zero pose). The chain's base must follow it (follow_body_pose).
+  std::vector<double> body_pose;
 };
 
 struct Difference {
@@ -60,8 +63,9 @@ struct RunSummary {
 
 // Runs every clip of `plan` on `backend` and writes clips.json, hand.npy (and with IK joints.npy,
 // ik_error.npy, ik_status.npy, bvh/). The directory appears whole or not at all: it is written
-// beside the target as NAME.partial and renamed at the end. An existing directory is replaced
-// only if it is empty or holds an earlier result (clips.json).
+// beside the target as NAME.partial and swapped in at the end (host/io/result_dir.hpp). An
+// existing directory is replaced only if it is empty or holds an earlier result. SIGINT/SIGTERM
+// (install_interrupt_handlers) stop it between chunks with Interrupted, removing NAME.partial.
 RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& options);
 
 // The clip ranges run_job uses: consecutive clips, at most `max_points` output points each.
