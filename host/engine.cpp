@@ -405,6 +405,7 @@ class ResultWriter {
         }
       }
       for (int s = 0; s < 4; ++s) summary.status_counts[s] += counts[k * 4 + s];
+      summary.max_joint_step = std::max(summary.max_joint_step, double(max_step[k]));
     }
     frame_offset_->write(offsets);
     flags_->write(flags);
