@@ -118,10 +118,8 @@ int run_retarget(const RetargetArgs& args) {
   }
 
   std::printf(
-      "massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s%s
-      ",
-      job.demos.demos.size(),
-      job.targets.targets.size(), static_cast<unsigned long long>(s.clips),
+      "massreach: %zu demos x %zu targets -> %llu clips, %llu points (%s, axis %s, %s)%s%s\n",
+      job.demos.demos.size(), job.targets.targets.size(), static_cast<unsigned long long>(s.clips),
       static_cast<unsigned long long>(s.points), to_string(options.frame), to_string(options.axis),
       options.scale ? "scaled" : "unscaled", built_in ? " [built-in demo data]" : "",
       shard_note.c_str());
@@ -133,10 +131,8 @@ int run_retarget(const RetargetArgs& args) {
   if (plan.ik) {
     std::printf(
         "ik:       %s, chain %s -> %s, %zu DOFs: converged %llu, iteration cap %llu, "
-        "unreachable %llu, limit-bound %llu frames; largest joint step %.3g deg/frame
-        ",
-        job.skeleton_name.c_str(),
-        job.skeleton->joints[job.chain->base_joint].name.c_str(),
+        "unreachable %llu, limit-bound %llu frames; largest joint step %.3g deg/frame\n",
+        job.skeleton_name.c_str(), job.skeleton->joints[job.chain->base_joint].name.c_str(),
         job.skeleton->joints[job.chain->effector_joint].name.c_str(), job.chain->dofs.size(),
         static_cast<unsigned long long>(s.status_counts[0]),
         static_cast<unsigned long long>(s.status_counts[1]),
