@@ -34,7 +34,7 @@ TEST_CASE("retarget refuses option combinations that mean nothing, with exit 2",
       {{"--bvh", "all"}, {"--bvh requires --ik"}},
       {{"--tolerance", "1e-4"}, {"--tolerance requires --ik"}},
       {{"--verify-clips", "3"}, {"--verify-clips requires --verify"}},
-      {{"--verify", "--verify-ik-tolerance", "1e-3"}, {"--verify-ik-tolerance requires --ik"}},
+      {{"--verify", "--verify-ik-tolerance", "1e-3"}, {"--effector-tolerance requires --ik"}},
       {{"--ik", "--skeleton", cmu, "--skeleton-units", "0.056444", "--body-frame", "5000"},
        {cmu, "no frame 5000", "the file holds 2752 frames"}},
   };

@@ -62,7 +62,7 @@ bool wait_for_partial(const fs::path& out) {
   fs::path partial = out;
   partial += ".partial";
   for (int i = 0; i < 600; ++i) {
-    if (fs::exists(partial / "clips.json")) return true;
+    if (fs::exists(partial / "hand.npy")) return true;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   return false;

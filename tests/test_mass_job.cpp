@@ -278,7 +278,7 @@ TEST_CASE("retarget --outputs writes exactly the arrays asked for", "[cpu][cli][
     const CliRun run = run_cli(with(job.retarget(out, "0"), {"--outputs", list}));
     INFO(run.output);
     REQUIRE(run.exit_code == 0);
-    std::set<std::string> expected{"clips.json"};
+    std::set<std::string> expected{"clips.json", ".massreach-result"};
     expected.insert(columns.begin(), columns.end());
     nlohmann::json files = nlohmann::json::object();
     std::set<std::string> asked;

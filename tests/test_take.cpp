@@ -201,7 +201,7 @@ TEST_CASE("take options: units and frame ranges", "[cpu][take]") {
   }
 }
 
-TEST_CASE("--frames takes one range by hand", "[cpu][take]") {
+TEST_CASE("segment --frames takes one range by hand", "[cpu][take]") {
   TakeOptions options;
   options.joints.metres_per_unit = 0.056444;
   options.frames = FrameRange{100, 219};

@@ -71,7 +71,7 @@ TEST_CASE("a segmented reach retargets with IK on the take's own skeleton, end t
   const NpyArray hand = read_npy(out / "hand.npy");
   const NpyArray status = read_npy(out / "ik_status.npy");
   const NpyArray error = read_npy(out / "ik_error.npy");
-  REQUIRE(clips["clips"].size() == 10);
+  REQUIRE(clips["job"]["clip_count"] == 10);
   std::size_t reachable = 0;
   for (std::size_t p = 0; p < status.bytes().size(); ++p) {
     const glm::dvec3 target(hand.floats()[3 * p], hand.floats()[3 * p + 1],
@@ -85,9 +85,9 @@ TEST_CASE("a segmented reach retargets with IK on the take's own skeleton, end t
   }
   CHECK(reachable >= status.bytes().size() * 9 / 10);
   // Object-hand replay ends on the target's object.
-  const nlohmann::json& clip0 = clips["clips"][0];
-  const std::size_t last =
-      clip0["frame_offset"].get<std::size_t>() + clip0["frame_count"].get<std::size_t>() - 1;
+  const std::vector<ResultClip> result_clips = read_result_clips(out);
+  const ResultClip& clip0 = result_clips.at(0);
+  const std::size_t last = clip0.frame_offset + clip0.frame_count - 1;
   CHECK(glm::distance(glm::dvec3(hand.floats()[3 * last], hand.floats()[3 * last + 1],
                                  hand.floats()[3 * last + 2]),
                       object) < 1e-6);
@@ -95,7 +95,7 @@ TEST_CASE("a segmented reach retargets with IK on the take's own skeleton, end t
   const AssimpView view = assimp_view(out / "bvh" / "clip_0.bvh");
   CHECK(view.nodes == static_cast<long>(skeleton.joints.size()));
   CHECK(view.animations == 1);
-  CHECK(view.keys == clip0["frame_count"].get<long>());
+  CHECK(view.keys == static_cast<long>(clip0.frame_count));
 }
 
 TEST_CASE("segment writes one demo per reach; --objects gives their objects", "[cpu][take]") {

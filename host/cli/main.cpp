@@ -18,9 +18,9 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
 
   const std::vector<Command> commands = {
-      add_retarget_command(app),   add_devices_command(app), add_targets_command(app),
-      add_merge_command(app),      add_sequence_command(app), add_experiment_command(app),
-      add_segment_command(app),    add_verify_command(app),  add_compare_command(app),
+      add_retarget_command(app), add_devices_command(app),  add_targets_command(app),
+      add_merge_command(app),    add_sequence_command(app), add_experiment_command(app),
+      add_segment_command(app),  add_verify_command(app),   add_compare_command(app),
   };
 
   try {

@@ -123,7 +123,7 @@ ResultReader::ResultReader(const fs::path& dir) : dir_(dir) {
   if (!fs::exists(clips)) {
     throw InputError(file, "file", "missing: " + dir.string() + " is not a massreach result");
   }
-  const json doc = jf::parse_document(clips, "massreach.clips/1");
+  const json doc = jf::parse_document(clips, "massreach.clips/2");
   const jf::Context root{file, {}};
   const json& job = jf::object(jf::require(doc, "job", root), root.field("job"));
   const jf::Context ctx = root.field("job");
