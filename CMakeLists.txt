@@ -26,7 +26,10 @@ if(MASSREACH_WERROR)
   list(APPEND massreach_warnings -Werror)
 endif()
 if(MASSREACH_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  # GCC 12 with -fsanitize=address reports -Wmaybe-uninitialized inside libstdc++'s <regex> (pulled
+  # in by Catch2): a known false positive of that combination, so it is kept as a warning there.
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
+                      -Wno-error=maybe-uninitialized)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
