@@ -44,10 +44,7 @@ struct RetargetArgs {
   std::uint64_t memory_limit = 0;
   // IK
   bool ik = false;
-  std::string skeleton;
-  double skeleton_units = 1.0;
-  std::string chain;
-  std::string limits;
+  ArmArgs arm;
   std::string bvh = "8";
   BodyArgs body;
   IkSettings settings;
@@ -79,10 +76,10 @@ int run_retarget(const RetargetArgs& args) {
   spec.options.axis = args.axis == "object" ? AxisMode::Object : AxisMode::Up;
   spec.options.scale = !args.no_scale;
   spec.ik = args.ik;
-  spec.skeleton_file = args.skeleton;
-  spec.skeleton_units = args.skeleton_units;
-  spec.chain = args.chain;
-  spec.limits_file = args.limits;
+  spec.skeleton_file = args.arm.skeleton;
+  spec.skeleton_units = args.arm.skeleton_units;
+  spec.chain = args.arm.chain;
+  spec.limits_file = args.arm.limits;
   spec.body_pose = args.body.pose;
   spec.body_frame = args.body.chosen_frame();
   spec.settings = args.settings;
@@ -203,14 +200,7 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   CLI::Option* ik = cmd->add_flag("--ik", args.ik, "Solve the arm's joint angles for every frame");
   // Only the hand rule applies without IK.
   for (std::size_t r = 1; r < rules.size(); ++r) rules[r]->needs(ik);
-  CLI::Option* skeleton = cmd->add_option("--skeleton", args.skeleton,
-                                          "BVH file of the virtual human (default: built-in)");
-  cmd->add_option("--skeleton-units", args.skeleton_units,
-                  "Metres per BVH unit (0.01 for centimetres)")
-      ->capture_default_str()
-      ->needs(skeleton);
-  cmd->add_option("--chain", args.chain, "BASE:EFFECTOR joint names (default: the right arm)");
-  cmd->add_option("--limits", args.limits, "massreach.limits/1 JSON of per-DOF limits (degrees)");
+  CLI::Option* skeleton = add_arm_options(cmd, args.arm);
   cmd->add_option("--bvh", args.bvh, "BVH clips to write with --ik: all or the first N")
       ->capture_default_str()
       ->needs(ik);
