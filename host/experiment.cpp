@@ -3,9 +3,12 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <optional>
 #include <string>
 
 #include <glm/geometric.hpp>
+#include <glm/gtc/quaternion.hpp>
+#include <glm/trigonometric.hpp>
 #include <nlohmann/json.hpp>
 
 #include "io/json_output.hpp"
@@ -16,6 +19,7 @@
 #include "massreach/io.hpp"
 #include "massreach/plan.hpp"
 #include "massreach/skeleton.hpp"
+#include "massreach/take.hpp"
 #include "massreach/verify.hpp"
 
 namespace massreach {
@@ -122,8 +126,122 @@ PathShape compare_path_shape(std::span<const glm::dvec3> path,
   return shape;
 }
 
-std::vector<glm::dvec3> figure2_objects() {
-  return {{-0.42, 1.02, 0.36}, {-0.30, 1.38, 0.42}, {0.06, 1.22, 0.42}, {-0.10, 0.94, 0.40}};
+namespace {
+
+// The body's horizontal right: from the left shoulder to the right one in `pose` (skeleton units
+// do not matter for a direction), nullopt for a skeleton of no known arm naming.
+std::optional<glm::dvec3> body_right(const Skeleton& skeleton, const std::vector<double>& pose,
+                                     const glm::dvec3& up) {
+  const auto right = known_arm_chain(skeleton, false);
+  const auto left = known_arm_chain(skeleton, true);
+  if (!right || !left) return std::nullopt;
+  const std::vector<glm::dmat4> world = forward_kinematics(skeleton, pose);
+  glm::dvec3 across = glm::dvec3(world[skeleton.find(right->first)][3]) -
+                      glm::dvec3(world[skeleton.find(left->first)][3]);
+  across -= glm::dot(across, up) * up;
+  if (glm::length(across) < 1e-9) return std::nullopt;
+  return glm::normalize(across);
+}
+
+// The segments from `base` down to `effector`, end to end, in skeleton units.
+double segment_length(const Skeleton& skeleton, const std::string& base,
+                      const std::string& effector) {
+  const int top = skeleton.find(base);
+  double length = 0.0;
+  for (int j = skeleton.find(effector); j >= 0 && j != top; j = skeleton.joints[j].parent) {
+    length += glm::length(skeleton.joints[j].offset);
+  }
+  return length;
+}
+
+double extension_gain(const Demo& demo) {
+  return glm::length(demo.hand.back() - demo.shoulder) -
+         glm::length(demo.hand.front() - demo.shoulder);
+}
+
+glm::dvec3 turned(const glm::dvec3& v, double degrees, const glm::dvec3& axis) {
+  return glm::angleAxis(glm::radians(degrees), axis) * v;
+}
+
+}  // namespace
+
+Figure2Setup figure2_setup(const Figure2Options& options) {
+  Figure2Setup s;
+  s.human = default_human();
+  s.chain = make_chain(s.human, "(built-in human)", "RightArm", "RightHand_end");
+  apply_default_limits(s.chain, s.human);
+  s.body_pose = natural_body_pose(s.human);
+  follow_body_pose(s.chain, s.human, s.body_pose);
+  s.actor = Actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
+  s.base = chain_base(s.chain, s.actor);
+  s.rest_hand = effector_position(s.chain, s.base, rest_posture(s.chain));
+  s.shoulder = glm::dvec3(s.base * glm::dvec4(s.chain.dofs[0].offset, 1.0));
+  s.arm_length = segment_length(s.human, "RightArm", "RightHand_end");
+  const glm::dvec3 up(0.0, 1.0, 0.0);
+  const glm::dvec3 human_right = *body_right(s.human, s.body_pose, up);  // the root is not turned
+
+  glm::dvec3 demo_right = human_right;
+  double demo_arm = s.arm_length;  // the built-in reach is the built-in human's
+  const std::string take_file = options.take.string();
+  if (std::filesystem::exists(options.take)) {
+    TakeOptions take;
+    take.joints.metres_per_unit = options.take_units;
+    DemoSet reaches = read_take_demos(options.take, take);
+    for (std::size_t r = 1; r < reaches.demos.size(); ++r) {
+      if (extension_gain(reaches.demos[r]) > extension_gain(reaches.demos[s.reach_index])) {
+        s.reach_index = r;
+      }
+    }
+    s.from_take = true;
+    s.take_file = take_file;
+    s.reaches_found = reaches.demos.size();
+    s.demos.up = reaches.up;
+    s.demos.demos = {reaches.demos[s.reach_index]};
+    const BvhFile bvh = read_bvh(options.take);
+    const std::vector<double> first =
+        motion_frame(bvh.skeleton, bvh.motion, take_file, s.demos.demos[0].source->first_frame);
+    if (const auto right = body_right(bvh.skeleton, first, up)) demo_right = *right;
+    const auto arm = *known_arm_chain(bvh.skeleton, false);  // read_take_demos needed it
+    demo_arm = segment_length(bvh.skeleton, arm.first, arm.second) * options.take_units;
+  } else if (options.take_required) {
+    throw InputError(take_file, "file", "no such take");
+  } else {
+    s.fallback = "no take at " + take_file + " (Debian's assimp-testmodels installs it)";
+    s.demos = default_demos();
+    s.demos.demos.resize(1);  // the forward reach
+  }
+  const Demo& demo = s.demos.demos[0];
+  s.extension = extension_gain(demo);
+
+  // Place the demonstration on the virtual human: the turn about up that takes the
+  // demonstrator's right to the virtual human's, and the arm-length ratio.
+  const double turn = std::atan2(glm::dot(glm::cross(demo_right, human_right), up),
+                                 glm::dot(demo_right, human_right));
+  s.placement_turn_deg = turn * kDegrees;
+  // The arm-length ratio, less where the recorded object would land beyond kFigure2MaxReach of the
+  // virtual human's arm (a demonstrator who steps into the reach; the virtual human stands).
+  const double recorded_distance = glm::length(demo.object.position - demo.shoulder);
+  s.placement_scale =
+      std::min(s.arm_length / demo_arm, kFigure2MaxReach * s.arm_length / recorded_distance);
+  const glm::dquat rotation = glm::angleAxis(turn, up);
+  const auto place = [&](const glm::dvec3& p) {
+    return s.shoulder + s.placement_scale * (rotation * (p - demo.shoulder));
+  };
+  for (const glm::dvec3& p : demo.hand) s.placed_hand.push_back(place(p));
+  s.placed_object = place(demo.object.position);
+
+  const glm::dvec3 reach = s.placed_object - s.shoulder;
+  const double distance = glm::length(reach);
+  const glm::dvec3 direction = glm::normalize(reach);
+  glm::dvec3 across = glm::cross(direction, up);
+  across = glm::length(across) > 1e-6 ? glm::normalize(across) : -human_right;
+  for (const auto& [degrees, axis] : {std::pair{kFigure2SideTurnDeg, up},
+                                      {kFigure2LiftDeg, across},
+                                      {-kFigure2SideTurnDeg, up},
+                                      {-kFigure2LiftDeg, across}}) {
+    s.objects.push_back(s.shoulder + distance * turned(direction, degrees, axis));
+  }
+  return s;
 }
 
 namespace {
@@ -162,32 +280,25 @@ std::vector<glm::dvec3> points(std::span<const float> xyz) {
 
 }  // namespace
 
-Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir,
+Figure2Result run_figure2(const Figure2Setup& setup, Backend& backend,
+                          const std::filesystem::path& out_dir,
                           const std::function<void(const std::filesystem::path&)>& before_commit) {
   ResultDirectory dir(out_dir);
-  const Skeleton human = default_human();
-  ChainModel chain = make_chain(human, "(built-in human)", "RightArm", "RightHand_end");
-  apply_default_limits(chain, human);
-  const std::vector<double> body_pose = natural_body_pose(human);
-  follow_body_pose(chain, human, body_pose);
-  const Actor actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
-  const glm::dmat4 base = chain_base(chain, actor);
-  const glm::dvec3 rest_hand = effector_position(chain, base, rest_posture(chain));
-  const glm::dvec3 shoulder(base * glm::dvec4(chain.dofs[0].offset, 1.0));
-
-  DemoSet demos = default_demos();
-  demos.demos.resize(1);  // the forward reach
+  const ChainModel& chain = setup.chain;
+  const Actor& actor = setup.actor;
+  const glm::dmat4& base = setup.base;
+  const DemoSet& demos = setup.demos;
   const Demo& demo = demos.demos[0];
   TargetSet targets;
-  for (const glm::dvec3& object : figure2_objects()) {
+  for (const glm::dvec3& object : setup.objects) {
     targets.targets.push_back(Target{{object, demo.object.orientation}, {}, {}, actor});
   }
 
   std::vector<float> demo_xyz;
-  for (const glm::dvec3& p : demo.hand) {
+  for (const glm::dvec3& p : setup.placed_hand) {
     for (int k = 0; k < 3; ++k) demo_xyz.push_back(static_cast<float>(p[k]));
   }
-  NpyWriter demo_npy(dir.path("demo.npy"), NpyType::Float32, {demo.hand.size(), 3});
+  NpyWriter demo_npy(dir.path("demo.npy"), NpyType::Float32, {setup.placed_hand.size(), 3});
   demo_npy.write(std::span<const float>(demo_xyz));
   demo_npy.finish();
 
@@ -214,8 +325,8 @@ Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir
     run.out_dir = dir.path(name);
     run.verify = &check;
     run.bvh_clips = kAllClips;
-    run.skeleton = &human;
-    run.body_pose = body_pose;
+    run.skeleton = &setup.human;
+    run.body_pose = setup.body_pose;
     run.target_actors.assign(targets.targets.size(), actor);
     run_job(plan, backend, run);
     result.verify[k] = check.report();
@@ -240,11 +351,11 @@ Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir
       m.frame = options.frame;
       m.object = targets.targets[t].object.position;
       m.frames = count;
-      m.start_gap = glm::length(path.front() - rest_hand);
+      m.start_gap = glm::length(path.front() - setup.rest_hand);
       m.end_error = glm::length(path.back() - m.object);
       m.ik_end_error = glm::length(effector.back() - m.object);
-      m.shape = compare_path_shape(path, demo.hand);
-      m.ik_shape = compare_path_shape(effector, demo.hand);
+      m.shape = compare_path_shape(path, setup.placed_hand);
+      m.ik_shape = compare_path_shape(effector, setup.placed_hand);
       replays.push_back({{"object", json_vec(m.object)},
                          {"start", json_vec(path.front())},
                          {"start_gap", m.start_gap},
@@ -262,26 +373,45 @@ Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir
   }
 
   nlohmann::json objects = nlohmann::json::array();
-  for (const glm::dvec3& object : figure2_objects()) objects.push_back(json_vec(object));
+  for (const glm::dvec3& object : setup.objects) objects.push_back(json_vec(object));
+  nlohmann::json source = {
+      {"take", setup.from_take ? nlohmann::json(setup.take_file) : nlohmann::json(nullptr)},
+      {"fallback", setup.from_take ? nlohmann::json(nullptr) : nlohmann::json(setup.fallback)},
+      {"extension", setup.extension},
+      {"recorded_object", json_vec(demo.object.position)},
+      {"recorded_shoulder", json_vec(demo.shoulder)},
+      {"placement_turn_deg", setup.placement_turn_deg},
+      {"placement_scale", setup.placement_scale}};
+  if (setup.from_take) {
+    source["frames"] = {demo.source->first_frame, demo.source->last_frame};
+    source["reach"] = setup.reach_index;
+    source["reaches_found"] = setup.reaches_found;
+  }
   const nlohmann::json metrics = {
       {"format", "massreach.figure2/1"},
       {"backend", result.backend},
       {"device", result.device},
       {"demo",
        {{"name", demo.name},
+        {"kind", setup.from_take ? "take" : "built-in"},
+        {"source", source},
         {"file", "demo.npy"},
-        {"object", json_vec(demo.object.position)},
-        {"shoulder", json_vec(demo.shoulder)},
-        {"start", json_vec(demo.hand.front())}}},
+        {"frames", demo.hand.size()},
+        {"frame_time", demo.time.size() > 1 ? demo.time[1] - demo.time[0] : 0.0},
+        {"object", json_vec(setup.placed_object)},
+        {"shoulder", json_vec(setup.shoulder)},
+        {"start", json_vec(setup.placed_hand.front())}}},
       {"virtual_human",
        {{"skeleton", "(built-in human)"},
         {"actor", json_vec(actor.root_position)},
-        {"shoulder", json_vec(shoulder)},
-        {"hand", json_vec(rest_hand)}}},
+        {"shoulder", json_vec(setup.shoulder)},
+        {"hand", json_vec(setup.rest_hand)},
+        {"arm_length", setup.arm_length}}},
       {"objects", objects},
       {"shape_measure",
        "each path and the demonstration are centred on their mean point and scaled to unit RMS "
-       "radius; normalised_rms is the RMS distance between corresponding samples (position and "
+       "radius; the demonstration is the one placed on the virtual human (demo.npy); "
+       "normalised_rms is the RMS distance between corresponding samples (position and "
        "scale removed), procrustes_rms the same after the best rotation (Horn), rotation_deg that "
        "rotation's angle; ik_shape measures the effector's path instead of the replayed one"},
       {"frames", frames_json}};

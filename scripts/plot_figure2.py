@@ -82,8 +82,8 @@ def main():
         ax.set_ylim(centre[2] - half, centre[2] + half)
         ax.set_zlim(centre[1] - half, centre[1] + half)
     axes[1].legend(loc="upper left", bbox_to_anchor=(1.05, 1.0), fontsize=8)
-    fig.suptitle("One recorded reach replayed to four new object positions (Ben Amor et al. "
-                 "2007, Fig. 2)")
+    fig.suptitle("One recorded reach (%s) replayed to four new object positions (Ben Amor et al. "
+                 "2007, Fig. 2)" % metrics["demo"]["name"])
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     return 0

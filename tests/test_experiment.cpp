@@ -10,12 +10,14 @@
 #include <catch2/catch.hpp>
 #include <glm/geometric.hpp>
 #include <glm/gtc/quaternion.hpp>
+#include <glm/trigonometric.hpp>
 #include <nlohmann/json.hpp>
 
 #include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
 #include "massreach/experiment.hpp"
 #include "massreach/io.hpp"
+#include "massreach/take.hpp"
 #include "support.hpp"
 
 using namespace massreach;
@@ -119,6 +121,99 @@ TEST_CASE("path shape: position, scale and rotation removed, rotation reported",
   CHECK_THROWS_AS(compare_path_shape(line, curve(59)), Error);
 }
 
+TEST_CASE("the experiment's demonstration is the take's reach that extends the arm most",
+          "[cpu][experiment]") {
+  const Figure2Setup setup = figure2_setup();
+  REQUIRE(setup.from_take);  // CI installs the take (assimp-testmodels)
+  CHECK(setup.take_file == (kBvhDir / "Boxing_Toes.bvh").string());
+  CHECK(setup.fallback.empty());
+
+  // The rule, from the segmentation's own output: the largest gain in shoulder-to-hand distance.
+  TakeOptions take;
+  take.joints.metres_per_unit = 0.01;
+  const DemoSet reaches = read_take_demos(kBvhDir / "Boxing_Toes.bvh", take);
+  REQUIRE(reaches.demos.size() == setup.reaches_found);
+  std::size_t best = 0;
+  const auto gain = [](const Demo& d) {
+    return glm::length(d.hand.back() - d.shoulder) - glm::length(d.hand.front() - d.shoulder);
+  };
+  for (std::size_t r = 0; r < reaches.demos.size(); ++r) {
+    if (gain(reaches.demos[r]) > gain(reaches.demos[best])) best = r;
+  }
+  REQUIRE(setup.demos.demos.size() == 1);
+  const Demo& demo = setup.demos.demos[0];
+  CHECK(setup.reach_index == best);
+  CHECK(demo.name == reaches.demos[best].name);
+  CHECK(demo.hand == reaches.demos[best].hand);
+  CHECK(setup.extension == Approx(gain(demo)));
+  CHECK(setup.extension > 0.3);  // a real reach, not a twitch
+
+  // Placed on the virtual human: a turned and scaled copy about its shoulder, its object within
+  // the arm's reach.
+  REQUIRE(setup.placed_hand.size() == demo.hand.size());
+  CHECK(compare_path_shape(setup.placed_hand, demo.hand).procrustes_rms < 1e-9);
+  for (std::size_t i = 1; i < demo.hand.size(); ++i) {
+    CHECK(
+        glm::length(setup.placed_hand[i] - setup.placed_hand[i - 1]) ==
+        Approx(setup.placement_scale * glm::length(demo.hand[i] - demo.hand[i - 1])).margin(1e-12));
+  }
+  const double object_distance = glm::length(setup.placed_object - setup.shoulder);
+  CHECK(object_distance ==
+        Approx(setup.placement_scale * glm::length(demo.object.position - demo.shoulder)));
+  CHECK(object_distance <= kFigure2MaxReach * setup.arm_length + 1e-9);
+
+  // The four objects: around the demonstrated one, at its distance from the shoulder, turned
+  // sideways and up/down by the stated angles.
+  REQUIRE(setup.objects.size() == 4);
+  const glm::dvec3 home = setup.placed_object - setup.shoulder;
+  const auto degrees_between = [](const glm::dvec3& a, const glm::dvec3& b) {
+    return glm::degrees(std::acos(glm::dot(glm::normalize(a), glm::normalize(b))));
+  };
+  const auto level = [](glm::dvec3 v) { return glm::dvec3(v.x, 0.0, v.z); };
+  for (std::size_t t = 0; t < 4; ++t) {
+    CAPTURE(t);
+    const glm::dvec3 to = setup.objects[t] - setup.shoulder;
+    CHECK(glm::length(to) == Approx(object_distance));
+    if (t % 2 == 0) {  // about the up axis: the same height, the heading turned
+      CHECK(to.y == Approx(home.y));
+      CHECK(degrees_between(level(to), level(home)) == Approx(kFigure2SideTurnDeg));
+    } else {  // about the level axis across the direction: straight up or down
+      CHECK(degrees_between(to, home) == Approx(kFigure2LiftDeg));
+      CHECK(degrees_between(level(to), level(home)) < 1e-4);
+    }
+  }
+  // Side turns stay level with the demonstrated object, lifts go up then down.
+  CHECK(setup.objects[0].y == Approx(setup.objects[2].y));
+  CHECK(setup.objects[1].y > setup.placed_object.y);
+  CHECK(setup.objects[3].y < setup.placed_object.y);
+}
+
+TEST_CASE("without the take the experiment says so and runs the built-in reach",
+          "[cpu][experiment]") {
+  const TempDir dir;
+  const fs::path absent = dir / "no-such-take.bvh";
+  const Figure2Setup setup = figure2_setup({absent, 0.01, false});
+  CHECK_FALSE(setup.from_take);
+  CHECK_THAT(setup.fallback, Contains(absent.string()));
+  REQUIRE(setup.demos.demos.size() == 1);
+  CHECK(setup.demos.demos[0].hand == default_demos().demos[0].hand);
+  CHECK_THROWS_AS(figure2_setup({absent, 0.01, true}), InputError);
+
+  const auto cpu = make_cpu_backend(1);
+  run_figure2(setup, *cpu, dir / "fig", [](const fs::path&) {});
+  const nlohmann::json metrics = nlohmann::json::parse(read_text(dir / "fig" / "metrics.json"));
+  CHECK(metrics["demo"]["kind"] == "built-in");
+  CHECK_THAT(metrics["demo"]["source"]["fallback"].get<std::string>(), Contains(absent.string()));
+  CHECK(metrics["demo"]["source"]["take"].is_null());
+
+  // Named on the command line, a missing take is bad input: exit 2, nothing written.
+  const CliRun run = run_cli({"experiment", "figure2", "--take", absent.string(), "--backend",
+                              "cpu", "--out", (dir / "cli").string()});
+  CHECK(run.exit_code == 2);
+  CHECK_THAT(run.output, Contains(absent.string()) && Contains("no such take"));
+  CHECK_FALSE(fs::exists(dir / "cli"));
+}
+
 TEST_CASE("massreach experiment figure2 on Vulkan: metrics, arrays and the figure agree",
           "[gpu][experiment]") {
   const TempDir dir;
@@ -127,17 +222,26 @@ TEST_CASE("massreach experiment figure2 on Vulkan: metrics, arrays and the figur
   INFO(run.output);
   REQUIRE(run.exit_code == 0);
   CHECK_THAT(run.output, Contains("backend:  vulkan"));
+  CHECK_THAT(run.output, Contains("demo:     Boxing_Toes:"));
 
   const nlohmann::json metrics = nlohmann::json::parse(read_text(out / "metrics.json"));
   const auto vec = [](const nlohmann::json& v) {
     return glm::dvec3(v[0].get<double>(), v[1].get<double>(), v[2].get<double>());
   };
+  const Figure2Setup setup = figure2_setup();
   const glm::dvec3 start_hand = vec(metrics["virtual_human"]["hand"]);
-  const std::vector<glm::dvec3> objects = figure2_objects();
+  CHECK(glm::length(start_hand - setup.rest_hand) < 1e-12);
+  CHECK(metrics["demo"]["kind"] == "take");
+  CHECK(metrics["demo"]["name"] == setup.demos.demos[0].name);
+  CHECK(metrics["demo"]["source"]["frames"][0] == setup.demos.demos[0].source->first_frame);
   REQUIRE(metrics["objects"].size() == 4);
 
   const NpyArray demo = read_npy(out / "demo.npy");
-  REQUIRE(demo.shape == std::vector<std::uint64_t>{default_demos().demos[0].hand.size(), 3});
+  REQUIRE(demo.shape == std::vector<std::uint64_t>{setup.placed_hand.size(), 3});
+  for (std::size_t i = 0; i < setup.placed_hand.size(); ++i) {
+    const float* p = demo.floats().data() + 3 * i;
+    CHECK(glm::length(glm::dvec3(p[0], p[1], p[2]) - setup.placed_hand[i]) < 1e-6);
+  }
   for (const char* frame : {"object-shoulder", "object-hand"}) {
     CAPTURE(frame);
     const nlohmann::json& f = metrics["frames"][frame];
@@ -156,9 +260,9 @@ TEST_CASE("massreach experiment figure2 on Vulkan: metrics, arrays and the figur
         const float* p = hand.floats().data() + 3 * (first + i);
         return glm::dvec3(p[0], p[1], p[2]);
       };
-      CHECK(vec(r["object"]) == objects[t]);
+      CHECK(glm::length(vec(r["object"]) - setup.objects[t]) < 1e-12);
       // Each replay ends at its object before IK; the metrics say what the arrays say.
-      const double end = glm::length(at(count - 1) - objects[t]);
+      const double end = glm::length(at(count - 1) - setup.objects[t]);
       CHECK(end < 1e-4);
       CHECK(r["end_error"].get<double>() == Approx(end).margin(1e-9));
       const double gap = glm::length(at(0) - start_hand);
@@ -171,6 +275,12 @@ TEST_CASE("massreach experiment figure2 on Vulkan: metrics, arrays and the figur
       // Both frames replay a rotated, scaled and moved copy of the demonstration (eq. 1 with
       // scaling): Procrustes distance 0 to float precision. The measure is reported for both.
       CHECK(r["shape"]["procrustes_rms"].get<double>() < 1e-4);
+      // Under object-shoulder the copy is turned about the shoulder by exactly the angle the
+      // object moved through (the frame turns with the shoulder-object line).
+      if (std::string(frame) == "object-shoulder") {
+        CHECK(r["shape"]["rotation_deg"].get<double>() ==
+              Approx(t % 2 == 0 ? kFigure2SideTurnDeg : kFigure2LiftDeg).margin(0.01));
+      }
       CHECK(r["shape"]["normalised_rms"].get<double>() >= 0.0);
       CHECK(r["ik_shape"]["procrustes_rms"].get<double>() >= 0.0);
       CHECK(r["ik_end_error"].get<double>() >= 0.0);

@@ -11,6 +11,7 @@
 #include <glm/geometric.hpp>
 #include <nlohmann/json.hpp>
 
+#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
 #include "massreach/experiment.hpp"
@@ -27,21 +28,19 @@ namespace fs = std::filesystem;
 
 namespace {
 
-const Actor kStanding{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
-
-ChainModel human_arm() {
-  static const Skeleton human = default_human();
-  ChainModel chain = make_chain(human, "test", "RightArm", "RightHand_end");
-  apply_default_limits(chain, human);
-  return chain;
+// The paper's experiment as set up: the demonstration (a reach from the take), the virtual human,
+// and its objects.
+const Figure2Setup& experiment() {
+  static const Figure2Setup setup = figure2_setup();
+  return setup;
 }
 
 // Five reaches with the objects placed as in the experiment: its four, then the demonstration's.
 SequenceSpec experiment_sequence() {
   SequenceSpec spec;
-  spec.actor = kStanding;
-  for (const glm::dvec3& object : figure2_objects()) spec.reaches.push_back({{object, {}}, {}});
-  spec.reaches.push_back({default_demos().demos[0].object, {}});
+  spec.actor = experiment().actor;
+  for (const glm::dvec3& object : experiment().objects) spec.reaches.push_back({{object, {}}, {}});
+  spec.reaches.push_back({{experiment().placed_object, {}}, {}});
   return spec;
 }
 
@@ -50,8 +49,8 @@ SequenceResult play(FrameKind frame, double blend = 0.0) {
   options.retarget.frame = frame;
   options.blend_seconds = blend;
   const auto backend = make_cpu_backend(1);
-  return play_sequence(default_demos(), experiment_sequence(), human_arm(), options, *backend,
-                       "test");
+  return play_sequence(experiment().demos, experiment_sequence(), experiment().chain, options,
+                       *backend, "test");
 }
 
 double max_abs_step(const std::vector<double>& joints, std::size_t dofs, std::uint64_t frame) {
@@ -77,7 +76,7 @@ double within_reach_step(const SequenceResult& s, std::size_t r, std::size_t dof
 
 TEST_CASE("object-hand sequences start every reach at the hand; object-shoulder ones jump",
           "[cpu][sequence]") {
-  const ChainModel chain = human_arm();
+  const ChainModel& chain = experiment().chain;
   const std::size_t dofs = chain.dofs.size();
   const SequenceResult oh = play(FrameKind::ObjectHand);
   const SequenceResult os = play(FrameKind::ObjectShoulder);
@@ -87,7 +86,7 @@ TEST_CASE("object-hand sequences start every reach at the hand; object-shoulder 
 
   // The first reach starts at the rest posture's hand, by FK here.
   const glm::dvec3 rest_hand =
-      effector_position(chain, chain_base(chain, kStanding), rest_posture(chain));
+      effector_position(chain, chain_base(chain, experiment().actor), rest_posture(chain));
   CHECK(glm::length(oh.hand.front() - rest_hand) < 1e-6);
 
   const SequenceSpec spec = experiment_sequence();
@@ -219,27 +218,28 @@ TEST_CASE("demos at different frame rates cannot share one sequence", "[cpu][seq
   DemoSet demos = default_demos();
   for (double& t : demos.demos[1].time) t *= 2.0;
   SequenceSpec spec;
-  spec.actor = kStanding;
+  spec.actor = experiment().actor;
   spec.reaches = {{demos.demos[0].object, 0}, {demos.demos[1].object, 1}};
   const auto backend = make_cpu_backend(1);
-  CHECK_THROWS_WITH(play_sequence(demos, spec, human_arm(), SequenceOptions{}, *backend, "o.json"),
-                    Contains("o.json: objects[1]: demo \"reach-high\" runs at"));
+  CHECK_THROWS_WITH(
+      play_sequence(demos, spec, experiment().chain, SequenceOptions{}, *backend, "o.json"),
+      Contains("o.json: objects[1]: demo \"reach-high\" runs at"));
 }
 
 TEST_CASE("sequences decoded on Vulkan match the CPU reference, reach by reach",
           "[gpu][sequence]") {
   // One backend, a new plan per reach (each built where the last one was): every reach must be
   // decoded from its own plan, not from the one uploaded before.
-  const ChainModel chain = human_arm();
+  const ChainModel& chain = experiment().chain;
   const auto vulkan = make_vulkan_backend();
   const auto cpu = make_cpu_backend(1);
   for (const FrameKind frame : {FrameKind::ObjectHand, FrameKind::ObjectShoulder}) {
     SequenceOptions options;
     options.retarget.frame = frame;
     const SequenceResult gpu =
-        play_sequence(default_demos(), experiment_sequence(), chain, options, *vulkan, "test");
+        play_sequence(experiment().demos, experiment_sequence(), chain, options, *vulkan, "test");
     const SequenceResult ref =
-        play_sequence(default_demos(), experiment_sequence(), chain, options, *cpu, "test");
+        play_sequence(experiment().demos, experiment_sequence(), chain, options, *cpu, "test");
     REQUIRE(gpu.hand.size() == ref.hand.size());
     double largest = 0.0;
     for (std::size_t f = 0; f < gpu.hand.size(); ++f) {
@@ -261,15 +261,17 @@ TEST_CASE("massreach sequence on Vulkan writes one continuous BVH that assimp re
   for (const SequenceReach& r : experiment_sequence().reaches) {
     objects.push_back({{"position", json_vec3(r.object.position)}});
   }
-  const fs::path file =
-      write_text(dir / "objects.json",
-                 nlohmann::json{{"format", "massreach.sequence/1"},
-                                {"actor", {{"position", json_vec3(kStanding.root_position)}}},
-                                {"objects", objects}}
-                     .dump());
+  const fs::path file = write_text(
+      dir / "objects.json",
+      nlohmann::json{{"format", "massreach.sequence/1"},
+                     {"actor", {{"position", json_vec3(experiment().actor.root_position)}}},
+                     {"objects", objects}}
+          .dump());
+  // The experiment's demonstration, a reach from the take, as a demos file.
+  const fs::path demos = write_text(dir / "demos.json", demos_json(experiment().demos).dump());
   const fs::path out = dir / "seq";
-  const CliRun run = run_cli(
-      {"sequence", "--objects", file.string(), "--frame", "object-hand", "--out", out.string()});
+  const CliRun run = run_cli({"sequence", "--demos", demos.string(), "--objects", file.string(),
+                              "--frame", "object-hand", "--out", out.string()});
   INFO(run.output);
   REQUIRE(run.exit_code == 0);
   CHECK_THAT(run.output, Contains("decode on vulkan"));
@@ -297,7 +299,31 @@ TEST_CASE("massreach sequence on Vulkan writes one continuous BVH that assimp re
   const AssimpView view = assimp_view(out / "sequence.bvh");
   CHECK(view.animations == 1);
   CHECK(view.keys == frames);
-  CHECK(view.ticks_per_second == Approx(120.0));
+  const std::vector<double>& time = experiment().demos.demos[0].time;
+  CHECK(view.ticks_per_second == Approx(1.0 / (time[1] - time[0])));
+  // Continuous frames: the written animation's hand moves across a junction no more than it does
+  // between two frames within a reach (FK of the file's own channels).
+  std::vector<glm::dvec3> written_hand;
+  const int hand_joint = bvh.skeleton.find("RightHand_end");
+  REQUIRE(hand_joint >= 0);
+  for (std::uint64_t f = 0; f < bvh.motion.frame_count; ++f) {
+    const std::vector<double> values = motion_frame(bvh.skeleton, bvh.motion, "sequence.bvh", f);
+    written_hand.push_back(glm::dvec3(forward_kinematics(bvh.skeleton, values)[hand_joint][3]));
+  }
+  double within = 0.0, across = 0.0;
+  for (const auto& c : clips["clips"]) {
+    const std::uint64_t first = c["frame_offset"];
+    const std::uint64_t count = c["frame_count"];
+    if (first > 0) {
+      across = std::max(across, glm::length(written_hand[first] - written_hand[first - 1]));
+    }
+    for (std::uint64_t f = first + 1; f < first + count; ++f) {
+      within = std::max(within, glm::length(written_hand[f] - written_hand[f - 1]));
+    }
+  }
+  CAPTURE(within, across);
+  CHECK(within > 0.0);
+  CHECK(across <= within);
   // One skeleton: a node per joint, one animation channel per joint with BVH channels.
   long animated = 0;
   for (const Joint& j : human.joints) animated += j.channels.empty() ? 0 : 1;

@@ -9,6 +9,7 @@
 #include "cli/options.hpp"
 #include "massreach/error.hpp"
 #include "massreach/experiment.hpp"
+#include "massreach/take.hpp"
 
 namespace massreach::cli {
 namespace {
@@ -18,6 +19,9 @@ namespace fs = std::filesystem;
 struct ExperimentArgs {
   std::string name;
   std::string out = "massreach-figure2";
+  std::string take = kFigure2Take;
+  std::string take_units = "cm";
+  bool take_given = false;
   BackendArgs backend;
 };
 
@@ -56,15 +60,32 @@ bool draw_figure(const fs::path& dir, const std::string& final_dir) {
 }
 
 int run_experiment(const ExperimentArgs& args) {
+  const Figure2Setup setup =
+      figure2_setup({args.take, parse_units(args.take_units, "--take-units"), args.take_given});
   const std::unique_ptr<Backend> backend =
       make_backend(args.backend.backend, args.backend.device, args.backend.threads);
   bool drawn = false;
-  const Figure2Result r = run_figure2(
-      *backend, args.out, [&](const fs::path& staging) { drawn = draw_figure(staging, args.out); });
+  const Figure2Result r = run_figure2(setup, *backend, args.out, [&](const fs::path& staging) {
+    drawn = draw_figure(staging, args.out);
+  });
   std::printf(
       "massreach: the paper's Figure 2: one demonstration, %zu object positions, both "
       "frames, IK on the built-in human\n",
-      r.replays.size() / 2);
+      setup.objects.size());
+  const Demo& demo = setup.demos.demos[0];
+  if (setup.from_take) {
+    std::printf(
+        "demo:     %s, reach %zu of the %zu the segmentation finds (the arm extends most: "
+        "+%.3f m), %zu frames\n",
+        demo.name.c_str(), setup.reach_index, setup.reaches_found, setup.extension,
+        demo.hand.size());
+  } else {
+    std::printf("demo:     the built-in forward reach: %s\n", setup.fallback.c_str());
+  }
+  std::printf(
+      "placed:   turned %.1f deg about up and scaled %.3f onto the virtual human's shoulder; "
+      "the objects %.0f deg left/right and %.0f deg up/down of the demonstrated one\n",
+      setup.placement_turn_deg, setup.placement_scale, kFigure2SideTurnDeg, kFigure2LiftDeg);
   std::printf("backend:  %s on %s\n", r.backend.c_str(), r.device.c_str());
   std::printf(
       "frame            object               start gap (m)  end error (m)  IK end (m)  "
@@ -95,6 +116,13 @@ Command add_experiment_command(CLI::App& app) {
   cmd->add_option("name", args->name, "Which experiment")
       ->required()
       ->check(CLI::IsMember({"figure2"}));
+  cmd->add_option("--take", args->take,
+                  "BVH take the demonstration is segmented from (known arm naming); when the "
+                  "default is not installed, the built-in reach")
+      ->each([args](const std::string&) { args->take_given = true; })
+      ->capture_default_str();
+  cmd->add_option("--take-units", args->take_units, "Metres per BVH unit of the take")
+      ->capture_default_str();
   cmd->add_option("--out", args->out, "Result directory")->capture_default_str();
   add_backend_options(cmd, args->backend);
   return {cmd, [args] { return run_experiment(*args); }};

@@ -5,13 +5,17 @@
 #include <filesystem>
 #include <functional>
 #include <span>
+#include <string>
 #include <vector>
 
+#include <glm/mat4x4.hpp>
 #include <glm/vec3.hpp>
 
 #include "massreach/backend.hpp"
 #include "massreach/engine.hpp"
+#include "massreach/ik.hpp"
 #include "massreach/job.hpp"
+#include "massreach/skeleton.hpp"
 #include "massreach/verify.hpp"
 
 namespace massreach {
@@ -51,15 +55,70 @@ struct Figure2Result {
   std::string device;
 };
 
-// The four object positions, the demonstration (the built-in forward reach) and the virtual human
-// (the built-in one, standing at the origin) of the experiment.
-std::vector<glm::dvec3> figure2_objects();
+// The take the experiment's demonstration comes from when none is named: the motion-capture take
+// of Debian's assimp-testmodels (centimetres).
+inline constexpr const char* kFigure2Take = "/usr/share/assimp/models/BVH/Boxing_Toes.bvh";
+
+struct Figure2Options {
+  std::filesystem::path take = kFigure2Take;
+  double take_units = 0.01;    // metres per BVH unit of the take
+  bool take_required = false;  // false: a missing take falls back to the built-in reach
+};
+
+// Everything the experiment is made of, decided before anything runs.
+struct Figure2Setup {
+  // The demonstration as recorded (take coordinates), one demo. From the take: of the reaches its
+  // default segmentation finds, the one whose arm extends most (largest gain in shoulder-to-hand
+  // distance from its first to its last frame; the earliest on a tie). Otherwise the built-in
+  // forward reach.
+  DemoSet demos;
+  bool from_take = false;
+  std::string take_file;          // the take read (from_take), else empty
+  std::string fallback;           // why the built-in reach is used (empty when from_take)
+  std::size_t reach_index = 0;    // which of the take's reaches (from_take)
+  std::size_t reaches_found = 0;  // how many the segmentation found (from_take)
+  double extension = 0.0;         // m: the chosen reach's gain in shoulder-to-hand distance
+
+  // The virtual human: the built-in one, standing at the origin facing +Z, natural body pose.
+  Skeleton human;
+  ChainModel chain;
+  std::vector<double> body_pose;
+  Actor actor;
+  glm::dmat4 base{1.0};
+  glm::dvec3 shoulder{0.0};   // the chain's first joint, world
+  glm::dvec3 rest_hand{0.0};  // the effector at the rest posture, where every replay should start
+  double arm_length = 0.0;    // m: the chain's segments end to end
+
+  // The demonstration placed on the virtual human: turned about the up axis from the
+  // demonstrator's facing (the horizontal right-to-left shoulder direction at the reach's first
+  // frame) to the virtual human's, scaled by the ratio of their arm lengths (less where that would
+  // put the recorded object beyond kFigure2MaxReach x the virtual human's arm length from its
+  // shoulder), the demonstrator's shoulder on the virtual human's:
+  // placed = shoulder + scale * R (recorded - recorded shoulder).
+  double placement_turn_deg = 0.0;
+  double placement_scale = 1.0;
+  std::vector<glm::dvec3> placed_hand;
+  glm::dvec3 placed_object{0.0};  // the demonstration's object as the virtual human sees it
+
+  // The four new object positions: the placed object's direction from the shoulder turned
+  // kFigure2SideTurnDeg to the right and left about the up axis, and kFigure2LiftDeg up and down
+  // about the horizontal axis across it, at the placed object's distance from the shoulder.
+  std::vector<glm::dvec3> objects;
+};
+inline constexpr double kFigure2SideTurnDeg = 30.0;
+inline constexpr double kFigure2LiftDeg = 25.0;
+inline constexpr double kFigure2MaxReach = 0.85;
+
+// Reads the take (or falls back, see Figure2Options) and sets the experiment up. Throws InputError
+// for a bad take, or a missing one when `take_required`.
+Figure2Setup figure2_setup(const Figure2Options& options = {});
 
 // Runs the experiment on `backend` and writes `out_dir` (whole or absent): object-shoulder/ and
-// object-hand/ (each a `retarget --ik` result: clips.json, the arrays, bvh/), demo.npy (float32
-// [frames, 3]), metrics.json. `before_commit` runs on the staging directory before it moves into
-// place (the CLI draws the figure there).
-Figure2Result run_figure2(Backend& backend, const std::filesystem::path& out_dir,
+// object-hand/ (each a `retarget --ik` result: clips.json, the arrays, bvh/), demo.npy (the placed
+// demonstration, float32 [frames, 3]), metrics.json. `before_commit` runs on the staging directory
+// before it moves into place (the CLI draws the figure there).
+Figure2Result run_figure2(const Figure2Setup& setup, Backend& backend,
+                          const std::filesystem::path& out_dir,
                           const std::function<void(const std::filesystem::path&)>& before_commit);
 
 }  // namespace massreach
