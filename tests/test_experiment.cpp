@@ -121,7 +121,7 @@ TEST_CASE("path shape: position, scale and rotation removed, rotation reported",
   CHECK_THROWS_AS(compare_path_shape(line, curve(59)), Error);
 }
 
-TEST_CASE("the experiment's demonstration is the take's reach that extends the arm most",
+TEST_CASE("the experiment's demonstration is the take's reach that reaches out farthest",
           "[cpu][experiment]") {
   const Figure2Setup setup = figure2_setup();
   REQUIRE(setup.from_take);  // CI installs the take (assimp-testmodels)

@@ -75,8 +75,8 @@ int run_experiment(const ExperimentArgs& args) {
   const Demo& demo = setup.demos.demos[0];
   if (setup.from_take) {
     std::printf(
-        "demo:     %s, reach %zu of the %zu the segmentation finds (the arm extends most: "
-        "+%.3f m), %zu frames\n",
+        "demo:     %s, reach %zu of the %zu the segmentation finds (it reaches out farthest "
+        "from the starting shoulder: +%.3f m), %zu frames\n",
         demo.name.c_str(), setup.reach_index, setup.reaches_found, setup.extension,
         demo.hand.size());
   } else {

@@ -68,16 +68,16 @@ struct Figure2Options {
 // Everything the experiment is made of, decided before anything runs.
 struct Figure2Setup {
   // The demonstration as recorded (take coordinates), one demo. From the take: of the reaches its
-  // default segmentation finds, the one whose arm extends most (largest gain in shoulder-to-hand
-  // distance from its first to its last frame; the earliest on a tie). Otherwise the built-in
-  // forward reach.
+  // default segmentation finds, the one that reaches out farthest: the largest gain in distance
+  // from the shoulder (where it is at the reach's first frame, the demo's `shoulder`) to the hand,
+  // from the first to the last frame; the earliest on a tie. Otherwise the built-in forward reach.
   DemoSet demos;
   bool from_take = false;
   std::string take_file;          // the take read (from_take), else empty
   std::string fallback;           // why the built-in reach is used (empty when from_take)
   std::size_t reach_index = 0;    // which of the take's reaches (from_take)
   std::size_t reaches_found = 0;  // how many the segmentation found (from_take)
-  double extension = 0.0;         // m: the chosen reach's gain in shoulder-to-hand distance
+  double extension = 0.0;         // m: that gain for the chosen reach
 
   // The virtual human: the built-in one, standing at the origin facing +Z, natural body pose.
   Skeleton human;
