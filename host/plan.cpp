@@ -171,6 +171,20 @@ DemoSet read_demo_source(const JobSpec& spec) {
 
 }  // namespace
 
+VirtualHuman load_virtual_human(const JobSpec& spec) {
+  VirtualHuman human;
+  human.name = spec.skeleton_file.empty() ? "(built-in human)" : spec.skeleton_file.string();
+  human.skeleton = load_skeleton(spec.skeleton_file.string(), spec.skeleton_units);
+  human.chain = load_chain(human.skeleton, human.name, spec.chain, spec.limits_file.string());
+  human.body_pose =
+      load_body_pose(human.skeleton, spec.skeleton_file.string(), spec.body_pose, spec.body_frame);
+  if (!spec.limits_file.empty()) {
+    apply_body_rest(spec.limits_file, human.skeleton, human.chain, human.body_pose);
+  }
+  follow_body_pose(human.chain, human.skeleton, human.body_pose);
+  return human;
+}
+
 PreparedJob prepare_job(const JobSpec& spec) {
   PreparedJob job;
   job.spec = spec;
@@ -186,14 +200,10 @@ PreparedJob prepare_job(const JobSpec& spec) {
       std::any_of(job.targets.targets.begin(), job.targets.targets.end(),
                   [](const Target& t) { return !t.shoulder || !t.hand; });
   if (!spec.skeleton_file.empty() || spec.ik || anchors_from_actor) {
-    job.skeleton = load_skeleton(spec.skeleton_file.string(), spec.skeleton_units);
-    job.chain = load_chain(*job.skeleton, job.skeleton_name, spec.chain, spec.limits_file.string());
-    job.body_pose =
-        load_body_pose(*job.skeleton, spec.skeleton_file.string(), spec.body_pose, spec.body_frame);
-    if (!spec.limits_file.empty()) {
-      apply_body_rest(spec.limits_file, *job.skeleton, *job.chain, job.body_pose);
-    }
-    follow_body_pose(*job.chain, *job.skeleton, job.body_pose);
+    VirtualHuman human = load_virtual_human(spec);
+    job.skeleton = std::move(human.skeleton);
+    job.chain = std::move(human.chain);
+    job.body_pose = std::move(human.body_pose);
   }
 
   job.situations = resolve_situations(job.targets, targets_name, spec.options.frame,

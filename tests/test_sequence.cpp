@@ -377,3 +377,82 @@ TEST_CASE("massreach sequence refuses bad input with exit 2 and no output", "[cp
   CHECK_THAT(blend.output, Contains("--blend"));
   CHECK_FALSE(fs::exists(out));
 }
+
+TEST_CASE("sequence --body-frame N poses the body as frame N of --skeleton", "[cpu][sequence]") {
+  // Two objects in front of the shoulder where frame 200 of the CMU take puts it.
+  constexpr std::uint64_t kFrame = 200;
+  const fs::path take_file = kBvhDir / "01_01.bvh";
+  const BvhFile take = read_bvh(take_file);
+  Skeleton cmu = take.skeleton;
+  scale_skeleton(cmu, 0.056444);
+  const std::vector<double> asked = motion_frame(cmu, take.motion, "01_01.bvh", kFrame);
+  ChainModel chain = make_chain(cmu, "test", "RightArm", "RightHand");
+  follow_body_pose(chain, cmu, asked);
+  const Actor actor{{0.0, 0.95, 0.0}, {1.0, 0.0, 0.0, 0.0}};
+  const glm::dvec3 shoulder(chain_base(chain, actor) * glm::dvec4(chain.dofs[0].offset, 1.0));
+  nlohmann::json objects = nlohmann::json::array();
+  for (const glm::dvec3& at : {glm::dvec3(-0.3, -0.3, 0.7), glm::dvec3(0.1, 0.0, 0.8)}) {
+    objects.push_back({{"position", json_vec3(shoulder + at * chain_reach(chain))}});
+  }
+  const TempDir dir;
+  const fs::path file =
+      write_text(dir / "objects.json",
+                 nlohmann::json{{"format", "massreach.sequence/1"},
+                                {"actor", {{"position", json_vec3(actor.root_position)}}},
+                                {"objects", objects}}
+                     .dump());
+  const fs::path out = dir / "seq";
+  const CliRun run = run_cli({"sequence", "--objects", file.string(), "--skeleton",
+                              take_file.string(), "--skeleton-units", "0.056444", "--body-frame",
+                              std::to_string(kFrame), "--backend", "cpu", "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+
+  // Every channel outside the root (the actor) and the chain's DOFs (the IK) holds frame 200's
+  // value in every written frame; frame 200 is not the natural pose, so this tells them apart.
+  const BvhFile written = read_bvh(out / "sequence.bvh");
+  REQUIRE(written.skeleton.channel_count == cmu.channel_count);
+  const nlohmann::json clips = nlohmann::json::parse(read_text(out / "clips.json"));
+  std::vector<bool> free(cmu.channel_count, true);
+  for (const Joint& joint : cmu.joints) {
+    for (std::size_t c = 0; c < joint.channels.size(); ++c) {
+      const std::string name = joint.name + "." + to_string(joint.channels[c]);
+      for (const auto& dof : clips["job"]["dofs"]) {
+        if (dof.get<std::string>() == name) free[joint.first_channel + c] = false;
+      }
+      if (joint.parent < 0) free[joint.first_channel + c] = false;
+    }
+  }
+  const std::vector<double> natural = natural_body_pose(cmu);
+  double differs_from_natural = 0.0, worst = 0.0;
+  std::size_t compared = 0;
+  for (std::uint32_t c = 0; c < cmu.channel_count; ++c) {
+    if (!free[c]) continue;
+    differs_from_natural = std::max(differs_from_natural, std::abs(asked[c] - natural[c]));
+    for (std::uint64_t f = 0; f < written.motion.frame_count; ++f) {
+      worst =
+          std::max(worst, std::abs(written.motion.values[f * cmu.channel_count + c] - asked[c]));
+      ++compared;
+    }
+  }
+  CHECK(compared > 100);
+  CHECK(differs_from_natural > 5.0);  // degrees
+  CHECK(worst < 1e-4);                // degrees: BVH text precision
+
+  // The arm was solved in that pose: the written effector lands on hand.npy on converged frames.
+  const NpyArray hand = read_npy(out / "hand.npy"), status = read_npy(out / "ik_status.npy");
+  const int effector = written.skeleton.find("RightHand");
+  REQUIRE(effector >= 0);
+  double miss = 0.0;
+  std::size_t converged = 0;
+  for (std::uint64_t f = 0; f < written.motion.frame_count; ++f) {
+    if (status.bytes()[f] != 0) continue;
+    ++converged;
+    const glm::dvec3 fk(forward_kinematics(
+        written.skeleton, motion_frame(written.skeleton, written.motion, "seq", f))[effector][3]);
+    const float* p = hand.floats().data() + 3 * f;
+    miss = std::max(miss, glm::length(fk - glm::dvec3(p[0], p[1], p[2])));
+  }
+  CHECK(converged > 0);
+  CHECK(miss < 1e-4);
+}

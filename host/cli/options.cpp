@@ -32,6 +32,15 @@ CLI::Option* add_arm_options(CLI::App* cmd, ArmArgs& args) {
   return skeleton;
 }
 
+void set_virtual_human(JobSpec& spec, const ArmArgs& arm, const BodyArgs& body) {
+  spec.skeleton_file = arm.skeleton;
+  spec.skeleton_units = arm.skeleton_units;
+  spec.chain = arm.chain;
+  spec.limits_file = arm.limits;
+  spec.body_pose = body.pose;
+  spec.body_frame = body.chosen_frame();
+}
+
 void add_body_options(CLI::App* cmd, BodyArgs& args, CLI::Option* skeleton) {
   CLI::Option* pose =
       cmd->add_option("--body-pose", args.pose,

@@ -54,4 +54,8 @@ struct BodyArgs {
 };
 void add_body_options(CLI::App* cmd, BodyArgs& args, CLI::Option* skeleton);
 
+// The virtual human the arm and body options describe, into the spec's fields for it
+// (load_virtual_human() reads them).
+void set_virtual_human(JobSpec& spec, const ArmArgs& arm, const BodyArgs& body);
+
 }  // namespace massreach::cli

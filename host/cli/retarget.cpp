@@ -76,12 +76,7 @@ int run_retarget(const RetargetArgs& args) {
   spec.options.axis = args.axis == "object" ? AxisMode::Object : AxisMode::Up;
   spec.options.scale = !args.no_scale;
   spec.ik = args.ik;
-  spec.skeleton_file = args.arm.skeleton;
-  spec.skeleton_units = args.arm.skeleton_units;
-  spec.chain = args.arm.chain;
-  spec.limits_file = args.arm.limits;
-  spec.body_pose = args.body.pose;
-  spec.body_frame = args.body.chosen_frame();
+  set_virtual_human(spec, args.arm, args.body);
   spec.settings = args.settings;
   const PreparedJob job = prepare_job(spec);
   const JobPlan& plan = job.plan;

@@ -5,7 +5,6 @@
 
 #include "cli/command.hpp"
 #include "cli/options.hpp"
-#include "massreach/body_pose.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/error.hpp"
 #include "massreach/io.hpp"
@@ -37,14 +36,10 @@ int run_sequence(const SequenceArgs& args) {
   const DemoSet demos = args.demos.empty() ? default_demos() : read_demos(args.demos);
   const std::string demos_name = args.demos.empty() ? "(built-in)" : args.demos;
   const SequenceSpec spec = read_sequence(args.objects, demos);
-  const std::string skeleton_name =
-      args.arm.skeleton.empty() ? "(built-in human)" : args.arm.skeleton;
-  const Skeleton skeleton = load_skeleton(args.arm.skeleton, args.arm.skeleton_units);
-  ChainModel chain = load_chain(skeleton, skeleton_name, args.arm.chain, args.arm.limits);
-  std::vector<double> body_pose =
-      load_body_pose(skeleton, args.arm.skeleton, args.body.pose, args.body.chosen_frame());
-  if (!args.arm.limits.empty()) apply_body_rest(args.arm.limits, skeleton, chain, body_pose);
-  follow_body_pose(chain, skeleton, body_pose);
+  JobSpec human_spec;
+  set_virtual_human(human_spec, args.arm, args.body);
+  const VirtualHuman human = load_virtual_human(human_spec);
+  const ChainModel& chain = human.chain;
 
   SequenceOptions options;
   options.retarget.frame =
@@ -57,7 +52,7 @@ int run_sequence(const SequenceArgs& args) {
   const std::unique_ptr<Backend> backend =
       make_backend(args.backend.backend, args.backend.device, args.backend.threads);
   const SequenceResult result = play_sequence(demos, spec, chain, options, *backend, args.objects);
-  write_sequence(result, demos, spec, skeleton, chain, body_pose, options,
+  write_sequence(result, demos, spec, human.skeleton, chain, human.body_pose, options,
                  {args.out, demos_name, args.objects, backend->name(), backend->device_name()});
 
   std::uint64_t counts[4] = {0, 0, 0, 0};
@@ -73,7 +68,7 @@ int run_sequence(const SequenceArgs& args) {
   std::printf(
       "ik:       %s, %zu DOFs: converged %llu, iteration cap %llu, unreachable %llu, "
       "limit-bound %llu frames\n",
-      skeleton_name.c_str(), chain.dofs.size(), static_cast<unsigned long long>(counts[0]),
+      human.name.c_str(), chain.dofs.size(), static_cast<unsigned long long>(counts[0]),
       static_cast<unsigned long long>(counts[1]), static_cast<unsigned long long>(counts[2]),
       static_cast<unsigned long long>(counts[3]));
   std::printf("reaches:  #  demo               frames  max step (deg)\n");

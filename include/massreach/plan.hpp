@@ -133,6 +133,17 @@ struct PreparedJob {
   JobPlan plan;
 };
 
+// The virtual human a spec describes (skeleton_file, skeleton_units, chain, limits_file, body_pose,
+// body_frame): the skeleton in metres, its arm chain with limits, and the pose of the joints the IK
+// does not move (with the limits file's "body" rest), the chain following that pose.
+struct VirtualHuman {
+  std::string name;  // the file, or "(built-in human)"
+  Skeleton skeleton;
+  ChainModel chain;
+  std::vector<double> body_pose;
+};
+VirtualHuman load_virtual_human(const JobSpec& spec);
+
 // Reads the inputs and builds the plan. Throws InputError on bad input, naming the file.
 PreparedJob prepare_job(const JobSpec& spec);
 
