@@ -50,7 +50,7 @@ def main():
         ax = fig.add_subplot(1, 2, column + 1, projection="3d")
         axes.append(ax)
         ax.plot(*world_to_plot(demo), color="black", linestyle="--", linewidth=1.5,
-                label="demonstration")
+                label="demonstration, placed on the virtual human")
         ax.scatter(*world_to_plot(metrics["demo"]["object"]), color="black", marker="s", s=40,
                    label="demonstrated object")
         largest_gap = 0.0
