@@ -287,6 +287,16 @@ TEST_CASE("massreach experiment figure2 on Vulkan: metrics, arrays and the figur
     }
   }
 
+  // What README concludes about the paper's "faithful" object-shoulder replays: the same shape
+  // under both frames, but object-shoulder keeps the demonstration's orientation better at every
+  // object position of this setup.
+  for (std::size_t t = 0; t < 4; ++t) {
+    CAPTURE(t);
+    CHECK(metrics["frames"]["object-shoulder"]["replays"][t]["shape"]["normalised_rms"]
+              .get<double>() <
+          metrics["frames"]["object-hand"]["replays"][t]["shape"]["normalised_rms"].get<double>());
+  }
+
   if (have_matplotlib()) {
     CHECK_THAT(run.output, Contains("figure2.png"));
     const PngInfo png = check_png(out / "figure2.png");
