@@ -206,7 +206,8 @@ Figure2Setup figure2_setup(const Figure2Options& options) {
   } else if (options.take_required) {
     throw InputError(take_file, "file", "no such take");
   } else {
-    s.fallback = "no take at " + take_file + " (Debian's assimp-testmodels installs it)";
+    s.fallback = "no take at " + take_file;
+    if (take_file == kFigure2Take) s.fallback += " (Debian's assimp-testmodels installs it)";
     s.demos = default_demos();
     s.demos.demos.resize(1);  // the forward reach
   }
@@ -221,6 +222,10 @@ Figure2Setup figure2_setup(const Figure2Options& options) {
   // The arm-length ratio, less where the recorded object would land beyond kFigure2MaxReach of the
   // virtual human's arm (a demonstrator who steps into the reach; the virtual human stands).
   const double recorded_distance = glm::length(demo.object.position - demo.shoulder);
+  if (!(recorded_distance > 1e-6)) {
+    throw InputError(s.from_take ? take_file : "(built-in)", demo.name,
+                     "the reach ends at its shoulder: no direction to place the objects in");
+  }
   s.placement_scale =
       std::min(s.arm_length / demo_arm, kFigure2MaxReach * s.arm_length / recorded_distance);
   const glm::dquat rotation = glm::angleAxis(turn, up);
