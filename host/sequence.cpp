@@ -13,6 +13,7 @@
 #include "io/result_dir.hpp"
 #include "massreach/error.hpp"
 #include "massreach/frames.hpp"
+#include "massreach/interrupt.hpp"
 #include "massreach/io.hpp"
 #include "massreach/plan.hpp"
 
@@ -111,6 +112,7 @@ SequenceResult play_sequence(const DemoSet& demos, const SequenceSpec& spec,
   glm::dvec3 hand = result.start_hand;
   IkWorkspace ws;
   for (std::size_t r = 0; r < spec.reaches.size(); ++r) {
+    throw_if_interrupted();  // SIGINT/SIGTERM: stop between reaches, before anything is written
     const SequenceReach& reach = spec.reaches[r];
     const std::size_t d = reach.demo.value_or(
         nearest_demo(demos, options.retarget.frame, shoulder, hand, reach.object.position));
@@ -278,6 +280,7 @@ void write_sequence(const SequenceResult& result, const DemoSet& demos, const Se
                                 {"max_reach_step", junction.max_reach_step}});
   }
   write_json(dir.path("clips.json"), doc);
+  throw_if_interrupted();  // a signal while writing: the DIR.partial goes, any earlier result stays
   dir.commit();
 }
 

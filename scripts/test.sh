@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Installs what massreach needs, builds it with warnings as errors, checks formatting, and runs
 # every test (CPU reference tests and Vulkan tests on whatever device is present: lavapipe in CI,
-# with the validation layer and synchronization validation on). With MASSREACH_CI_SANITIZE=1 also
-# the whole suite again in an AddressSanitizer + UndefinedBehaviorSanitizer build
-# (build-sanitize/), and a bounded fuzzing run of every input reader (scripts/fuzz.sh,
-# build-fuzz/). Each step prints how long it took.
+# with the validation layer and synchronization validation on), then the whole suite again in an
+# AddressSanitizer + UndefinedBehaviorSanitizer build (build-sanitize/), and a bounded fuzzing run
+# of every input reader (scripts/fuzz.sh, build-fuzz/; MASSREACH_FUZZ_SECONDS per reader). Each
+# step prints how long it took. MASSREACH_CI_SANITIZE=0 skips the sanitizer and fuzzing steps
+# (for a quick local run; CI runs them).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 step() {
@@ -23,9 +24,7 @@ export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
 step "build" build build
 step "format" bash scripts/check-format.sh
 step "tests" run_tests build
-# The sanitizer and fuzzing steps are on with MASSREACH_CI_SANITIZE=1 (off by default until a
-# whole sanitized run has been seen to pass here: see the note on issue 11).
-if [ "${MASSREACH_CI_SANITIZE:-0}" = 1 ]; then
+if [ "${MASSREACH_CI_SANITIZE:-1}" != 0 ]; then
   # Leaks inside the Vulkan driver are suppressed (scripts/lsan.supp says why); UBSan findings stop
   # the test that hit them.
   export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0"

@@ -246,6 +246,7 @@ class CliProcess {
   CliProcess& operator=(const CliProcess&) = delete;
 
   void signal(int sig) const { ::kill(pid_, sig); }
+  pid_t pid() const { return pid_; }
 
   // Waits for the exit; exit_code is 128 + the signal number when a signal ended it.
   CliRun wait() {

@@ -22,6 +22,7 @@ using massreach::test::read_text;
 using massreach::test::run_cli;
 using massreach::test::TempDir;
 using massreach::test::write_text;
+using nlohmann::json;
 namespace fs = std::filesystem;
 
 namespace {
@@ -68,7 +69,70 @@ bool wait_for_partial(const fs::path& out) {
   return false;
 }
 
+// A massreach.sequence/1 file of `reaches` objects around the built-in actor's reach.
+fs::path sequence_file(const TempDir& dir, const std::string& name, int reaches) {
+  std::mt19937_64 rng(5);
+  json objects = json::array();
+  for (int r = 0; r < reaches; ++r) {
+    const glm::dvec3 p = glm::dvec3(0.2, 1.1, 0.4) + test::random_point(rng, 0.15);
+    objects.push_back({{"position", {p.x, p.y, p.z}}});
+  }
+  const json doc = {{"format", "massreach.sequence/1"},
+                    {"actor", {{"position", {0.5, 0.98, 0.0}}}},
+                    {"objects", objects}};
+  return write_text(dir / name, doc.dump());
+}
+
+// Whether the process has installed its own handler for `sig` (its SigCgt mask in /proc): until
+// then a signal would end it by the default action, not test the clean stop.
+bool catches(const CliProcess& process, int sig) {
+  const std::string status =
+      read_text(fs::path("/proc") / std::to_string(process.pid()) / "status");
+  const std::size_t at = status.find("SigCgt:");
+  if (at == std::string::npos) return false;
+  const unsigned long long mask = std::stoull(status.substr(at + 7), nullptr, 16);
+  return (mask >> (sig - 1)) & 1u;
+}
+
+bool wait_until_catches(const CliProcess& process, int sig) {
+  for (int i = 0; i < 600; ++i) {
+    if (catches(process, sig)) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return false;
+}
+
 }  // namespace
+
+TEST_CASE("SIGINT and SIGTERM stop a sequence cleanly: said, removed, exit 130 / 143",
+          "[cpu][cli][sequence]") {
+  const TempDir dir;
+  const fs::path out = dir / "out";
+  const auto earlier =
+      run_cli({"sequence", "--objects", sequence_file(dir, "short.json", 2).string(), "--backend",
+               "cpu", "--out", out.string()});
+  INFO(earlier.output);
+  REQUIRE(earlier.exit_code == 0);
+  const auto earlier_files = directory_files(out);
+  // Far more reaches than a test waits for (minutes of IK), so the signal lands mid-run.
+  const fs::path long_sequence = sequence_file(dir, "long.json", 20000);
+
+  for (const auto& [sig, name, code] :
+       {std::tuple{SIGINT, "SIGINT", 130}, std::tuple{SIGTERM, "SIGTERM", 143}}) {
+    CliProcess job({"sequence", "--objects", long_sequence.string(), "--backend", "cpu", "--out",
+                    out.string()});
+    REQUIRE(wait_until_catches(job, sig));
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    job.signal(sig);
+    const auto run = job.wait();
+    INFO(run.output);
+    CHECK(run.exit_code == code);
+    CHECK_THAT(run.output, Catch::Contains(std::string("interrupted by ") + name) &&
+                               Catch::Contains("removed"));
+    CHECK_FALSE(fs::exists(dir / "out.partial"));
+    CHECK(directory_files(out) == earlier_files);
+  }
+}
 
 TEST_CASE("SIGINT and SIGTERM stop a job cleanly: said, removed, exit 130 / 143", "[cpu][cli]") {
   const TempDir dir;

@@ -27,10 +27,13 @@ int main(int argc, char** argv) {
     app.parse(argc, argv);
     for (const Command& command : commands) {
       if (!command.app->parsed()) continue;
-      // Only commands whose work checks for a signal (run_job, once per chunk) take SIGINT and
-      // SIGTERM as a request to stop; the others end at once, as by default.
+      // Only commands whose work checks for a signal (run_job once per chunk, play_sequence once
+      // per reach) take SIGINT and SIGTERM as a request to stop; the others end at once, as by
+      // default.
       const std::string& name = command.app->get_name();
-      if (name == "retarget" || name == "experiment") install_interrupt_handlers();
+      if (name == "retarget" || name == "experiment" || name == "sequence") {
+        install_interrupt_handlers();
+      }
       return command.run();
     }
   } catch (const CLI::ParseError& e) {
