@@ -25,13 +25,13 @@ step "build" build build
 step "format" bash scripts/check-format.sh
 step "tests" run_tests build
 if [ "${MASSREACH_CI_SANITIZE:-1}" != 0 ]; then
-  # Leaks inside the Vulkan driver are suppressed (scripts/lsan.supp says why); UBSan findings stop
-  # the test that hit them.
+  # Every leak fails (lavapipe and LLVM report none: nothing is suppressed; the suite runs without
+  # the validation layer here, see tests/CMakeLists.txt); UBSan findings stop the test that hit
+  # them.
   export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0"
-  export LSAN_OPTIONS="suppressions=$PWD/scripts/lsan.supp:print_suppressions=0"
   export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1"
   step "sanitizer build" build build-sanitize -DMASSREACH_SANITIZE=ON -DMASSREACH_BENCH=OFF
   step "sanitizer tests" run_tests build-sanitize
-  unset ASAN_OPTIONS LSAN_OPTIONS UBSAN_OPTIONS
+  unset ASAN_OPTIONS UBSAN_OPTIONS
   step "fuzz" bash scripts/fuzz.sh "${MASSREACH_FUZZ_SECONDS:-30}"
 fi

@@ -20,7 +20,16 @@ if(MASSREACH_SANITIZE)
   target_compile_definitions(massreach_tests PRIVATE MASSREACH_SANITIZED)
 endif()
 add_dependencies(massreach_tests massreach)
-catch_discover_tests(massreach_tests PROPERTIES ENVIRONMENT "MASSREACH_VALIDATION=1")
+# Every GPU test runs with the validation layer, except in the sanitizer build: the layer leaks a
+# few KB of its own (synchronization validation) and the loader unloads it before LeakSanitizer
+# looks, so the leaks come from an unnamed module no suppression can match. The plain build's run
+# covers validation.
+if(MASSREACH_SANITIZE)
+  set(validation 0)
+else()
+  set(validation 1)
+endif()
+catch_discover_tests(massreach_tests PROPERTIES ENVIRONMENT "MASSREACH_VALIDATION=${validation}")
 # The Slurm example on a one-node cluster started on localhost (root, slurm-wlm and munge needed;
 # exit 77 = skipped otherwise).
 add_test(NAME slurm_local_cluster

@@ -404,7 +404,8 @@ TEST_CASE("uint32 and uint64 arrays round-trip and copy block-wise", "[cpu][io]"
   copy_npy_data(dir / "u4.npy", both);
   copy_npy_data(dir / "u4.npy", both);
   both.finish();
-  const auto all = read_npy(dir / "both.npy").uint32s();
+  const NpyArray both_read = read_npy(dir / "both.npy");  // uint32s() views its data
+  const auto all = both_read.uint32s();
   REQUIRE(all.size() == 16);
   CHECK(std::equal(all.begin() + 8, all.end(), counts.begin(), counts.end()));
   NpyWriter wrong(dir / "wrong.npy", NpyType::Float32, {8});

@@ -128,6 +128,13 @@ TEST_CASE("the validation counter counts a deliberate validation error", "[gpu]"
 }
 
 TEST_CASE("synchronization validation sees two writes to one buffer without a barrier", "[gpu]") {
+#ifdef MASSREACH_SANITIZED
+  // The layer's synchronization validation leaves ~4 KB it never frees, and the loader dlclose()s
+  // the layer at vkDestroyInstance, so LeakSanitizer reports them from an unnamed module that no
+  // suppression can match. The plain build's run checks this.
+  WARN("skipped in the sanitizer build: the validation layer's own leaks cannot be suppressed");
+  return;
+#endif
   VulkanOptions options;
   options.validation = true;
   const vkx::Context context(options);
