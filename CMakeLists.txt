@@ -28,7 +28,9 @@ endif()
 if(MASSREACH_SANITIZE)
   # GCC 12 with -fsanitize=address reports -Wmaybe-uninitialized inside libstdc++'s <regex> (pulled
   # in by Catch2): a known false positive of that combination, so it is kept as a warning there.
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
+  # -O1 (after the build type's -O3, so it wins): the sanitized build compiles about twice as fast
+  # as at -O3, which keeps CI's sanitizer step in its time, and ASan's reports stay exact.
+  add_compile_options(-O1 -fsanitize=address,undefined -fno-omit-frame-pointer
                       -Wno-error=maybe-uninitialized)
   add_link_options(-fsanitize=address,undefined)
 endif()

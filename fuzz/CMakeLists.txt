@@ -7,7 +7,8 @@ if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
 endif()
 file(GLOB fuzz_core_sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/host/*.cpp
      ${CMAKE_SOURCE_DIR}/host/cpu/*.cpp ${CMAKE_SOURCE_DIR}/host/io/*.cpp)
-set(fuzz_flags -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+# -O1: the build is part of every CI run, and coverage-guided fuzzing gains little from -O2.
+set(fuzz_flags -O1 -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
 add_library(massreach_fuzz_core STATIC ${fuzz_core_sources})
 target_include_directories(massreach_fuzz_core PUBLIC ${CMAKE_SOURCE_DIR}/include
   PRIVATE ${CMAKE_SOURCE_DIR}/host ${CMAKE_SOURCE_DIR}/shaders)
