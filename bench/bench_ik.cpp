@@ -1,12 +1,14 @@
 // IK frame-solves per second on Vulkan and on the CPU reference (1 thread and all), for the
 // built-in human's 7-DOF right arm with the full solver (limits, null-space pull, statuses).
-// Prints JSON with the devices, the fraction of frames within 1 mm, and the CPU reference's
-// iterations per frame.
+// Prints JSON with the devices and, per job, the fraction of frames within 1 mm and converged, the
+// CPU reference's iterations per frame and the lane efficiency they imply on a SIMT device.
 //
 //   bench_ik [--clips N] [--repeats R]
 //
-// The job: the built-in demonstrations (120 Hz, 121-145 frames) replayed object-hand against N/3
-// random objects within the arm's reach; each clip is solved frame by frame, warm-started.
+// Two jobs, N clips each: the built-in demonstrations (120 Hz, 121-145 frames) replayed
+// object-hand against N/3 random objects within the arm's reach ("friendly"), and object-shoulder
+// against N/3 objects spread within 0.6 m of the shoulder ("hard": many frames out of reach or
+// blocked by the limits). Each clip is solved frame by frame, warm-started.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -25,17 +27,79 @@ using namespace massreach;
 
 namespace {
 
-// Iterations per frame of the reference solver on the same job (a sample of clips).
-double reference_iterations(const JobPlan& plan) {
+// Iterations per frame of the reference solver on a sample of the job's clips, and the lane
+// efficiency a SIMT device would get on them: clips run one per lane, `width` consecutive clips
+// per subgroup, frames in lockstep (the frame loop is around the iteration loop), so each frame
+// costs the subgroup its slowest lane's iterations; useful lane-iterations / executed ones.
+nlohmann::json iteration_profile(const JobPlan& plan) {
   IkWorkspace ws;
   ClipReference clip;
+  const std::uint64_t sample = std::min<std::uint64_t>(plan.retarget.clip_count(), 512);
+  std::vector<std::vector<std::uint32_t>> per_clip;
   std::uint64_t frames = 0, iterations = 0;
-  for (std::uint64_t c = 0; c < std::min<std::uint64_t>(plan.retarget.clip_count(), 300); ++c) {
+  for (std::uint64_t c = 0; c < sample; ++c) {
     reference_clip(plan, c, ws, clip);
+    per_clip.push_back(clip.ik_iterations);
     for (std::uint32_t n : clip.ik_iterations) iterations += n;
     frames += clip.ik_iterations.size();
   }
-  return double(iterations) / double(frames);
+  nlohmann::json out = {{"sampled_clips", sample},
+                        {"reference_iterations_per_frame", double(iterations) / double(frames)}};
+  for (const std::uint64_t width : {8u, 32u}) {
+    std::uint64_t executed = 0;
+    for (std::uint64_t first = 0; first < per_clip.size(); first += width) {
+      const std::uint64_t last = std::min<std::uint64_t>(first + width, per_clip.size());
+      std::size_t longest = 0;
+      for (std::uint64_t c = first; c < last; ++c) longest = std::max(longest, per_clip[c].size());
+      for (std::size_t f = 0; f < longest; ++f) {
+        std::uint32_t slowest = 0;
+        for (std::uint64_t c = first; c < last; ++c) {
+          if (f < per_clip[c].size()) slowest = std::max(slowest, per_clip[c][f]);
+        }
+        executed += std::uint64_t{slowest} * width;
+      }
+    }
+    out["lane_efficiency_subgroup_" + std::to_string(width)] =
+        executed == 0 ? 1.0 : double(iterations) / double(executed);
+  }
+  return out;
+}
+
+// Times one job on every backend and reports it under report["jobs"][name].
+void run_job_bench(const std::string& name, const std::string& description, const JobPlan& plan,
+                   const std::vector<bench::NamedBackend>& backends, int repeats,
+                   nlohmann::json& report) {
+  nlohmann::json job = {{"description", description},
+                        {"clips", plan.retarget.clip_count()},
+                        {"frames", plan.retarget.point_count()},
+                        {"iterations", iteration_profile(plan)}};
+  double cpu_one = 0.0;
+  for (const bench::NamedBackend& e : backends) {
+    std::uint64_t within = 0, converged = 0;
+    const bench::Timing t = bench::time_job(*e.backend, plan, repeats, [&](const ChunkResult& r) {
+      within += static_cast<std::uint64_t>(
+          std::count_if(r.ik_error.begin(), r.ik_error.end(), [](float x) { return x <= 1e-3f; }));
+      converged += static_cast<std::uint64_t>(
+          std::count(r.ik_status.begin(), r.ik_status.end(), std::uint8_t{0}));
+    });
+    const double frames = double(plan.retarget.point_count());
+    const double rate = frames / t.wall;
+    if (e.name == "cpu-1-thread") cpu_one = rate;
+    job["results"][e.name] = {{"device", e.backend->device_name()},
+                              {"wall_seconds", t.wall},
+                              {"frame_solves_per_s", rate},
+                              {"fraction_within_1mm", double(within) / frames},
+                              {"fraction_converged", double(converged) / frames}};
+    if (t.gpu > 0.0) {
+      job["results"][e.name]["gpu_seconds"] = t.gpu;
+      job["results"][e.name]["gpu_frame_solves_per_s"] = frames / t.gpu;
+    }
+  }
+  for (const bench::NamedBackend& e : backends) {
+    job["results"][e.name]["ratio_to_cpu_1_thread"] =
+        job["results"][e.name]["frame_solves_per_s"].get<double>() / cpu_one;
+  }
+  report["jobs"][name] = job;
 }
 
 }  // namespace
@@ -47,44 +111,26 @@ int main(int argc, char** argv) {
     if (std::strcmp(argv[i], "--clips") == 0) clips = std::strtoull(argv[i + 1], nullptr, 10);
     if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
   }
-  const JobPlan plan =
-      random_reach_plan(std::max<std::uint64_t>(1, clips / default_demos().demos.size()), 0, 11);
+  const std::uint64_t targets = std::max<std::uint64_t>(1, clips / default_demos().demos.size());
+  const JobPlan friendly = random_reach_plan(targets, 0, 11);
+  const JobPlan hard = spread_reach_plan(targets, FrameKind::ObjectShoulder, 0.6, 11);
   const unsigned threads = resolve_thread_count(0);
   nlohmann::json report = {{"benchmark", "ik frame-solves"},
                            {"chain", "built-in human RightArm:RightHand_end"},
-                           {"dofs", plan.ik->chain.dofs.size()},
-                           {"clips", plan.retarget.clip_count()},
-                           {"frames", plan.retarget.point_count()},
-                           {"max_iterations", plan.ik->settings.max_iterations},
-                           {"tolerance_m", plan.ik->settings.tolerance},
-                           {"reference_iterations_per_frame", reference_iterations(plan)},
+                           {"dofs", friendly.ik->chain.dofs.size()},
+                           {"max_iterations", friendly.ik->settings.max_iterations},
+                           {"tolerance_m", friendly.ik->settings.tolerance},
                            {"threads", threads},
                            {"repeats", repeats}};
   const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
-  double cpu_one = 0.0;
-  for (const bench::NamedBackend& e : backends) {
-    std::uint64_t within = 0;
-    const bench::Timing t = bench::time_job(*e.backend, plan, repeats, [&](const ChunkResult& r) {
-      within += static_cast<std::uint64_t>(
-          std::count_if(r.ik_error.begin(), r.ik_error.end(), [](float x) { return x <= 1e-3f; }));
-    });
-    const double rate = double(plan.retarget.point_count()) / t.wall;
-    if (e.name == "cpu-1-thread") cpu_one = rate;
-    report["results"][e.name] = {
-        {"device", e.backend->device_name()},
-        {"wall_seconds", t.wall},
-        {"frame_solves_per_s", rate},
-        {"fraction_within_1mm", double(within) / double(plan.retarget.point_count())}};
-    if (t.gpu > 0.0) {
-      report["results"][e.name]["gpu_seconds"] = t.gpu;
-      report["results"][e.name]["gpu_frame_solves_per_s"] =
-          double(plan.retarget.point_count()) / t.gpu;
-    }
-  }
-  for (const bench::NamedBackend& e : backends) {
-    report["results"][e.name]["ratio_to_cpu_1_thread"] =
-        report["results"][e.name]["frame_solves_per_s"].get<double>() / cpu_one;
-  }
+  run_job_bench(
+      "friendly",
+      "object-hand, objects within reach in front of the right shoulder (random_reach_plan)",
+      friendly, backends, repeats, report);
+  run_job_bench("hard",
+                "object-shoulder, objects spread within 0.6 m of the right shoulder "
+                "(spread_reach_plan)",
+                hard, backends, repeats, report);
   std::printf("%s\n", report.dump(2).c_str());
   return 0;
 }

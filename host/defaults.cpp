@@ -6,6 +6,7 @@
 #include <random>
 #include <string>
 
+#include <glm/geometric.hpp>
 #include <glm/gtc/quaternion.hpp>
 
 namespace massreach {
@@ -75,8 +76,11 @@ TargetSet default_targets() {
   return set;
 }
 
-JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames,
-                          std::uint64_t seed) {
+namespace {
+
+// The built-in demos (cut to `max_frames`, 0: whole) replayed under `frame` against `targets`,
+// with IK of the built-in human's right arm, the human standing at the origin.
+JobPlan reach_plan(TargetSet targets, std::uint32_t max_frames, FrameKind frame) {
   const Skeleton human = default_human();
   ChainModel chain = make_chain(human, "(built-in human)", "RightArm", "RightHand_end");
   apply_default_limits(chain, human);
@@ -86,25 +90,50 @@ JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames,
     demo.time.resize(max_frames);
     demo.hand.resize(max_frames);
   }
+  const Actor standing{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
+  for (Target& target : targets.targets) target.actor = standing;
+  JobPlan plan;
+  const RetargetOptions options{frame, AxisMode::Up, true};
+  plan.retarget = make_retarget_plan(
+      demos, resolve_situations(targets, "(random reach targets)", options.frame, &chain), options);
+  const glm::dmat4 base = chain_base(chain, standing);
+  plan.ik = IkPlan{chain, IkSettings{}, std::vector<glm::dmat4>(targets.targets.size(), base)};
+  return plan;
+}
+
+}  // namespace
+
+JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames,
+                          std::uint64_t seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  const Actor standing{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
   TargetSet targets;
   for (std::uint64_t t = 0; t < target_count; ++t) {
     Target target;
     // Objects within reach of the right shoulder, (-0.2, 1.41, 0) with the human standing.
     target.object.position = {-0.2 + 0.18 * u(rng), 1.18 + 0.18 * u(rng), 0.34 + 0.08 * u(rng)};
     target.object.orientation = glm::angleAxis(0.5 * u(rng), glm::dvec3(0, 1, 0));
-    target.actor = standing;
     targets.targets.push_back(target);
   }
-  JobPlan plan;
-  const RetargetOptions options{FrameKind::ObjectHand, AxisMode::Up, true};
-  plan.retarget = make_retarget_plan(
-      demos, resolve_situations(targets, "(random reach targets)", options.frame, &chain), options);
-  const glm::dmat4 base = chain_base(chain, standing);
-  plan.ik = IkPlan{chain, IkSettings{}, std::vector<glm::dmat4>(targets.targets.size(), base)};
-  return plan;
+  return reach_plan(std::move(targets), max_frames, FrameKind::ObjectHand);
+}
+
+JobPlan spread_reach_plan(std::uint64_t target_count, FrameKind frame, double radius,
+                          std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const glm::dvec3 shoulder{-0.2, 1.41, 0.0};  // the standing human's right shoulder
+  TargetSet targets;
+  while (targets.targets.size() < target_count) {
+    const glm::dvec3 offset{u(rng), u(rng), u(rng)};
+    const double angle = u(rng);
+    if (glm::dot(offset, offset) > 1.0) continue;  // uniform in the ball by rejection
+    Target target;
+    target.object.position = shoulder + radius * offset;
+    target.object.orientation = glm::angleAxis(3.14159265358979 * angle, glm::dvec3(0, 1, 0));
+    targets.targets.push_back(target);
+  }
+  return reach_plan(std::move(targets), 0, frame);
 }
 
 }  // namespace massreach

@@ -1,6 +1,7 @@
 #version 450
 // Solves the IK of a chunk's clips: one clip per invocation, its frames in order, each
-// warm-started from the previous frame's solution and the first from the rest posture. Decodes the
+// warm-started from the previous frame's solution (and held within the velocity bound of it) and
+// the first from the rest posture. Decodes the
 // hand targets from the demo points; writes joints [points, dofs], error and status per point.
 #extension GL_GOOGLE_include_directive : require
 #include "layout.h"
@@ -74,12 +75,15 @@ void main() {
   for (uint k = 0u; k < DOFS; ++k) q[k] = chain.dofs[k].limits_rest.z;
   vec3 columns[DOFS];
   vec3 effector = ik_start(q, columns);
+  uint restart_budget = IK_RESTART_BUDGET;
   for (uint f = 0u; f < n; ++f) {
     const uint p = first + f;
     const vec3 target = decode(frame, demo_points[c.demo_first_point + f].xyz);
     float error;
     uint iterations;
-    const uint status = solve_frame(q, columns, effector, target, base, error, iterations);
+    const float step_time = f > 0u ? c.frame_time : 0.0;
+    const uint status = solve_frame(q, columns, effector, target, base, step_time, restart_budget,
+                                    error, iterations);
     for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
     errors[p] = error;
     statuses[p] = status;

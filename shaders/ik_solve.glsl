@@ -16,8 +16,8 @@
 //     a run of warm-started frames starts from.
 //
 //   uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS],
-//                    inout vec3 effector, vec3 target, mat4 base,
-//                    out float error, out uint iterations)
+//                    inout vec3 effector, vec3 target, mat4 base, float step_time,
+//                    inout uint restart_budget, out float error, out uint iterations)
 //     q:          joint values, radians, the first IK_CHAIN.dof_count used: the warm start
 //                 (the previous frame's solution, or ik_start's) on entry, the solution on
 //                 return, always within the limits.
@@ -26,9 +26,17 @@
 //                 that gives these same values, so a warm start skips both.
 //     target:     the effector target, world space, metres.
 //     base:       world transform of the chain's parent frame; rigid (rotation and translation).
+//     step_time:  seconds since the arm held q: each DOF stays within max_velocity x step_time
+//                 of it (IK_CHAIN.dofs[k].limits_rest.w, radians per second); 0 on a clip's
+//                 first frame (the joint limits only).
+//     restart_budget: iterations the clip's restarts may still take (IK_RESTART_BUDGET at its
+//                 start); restarts take from it and stop when it is used up. It also keeps a
+//                 clip's loop iterations far below the 65535 per invocation after which lavapipe
+//                 ends every loop.
 //     error:      |effector - target| after the solve, metres (the real target, even when out of
 //                 reach).
-//     iterations: steps taken, accepted or rejected (0 when the warm start is within tolerance).
+//     iterations: steps taken over all starts, accepted or rejected (0 when the warm start is
+//                 within tolerance).
 //     returns:    the status, IK_CONVERGED .. IK_LIMIT_BOUND, the values of massreach::IkStatus.
 #ifndef MASSREACH_IK_SOLVE_GLSL
 #define MASSREACH_IK_SOLVE_GLSL
@@ -57,6 +65,10 @@ const float IK_LAMBDA_GROW = 4.0;
 const float IK_LAMBDA_SHRINK = 0.5;
 const float IK_ERROR_CLAMP = 0.25;
 const float IK_NULL_ERROR_SCALE = 0.02;
+// As in massreach/ik.hpp.
+const float IK_STATIONARITY = 1e-3;
+const uint IK_SEED_STARTS = 4u;
+const uint IK_RESTART_BUDGET = 2048u;
 
 // Forward kinematics and the Jacobian in one pass, in the base frame. Returns the effector;
 // columns[k] = axis_k x (effector - joint_k).
@@ -125,10 +137,18 @@ vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
   return ik_forward(q, columns);
 }
 
-uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
-                 vec3 target, mat4 base, out float error, out uint iterations) {
+// Fixed start `seed` of DOF k, spread over the box by integer arithmetic (seed_start in C++).
+float ik_seed_start(uint seed, uint k, float lower, float upper) {
+  float level = float((5u * seed + 3u * k + 1u) % 8u) + 0.5;
+  return lower + level * 0.125 * (upper - lower);
+}
+
+// Damped least squares from q inside the box [lower, upper], with effector and columns at q;
+// on return they are at the best posture found. Returns |aim - effector|; adds to iterations.
+float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
+                 float anchor[IK_MAX_DOFS], inout float q[IK_MAX_DOFS],
+                 inout vec3 columns[IK_MAX_DOFS], inout vec3 effector, inout uint iterations) {
   uint n = IK_DOF_COUNT;
-  vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
   float reach = IK_CHAIN.reach;
   float tolerance = IK_CHAIN.tolerance;
   float max_step = IK_CHAIN.max_step;
@@ -137,28 +157,18 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
   float error_clamp = IK_ERROR_CLAMP * reach;
   float null_scale = IK_NULL_ERROR_SCALE * reach;
 
-  vec3 pivot = IK_CHAIN.dofs[0].offset_axis.xyz;
-  vec3 to_goal = goal - pivot;
-  float goal_distance = length(to_goal);
-  float aim_radius = (1.0 - IK_REACH_MARGIN) * reach;
-  bool beyond = goal_distance > aim_radius;
-  vec3 aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
-
   float dq[IK_MAX_DOFS];
   float trial[IK_MAX_DOFS];
   float err = length(aim - effector);
   float lambda = lambda_min;
-  uint frozen = 0u;  // bit k: DOF k sits on a limit and this iteration's step pushes out
-  bool stalled = false;
-  iterations = 0u;
-  while (err > tolerance && iterations < IK_CHAIN.max_iterations) {
+  for (uint step = 0u; err > tolerance && step < IK_CHAIN.max_iterations; ++step) {
     ++iterations;
     vec3 e = aim - effector;
     if (err > error_clamp) e *= error_clamp / err;
     float damping = lambda_min / lambda;
     float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
 
-    frozen = 0u;
+    uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
     vec3 y;
     for (;;) {
       float l2 = lambda * lambda;
@@ -173,16 +183,15 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
         a11 += jk.y * jk.y;
         a12 += jk.y * jk.z;
         a22 += jk.z * jk.z;
-        dq[k] = pull * (IK_CHAIN.dofs[k].limits_rest.z - q[k]);
+        dq[k] = pull * (anchor[k] - q[k]);
         rhs -= jk * dq[k];
       }
       y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
       uint newly_frozen = 0u;
       for (uint k = 0u; k < n; ++k) {
         if (((frozen >> k) & 1u) != 0u) continue;
-        vec4 lr = IK_CHAIN.dofs[k].limits_rest;
-        float step = dot(columns[k], y) + dq[k];
-        if ((q[k] <= lr.x && step < 0.0) || (q[k] >= lr.y && step > 0.0)) {
+        float step_k = dot(columns[k], y) + dq[k];
+        if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
           newly_frozen |= 1u << k;
         }
       }
@@ -196,10 +205,7 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
       largest = max(largest, abs(dq[k]));
     }
     float scale = largest > max_step ? max_step / largest : 1.0;
-    for (uint k = 0u; k < n; ++k) {
-      vec4 lr = IK_CHAIN.dofs[k].limits_rest;
-      trial[k] = clamp(q[k] + scale * dq[k], lr.x, lr.y);
-    }
+    for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
 
     // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
     // the FK at q (the reference's way; same values): with SIMD lanes in lockstep, as on lavapipe,
@@ -217,18 +223,99 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
       lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
     } else {
       lambda *= IK_LAMBDA_GROW;
-      if (lambda > lambda_max) {
-        stalled = true;
-        break;
-      }
+      // No step reduces the error even this short: a stationary point (or rounding's floor).
+      if (lambda > lambda_max) break;
     }
+  }
+  return err;
+}
+
+// IK_LIMIT_BOUND's test at q (blocked_by_box in C++): the projected gradient of
+// |aim - effector|^2 / 2 over the box is ~0 and some DOF is held on a bound by a positive
+// multiplier.
+bool ik_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float q[IK_MAX_DOFS],
+                       vec3 columns[IK_MAX_DOFS], vec3 residual) {
+  float threshold = IK_STATIONARITY * IK_CHAIN.reach * length(residual);
+  bool held = false;
+  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
+    float gradient = -dot(columns[k], residual);
+    bool at_lower = q[k] <= lower[k];
+    bool at_upper = q[k] >= upper[k];
+    float projected = gradient;
+    if (at_lower) projected = min(projected, 0.0);
+    if (at_upper) projected = max(projected, 0.0);
+    if (abs(projected) > threshold) return false;
+    held = held || (at_lower && gradient > threshold) || (at_upper && gradient < -threshold);
+  }
+  return held;
+}
+
+uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
+                 vec3 target, mat4 base, float step_time, inout uint restart_budget,
+                 out float error, out uint iterations) {
+  uint n = IK_DOF_COUNT;
+  vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
+  float reach = IK_CHAIN.reach;
+  float tolerance = IK_CHAIN.tolerance;
+
+  vec3 pivot = IK_CHAIN.dofs[0].offset_axis.xyz;
+  vec3 to_goal = goal - pivot;
+  float goal_distance = length(to_goal);
+  float aim_radius = (1.0 - IK_REACH_MARGIN) * reach;
+  bool beyond = goal_distance > aim_radius;
+  vec3 aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
+
+  // q is within the limits (ik_start's clamp, or a previous solve), so the box holds it.
+  float lower[IK_MAX_DOFS];
+  float upper[IK_MAX_DOFS];
+  float anchor[IK_MAX_DOFS];
+  float best[IK_MAX_DOFS];
+  for (uint k = 0u; k < n; ++k) {
+    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
+    lower[k] = lr.x;
+    upper[k] = lr.y;
+    if (step_time > 0.0) {
+      float travel = lr.w * step_time;
+      lower[k] = max(lower[k], q[k] - travel);
+      upper[k] = min(upper[k], q[k] + travel);
+    }
+    anchor[k] = q[k];
+  }
+
+  // Starts in order: the warm start, the rest posture, the seeds; each clamped into the box.
+  // Restarts only within the aim radius, while the clip's restart budget lasts.
+  float best_err = 0.0;
+  bool last_is_best = true;
+  iterations = 0u;
+  for (uint start = 0u; start < 2u + IK_SEED_STARTS; ++start) {
+    if (start > 0u && (beyond || restart_budget == 0u)) break;
+    uint before = iterations;
+    if (start > 0u) {
+      for (uint k = 0u; k < n; ++k) {
+        float value = start == 1u ? IK_CHAIN.dofs[k].limits_rest.z
+                                  : ik_seed_start(start - 2u, k, lower[k], upper[k]);
+        q[k] = clamp(value, lower[k], upper[k]);
+      }
+      effector = ik_forward(q, columns);
+    }
+    float err = ik_descend(aim, lower, upper, anchor, q, columns, effector, iterations);
+    if (start > 0u) restart_budget -= min(restart_budget, iterations - before);
+    last_is_best = start == 0u || err < best_err;
+    if (last_is_best) {
+      best_err = err;
+      for (uint k = 0u; k < n; ++k) best[k] = q[k];
+    }
+    if (best_err <= tolerance) break;
+  }
+  if (!last_is_best) {
+    for (uint k = 0u; k < n; ++k) q[k] = best[k];
+    effector = ik_forward(q, columns);
   }
 
   error = length(goal - effector);
   if (beyond) return IK_UNREACHABLE;
-  if (err <= tolerance) return IK_CONVERGED;
-  if (frozen != 0u) return IK_LIMIT_BOUND;
-  if (stalled) return IK_UNREACHABLE;
+  if (best_err <= tolerance) return IK_CONVERGED;
+  if (ik_blocked_by_box(lower, upper, q, columns, aim - effector)) return IK_LIMIT_BOUND;
   return IK_ITERATION_CAP;
 }
 

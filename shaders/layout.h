@@ -22,12 +22,17 @@ struct TargetFrameGpu {
 };
 
 // One clip of a chunk: where its demo's encoded points start, how many frames, which target,
-// and where its first output point goes (relative to the chunk).
+// where its first output point goes (relative to the chunk), and its seconds per frame (the IK's
+// velocity bound).
 struct ClipGpu {
   uint demo_first_point;
   uint frame_count;
   uint target;
   uint output_first_point;
+  float frame_time;
+  uint pad0;
+  uint pad1;
+  uint pad2;
 };
 
 struct RetargetPush {
@@ -55,7 +60,7 @@ struct IkPush {
 // One DOF of an IK chain (ChainDof): translate by the offset, then rotate about the local axis.
 struct ChainDofGpu {
   vec4 offset_axis;  // xyz: offset, metres; w: axis, 0 = X, 1 = Y, 2 = Z (exact in float)
-  vec4 limits_rest;  // x: lower, y: upper, z: rest (radians); w: unused
+  vec4 limits_rest;  // x: lower, y: upper, z: rest (radians); w: max_velocity (radians/s)
 };
 
 // An IK chain and its settings (ChainModel, IkSettings), read by shaders/ik_solve.glsl.
@@ -77,7 +82,7 @@ static_assert(sizeof(ChainDofGpu) == 32 && offsetof(ChainDofGpu, limits_rest) ==
 static_assert(sizeof(IkChainGpu) == 560 && offsetof(IkChainGpu, effector_offset) == 512 &&
               offsetof(IkChainGpu, dof_count) == 528 && offsetof(IkChainGpu, reach) == 548);
 static_assert(sizeof(TargetFrameGpu) == 64 && offsetof(TargetFrameGpu, axis_z) == 48);
-static_assert(sizeof(ClipGpu) == 16 && offsetof(ClipGpu, output_first_point) == 12);
+static_assert(sizeof(ClipGpu) == 32 && offsetof(ClipGpu, frame_time) == 16);
 static_assert(sizeof(RetargetPush) == 32 && sizeof(IkPush) == 16);
 }  // namespace massreach::gpu
 #endif

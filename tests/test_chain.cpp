@@ -231,7 +231,7 @@ TEST_CASE("apply_limits reads massreach.limits/1 in degrees", "[cpu][chain]") {
   const auto write = [&](const std::string& text) { write_text(path, text); };
 
   write(R"({"format": "massreach.limits/1", "dofs": {
-      "RightArm.Zrotation": {"lower": -90, "upper": 120, "rest": 10},
+      "RightArm.Zrotation": {"lower": -90, "upper": 120, "rest": 10, "max_velocity": 360},
       "RightForeArm.Yrotation": {"upper": 100}}})");
   ChainModel chain = original;
   apply_limits(chain, path);
@@ -241,6 +241,8 @@ TEST_CASE("apply_limits reads massreach.limits/1 in degrees", "[cpu][chain]") {
   CHECK(chain.dofs[3].upper == Approx(100 * kPi / 180));
   CHECK(chain.dofs[3].lower == original.dofs[3].lower);  // missing entries keep their values
   CHECK(chain.dofs[1].upper == original.dofs[1].upper);
+  CHECK(chain.dofs[0].max_velocity == Approx(2 * kPi));  // degrees per second in the file
+  CHECK(chain.dofs[3].max_velocity == original.dofs[3].max_velocity);
 
   const std::string file = path.string();
   const auto fails = [&](const std::string& text, const std::string& place,
@@ -253,6 +255,7 @@ TEST_CASE("apply_limits reads massreach.limits/1 in degrees", "[cpu][chain]") {
       CHECK(c.dofs[i].lower == original.dofs[i].lower);
       CHECK(c.dofs[i].upper == original.dofs[i].upper);
       CHECK(c.dofs[i].rest == original.dofs[i].rest);
+      CHECK(c.dofs[i].max_velocity == original.dofs[i].max_velocity);
     }
   };
   fails(R"({"format": "massreach.limits/2", "dofs": {}})", "format",
@@ -282,7 +285,12 @@ TEST_CASE("apply_limits reads massreach.limits/1 in degrees", "[cpu][chain]") {
   fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"upper": "90"}}})",
         "dofs.RightArm.Zrotation.upper", "expected a number, found a string \"90\"");
   fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"uper": 90}}})",
-        "dofs.RightArm.Zrotation.uper", "unknown field (expected one of: lower, upper, rest)");
+        "dofs.RightArm.Zrotation.uper",
+        "unknown field (expected one of: lower, upper, rest, max_velocity)");
+  fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"max_velocity": 0}}})",
+        "dofs.RightArm.Zrotation.max_velocity", "expected degrees per second above 0");
+  fails(R"({"format": "massreach.limits/1", "dofs": {"RightArm.Zrotation": {"max_velocity": -5}}})",
+        "dofs.RightArm.Zrotation.max_velocity", "expected degrees per second above 0");
   fails(
       "{\"format\": \"massreach.limits/1\",\n \"dofs\": {\"RightArm.Zrotation\": {\"upper\": "
       "1e999}}}",
@@ -322,7 +330,11 @@ TEST_CASE("default limits hold a natural rest and flex each elbow forward", "[cp
       CHECK(d.lower <= d.rest);
       CHECK(d.rest <= d.upper);
       CHECK(d.upper - d.lower < 2 * kPi);  // every arm DOF got a human range
+      // Human joint speeds: at most 12 degrees a frame at 60 Hz, the wrist fastest.
+      CHECK(d.max_velocity >= 200 * kPi / 180);
+      CHECK(d.max_velocity <= 720 * kPi / 180);
     }
+    CHECK(chain.dofs[dof_index(chain, a.flexion)].max_velocity == Approx(600 * kPi / 180));
     const std::size_t f = dof_index(chain, a.flexion);
     const ChainDof& flex = chain.dofs[f];
     // The elbow flexes from straight (0) to 150 degrees on the side of its sign, never past.
@@ -362,6 +374,7 @@ TEST_CASE("default limits hold a natural rest and flex each elbow forward", "[cp
   for (const ChainDof& d : spine.dofs) {
     CHECK(d.lower == Approx(-kPi));
     CHECK(d.upper == Approx(kPi));
+    CHECK(d.max_velocity == Approx(720 * kPi / 180));
   }
 }
 

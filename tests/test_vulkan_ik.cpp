@@ -1,9 +1,11 @@
 // IK on the Vulkan backend (float, shaders/ik.comp) against the CPU reference (double), on a job
 // at scale. ctest runs these with MASSREACH_VALIDATION=1; a validation message fails the case.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <iostream>
+#include <string>
 #include <vector>
 
 #include <catch2/catch.hpp>
@@ -39,6 +41,89 @@ IkOutputs run_all(Backend& backend, const JobPlan& plan) {
   return out;
 }
 
+// The GPU against the reference on what can be compared on every frame: effector positions where
+// both converge, residuals where either does not (the GPU's error, recomputed in double from its
+// joints, no worse than the reference's plus kResidualSlack), statuses everywhere (a rate).
+constexpr double kPositionTolerance = 1e-4;  // metres, effector against effector
+constexpr double kResidualSlack = 1e-4;      // metres
+constexpr double kVelocitySlack = 1e-5;      // radians per frame: float rounding of the bound
+
+struct Agreement {
+  std::uint64_t frames = 0, both_converged = 0, positions_apart = 0, residual_frames = 0,
+                residuals_worse = 0, same_status = 0, outside_limits = 0, velocity_broken = 0;
+  std::array<std::uint64_t, 4> reference_statuses{}, gpu_statuses{};
+  double max_position = 0.0, worst_residual_excess = -INFINITY;
+
+  double status_rate() const { return double(same_status) / double(frames); }
+};
+
+Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
+  const RetargetPlan& rp = plan.retarget;
+  const ChainModel& chain = plan.ik->chain;
+  const std::size_t dofs = chain.dofs.size();
+  IkWorkspace ws;
+  ClipReference ref;
+  Agreement a;
+  std::vector<double> q(dofs);
+  for (std::uint64_t c = 0; c < rp.clip_count(); ++c) {
+    reference_clip(plan, c, ws, ref);
+    const glm::dmat4& base = plan.ik->target_base[rp.target_of(c)];
+    const double frame_time = rp.demo_frame_time[rp.demo_of(c)];
+    const std::uint64_t first = rp.clip_first_point(c);
+    for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f, ++a.frames) {
+      const std::uint64_t p = first + f;
+      bool outside = false, too_fast = false;
+      for (std::size_t k = 0; k < dofs; ++k) {
+        const float v = gpu.joints[p * dofs + k];
+        q[k] = v;
+        // The GPU clamps to the limits as floats.
+        outside = outside || !(v >= float(chain.dofs[k].lower) && v <= float(chain.dofs[k].upper));
+        if (f > 0) {
+          const double step = std::abs(double(v) - double(gpu.joints[(p - 1) * dofs + k]));
+          too_fast = too_fast || step > chain.dofs[k].max_velocity * frame_time + kVelocitySlack;
+        }
+      }
+      a.outside_limits += outside;
+      a.velocity_broken += too_fast;
+      const glm::dvec3 effector = effector_position(chain, base, q);
+      const IkStatus ref_status = ref.ik_status[f];
+      const std::uint8_t gpu_status = gpu.status[p];
+      ++a.reference_statuses[std::size_t(ref_status)];
+      ++a.gpu_statuses[gpu_status & 3u];
+      a.same_status += gpu_status == static_cast<std::uint8_t>(ref_status);
+      if (ref_status == IkStatus::Converged && gpu_status == 0) {
+        const double d =
+            glm::length(effector - effector_position(chain, base,
+                                                     std::span<const double>(
+                                                         ref.joints.data() + f * dofs, dofs)));
+        ++a.both_converged;
+        a.max_position = std::isnan(d) ? INFINITY : std::max(a.max_position, d);
+        a.positions_apart += !(d <= kPositionTolerance);
+      } else {
+        const double excess = glm::length(effector - ref.hand[f]) - ref.ik_error[f];
+        ++a.residual_frames;
+        a.worst_residual_excess = std::max(a.worst_residual_excess, excess);
+        a.residuals_worse += !(excess <= kResidualSlack);
+      }
+    }
+  }
+  return a;
+}
+
+void print_agreement(const std::string& job, const std::string& device, const Agreement& a) {
+  std::cout << "GPU vs CPU IK, " << job << " on " << device << ": " << a.frames << " frames; "
+            << a.both_converged << " both converged, effector max " << a.max_position << " m, "
+            << a.positions_apart << " apart > " << kPositionTolerance << " m; " << a.residual_frames
+            << " not both converged, GPU error - reference error worst " << a.worst_residual_excess
+            << " m, " << a.residuals_worse << " worse by > " << kResidualSlack
+            << " m; statuses agree on " << 100.0 * a.status_rate()
+            << "%; reference / GPU statuses converged " << a.reference_statuses[0] << " / "
+            << a.gpu_statuses[0] << ", iteration cap " << a.reference_statuses[1] << " / "
+            << a.gpu_statuses[1] << ", unreachable " << a.reference_statuses[2] << " / "
+            << a.gpu_statuses[2] << ", limit-bound " << a.reference_statuses[3] << " / "
+            << a.gpu_statuses[3] << "\n";
+}
+
 }  // namespace
 
 TEST_CASE("GPU IK matches the CPU reference on 10^4 clips, within the limits, repeatably",
@@ -48,8 +133,7 @@ TEST_CASE("GPU IK matches the CPU reference on 10^4 clips, within the limits, re
   const RetargetPlan& rp = plan.retarget;
   REQUIRE(rp.clip_count() >= 10000);
   REQUIRE(rp.point_count() == rp.clip_count() * 60);
-  const ChainModel& chain = plan.ik->chain;
-  const std::size_t dofs = chain.dofs.size();
+  const std::size_t dofs = plan.ik->chain.dofs.size();
 
   // A chunk cap that splits the job, so both output slots and chunk-relative offsets are used.
   VulkanOptions options;
@@ -61,49 +145,13 @@ TEST_CASE("GPU IK matches the CPU reference on 10^4 clips, within the limits, re
   REQUIRE(gpu.error.size() == rp.point_count());
   REQUIRE(gpu.status.size() == rp.point_count());
 
-  IkWorkspace ws;
-  ClipReference ref;
-  std::uint64_t frames = 0, close = 0, same_status = 0, outside_limits = 0;
-  std::uint64_t status_counts[4] = {0, 0, 0, 0};
-  double max_diff = 0.0, sum_diff = 0.0;
-  std::vector<double> q(dofs);
-  for (std::uint64_t c = 0; c < rp.clip_count(); ++c) {
-    reference_clip(plan, c, ws, ref);
-    const glm::dmat4& base = plan.ik->target_base[rp.target_of(c)];
-    const std::uint64_t first = rp.clip_first_point(c);
-    for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f, ++frames) {
-      const std::uint64_t p = first + f;
-      for (std::size_t k = 0; k < dofs; ++k) {
-        const float v = gpu.joints[p * dofs + k];
-        q[k] = v;
-        // The GPU clamps to the limits as floats.
-        if (!(v >= float(chain.dofs[k].lower) && v <= float(chain.dofs[k].upper))) {
-          ++outside_limits;
-        }
-      }
-      const double d = glm::length(
-          effector_position(chain, base, q) -
-          effector_position(chain, base,
-                            std::span<const double>(ref.joints.data() + f * dofs, dofs)));
-      max_diff = std::isnan(d) ? INFINITY : std::max(max_diff, d);
-      sum_diff += d;
-      close += d <= 1e-4;
-      same_status += gpu.status[p] == static_cast<std::uint8_t>(ref.ik_status[f]);
-      ++status_counts[static_cast<int>(ref.ik_status[f]) & 3];
-    }
-  }
-  const double close_fraction = double(close) / double(frames);
-  const double status_fraction = double(same_status) / double(frames);
-  std::cout << "GPU vs CPU IK on " << backend.device_name() << ": " << rp.clip_count() << " clips, "
-            << frames << " frames in " << gpu.chunks << " chunks; effector max " << max_diff
-            << " m, mean " << sum_diff / double(frames) << " m, " << 100.0 * close_fraction
-            << "% within 1e-4 m; statuses agree on " << 100.0 * status_fraction
-            << "%; reference statuses converged " << status_counts[0] << ", iteration cap "
-            << status_counts[1] << ", unreachable " << status_counts[2] << ", limit-bound "
-            << status_counts[3] << "\n";
-  CHECK(close_fraction >= 0.999);
-  CHECK(status_fraction >= 0.999);
-  CHECK(outside_limits == 0);
+  const Agreement a = compare_with_reference(plan, gpu);
+  print_agreement("friendly job", backend.device_name(), a);
+  CHECK(a.positions_apart == 0);
+  CHECK(a.residuals_worse == 0);
+  CHECK(a.status_rate() >= 0.999);
+  CHECK(a.outside_limits == 0);
+  CHECK(a.velocity_broken == 0);
 
   SECTION("a second run on the same device is bit-identical") {
     const IkOutputs again = run_all(backend, plan);
@@ -112,6 +160,47 @@ TEST_CASE("GPU IK matches the CPU reference on 10^4 clips, within the limits, re
     CHECK(std::memcmp(again.error.data(), gpu.error.data(), gpu.error.size() * sizeof(float)) == 0);
     CHECK(again.status == gpu.status);
   }
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
+TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "[gpu][ik]") {
+  // Objects within 0.6 m of the shoulder, both frames: unreachable and limit-blocked frames beside
+  // converged ones; float and double may end in different postures where they do not converge.
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  VulkanBackend backend{VulkanOptions{}};
+  std::array<std::uint64_t, 4> seen{};
+  // All plans stay alive: the backend keeps a job's inputs while the same plan object comes back.
+  std::vector<JobPlan> plans;
+  plans.reserve(3);
+  for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
+    const JobPlan& plan = plans.emplace_back(spread_reach_plan(60, kind, 0.6, 31));
+    const Agreement a = compare_with_reference(plan, run_all(backend, plan));
+    print_agreement(std::string(to_string(kind)) + ", 60 objects within 0.6 m",
+                    backend.device_name(), a);
+    CHECK(a.positions_apart == 0);
+    // Float and double may settle in different postures where they do not converge.
+    CHECK(a.residuals_worse <= a.residual_frames / 10);
+    CHECK(a.status_rate() >= 0.98);
+    CHECK(a.outside_limits == 0);
+    CHECK(a.velocity_broken == 0);
+    for (std::size_t k = 0; k < 4; ++k) seen[k] += a.reference_statuses[k];
+  }
+  {
+    // Few iterations leave frames at the cap: the fourth status, compared by the same rules.
+    JobPlan& plan = plans.emplace_back(spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 32));
+    plan.ik->settings.max_iterations = 3;
+    const Agreement a = compare_with_reference(plan, run_all(backend, plan));
+    print_agreement("object-shoulder, 3 iterations", backend.device_name(), a);
+    CHECK(a.positions_apart == 0);
+    CHECK(a.residuals_worse <= a.residual_frames / 5);
+    CHECK(a.status_rate() >= 0.98);
+    CHECK(a.velocity_broken == 0);
+    for (std::size_t k = 0; k < 4; ++k) seen[k] += a.reference_statuses[k];
+  }
+  CHECK(seen[std::size_t(IkStatus::IterationCap)] > 0);
+  CHECK(seen[std::size_t(IkStatus::Converged)] > 0);
+  CHECK(seen[std::size_t(IkStatus::Unreachable)] > 0);
+  CHECK(seen[std::size_t(IkStatus::LimitBound)] > 0);
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 

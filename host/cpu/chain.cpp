@@ -176,13 +176,20 @@ void apply_limits(ChainModel& chain, const std::filesystem::path& limits_file) {
     const auto it = std::find(names.begin(), names.end(), item.key());
     if (it == names.end()) dof_ctx.fail("not a DOF of this chain" + nearest(item.key(), names));
     ChainDof& dof = updated[static_cast<std::size_t>(it - names.begin())];
-    jf::only_fields(item.value(), {"lower", "upper", "rest"}, dof_ctx);
+    jf::only_fields(item.value(), {"lower", "upper", "rest", "max_velocity"}, dof_ctx);
     for (const auto& [key, target] :
          {std::pair{"lower", &dof.lower}, std::pair{"upper", &dof.upper},
           std::pair{"rest", &dof.rest}}) {
       if (const nlohmann::json* value = jf::optional(item.value(), key, dof_ctx)) {
         *target = radians(jf::number(*value, dof_ctx.field(key)));
       }
+    }
+    if (const nlohmann::json* value = jf::optional(item.value(), "max_velocity", dof_ctx)) {
+      const double degrees_per_second = jf::number(*value, dof_ctx.field("max_velocity"));
+      if (!(degrees_per_second > 0.0)) {
+        dof_ctx.field("max_velocity").fail("expected degrees per second above 0");
+      }
+      dof.max_velocity = radians(degrees_per_second);
     }
     if (!(dof.lower <= dof.rest && dof.rest <= dof.upper)) {
       dof_ctx.fail("expected lower <= rest <= upper, found lower " + shown_degrees(dof.lower) +
@@ -202,57 +209,65 @@ struct DofLimit {
   const char* joint;
   Channel channel;
   double lower, upper, rest;
+  double max_velocity;  // degrees per second
 };
+
+// Peak joint speeds of brisk human reaching, in degrees per second, with margin: the shoulder
+// girdle moves least, the wrist most.
+constexpr double kCollarSpeed = 240;
+constexpr double kShoulderSpeed = 480;
+constexpr double kElbowSpeed = 600;
+constexpr double kWristSpeed = 720;
 
 // default_human(): T-pose, palms down. Z adducts the arm (+ is down), Y swings it forward; the
 // elbow flexes about Y and twists about X; the wrist flexes about Z (+ toward the palm, down) and
 // deviates about Y (+ toward the thumb, forward). Rest: arm hanging 15 degrees out and forward,
 // elbow bent 30 degrees.
 constexpr DofLimit kDefaultHuman[] = {
-    {"RightCollar", Channel::Zrotation, -30, 10, 0},
-    {"RightCollar", Channel::Yrotation, -20, 20, 0},
-    {"RightArm", Channel::Zrotation, -90, 100, 75},
-    {"RightArm", Channel::Yrotation, -60, 150, 15},
-    {"RightArm", Channel::Xrotation, -90, 90, 0},
-    {"RightForeArm", Channel::Yrotation, 0, 150, 30},
-    {"RightForeArm", Channel::Xrotation, -85, 85, 0},
-    {"RightHand", Channel::Zrotation, -70, 80, 0},
-    {"RightHand", Channel::Yrotation, -35, 20, 0},
+    {"RightCollar", Channel::Zrotation, -30, 10, 0, kCollarSpeed},
+    {"RightCollar", Channel::Yrotation, -20, 20, 0, kCollarSpeed},
+    {"RightArm", Channel::Zrotation, -90, 100, 75, kShoulderSpeed},
+    {"RightArm", Channel::Yrotation, -60, 150, 15, kShoulderSpeed},
+    {"RightArm", Channel::Xrotation, -90, 90, 0, kShoulderSpeed},
+    {"RightForeArm", Channel::Yrotation, 0, 150, 30, kElbowSpeed},
+    {"RightForeArm", Channel::Xrotation, -85, 85, 0, kElbowSpeed},
+    {"RightHand", Channel::Zrotation, -70, 80, 0, kWristSpeed},
+    {"RightHand", Channel::Yrotation, -35, 20, 0, kWristSpeed},
 };
 
 // CMU (01_01.bvh): the elbow is a hinge about a tilted axis that BVH spells as Z (- is flexion),
 // Y (0..60, with it) and X (0..-110, with it); the ranges and the rest hold the recorded takes.
 // The wrist's only recorded channel is X; RThumb points forward, so the palm is down.
 constexpr DofLimit kCmu[] = {
-    {"RightShoulder", Channel::Zrotation, -30, 10, 0},
-    {"RightShoulder", Channel::Yrotation, -20, 20, 0},
-    {"RightShoulder", Channel::Xrotation, -10, 10, 0},
-    {"RightArm", Channel::Zrotation, -90, 100, 75},
-    {"RightArm", Channel::Yrotation, -60, 150, 10},
-    {"RightArm", Channel::Xrotation, -90, 90, 20},
-    {"RightForeArm", Channel::Zrotation, -150, 0, -18},
-    {"RightForeArm", Channel::Yrotation, 0, 60, 28},
-    {"RightForeArm", Channel::Xrotation, -110, 10, -5},
-    {"RightHand", Channel::Zrotation, -70, 80, 0},
-    {"RightHand", Channel::Yrotation, -35, 20, 0},
-    {"RightHand", Channel::Xrotation, -45, 45, 0},
+    {"RightShoulder", Channel::Zrotation, -30, 10, 0, kCollarSpeed},
+    {"RightShoulder", Channel::Yrotation, -20, 20, 0, kCollarSpeed},
+    {"RightShoulder", Channel::Xrotation, -10, 10, 0, kCollarSpeed},
+    {"RightArm", Channel::Zrotation, -90, 100, 75, kShoulderSpeed},
+    {"RightArm", Channel::Yrotation, -60, 150, 10, kShoulderSpeed},
+    {"RightArm", Channel::Xrotation, -90, 90, 20, kShoulderSpeed},
+    {"RightForeArm", Channel::Zrotation, -150, 0, -18, kElbowSpeed},
+    {"RightForeArm", Channel::Yrotation, 0, 60, 28, kElbowSpeed},
+    {"RightForeArm", Channel::Xrotation, -110, 10, -5, kElbowSpeed},
+    {"RightHand", Channel::Zrotation, -70, 80, 0, kWristSpeed},
+    {"RightHand", Channel::Yrotation, -35, 20, 0, kWristSpeed},
+    {"RightHand", Channel::Xrotation, -45, 45, 0, kWristSpeed},
 };
 
 // Boxing_Toes.bvh: the elbow flexes about Y (+), forward and inward; its Z is no human DOF and is
 // held near zero. The palm direction is not recorded, so the wrist is symmetric.
 constexpr DofLimit kBoxing[] = {
-    {"RightCollar", Channel::Zrotation, -30, 15, 0},
-    {"RightCollar", Channel::Yrotation, -20, 25, 0},
-    {"RightCollar", Channel::Xrotation, -10, 10, 0},
-    {"RightShoulder", Channel::Zrotation, -90, 100, 75},
-    {"RightShoulder", Channel::Xrotation, -90, 90, 0},
-    {"RightShoulder", Channel::Yrotation, -60, 150, 15},
-    {"RightElbow", Channel::Zrotation, -10, 10, 0},
-    {"RightElbow", Channel::Xrotation, -85, 85, 0},
-    {"RightElbow", Channel::Yrotation, 0, 150, 30},
-    {"RightWrist", Channel::Zrotation, -75, 75, 0},
-    {"RightWrist", Channel::Yrotation, -30, 30, 0},
-    {"RightWrist", Channel::Xrotation, -45, 45, 0},
+    {"RightCollar", Channel::Zrotation, -30, 15, 0, kCollarSpeed},
+    {"RightCollar", Channel::Yrotation, -20, 25, 0, kCollarSpeed},
+    {"RightCollar", Channel::Xrotation, -10, 10, 0, kCollarSpeed},
+    {"RightShoulder", Channel::Zrotation, -90, 100, 75, kShoulderSpeed},
+    {"RightShoulder", Channel::Xrotation, -90, 90, 0, kShoulderSpeed},
+    {"RightShoulder", Channel::Yrotation, -60, 150, 15, kShoulderSpeed},
+    {"RightElbow", Channel::Zrotation, -10, 10, 0, kElbowSpeed},
+    {"RightElbow", Channel::Xrotation, -85, 85, 0, kElbowSpeed},
+    {"RightElbow", Channel::Yrotation, 0, 150, 30, kElbowSpeed},
+    {"RightWrist", Channel::Zrotation, -75, 75, 0, kWristSpeed},
+    {"RightWrist", Channel::Yrotation, -30, 30, 0, kWristSpeed},
+    {"RightWrist", Channel::Xrotation, -45, 45, 0, kWristSpeed},
 };
 
 std::span<const DofLimit> scheme_of(const Skeleton& skeleton) {
@@ -277,12 +292,14 @@ void apply_default_limits(ChainModel& chain, const Skeleton& skeleton) {
     dof.lower = -kPi;
     dof.upper = kPi;
     dof.rest = 0.0;
+    dof.max_velocity = ChainDof{}.max_velocity;
     for (const DofLimit& limit : table) {
       if (right_name != limit.joint || channel != limit.channel) continue;
       const bool mirror = left && channel != Channel::Xrotation;
       dof.lower = radians(mirror ? -limit.upper : limit.lower);
       dof.upper = radians(mirror ? -limit.lower : limit.upper);
       dof.rest = radians(mirror ? -limit.rest : limit.rest);
+      dof.max_velocity = radians(limit.max_velocity);
     }
   }
 }

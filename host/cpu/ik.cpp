@@ -57,13 +57,15 @@ void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::spa
 }
 
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
-                       const glm::dvec3& target, std::span<double> q, IkWorkspace& ws) {
-  return detail::solve<double>(chain, settings, base, target, q, ws.columns.data(),
-                               ws.joints.data());
+                       const glm::dvec3& target, std::span<double> q, IkWorkspace& ws,
+                       double step_time) {
+  std::uint32_t restart_budget = ~std::uint32_t{0};
+  return detail::solve<double>(chain, settings, base, target, q, step_time, restart_budget,
+                               ws.columns.data(), ws.joints.data());
 }
 
 void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
-                std::span<const glm::dvec3> targets, double /*frame_time*/,
+                std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
                 std::span<FrameSolve> solves, IkWorkspace& ws) {
   const std::size_t dofs = chain.dofs.size();
@@ -73,9 +75,13 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
   }
   std::array<double, kMaxChainDofs> q{};
   std::copy(start.begin(), start.end(), q.begin());
+  std::uint32_t restart_budget = kIkRestartBudget;
   for (std::size_t f = 0; f < targets.size(); ++f) {
     const std::span<double> pose(q.data(), dofs);
-    solves[f] = solve_frame(chain, settings, base, targets[f], pose, ws);
+    // The velocity bound holds between the clip's frames, not from `start` to the first one.
+    solves[f] =
+        detail::solve<double>(chain, settings, base, targets[f], pose, f > 0 ? frame_time : 0.0,
+                              restart_budget, ws.columns.data(), ws.joints.data());
     std::copy(pose.begin(), pose.end(), joints.begin() + std::ptrdiff_t(f * dofs));
   }
 }

@@ -6,23 +6,32 @@
 // Per frame, in the base frame of the chain (base must be rigid):
 //   aim   = the target, or, beyond the aim radius R = (1 - kReachMargin) reach from the first
 //           joint, the point at distance R towards it (the arm stretches toward it);
-//   q     = clamp(q, lower, upper); one FK + Jacobian; err = |aim - effector|.
+//   q     = clamp(q, lower, upper); the box = the limits, narrowed after a clip's first frame to
+//           q +- max_velocity step_time (the velocity bound); anchor = q.
+//   starts, in order: q, rest, kIkSeedStarts fixed postures (seed_start), each clamped into the
+//   box; each runs `descend` (below) until the aim is within tolerance; the posture with the
+//   smallest error is kept (the earliest on ties). Restarts only within the aim radius, and only
+//   while the clip's restart budget (kIkRestartBudget iterations) lasts.
+//   descend: one FK + Jacobian; err = |aim - effector|.
 //   while err > tolerance and iterations < max_iterations:
 //     e    = aim - effector, clamped to length kErrorClamp reach (Buss: big jumps in stages);
-//     z_k  = pull (rest_k - q_k), pull = gain min(1, err / (kNullErrorScale reach))
-//            (lambda_min / lambda)^2: the pull fades as the error does, so the null-space motion's
-//            second-order error never keeps the solve from converging, and fades as damping grows;
+//     z_k  = pull (anchor_k - q_k), pull = gain min(1, err / (kNullErrorScale reach))
+//            (lambda_min / lambda)^2: free redundant motion stays near the warm start (the
+//            previous frame's posture); the pull fades as the error does, so the null-space
+//            motion's second-order error never keeps the solve from converging, and fades as
+//            damping grows;
 //     y    = (J J^T + lambda^2 I)^-1 (e - J z) over the unfrozen columns (3x3, by the
 //            adjugate);
 //     dq_k = J_k . y + z_k  (= damped J^+ e + (I - J^+ J) z, without the n x n matrix);
-//     a DOF on a limit whose dq_k points outward is frozen for this iteration and y is re-solved
-//     without its column (the set is rebuilt each iteration, so a DOF leaves its limit as soon as
-//     the step points inside); dq is scaled so max |dq_k| <= max_step;
-//     trial = clamp(q + dq); FK at the trial. If its error is smaller: accept (its FK is the next
-//     iteration's), lambda = max(lambda kLambdaShrink, lambda_min). Else reject, recompute the FK
-//     at q, lambda *= kLambdaGrow, and stop as stalled once lambda > lambda_max.
-//   lambda starts each frame at lambda_min = kLambdaMin reach; lambda_max = kLambdaMax reach.
-// Statuses: see IkStatus in massreach/ik.hpp.
+//     a DOF on a bound of the box whose dq_k points outward is frozen for this iteration and y
+//     is re-solved without its column (the set is rebuilt each iteration, so a DOF leaves its
+//     bound as soon as the step points inside); dq is scaled so max |dq_k| <= max_step;
+//     trial = clamp(q + dq) into the box; FK at the trial. If its error is smaller: accept (its
+//     FK is the next iteration's), lambda = max(lambda kLambdaShrink, lambda_min). Else reject,
+//     recompute the FK at q, lambda *= kLambdaGrow, and end this start once lambda > lambda_max
+//     (no step reduces the error: a stationary point).
+//   lambda starts each start at lambda_min = kLambdaMin reach; lambda_max = kLambdaMax reach.
+// Statuses: see IkStatus in massreach/ik.hpp (blocked_by_box decides limit-bound).
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -110,15 +119,28 @@ inline void check_pose(const ChainModel& chain, std::size_t q_size) {
   }
 }
 
+// A frame's feasible set: the joint limits, narrowed to the velocity bound around the previous
+// posture after a clip's first frame.
 template <class T>
-FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
-                 const glm::dvec3& target, std::span<T> q, Vec3<T>* columns, Vec3<T>* joints) {
-  check_pose(chain, q.size());
-  const std::size_t n = chain.dofs.size();
+struct Box {
+  std::array<T, kMaxChainDofs> lower{}, upper{};
+};
 
-  const glm::dmat3 base_rotation(base);
-  const Vec3<T> goal(glm::transpose(base_rotation) * (target - glm::dvec3(base[3])));
-  const T reach = T(chain_reach(chain));
+// Fixed start `seed` (0 .. kIkSeedStarts - 1) of DOF k: spread over the box by integer arithmetic,
+// so float and double (and the shader) start from the same postures.
+template <class T>
+T seed_start(std::uint32_t seed, std::size_t k, T lower, T upper) {
+  const T level = T((5u * seed + 3u * static_cast<std::uint32_t>(k) + 1u) % 8u) + T(0.5);
+  return lower + level * T(0.125) * (upper - lower);
+}
+
+// Damped least squares from q, inside the box, with effector and columns at q; on return they are
+// at the best posture found. Returns the error |aim - effector| and counts the iterations.
+template <class T>
+T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim,
+          const Box<T>& box, const std::array<T, kMaxChainDofs>& anchor, T reach, T* q,
+          Vec3<T>& effector, Vec3<T>* columns, Vec3<T>* joints, std::uint32_t& iterations) {
+  const std::size_t n = chain.dofs.size();
   const T tolerance = T(settings.tolerance);
   const T max_step = T(settings.max_step);
   const T lambda_min = T(kLambdaMin) * reach;
@@ -126,28 +148,10 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
   const T error_clamp = T(kErrorClamp) * reach;
   const T null_scale = T(kNullErrorScale) * reach;
 
-  const Vec3<T> pivot(chain.dofs[0].offset);
-  const Vec3<T> to_goal = goal - pivot;
-  const T distance = glm::length(to_goal);
-  const T aim_radius = (T(1) - T(kReachMargin)) * reach;
-  const bool beyond = distance > aim_radius;
-  const Vec3<T> aim = beyond ? pivot + to_goal * (aim_radius / distance) : goal;
-
-  std::array<T, kMaxChainDofs> lower{}, upper{}, rest{}, dq{}, trial{};
-  for (std::size_t k = 0; k < n; ++k) {
-    lower[k] = T(chain.dofs[k].lower);
-    upper[k] = T(chain.dofs[k].upper);
-    rest[k] = T(chain.dofs[k].rest);
-    q[k] = std::clamp(q[k], lower[k], upper[k]);
-  }
-
-  Vec3<T> effector = forward(chain, q.data(), columns, joints);
+  std::array<T, kMaxChainDofs> dq{}, trial{};
   T error = glm::length(aim - effector);
   T lambda = lambda_min;
-  std::uint32_t frozen = 0;  // bit k: DOF k sits on a limit and this iteration's step pushes out
-  bool stalled = false;
-  std::uint32_t iterations = 0;
-  while (error > tolerance && iterations < settings.max_iterations) {
+  for (std::uint32_t step = 0; error > tolerance && step < settings.max_iterations; ++step) {
     ++iterations;
     Vec3<T> e = aim - effector;
     if (error > error_clamp) e *= error_clamp / error;
@@ -155,7 +159,7 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
     const T pull =
         T(settings.null_space_gain) * std::min(T(1), error / null_scale) * damping * damping;
 
-    frozen = 0;
+    std::uint32_t frozen = 0;  // bit k: DOF k sits on a bound and this iteration's step pushes out
     Vec3<T> y;
     for (;;) {
       std::array<T, 6> a{lambda * lambda, T(0), T(0), lambda * lambda, T(0), lambda * lambda};
@@ -169,15 +173,15 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
         a[3] += jk.y * jk.y;
         a[4] += jk.y * jk.z;
         a[5] += jk.z * jk.z;
-        dq[k] = pull * (rest[k] - q[k]);
+        dq[k] = pull * (anchor[k] - q[k]);
         rhs -= jk * dq[k];
       }
       y = solve_spd3(a, rhs);
       std::uint32_t newly_frozen = 0;
       for (std::size_t k = 0; k < n; ++k) {
         if ((frozen >> k) & 1u) continue;
-        const T step = glm::dot(columns[k], y) + dq[k];
-        if ((q[k] <= lower[k] && step < T(0)) || (q[k] >= upper[k] && step > T(0))) {
+        const T step_k = glm::dot(columns[k], y) + dq[k];
+        if ((q[k] <= box.lower[k] && step_k < T(0)) || (q[k] >= box.upper[k] && step_k > T(0))) {
           newly_frozen |= 1u << k;
         }
       }
@@ -192,38 +196,137 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
     }
     const T scale = largest > max_step ? max_step / largest : T(1);
     for (std::size_t k = 0; k < n; ++k) {
-      trial[k] = std::clamp(q[k] + scale * dq[k], lower[k], upper[k]);
+      trial[k] = std::clamp(q[k] + scale * dq[k], box.lower[k], box.upper[k]);
     }
 
     const Vec3<T> trial_effector = forward(chain, trial.data(), columns, joints);
     const T trial_error = glm::length(aim - trial_effector);
     if (trial_error < error) {
-      std::copy_n(trial.begin(), n, q.begin());
+      std::copy_n(trial.begin(), n, q);
       effector = trial_effector;
       error = trial_error;
       lambda = std::max(lambda * T(kLambdaShrink), lambda_min);
     } else {
       // The trial's FK overwrote the Jacobian; rejections are rare on smooth input.
-      forward(chain, q.data(), columns, joints);
+      forward(chain, q, columns, joints);
       lambda *= T(kLambdaGrow);
-      if (lambda > lambda_max) {
-        stalled = true;
-        break;
-      }
+      // No step reduces the error even this short: a stationary point (or rounding's floor).
+      if (lambda > lambda_max) break;
     }
   }
+  return error;
+}
 
+// IkStatus::LimitBound's test at q (effector and columns at q): the projected gradient of
+// |aim - effector|^2 / 2 over the box is ~0 and some DOF is held on a bound by a positive
+// multiplier.
+template <class T>
+bool blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec3<T>* columns,
+                    const Vec3<T>& residual, T reach) {
+  const T threshold = T(kIkStationarity) * reach * glm::length(residual);
+  bool held = false;
+  for (std::size_t k = 0; k < n; ++k) {
+    const T gradient = -glm::dot(columns[k], residual);
+    const bool at_lower = q[k] <= box.lower[k];
+    const bool at_upper = q[k] >= box.upper[k];
+    T projected = gradient;
+    if (at_lower) projected = std::min(projected, T(0));
+    if (at_upper) projected = std::max(projected, T(0));
+    if (std::abs(projected) > threshold) return false;
+    held = held || (at_lower && gradient > threshold) || (at_upper && gradient < -threshold);
+  }
+  return held;
+}
+
+// Runs descend from each start in order, the anchor (the warm start), the rest posture, the
+// seeds, each clamped into the box, until one brings the aim within tolerance; the restarts (all
+// but the first) only when `retry` and while restart_budget, the iterations restarts may still
+// spend, is not used up (they take from it). Leaves the best
+// posture in q (the earliest on ties), with effector and columns at it; returns its error.
+template <class T>
+T search(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim, const Box<T>& box,
+         const std::array<T, kMaxChainDofs>& anchor, T reach, bool retry, T* q, Vec3<T>& effector,
+         Vec3<T>* columns, Vec3<T>* joints, std::uint32_t& iterations,
+         std::uint32_t& restart_budget) {
+  const std::size_t n = chain.dofs.size();
+  std::array<T, kMaxChainDofs> best{};
+  T best_error = T(0);
+  bool last_is_best = true;
+  for (std::uint32_t start = 0; start < 2 + kIkSeedStarts; ++start) {
+    if (start > 0 && (!retry || restart_budget == 0)) break;
+    const std::uint32_t before = iterations;
+    for (std::size_t k = 0; k < n; ++k) {
+      const T value = start == 0   ? anchor[k]
+                      : start == 1 ? T(chain.dofs[k].rest)
+                                   : seed_start(start - 2, k, box.lower[k], box.upper[k]);
+      q[k] = std::clamp(value, box.lower[k], box.upper[k]);
+    }
+    effector = forward(chain, q, columns, joints);
+    const T error =
+        descend(chain, settings, aim, box, anchor, reach, q, effector, columns, joints, iterations);
+    if (start > 0) restart_budget -= std::min(restart_budget, iterations - before);
+    last_is_best = start == 0 || error < best_error;
+    if (last_is_best) {
+      best_error = error;
+      std::copy_n(q, n, best.begin());
+    }
+    if (best_error <= T(settings.tolerance)) break;
+  }
+  if (!last_is_best) {
+    std::copy_n(best.begin(), n, q);
+    effector = forward(chain, q, columns, joints);
+  }
+  return best_error;
+}
+
+template <class T>
+FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
+                 const glm::dvec3& target, std::span<T> q, T step_time,
+                 std::uint32_t& restart_budget, Vec3<T>* columns, Vec3<T>* joints) {
+  check_pose(chain, q.size());
+  const std::size_t n = chain.dofs.size();
+
+  const glm::dmat3 base_rotation(base);
+  const Vec3<T> goal(glm::transpose(base_rotation) * (target - glm::dvec3(base[3])));
+  const T reach = T(chain_reach(chain));
+  const T tolerance = T(settings.tolerance);
+
+  const Vec3<T> pivot(chain.dofs[0].offset);
+  const Vec3<T> to_goal = goal - pivot;
+  const T distance = glm::length(to_goal);
+  const T aim_radius = (T(1) - T(kReachMargin)) * reach;
+  const bool beyond = distance > aim_radius;
+  const Vec3<T> aim = beyond ? pivot + to_goal * (aim_radius / distance) : goal;
+
+  Box<T> box;
+  std::array<T, kMaxChainDofs> anchor{};
+  for (std::size_t k = 0; k < n; ++k) {
+    const ChainDof& dof = chain.dofs[k];
+    box.lower[k] = T(dof.lower);
+    box.upper[k] = T(dof.upper);
+    q[k] = std::clamp(q[k], box.lower[k], box.upper[k]);
+    if (step_time > T(0)) {
+      const T travel = T(dof.max_velocity) * step_time;
+      box.lower[k] = std::max(box.lower[k], q[k] - travel);
+      box.upper[k] = std::min(box.upper[k], q[k] + travel);
+    }
+    anchor[k] = q[k];
+  }
+
+  Vec3<T> effector;
+  std::uint32_t iterations = 0;
+  // Beyond the aim radius the status is settled, and the warm start stretches the arm.
+  const T best_error = search(chain, settings, aim, box, anchor, reach, !beyond, q.data(), effector,
+                              columns, joints, iterations, restart_budget);
   FrameSolve result;
   result.error = double(glm::length(goal - effector));
   result.iterations = iterations;
   if (beyond) {
     result.status = IkStatus::Unreachable;
-  } else if (error <= tolerance) {
+  } else if (best_error <= tolerance) {
     result.status = IkStatus::Converged;
-  } else if (frozen != 0) {
+  } else if (blocked_by_box(n, box, q.data(), columns, aim - effector, reach)) {
     result.status = IkStatus::LimitBound;
-  } else if (stalled) {
-    result.status = IkStatus::Unreachable;
   } else {
     result.status = IkStatus::IterationCap;
   }

@@ -73,7 +73,7 @@ gpu::IkChainGpu to_gpu(const IkPlan& ik) {
   gpu::IkChainGpu g{};
   for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
     const ChainDof& d = chain.dofs[k];
-    g.dofs[k] = {to_vec4(d.offset, d.axis), to_vec4({d.lower, d.upper, d.rest})};
+    g.dofs[k] = {to_vec4(d.offset, d.axis), to_vec4({d.lower, d.upper, d.rest}, d.max_velocity)};
   }
   g.effector_offset = to_vec4(chain.effector_offset);
   g.dof_count = static_cast<std::uint32_t>(chain.dofs.size());
@@ -337,8 +337,13 @@ struct VulkanBackend::Impl {
     for (std::uint64_t k = 0; k < range.count; ++k) {
       const std::uint64_t clip = range.first + k;
       table[k] = {static_cast<std::uint32_t>(plan.demo_first_point[plan.demo_of(clip)]),
-                  plan.clip_frames(clip), static_cast<std::uint32_t>(plan.target_of(clip)),
-                  static_cast<std::uint32_t>(plan.clip_first_point(clip) - base)};
+                  plan.clip_frames(clip),
+                  static_cast<std::uint32_t>(plan.target_of(clip)),
+                  static_cast<std::uint32_t>(plan.clip_first_point(clip) - base),
+                  static_cast<float>(plan.demo_frame_time[plan.demo_of(clip)]),
+                  0,
+                  0,
+                  0};
     }
     chunks->clips.flush();
     if (sets_stale) write_descriptor_sets(job);

@@ -21,4 +21,10 @@ TargetSet default_targets();
 // chain under the default limits, the human standing at the origin.
 JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames, std::uint64_t seed);
 
+// A hard job for the IK (issue 6): the whole built-in demos replayed under `frame` against
+// `target_count` objects spread uniformly within `radius` of the standing human's right shoulder,
+// turned at random about +Y; many replayed paths leave the arm's reach or its limits.
+JobPlan spread_reach_plan(std::uint64_t target_count, FrameKind frame, double radius,
+                          std::uint64_t seed);
+
 }  // namespace massreach

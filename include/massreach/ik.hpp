@@ -30,6 +30,9 @@ struct ChainDof {
   double lower = -3.14159265358979;  // radians
   double upper = 3.14159265358979;
   double rest = 0.0;
+  // Joint speed bound, radians per second: between consecutive frames of a clip a DOF moves at
+  // most max_velocity x frame_time.
+  double max_velocity = 12.566370614359172;  // 720 degrees per second
 };
 
 struct ChainModel {
@@ -62,28 +65,33 @@ glm::dmat4 chain_base(const ChainModel& chain, const Actor& actor);
 // Every DOF at its rest value: the pose each clip's first frame starts from.
 std::vector<double> rest_posture(const ChainModel& chain);
 
-// Status of one frame, decided in this order (ik.cpp has the algorithm and the constants):
+// Status of one frame (DESIGN.md s.2). "The box" is the frame's feasible set: the joint limits,
+// and after a clip's first frame also the velocity bound around the previous frame's posture.
+// "The aim" is the target, or beyond the aim radius (0.9999 x chain_reach from the first joint)
+// the point at that radius toward it.
 enum class IkStatus : std::uint8_t {
   // The target is within the aim radius and |effector - target| <= tolerance.
   Converged = 0,
-  // Not converged, no DOF frozen at a limit in the last iteration, not stalled: max_iterations ran
-  // out while steps still reduced the error.
+  // Within the aim radius, not converged and not shown to be blocked: every start ran out of
+  // iterations or stalled at a posture where some motion inside the box still reduces the error.
   IterationCap = 1,
-  // The target lies beyond the aim radius (0.9999 x chain_reach from the first joint), whatever
-  // the solve did; or, not converged and no DOF frozen, the error stalled: no step reduced it even
-  // with the damping at its ceiling.
+  // The target lies beyond the aim radius: no posture reaches it; the arm stretches toward it.
   Unreachable = 2,
-  // Within the aim radius, not converged, and in the last iteration some DOF was frozen: it sat on
-  // a limit while the step pushed it outward.
+  // Within the aim radius, not converged, and the box blocks the way: at the returned posture no
+  // motion that keeps the box reduces the error to first order. The projected gradient of
+  // |aim - effector|^2 / 2 is ~0 (every component below kStationarity x reach x error), and at
+  // least one DOF sits on a bound with a positive multiplier (the gradient pushes it outward).
   LimitBound = 3
 };
 const char* to_string(IkStatus status);
 
 struct IkSettings {
   std::uint32_t max_iterations = 32;
-  double tolerance = 1e-5;        // metres
-  double null_space_gain = 0.05;  // pull toward the rest posture, per iteration, at full error
-  double max_step = 0.5;          // radians per iteration and DOF
+  double tolerance = 1e-5;  // metres
+  // Pull toward the frame's warm start (the previous frame's posture; the clip's start on its first
+  // frame), per iteration, at full error: free redundant motion stays where it was.
+  double null_space_gain = 0.05;
+  double max_step = 0.5;  // radians per iteration and DOF
 };
 
 struct FrameSolve {
@@ -110,15 +118,31 @@ glm::dvec3 effector_position(const ChainModel& chain, const glm::dmat4& base,
 void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::span<const double> q,
                        IkWorkspace& ws, std::span<double> jacobian);
 
-// Solves one frame: q holds the warm start on entry and the solution on return, within the limits.
-// `base` must be rigid (rotation and translation): the solve runs in the base frame.
+// Solves one frame: q holds the warm start on entry and the solution on return, within the box.
+// step_time > 0: seconds since the arm held q, so each DOF stays within max_velocity x step_time
+// of it (solve_clip's frames after the first); 0: the joint limits only. Starts from q, and when
+// that does not reach the aim, again from the rest posture and kIkSeedStarts fixed postures, all
+// clamped into the box, keeping the posture with the smallest error. `base` must be rigid
+// (rotation and translation): the solve runs in the base frame.
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
-                       const glm::dvec3& target, std::span<double> q, IkWorkspace& ws);
+                       const glm::dvec3& target, std::span<double> q, IkWorkspace& ws,
+                       double step_time = 0.0);
+
+// LimitBound's stationarity threshold, relative to chain_reach x error (IkStatus).
+inline constexpr double kIkStationarity = 1e-3;
+// The fixed postures a frame is retried from after its warm start and the rest posture.
+inline constexpr std::uint32_t kIkSeedStarts = 4;
+// Iterations one clip's restarts may take in all (solve_clip; solve_frame alone has no cap):
+// bounded work per clip, as on the GPU, where lavapipe ends every loop of an invocation after
+// 65535 iterations in all.
+inline constexpr std::uint32_t kIkRestartBudget = 2048;
 
 // Solves a clip's frames in order (DESIGN.md s.2), each warm-started from the previous frame's
 // solution, the first from `start`: the posture the arm holds before the clip (the rest posture,
 // or the previous reach's last pose in a sequence). `targets` are world positions one frame_time
-// apart; frame f's solution goes to joints[f * dofs, (f + 1) * dofs) and its result to solves[f].
+// apart; after the first frame each DOF moves at most max_velocity x frame_time per frame (no
+// bound when frame_time <= 0). The clip's restarts share kIkRestartBudget iterations. Frame f's
+// solution goes to joints[f * dofs, (f + 1) * dofs) and its result to solves[f].
 // This is the one per-clip solve of the CPU reference: the engine, verification and sequences
 // call it.
 void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
