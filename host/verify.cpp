@@ -2,6 +2,7 @@
 // against the independent reference, a finished result against it, two results.
 #include "massreach/verify.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -42,7 +43,7 @@ double VerifyReport::residual_agreement() const {
 }
 
 bool VerifyReport::passed() const {
-  return hand_ok() && (!ik || (effector_ok() && residual_ok() && status_ok()));
+  return hand_ok() && (!ik || (effector_ok() && residual_ok() && box_ok() && status_ok()));
 }
 
 bool in_spread_sample(std::uint64_t clip, std::uint64_t clip_count, std::uint64_t wanted) {
@@ -63,7 +64,8 @@ std::vector<std::uint64_t> clip_offsets(const DemoSet& demos, std::uint64_t targ
 }
 
 void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReference& baseline,
-                  const ClipReference& checked, VerifyReport& report) {
+                  const ClipReference& checked, VerifyReport& report,
+                  const ClipReference* followed) {
   const std::size_t frames = baseline.hand.size();
   if (checked.hand.size() != frames) {
     throw Error("clip " + std::to_string(clip) + ": " + std::to_string(checked.hand.size()) +
@@ -83,9 +85,28 @@ void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReferenc
   const ChainModel& chain = job.plan.ik->chain;
   const glm::dmat4& base = job.plan.ik->target_base[clip % job.situations.size()];
   const std::size_t dofs = chain.dofs.size();
+  const std::vector<double>& time = job.demos.demos[clip / job.situations.size()].time;
+  const double frame_time = time.size() > 1 ? time[1] - time[0] : 0.0;
   for (std::size_t f = 0; f < frames; ++f) {
     const std::span<const double> qb(baseline.joints.data() + f * dofs, dofs);
     const std::span<const double> qc(checked.joints.data() + f * dofs, dofs);
+    // How far the checked joints leave the frame's box, at the DOF that leaves it most.
+    double outside = 0.0;
+    std::size_t outside_dof = 0;
+    for (std::size_t k = 0; k < dofs; ++k) {
+      const ChainDof& dof = chain.dofs[k];
+      double d = std::max({dof.lower - qc[k], qc[k] - dof.upper, 0.0});
+      if (f > 0 && frame_time > 0.0) {
+        d = std::max(d, std::abs(qc[k] - checked.joints[(f - 1) * dofs + k]) -
+                            dof.max_velocity * frame_time);
+      }
+      if (!std::isfinite(qc[k])) d = std::numeric_limits<double>::infinity();
+      if (d > outside || k == 0) {
+        outside = d;
+        outside_dof = k;
+      }
+    }
+    report.box.add(outside, {clip, static_cast<std::uint32_t>(f), chain.dofs[outside_dof].name});
     // The frame's differences are located at the DOF that differs most.
     double joint = -1.0;
     std::size_t worst = 0;
@@ -107,11 +128,17 @@ void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReferenc
     } else {
       // Residuals from the joints, against the baseline's target: a recorded error is not trusted.
       const glm::dvec3& target = baseline.hand[f];
-      const double excess = glm::length(effector_c - target) - glm::length(effector_b - target);
+      double allowed = glm::length(effector_b - target);
+      if (followed != nullptr) {
+        const std::span<const double> qf(followed->joints.data() + f * dofs, dofs);
+        allowed = std::max(allowed, glm::length(effector_position(chain, base, qf) - target));
+      }
+      const double excess = glm::length(effector_c - target) - allowed;
       report.residual.add(excess > 0.0 || std::isnan(excess) ? excess : 0.0, at);
       if (excess <= report.rules.residual_epsilon) ++report.residual_within;
     }
-    if (baseline.ik_status[f] == checked.ik_status[f]) {
+    if (baseline.ik_status[f] == checked.ik_status[f] ||
+        (followed != nullptr && followed->ik_status[f] == checked.ik_status[f])) {
       ++report.status_matches;
     } else if (!report.first_status_mismatch) {
       report.first_status_mismatch = at;
@@ -184,9 +211,9 @@ void ReferenceCheck::check_chunk(ClipRange range, const ChunkResult& result) {
   const std::size_t dofs = job_.plan.ik ? job_.plan.ik->chain.dofs.size() : 0;
   for (std::uint64_t c = range.first; c < range.first + range.count; ++c) {
     if (!in_spread_sample(c, clip_count, wanted_)) continue;
-    independent_reference_clip(job_, c, ws_, reference_);
     chunk_clip(result, offsets_[c] - offsets_[range.first], offsets_[c + 1] - offsets_[c], dofs,
                checked_);
+    independent_reference_clip(job_, c, ws_, reference_, checked_.joints);
     compare_clip(job_, c, reference_, checked_, report_);
   }
 }
@@ -202,8 +229,8 @@ VerifyReport verify_result(const fs::path& dir, std::uint64_t clips, const Verif
   ClipReference reference, recorded;
   for (std::uint64_t c = 0; c + 1 < offsets.size(); ++c) {
     if (!in_spread_sample(c, offsets.size() - 1, clips)) continue;
-    independent_reference_clip(job, c, ws, reference);
     result.read(offsets[c], static_cast<std::uint32_t>(offsets[c + 1] - offsets[c]), recorded);
+    independent_reference_clip(job, c, ws, reference, recorded.joints);
     compare_clip(job, c, reference, recorded, report);
   }
   return report;
@@ -234,13 +261,15 @@ VerifyReport compare_results(const fs::path& baseline, const fs::path& checked, 
   const std::vector<std::uint64_t> offsets = clip_offsets(job.demos, target_count(job));
   VerifyReport report;
   report.rules = rules;
-  ClipReference from_a, from_b;
+  IkWorkspace ws;
+  ClipReference from_a, from_b, followed;
   for (std::uint64_t c = 0; c + 1 < offsets.size(); ++c) {
     if (!in_spread_sample(c, offsets.size() - 1, clips)) continue;
     const auto frames = static_cast<std::uint32_t>(offsets[c + 1] - offsets[c]);
     a.read(offsets[c], frames, from_a);
     b.read(offsets[c], frames, from_b);
-    compare_clip(job, c, from_a, from_b, report);
+    if (job.plan.ik) independent_reference_clip(job, c, ws, followed, from_b.joints);
+    compare_clip(job, c, from_a, from_b, report, job.plan.ik ? &followed : nullptr);
   }
   return report;
 }
@@ -306,6 +335,8 @@ void print_report(const VerifyReport& r, const std::string& baseline, const std:
     std::printf("  %-9s %9llu  %-22s %29.4f%% of them within %.3g m\n", "",
                 static_cast<unsigned long long>(r.residual_within), "within epsilon",
                 100.0 * r.residual_agreement(), rules.residual_epsilon);
+    print_row("box", r.box, "rad", "every frame, checked",
+              limit_text("<=", rules.box_tolerance, "rad"), verdict(r.box_ok()));
     char agreement[40];
     std::snprintf(agreement, sizeof agreement, "%.4f%% agree", 100.0 * r.status_agreement());
     std::string first = "-";
@@ -334,6 +365,7 @@ void write_report(const fs::path& path, const VerifyReport& r, const std::string
     checks["residual"]["within_epsilon"] = r.residual_within;
     checks["residual"]["agreement"] = r.residual_agreement();
     checks["residual"]["threshold"] = rules.residual_agreement;
+    checks["box"] = check_json(r.box, "tolerance", rules.box_tolerance, r.box_ok());
     checks["status"] = {{"frames", r.frames},
                         {"matching", r.status_matches},
                         {"agreement", r.status_agreement()},

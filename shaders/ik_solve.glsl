@@ -30,7 +30,8 @@
 //                 of it (IK_CHAIN.dofs[k].limits_rest.w, radians per second); 0 on a clip's
 //                 first frame (the joint limits only).
 //     restart_budget: iterations the clip's restarts may still take (IK_RESTART_BUDGET at its
-//                 start); restarts take from it and stop when it is used up. It also keeps a
+//                 start); each restart takes max_iterations from it, whatever it used, and
+//                 restarts stop when it is used up. It also keeps a
 //                 clip's loop iterations far below the 65535 per invocation after which lavapipe
 //                 ends every loop.
 //     error:      |effector - target| after the solve, metres (the real target, even when out of
@@ -69,6 +70,7 @@ const float IK_NULL_ERROR_SCALE = 0.02;
 const float IK_STATIONARITY = 1e-3;
 const uint IK_SEED_STARTS = 4u;
 const uint IK_RESTART_BUDGET = 2048u;
+const float IK_TIE_RELATIVE = 1e-3;
 
 // Forward kinematics and the Jacobian in one pass, in the base frame. Returns the effector;
 // columns[k] = axis_k x (effector - joint_k).
@@ -289,7 +291,6 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
   iterations = 0u;
   for (uint start = 0u; start < 2u + IK_SEED_STARTS; ++start) {
     if (start > 0u && (beyond || restart_budget == 0u)) break;
-    uint before = iterations;
     if (start > 0u) {
       for (uint k = 0u; k < n; ++k) {
         float value = start == 1u ? IK_CHAIN.dofs[k].limits_rest.z
@@ -299,8 +300,8 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
       effector = ik_forward(q, columns);
     }
     float err = ik_descend(aim, lower, upper, anchor, q, columns, effector, iterations);
-    if (start > 0u) restart_budget -= min(restart_budget, iterations - before);
-    last_is_best = start == 0u || err < best_err;
+    if (start > 0u) restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
+    last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
     if (last_is_best) {
       best_err = err;
       for (uint k = 0u; k < n; ++k) best[k] = q[k];

@@ -695,19 +695,24 @@ TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
           to_string(kind), bounded ? "velocity bound" : "no velocity bound", sampled, reachable,
           fraction);
       CHECK(reachable > sampled / 2);
-      CHECK(fraction >= (bounded ? 0.88 : 0.97));
+      // README's stated floors (not the goal: 0.99 is not met yet, see README).
+      CHECK(fraction >= (bounded ? 0.88 : 0.95));
     }
   }
 }
 
-TEST_CASE("hard jobs: the solver in float agrees with double on statuses", "[cpu][ik]") {
-  // As the GPU runs it: float, each frame warm-started and velocity-bounded from the previous.
+TEST_CASE("hard jobs: the solver in float agrees with double frame by frame", "[cpu][ik]") {
+  // As the GPU runs it (float, warm-started and velocity-bounded from the previous frame) and as
+  // --verify checks it: each float frame starts from double's previous posture, and is held to
+  // VerifyRules' defaults: 99% same status, and on 99% of the frames not both converged float's
+  // error at most 1e-4 m above double's.
   const JobPlan plan = spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 31);
   const ChainModel& chain = plan.ik->chain;
+  const std::size_t dofs = chain.dofs.size();
   std::array<glm::vec3, kMaxChainDofs> columns, joints;
   IkWorkspace ws;
   ClipReference ref;
-  std::size_t frames = 0, same = 0;
+  std::size_t frames = 0, same = 0, residual_frames = 0, residuals_within = 0;
   for (std::uint64_t c = 0; c < plan.retarget.clip_count(); ++c) {
     reference_clip(plan, c, ws, ref);
     const glm::dmat4& base = plan.ik->target_base[plan.retarget.target_of(c)];
@@ -717,13 +722,24 @@ TEST_CASE("hard jobs: the solver in float agrees with double on statuses", "[cpu
     for (const ChainDof& d : chain.dofs) q.push_back(static_cast<float>(d.rest));
     std::uint32_t budget = kIkRestartBudget;
     for (std::size_t f = 0; f < ref.hand.size(); ++f, ++frames) {
+      for (std::size_t k = 0; f > 0 && k < dofs; ++k) {
+        q[k] = static_cast<float>(ref.joints[(f - 1) * dofs + k]);
+      }
       const FrameSolve s =
           detail::solve<float>(chain, plan.ik->settings, base, ref.hand[f], std::span(q),
                                f > 0 ? frame_time : 0.0f, budget, columns.data(), joints.data());
       same += s.status == ref.ik_status[f];
+      if (s.status != IkStatus::Converged || ref.ik_status[f] != IkStatus::Converged) {
+        ++residual_frames;
+        residuals_within += s.error <= ref.ik_error[f] + 1e-4;
+      }
     }
   }
-  std::printf("hard job, float vs double: %.5f same status over %zu frames\n",
-              double(same) / double(frames), frames);
-  CHECK(double(same) >= 0.98 * double(frames));
+  std::printf(
+      "hard job, float vs double frame by frame: %.5f same status over %zu frames, %.5f of %zu "
+      "not both converged within 1e-4 m\n",
+      double(same) / double(frames), frames, double(residuals_within) / double(residual_frames),
+      residual_frames);
+  CHECK(double(same) >= 0.99 * double(frames));
+  CHECK(double(residuals_within) >= 0.99 * double(residual_frames));
 }

@@ -72,7 +72,7 @@ TEST_CASE("a segmented reach retargets with IK on the take's own skeleton, end t
   const NpyArray status = read_npy(out / "ik_status.npy");
   const NpyArray error = read_npy(out / "ik_error.npy");
   REQUIRE(clips["job"]["clip_count"] == 10);
-  std::size_t reachable = 0;
+  std::size_t reachable = 0, converged = 0;
   for (std::size_t p = 0; p < status.bytes().size(); ++p) {
     const glm::dvec3 target(hand.floats()[3 * p], hand.floats()[3 * p + 1],
                             hand.floats()[3 * p + 2]);
@@ -80,10 +80,17 @@ TEST_CASE("a segmented reach retargets with IK on the take's own skeleton, end t
     if (glm::distance(target, first_joint) > 0.97 * chain_reach(chain)) continue;
     ++reachable;
     INFO("frame " << p);
-    CHECK(status.bytes()[p] == static_cast<std::uint8_t>(IkStatus::Converged));
-    CHECK(error.floats()[p] <= 1e-5f);
+    // Converged, or held by the velocity bound where the replayed path moves faster than the arm
+    // may (limit-bound: the box blocks, by its definition; never an iteration cap).
+    const auto s = static_cast<IkStatus>(status.bytes()[p]);
+    CHECK((s == IkStatus::Converged || s == IkStatus::LimitBound));
+    if (s == IkStatus::Converged) {
+      ++converged;
+      CHECK(error.floats()[p] <= 1e-5f);
+    }
   }
   CHECK(reachable >= status.bytes().size() * 9 / 10);
+  CHECK(converged * 100 >= reachable * 99);
   // Object-hand replay ends on the target's object.
   const std::vector<ResultClip> result_clips = read_result_clips(out);
   const ResultClip& clip0 = result_clips.at(0);

@@ -1,5 +1,6 @@
 // Verification (include/massreach/verify.hpp): the independent reference, the rules that hold on
 // any job, verify DIR and compare on altered results, and consistent situations.
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -421,4 +422,47 @@ TEST_CASE("retarget --verify passes on hard jobs, objects within 0.6 m of the sh
     INFO(compare.output);
     CHECK(compare.exit_code == 0);
   }
+}
+
+TEST_CASE("the box rule finds checked joints outside the limits or faster than the bound",
+          "[cpu][verify]") {
+  JobSpec spec;
+  spec.ik = true;
+  const PreparedJob job = prepare_job(spec);
+  const ChainModel& chain = job.plan.ik->chain;
+  const std::size_t dofs = chain.dofs.size();
+  IkWorkspace ws;
+  ClipReference reference;
+  independent_reference_clip(job, 0, ws, reference);
+  REQUIRE(reference.hand.size() > 20);
+
+  VerifyReport unaltered;
+  compare_clip(job, 0, reference, reference, unaltered);
+  CHECK(unaltered.box_ok());
+  CHECK(unaltered.box.frames == reference.hand.size());
+
+  // One DOF of frame 12 held 0.01 rad past its upper limit.
+  ClipReference outside = reference;
+  outside.joints[12 * dofs + 1] = chain.dofs[1].upper + 0.01;
+  VerifyReport past_limit;
+  compare_clip(job, 0, reference, outside, past_limit);
+  CHECK_FALSE(past_limit.box_ok());
+  CHECK_FALSE(past_limit.passed());
+  CHECK(past_limit.box.max >= 0.01 - 1e-12);
+  CHECK(past_limit.box.worst.component == chain.dofs[1].name);
+
+  // Frames 12 onward shifted by twice a DOF's bound per frame: inside the limits, but frame 12
+  // moves too fast from frame 11.
+  ClipReference too_fast = reference;
+  const std::vector<double>& time = job.demos.demos[0].time;
+  const double bound = chain.dofs[3].max_velocity * (time[1] - time[0]);
+  for (std::size_t f = 12; f < too_fast.hand.size(); ++f) {
+    double& q = too_fast.joints[f * dofs + 3];
+    q = std::clamp(q + 2.0 * bound, chain.dofs[3].lower, chain.dofs[3].upper);
+  }
+  VerifyReport fast;
+  compare_clip(job, 0, reference, too_fast, fast);
+  CHECK_FALSE(fast.box_ok());
+  CHECK(fast.box.worst.frame >= 12);
+  CHECK(fast.box.worst.component == chain.dofs[3].name);
 }

@@ -23,6 +23,10 @@ std::vector<CLI::Option*> add_verify_rules(CLI::App* cmd, VerifyRules& rules) {
                           "Least fraction of those frames within the epsilon")
               ->check(CLI::Range(0.0, 1.0))
               ->capture_default_str(),
+          cmd->add_option("--box-tolerance", rules.box_tolerance,
+                          "Largest step of the checked joints outside the limits and the "
+                          "velocity bound (rad)")
+              ->capture_default_str(),
           cmd->add_option("--status-agreement", rules.status_agreement,
                           "Least fraction of frames whose IK statuses agree")
               ->check(CLI::Range(0.0, 1.0))

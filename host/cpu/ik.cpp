@@ -1,6 +1,7 @@
 // The IK solver of the CPU reference, in double (the algorithm is in cpu/ik_solver.hpp).
 #include <algorithm>
 #include <array>
+#include <cmath>
 
 #include <glm/geometric.hpp>
 
@@ -67,16 +68,26 @@ FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, cons
 void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                 std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
-                std::span<FrameSolve> solves, IkWorkspace& ws) {
+                std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow) {
   const std::size_t dofs = chain.dofs.size();
   if (start.size() != dofs || joints.size() != targets.size() * dofs ||
-      solves.size() != targets.size()) {
-    throw Error("solve_clip: start, joints and solves must match the chain and the frame count");
+      solves.size() != targets.size() || (!follow.empty() && follow.size() != joints.size())) {
+    throw Error(
+        "solve_clip: start, joints, solves and follow must match the chain and the frame count");
   }
   std::array<double, kMaxChainDofs> q{};
   std::copy(start.begin(), start.end(), q.begin());
   std::uint32_t restart_budget = kIkRestartBudget;
   for (std::size_t f = 0; f < targets.size(); ++f) {
+    // A non-finite followed posture is not followed: that frame of the followed solve is wrong
+    // on its own, and this one starts from the reference's own posture.
+    if (f > 0 && !follow.empty()) {
+      const std::span<const double> followed = follow.subspan((f - 1) * dofs, dofs);
+      if (std::all_of(followed.begin(), followed.end(),
+                      [](double v) { return std::isfinite(v); })) {
+        std::copy(followed.begin(), followed.end(), q.begin());
+      }
+    }
     const std::span<double> pose(q.data(), dofs);
     // The velocity bound holds between the clip's frames, not from `start` to the first one.
     solves[f] =

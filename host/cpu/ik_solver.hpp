@@ -10,8 +10,9 @@
 //           q +- max_velocity step_time (the velocity bound); anchor = q.
 //   starts, in order: q, rest, kIkSeedStarts fixed postures (seed_start), each clamped into the
 //   box; each runs `descend` (below) until the aim is within tolerance; the posture with the
-//   smallest error is kept (the earliest on ties). Restarts only within the aim radius, and only
-//   while the clip's restart budget (kIkRestartBudget iterations) lasts.
+//   smallest error is kept (the earliest on ties within kIkTieRelative). Restarts only within the
+//   aim radius, and only while the clip's restart budget (kIkRestartBudget iterations, each
+//   restart charged max_iterations) lasts.
 //   descend: one FK + Jacobian; err = |aim - effector|.
 //   while err > tolerance and iterations < max_iterations:
 //     e    = aim - effector, clamped to length kErrorClamp reach (Buss: big jumps in stages);
@@ -241,8 +242,8 @@ bool blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec3<T>*
 // Runs descend from each start in order, the anchor (the warm start), the rest posture, the
 // seeds, each clamped into the box, until one brings the aim within tolerance; the restarts (all
 // but the first) only when `retry` and while restart_budget, the iterations restarts may still
-// spend, is not used up (they take from it). Leaves the best
-// posture in q (the earliest on ties), with effector and columns at it; returns its error.
+// spend, is not used up (each takes max_iterations from it). Leaves the best posture in q (the
+// earliest on ties within kIkTieRelative), with effector and columns at it; returns its error.
 template <class T>
 T search(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim, const Box<T>& box,
          const std::array<T, kMaxChainDofs>& anchor, T reach, bool retry, T* q, Vec3<T>& effector,
@@ -254,7 +255,6 @@ T search(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim
   bool last_is_best = true;
   for (std::uint32_t start = 0; start < 2 + kIkSeedStarts; ++start) {
     if (start > 0 && (!retry || restart_budget == 0)) break;
-    const std::uint32_t before = iterations;
     for (std::size_t k = 0; k < n; ++k) {
       const T value = start == 0   ? anchor[k]
                       : start == 1 ? T(chain.dofs[k].rest)
@@ -264,8 +264,8 @@ T search(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim
     effector = forward(chain, q, columns, joints);
     const T error =
         descend(chain, settings, aim, box, anchor, reach, q, effector, columns, joints, iterations);
-    if (start > 0) restart_budget -= std::min(restart_budget, iterations - before);
-    last_is_best = start == 0 || error < best_error;
+    if (start > 0) restart_budget -= std::min(restart_budget, settings.max_iterations);
+    last_is_best = start == 0 || error < best_error * (T(1) - T(kIkTieRelative));
     if (last_is_best) {
       best_error = error;
       std::copy_n(q, n, best.begin());

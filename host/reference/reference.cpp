@@ -70,7 +70,7 @@ DefinitionFrame definition_frame(const ObjectPose& object, const glm::dvec3& anc
 }  // namespace
 
 void independent_reference_clip(const PreparedJob& job, std::uint64_t clip, IkWorkspace& ws,
-                                ClipReference& out) {
+                                ClipReference& out, std::span<const double> follow) {
   const std::uint64_t targets = job.situations.size();
   const Demo& demo = job.demos.demos[clip / targets];
   const Situation& target = job.situations[clip % targets];
@@ -98,7 +98,7 @@ void independent_reference_clip(const PreparedJob& job, std::uint64_t clip, IkWo
   out.joints.resize(frames * dofs);
   std::vector<FrameSolve> solves(frames);
   solve_clip(ik.chain, ik.settings, ik.target_base[clip % targets], out.hand, frame_time,
-             rest_posture(ik.chain), out.joints, solves, ws);
+             rest_posture(ik.chain), out.joints, solves, ws, follow);
   out.ik_error.resize(frames);
   out.ik_status.resize(frames);
   out.ik_iterations.resize(frames);

@@ -72,8 +72,9 @@ std::vector<double> rest_posture(const ChainModel& chain);
 enum class IkStatus : std::uint8_t {
   // The target is within the aim radius and |effector - target| <= tolerance.
   Converged = 0,
-  // Within the aim radius, not converged and not shown to be blocked: every start ran out of
-  // iterations or stalled at a posture where some motion inside the box still reduces the error.
+  // Within the aim radius, not converged and not LimitBound: at the returned posture some motion
+  // inside the box still reduces the error (a projected gradient component above the threshold),
+  // or no DOF is held on a bound (a stationary point the box does not make, e.g. singular).
   IterationCap = 1,
   // The target lies beyond the aim radius: no posture reaches it; the arm stretches toward it.
   Unreachable = 2,
@@ -134,8 +135,13 @@ inline constexpr double kIkStationarity = 1e-3;
 inline constexpr std::uint32_t kIkSeedStarts = 4;
 // Iterations one clip's restarts may take in all (solve_clip; solve_frame alone has no cap):
 // bounded work per clip, as on the GPU, where lavapipe ends every loop of an invocation after
-// 65535 iterations in all.
+// 65535 iterations in all. Each restart is charged max_iterations, whatever it took, so the
+// budget's state follows from how many restarts each frame made, which float and double agree
+// on far more often than on iteration counts.
 inline constexpr std::uint32_t kIkRestartBudget = 2048;
+// A later start replaces the best one only when its error is smaller by more than this fraction:
+// errors that tie up to rounding keep the earlier start in float and in double alike.
+inline constexpr double kIkTieRelative = 1e-3;
 
 // Solves a clip's frames in order (DESIGN.md s.2), each warm-started from the previous frame's
 // solution, the first from `start`: the posture the arm holds before the clip (the rest posture,
@@ -145,10 +151,18 @@ inline constexpr std::uint32_t kIkRestartBudget = 2048;
 // solution goes to joints[f * dofs, (f + 1) * dofs) and its result to solves[f].
 // This is the one per-clip solve of the CPU reference: the engine, verification and sequences
 // call it.
+//
+// `follow` (empty, or frames x dofs joint values of another solve of the same clip, e.g. the
+// GPU's) makes it verify frame by frame ("teacher forcing"): frame f > 0 starts from follow's
+// frame f - 1 instead of this solve's own, with the velocity bound around it, and the restart
+// budget is this solve's own count along that track. Each frame is then the reference's answer
+// to the followed solve's situation, so one float/double fork on a frame that does not converge
+// is seen on that frame and does not carry through the rest of the clip; a wrong frame still
+// shows on the frame itself.
 void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                 std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
-                std::span<FrameSolve> solves, IkWorkspace& ws);
+                std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow = {});
 
 // What the engine needs to run IK on every clip: the chain, the settings, and the world transform
 // of the chain's parent frame in each target situation.

@@ -5,6 +5,7 @@
 // kernels then shows up as a difference instead of being computed twice. IK still calls
 // solve_clip(): the solver is shared by design, its GPU mirror is what is checked.
 #include <cstdint>
+#include <span>
 
 #include "massreach/backend.hpp"
 #include "massreach/plan.hpp"
@@ -12,8 +13,10 @@
 namespace massreach {
 
 // Clip `clip` (demo * targets + target) of `job`: the hand path and, with IK, the solved frames.
-// Reads job.demos, job.situations, job.spec.options and job.plan.ik only.
+// Reads job.demos, job.situations, job.spec.options and job.plan.ik only. With `follow` (the
+// checked side's joints of this clip), each frame is solved from follow's previous frame
+// (solve_clip's teacher forcing): the reference verifies frame by frame.
 void independent_reference_clip(const PreparedJob& job, std::uint64_t clip, IkWorkspace& ws,
-                                ClipReference& out);
+                                ClipReference& out, std::span<const double> follow = {});
 
 }  // namespace massreach

@@ -2,9 +2,12 @@
 // Checking one result against another on every frame, by rules that hold on any job (DESIGN.md
 // s.2): hand positions always; where both sides converged, the effector positions their joints
 // give; where they did not, the residuals (the checked side no worse than the baseline plus an
-// epsilon); statuses everywhere, by their agreement rate. One set of rules serves
-// `retarget --verify` (the backend against the independent reference), `massreach verify DIR`
-// (a finished result against it) and `massreach compare DIR_A DIR_B` (B against A).
+// epsilon); the checked side's joints within each frame's box (limits, velocity bound); statuses
+// everywhere, by their agreement rate. Against the reference the IK is verified frame by frame:
+// the reference solves each frame from the checked side's previous one (solve_clip's `follow`). One
+// set of rules serves `retarget --verify` (the backend against the independent reference),
+// `massreach verify DIR` (a finished result against it) and `massreach compare DIR_A DIR_B` (B
+// against A).
 #include <cstdint>
 #include <filesystem>
 #include <optional>
@@ -21,10 +24,14 @@ struct VerifyRules {
   double effector_tolerance = 1e-4;  // metres, |FK(checked) - FK(baseline)|, both converged
   // metres: where not both converged, |FK(checked) - target| <= |FK(baseline) - target| + this
   double residual_epsilon = 1e-4;
-  // on at least this fraction of those frames. Not on all: on frames that do not converge, float
-  // and double can end in different local minima (either side better), and a clip stays there.
+  // on at least this fraction of those frames. Not on all: on a frame that does not converge,
+  // float and double can end in different local minima from the same start (either side better);
+  // verified frame by frame, that stays one frame.
   double residual_agreement = 0.99;
   double status_agreement = 0.99;  // the least fraction of frames whose statuses agree
+  // radians: every checked frame's joints within the limits and, after a clip's first frame,
+  // within max_velocity x frame_time of its previous frame (the float rounding of the bound)
+  double box_tolerance = 1e-5;
 };
 
 // Where a difference is: the clip, its frame, and the coordinate (x, y, z) or DOF it is largest in.
@@ -53,6 +60,7 @@ struct VerifyReport {
   CheckResult joints;    // radians, frames where both converged (reported, not judged: a 7-DOF
                          // arm reaches one point in many postures)
   CheckResult residual;  // metres, how much worse the checked side's error is (0 when better)
+  CheckResult box;       // radians, how far the checked side's joints leave the frame's box
   std::uint64_t residual_within = 0;  // of residual.frames, those within residual_epsilon
   std::uint64_t status_matches = 0;
   std::optional<FrameLocation> first_status_mismatch;
@@ -63,6 +71,7 @@ struct VerifyReport {
   bool effector_ok() const { return effector.max <= rules.effector_tolerance; }
   double residual_agreement() const;  // residual_within / residual.frames (1 with none)
   bool residual_ok() const { return residual_agreement() >= rules.residual_agreement; }
+  bool box_ok() const { return box.max <= rules.box_tolerance; }
   bool status_ok() const { return status_agreement() >= rules.status_agreement; }
   bool passed() const;
 };
@@ -77,9 +86,14 @@ std::vector<std::uint64_t> clip_offsets(const DemoSet& demos, std::uint64_t targ
 
 // Compares one clip of `job`, `checked` against `baseline` (hand, and with IK joints and
 // statuses), into `report`. Effectors and residuals come from the joints by FK in double through
-// job.plan.ik, the targets from the baseline's hand path.
+// job.plan.ik, the targets from the baseline's hand path. `followed`, when given, is the
+// reference solved frame by frame from the checked side's own postures (compare's arbiter): where
+// checked and baseline parted on a frame that does not converge, the frame also passes the
+// residual and status rules when it is as good as, or has the status of, the reference's answer
+// from checked's previous frame.
 void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReference& baseline,
-                  const ClipReference& checked, VerifyReport& report);
+                  const ClipReference& checked, VerifyReport& report,
+                  const ClipReference* followed = nullptr);
 
 // retarget --verify: run_job hands it every chunk; it recomputes the sampled clips on the
 // independent reference and compares.
