@@ -205,9 +205,9 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
     plan.ik->settings.max_iterations = 3;
     const Agreement a = compare_with_reference(plan, run_all(backend, plan));
     print_agreement("object-shoulder, 3 iterations", backend.device_name(), a);
-    // Positions and the box only: at so tight a cap each frame stops mid-descent, where float and
-    // double part far more often (README: the rates hold at the default cap).
     CHECK(a.positions_apart == 0);
+    CHECK(a.residuals_worse * 100 <= a.residual_frames);
+    CHECK(a.status_rate() >= 0.99);
     CHECK(a.outside_limits == 0);
     CHECK(a.velocity_broken == 0);
     for (std::size_t k = 0; k < 4; ++k) seen[k] += a.reference_statuses[k];

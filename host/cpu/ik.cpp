@@ -65,6 +65,9 @@ FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, cons
                                ws.columns.data(), ws.joints.data());
 }
 
+// Radians: float rounding of a joint limit of a few radians (2^-22 x 4, with margin).
+constexpr double kOnLimit = 1e-6;
+
 void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                 std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
@@ -86,6 +89,13 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
       if (std::all_of(followed.begin(), followed.end(),
                       [](double v) { return std::isfinite(v); })) {
         std::copy(followed.begin(), followed.end(), q.begin());
+        // A followed value within float rounding of a joint limit is on it, as it was for the
+        // followed (float) solve.
+        for (std::size_t k = 0; k < dofs; ++k) {
+          const ChainDof& dof = chain.dofs[k];
+          if (std::abs(q[k] - dof.lower) <= kOnLimit) q[k] = dof.lower;
+          if (std::abs(q[k] - dof.upper) <= kOnLimit) q[k] = dof.upper;
+        }
       }
     }
     const std::span<double> pose(q.data(), dofs);

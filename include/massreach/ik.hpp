@@ -155,10 +155,11 @@ inline constexpr double kIkTieRelative = 1e-3;
 // `follow` (empty, or frames x dofs joint values of another solve of the same clip, e.g. the
 // GPU's) makes it verify frame by frame ("teacher forcing"): frame f > 0 starts from follow's
 // frame f - 1 instead of this solve's own, with the velocity bound around it, and the restart
-// budget is this solve's own count along that track. Each frame is then the reference's answer
-// to the followed solve's situation, so one float/double fork on a frame that does not converge
-// is seen on that frame and does not carry through the rest of the clip; a wrong frame still
-// shows on the frame itself.
+// budget is this solve's own count along that track; followed values within float rounding of a
+// joint limit (1e-6 rad) are taken as on it, as the followed float solve held them. Each frame is
+// then the reference's answer to the followed solve's situation, so one float/double fork on a
+// frame that does not converge is seen on that frame and does not carry through the rest of the
+// clip; a wrong frame still shows on the frame itself.
 void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                 std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
