@@ -50,7 +50,7 @@ def main():
         ax = fig.add_subplot(1, 2, column + 1, projection="3d")
         axes.append(ax)
         ax.plot(*world_to_plot(demo), color="black", linestyle="--", linewidth=1.5,
-                label="demonstration")
+                label="demonstration, placed on the virtual human")
         ax.scatter(*world_to_plot(metrics["demo"]["object"]), color="black", marker="s", s=40,
                    label="demonstrated object")
         largest_gap = 0.0
@@ -82,8 +82,8 @@ def main():
         ax.set_ylim(centre[2] - half, centre[2] + half)
         ax.set_zlim(centre[1] - half, centre[1] + half)
     axes[1].legend(loc="upper left", bbox_to_anchor=(1.05, 1.0), fontsize=8)
-    fig.suptitle("One recorded reach replayed to four new object positions (Ben Amor et al. "
-                 "2007, Fig. 2)")
+    fig.suptitle("One recorded reach (%s) replayed to four new object positions (Ben Amor et al. "
+                 "2007, Fig. 2)" % metrics["demo"]["name"])
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     return 0
