@@ -1,6 +1,7 @@
 // The IK solver of the CPU reference, in double (the algorithm is in cpu/ik_solver.hpp).
 #include <algorithm>
 #include <array>
+#include <cmath>
 
 #include <glm/geometric.hpp>
 
@@ -57,25 +58,51 @@ void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::spa
 }
 
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
-                       const glm::dvec3& target, std::span<double> q, IkWorkspace& ws) {
-  return detail::solve<double>(chain, settings, base, target, q, ws.columns.data(),
-                               ws.joints.data());
+                       const glm::dvec3& target, std::span<double> q, IkWorkspace& ws,
+                       double step_time) {
+  std::uint32_t restart_budget = ~std::uint32_t{0};
+  return detail::solve<double>(chain, settings, base, target, q, step_time, restart_budget,
+                               ws.columns.data(), ws.joints.data());
 }
 
+// Radians: float rounding of a joint limit of a few radians (2^-22 x 4, with margin).
+constexpr double kOnLimit = 1e-6;
+
 void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
-                std::span<const glm::dvec3> targets, double /*frame_time*/,
+                std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
-                std::span<FrameSolve> solves, IkWorkspace& ws) {
+                std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow) {
   const std::size_t dofs = chain.dofs.size();
   if (start.size() != dofs || joints.size() != targets.size() * dofs ||
-      solves.size() != targets.size()) {
-    throw Error("solve_clip: start, joints and solves must match the chain and the frame count");
+      solves.size() != targets.size() || (!follow.empty() && follow.size() != joints.size())) {
+    throw Error(
+        "solve_clip: start, joints, solves and follow must match the chain and the frame count");
   }
   std::array<double, kMaxChainDofs> q{};
   std::copy(start.begin(), start.end(), q.begin());
+  std::uint32_t restart_budget = kIkRestartBudget;
   for (std::size_t f = 0; f < targets.size(); ++f) {
+    // A non-finite followed posture is not followed: that frame of the followed solve is wrong
+    // on its own, and this one starts from the reference's own posture.
+    if (f > 0 && !follow.empty()) {
+      const std::span<const double> followed = follow.subspan((f - 1) * dofs, dofs);
+      if (std::all_of(followed.begin(), followed.end(),
+                      [](double v) { return std::isfinite(v); })) {
+        std::copy(followed.begin(), followed.end(), q.begin());
+        // A followed value within float rounding of a joint limit is on it, as it was for the
+        // followed (float) solve.
+        for (std::size_t k = 0; k < dofs; ++k) {
+          const ChainDof& dof = chain.dofs[k];
+          if (std::abs(q[k] - dof.lower) <= kOnLimit) q[k] = dof.lower;
+          if (std::abs(q[k] - dof.upper) <= kOnLimit) q[k] = dof.upper;
+        }
+      }
+    }
     const std::span<double> pose(q.data(), dofs);
-    solves[f] = solve_frame(chain, settings, base, targets[f], pose, ws);
+    // The velocity bound holds between the clip's frames, not from `start` to the first one.
+    solves[f] =
+        detail::solve<double>(chain, settings, base, targets[f], pose, f > 0 ? frame_time : 0.0,
+                              restart_budget, ws.columns.data(), ws.joints.data());
     std::copy(pose.begin(), pose.end(), joints.begin() + std::ptrdiff_t(f * dofs));
   }
 }
