@@ -153,7 +153,8 @@ SequenceResult play_sequence(const DemoSet& demos, const SequenceSpec& spec,
     const std::vector<double> start = pose;
     std::vector<double> joints(std::size_t{frames} * dofs);
     std::vector<FrameSolve> solves(frames);
-    solve_clip(chain, options.ik, base, path, frame_time, start, joints, solves, ws);
+    solve_clip(chain, options.ik, base, path, frame_time, start, joints, solves, ws, {},
+               r == 0 ? ClipStart::Rest : ClipStart::Held);
     for (std::uint32_t f = 1; f < frames; ++f) {
       clip.max_joint_step = std::max(
           clip.max_joint_step, max_abs_difference(std::span(joints).subspan(f * dofs, dofs),

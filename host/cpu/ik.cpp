@@ -71,7 +71,8 @@ constexpr double kOnLimit = 1e-6;
 void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                 std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
-                std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow) {
+                std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow,
+                ClipStart from) {
   const std::size_t dofs = chain.dofs.size();
   if (start.size() != dofs || joints.size() != targets.size() * dofs ||
       solves.size() != targets.size() || (!follow.empty() && follow.size() != joints.size())) {
@@ -99,9 +100,11 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
       }
     }
     const std::span<double> pose(q.data(), dofs);
-    // The velocity bound holds between the clip's frames, not from `start` to the first one.
+    // The velocity bound holds between the clip's frames, and from `start` to the first one only
+    // when the arm was holding it.
+    const bool bounded = f > 0 || from == ClipStart::Held;
     solves[f] =
-        detail::solve<double>(chain, settings, base, targets[f], pose, f > 0 ? frame_time : 0.0,
+        detail::solve<double>(chain, settings, base, targets[f], pose, bounded ? frame_time : 0.0,
                               restart_budget, ws.columns.data(), ws.joints.data());
     std::copy(pose.begin(), pose.end(), joints.begin() + std::ptrdiff_t(f * dofs));
   }

@@ -160,10 +160,16 @@ inline constexpr double kIkTieRelative = 1e-3;
 // then the reference's answer to the followed solve's situation, so one float/double fork on a
 // frame that does not converge is seen on that frame and does not carry through the rest of the
 // clip; a wrong frame still shows on the frame itself.
+//
+// `from` says what `start` is: ClipStart::Rest, a posture the clip may leave at once (frame 0 is
+// solved within the joint limits only); ClipStart::Held, the posture the arm held one frame_time
+// before frame 0 (a sequence's next reach), so the velocity bound holds from it to frame 0 too.
+enum class ClipStart { Rest, Held };
 void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                 std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
-                std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow = {});
+                std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow = {},
+                ClipStart from = ClipStart::Rest);
 
 // What the engine needs to run IK on every clip: the chain, the settings, and the world transform
 // of the chain's parent frame in each target situation.

@@ -77,8 +77,9 @@ struct SequenceResult {
 
 // Plays the reaches in order. Each is decoded on `backend` with the hand's current position (the
 // previous replayed path's end; the rest posture's hand for the first) as the object-hand anchor,
-// then solved by solve_clip() warm-started from the previous reach's last pose. Every demo used
-// must have one frame time (one BVH has one rate): otherwise InputError naming `objects_file`.
+// then solved by solve_clip() warm-started from the previous reach's last pose, which the arm
+// held (ClipStart::Held: the velocity bound holds across the junction). Every demo used must
+// have one frame time (one BVH has one rate): otherwise InputError naming `objects_file`.
 SequenceResult play_sequence(const DemoSet& demos, const SequenceSpec& spec,
                              const ChainModel& chain, const SequenceOptions& options,
                              Backend& backend, const std::string& objects_file);
