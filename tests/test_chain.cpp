@@ -330,11 +330,11 @@ TEST_CASE("default limits hold a natural rest and flex each elbow forward", "[cp
       CHECK(d.lower <= d.rest);
       CHECK(d.rest <= d.upper);
       CHECK(d.upper - d.lower < 2 * kPi);  // every arm DOF got a human range
-      // Human joint speeds: at most 12 degrees a frame at 60 Hz, the wrist fastest.
+      // Human joint speeds: at most 12.5 degrees a frame at 120 Hz (a snap is 45 and more).
       CHECK(d.max_velocity >= 200 * kPi / 180);
-      CHECK(d.max_velocity <= 720 * kPi / 180);
+      CHECK(d.max_velocity <= 1500 * kPi / 180);
     }
-    CHECK(chain.dofs[dof_index(chain, a.flexion)].max_velocity == Approx(600 * kPi / 180));
+    CHECK(chain.dofs[dof_index(chain, a.flexion)].max_velocity == Approx(1500 * kPi / 180));
     const std::size_t f = dof_index(chain, a.flexion);
     const ChainDof& flex = chain.dofs[f];
     // The elbow flexes from straight (0) to 150 degrees on the side of its sign, never past.

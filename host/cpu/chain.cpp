@@ -212,12 +212,16 @@ struct DofLimit {
   double max_velocity;  // degrees per second
 };
 
-// Peak joint speeds of brisk human reaching, in degrees per second, with margin: the shoulder
-// girdle moves least, the wrist most.
-constexpr double kCollarSpeed = 240;
-constexpr double kShoulderSpeed = 480;
-constexpr double kElbowSpeed = 600;
-constexpr double kWristSpeed = 720;
+// Peak joint speeds of fast human arm motion, in degrees per second: the recorded punches of
+// Boxing_Toes.bvh turn the shoulder's channels at up to 1640 and the elbow's at up to 2200, the
+// collar's at up to 1020 (frame-to-frame differences at 100 Hz). Bounds at reaching speeds (half
+// these) held the arm behind the replayed path on a fifth of that take's frames. At 120 Hz these
+// allow 5 to 12.5 degrees a frame: well short of the one-frame snaps of 45 degrees and more that
+// the bound exists to stop. The shoulder girdle moves least, the elbow and wrist most.
+constexpr double kCollarSpeed = 600;
+constexpr double kShoulderSpeed = 1200;
+constexpr double kElbowSpeed = 1500;
+constexpr double kWristSpeed = 1500;
 
 // default_human(): T-pose, palms down. Z adducts the arm (+ is down), Y swings it forward; the
 // elbow flexes about Y and twists about X; the wrist flexes about Z (+ toward the palm, down) and
