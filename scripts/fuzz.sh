@@ -13,7 +13,9 @@ mkdir -p build-fuzz/findings
 for reader in bvh demos targets limits; do
   corpus="build-fuzz/corpus/$reader"
   mkdir -p "$corpus"
-  seeds=("fuzz/regressions/$reader")
+  # Only the readers with a kept finding have a regressions folder (git keeps no empty folder).
+  seeds=()
+  if [ -d "fuzz/regressions/$reader" ]; then seeds+=("fuzz/regressions/$reader"); fi
   case "$reader" in
     bvh) seeds+=(/usr/share/assimp/models/BVH) ;;
     *) seeds+=("fuzz/seeds/$reader") ;;
