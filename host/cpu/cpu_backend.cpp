@@ -5,6 +5,7 @@
 #include <thread>
 #include <vector>
 
+#include "cpu/clip_reference.hpp"
 #include "cpu/parallel.hpp"
 #include "massreach/backend.hpp"
 
@@ -26,14 +27,7 @@ void reference_clip(const JobPlan& plan, std::uint64_t clip, IkWorkspace& ws, Cl
   std::vector<FrameSolve> solves(frames);
   solve_clip(chain, plan.ik->settings, plan.ik->target_base[rp.target_of(clip)], out.hand,
              rp.demo_frame_time[rp.demo_of(clip)], rest_posture(chain), out.joints, solves, ws);
-  out.ik_error.resize(frames);
-  out.ik_status.resize(frames);
-  out.ik_iterations.resize(frames);
-  for (std::uint32_t f = 0; f < frames; ++f) {
-    out.ik_error[f] = solves[f].error;
-    out.ik_status[f] = solves[f].status;
-    out.ik_iterations[f] = solves[f].iterations;
-  }
+  store_solves(solves, out);
 }
 
 namespace {

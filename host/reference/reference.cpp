@@ -9,6 +9,8 @@
 #include <glm/geometric.hpp>
 #include <glm/gtc/quaternion.hpp>
 
+#include "cpu/clip_reference.hpp"
+
 namespace massreach {
 
 namespace {
@@ -99,14 +101,7 @@ void independent_reference_clip(const PreparedJob& job, std::uint64_t clip, IkWo
   std::vector<FrameSolve> solves(frames);
   solve_clip(ik.chain, ik.settings, ik.target_base[clip % targets], out.hand, frame_time,
              rest_posture(ik.chain), out.joints, solves, ws, follow);
-  out.ik_error.resize(frames);
-  out.ik_status.resize(frames);
-  out.ik_iterations.resize(frames);
-  for (std::size_t f = 0; f < frames; ++f) {
-    out.ik_error[f] = solves[f].error;
-    out.ik_status[f] = solves[f].status;
-    out.ik_iterations[f] = solves[f].iterations;
-  }
+  store_solves(solves, out);
 }
 
 }  // namespace massreach
