@@ -8,7 +8,9 @@
 // Two jobs, N clips each: the built-in demonstrations (120 Hz, 121-145 frames) replayed
 // object-hand against N/3 random objects within the arm's reach ("friendly"), and object-shoulder
 // against N/3 objects spread within 0.6 m of the shoulder ("hard": many frames out of reach or
-// blocked by the limits). Each clip is solved frame by frame, warm-started.
+// blocked by the limits). Each clip is solved frame by frame, warm-started. Then the friendly job
+// again with orientation-aware IK ("friendly-orientation", --orientation-weight 0.3), the
+// orientations synthesised (with_rest_orientation: the built-in demos carry none).
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -75,12 +77,15 @@ void run_job_bench(const std::string& name, const std::string& description, cons
                         {"iterations", iteration_profile(plan)}};
   double cpu_one = 0.0;
   for (const bench::NamedBackend& e : backends) {
-    std::uint64_t within = 0, converged = 0;
+    std::uint64_t within = 0, converged = 0, within_degree = 0;
     const bench::Timing t = bench::time_job(*e.backend, plan, repeats, [&](const ChunkResult& r) {
       within += static_cast<std::uint64_t>(
           std::count_if(r.ik_error.begin(), r.ik_error.end(), [](float x) { return x <= 1e-3f; }));
       converged += static_cast<std::uint64_t>(
           std::count(r.ik_status.begin(), r.ik_status.end(), std::uint8_t{0}));
+      within_degree += static_cast<std::uint64_t>(
+          std::count_if(r.ik_orientation_error.begin(), r.ik_orientation_error.end(),
+                        [](float x) { return x <= 0.017453292f; }));
     });
     const double frames = double(plan.retarget.point_count());
     const double rate = frames / t.wall;
@@ -90,6 +95,9 @@ void run_job_bench(const std::string& name, const std::string& description, cons
                               {"frame_solves_per_s", rate},
                               {"fraction_within_1mm", double(within) / frames},
                               {"fraction_converged", double(converged) / frames}};
+    if (plan.ik->settings.orientation_weight > 0.0) {
+      job["results"][e.name]["fraction_orientation_within_1deg"] = double(within_degree) / frames;
+    }
     if (t.gpu > 0.0) {
       job["results"][e.name]["gpu_seconds"] = t.gpu;
       job["results"][e.name]["gpu_frame_solves_per_s"] = frames / t.gpu;
@@ -131,6 +139,11 @@ int main(int argc, char** argv) {
                 "object-shoulder, objects spread within 0.6 m of the right shoulder "
                 "(spread_reach_plan)",
                 hard, backends, repeats, report);
+  const JobPlan friendly_orientation = with_rest_orientation(friendly, 0.3);
+  run_job_bench("friendly-orientation",
+                "the friendly job solving for orientation too (--orientation-weight 0.3), "
+                "orientations synthesised: the rest posture's, in target 0's frame",
+                friendly_orientation, backends, repeats, report);
   std::printf("%s\n", report.dump(2).c_str());
   return 0;
 }

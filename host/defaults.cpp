@@ -136,4 +136,14 @@ JobPlan spread_reach_plan(std::uint64_t target_count, FrameKind frame, double ra
   return reach_plan(std::move(targets), 0, frame);
 }
 
+JobPlan with_rest_orientation(const JobPlan& plan, double orientation_weight) {
+  JobPlan oriented = plan;
+  oriented.ik->settings.orientation_weight = orientation_weight;
+  const glm::dquat rest =
+      effector_rotation(plan.ik->chain, plan.ik->target_base[0], rest_posture(plan.ik->chain));
+  oriented.retarget.local_orientations.assign(
+      plan.retarget.local_points.size(), encode_orientation(plan.retarget.target_frames[0], rest));
+  return oriented;
+}
+
 }  // namespace massreach

@@ -64,20 +64,21 @@ OutputSelection default_outputs(bool ik) {
 }
 
 OutputSelection parse_outputs(const std::string& list, bool ik) {
-  OutputSelection selected{false, false, false, false};
+  OutputSelection selected{false, false, false, false, false};
   std::size_t begin = 0;
   while (begin <= list.size()) {
     const std::size_t comma = std::min(list.find(',', begin), list.size());
     const std::string name = list.substr(begin, comma - begin);
-    bool* flag = name == "hand"        ? &selected.hand
-                 : name == "joints"    ? &selected.joints
-                 : name == "ik_error"  ? &selected.ik_error
-                 : name == "ik_status" ? &selected.ik_status
-                                       : nullptr;
+    bool* flag = name == "hand"                   ? &selected.hand
+                 : name == "joints"               ? &selected.joints
+                 : name == "ik_error"             ? &selected.ik_error
+                 : name == "ik_status"            ? &selected.ik_status
+                 : name == "ik_orientation_error" ? &selected.ik_orientation_error
+                                                  : nullptr;
     if (flag == nullptr) {
-      throw InputError(
-          "--outputs", list,
-          "unknown output '" + name + "' (expected hand, joints, ik_error, ik_status)");
+      throw InputError("--outputs", list,
+                       "unknown output '" + name +
+                           "' (expected hand, joints, ik_error, ik_status, ik_orientation_error)");
     }
     if (*flag) throw InputError("--outputs", list, "'" + name + "' given twice");
     if (!ik && flag != &selected.hand) {
@@ -204,6 +205,12 @@ std::string plan_fingerprint(const JobPlan& plan) {
     f.add(settings.null_space_gain);
     f.add(settings.max_step);
     f.add_all(plan.ik->target_base);
+    // Only orientation-aware jobs: position-only fingerprints stay as they were.
+    if (settings.orientation_weight > 0.0) {
+      f.add(settings.orientation_weight);
+      f.add(settings.orientation_tolerance);
+      f.add_all(rp.local_orientations);
+    }
   }
   return f.hex();
 }
@@ -215,7 +222,13 @@ struct ClipColumnFiles {
   static constexpr const char* kStatusCounts = "clip_ik_status_counts.npy";
   static constexpr const char* kMaxError = "clip_ik_max_error.npy";
   static constexpr const char* kMaxJointStep = "clip_max_joint_step.npy";
+  static constexpr const char* kMaxOrientationError = "clip_ik_max_orientation_error.npy";
 };
+
+// The job solves for the hand's orientation too (IkSettings::orientation_weight).
+bool oriented(const JobPlan& plan) {
+  return plan.ik && plan.ik->settings.orientation_weight > 0.0;
+}
 
 nlohmann::json job_description(const JobPlan& plan, const Backend& backend,
                                const RunOptions& options) {
@@ -246,6 +259,10 @@ nlohmann::json job_description(const JobPlan& plan, const Backend& backend,
     if (outputs.joints) files["joints"] = "joints.npy";
     if (outputs.ik_error) files["ik_error"] = "ik_error.npy";
     if (outputs.ik_status) files["ik_status"] = "ik_status.npy";
+    if (oriented(plan) && outputs.ik_orientation_error) {
+      files["ik_orientation_error"] = "ik_orientation_error.npy";
+    }
+    if (oriented(plan)) columns["ik_max_orientation_error"] = ClipColumnFiles::kMaxOrientationError;
     columns["ik_status_counts"] = ClipColumnFiles::kStatusCounts;
     columns["ik_max_error"] = ClipColumnFiles::kMaxError;
     columns["max_joint_step"] = ClipColumnFiles::kMaxJointStep;
@@ -326,6 +343,13 @@ class ResultWriter {
       ik_error_ = array("ik_error.npy", NpyType::Float32, {points_});
     if (plan.ik && outputs_.ik_status)
       ik_status_ = array("ik_status.npy", NpyType::UInt8, {points_});
+    if (oriented(plan) && outputs_.ik_orientation_error) {
+      ik_orientation_error_ = array("ik_orientation_error.npy", NpyType::Float32, {points_});
+    }
+    if (oriented(plan)) {
+      max_orientation_error_ =
+          array(ClipColumnFiles::kMaxOrientationError, NpyType::Float32, {clips.count});
+    }
     frame_offset_ = array(ClipColumnFiles::kFrameOffset, NpyType::UInt64, {clips.count});
     flags_ = array(ClipColumnFiles::kFlags, NpyType::UInt8, {clips.count});
     if (plan.ik) {
@@ -347,6 +371,7 @@ class ResultWriter {
     if (joints_) joints_->write(result.joints);
     if (ik_error_) ik_error_->write(result.ik_error);
     if (ik_status_) ik_status_->write(result.ik_status);
+    if (ik_orientation_error_) ik_orientation_error_->write(result.ik_orientation_error);
     add_clip_columns(range, result, summary);
     if (options_.verify != nullptr) options_.verify->check_chunk(range, result);
     const RetargetPlan& rp = plan_.retarget;
@@ -368,8 +393,9 @@ class ResultWriter {
   }
 
   void finish() {
-    for (auto* array : {&hand_, &joints_, &ik_error_, &ik_status_, &frame_offset_, &flags_,
-                        &status_counts_, &max_error_, &max_joint_step_}) {
+    for (auto* array :
+         {&hand_, &joints_, &ik_error_, &ik_status_, &ik_orientation_error_, &frame_offset_,
+          &flags_, &status_counts_, &max_error_, &max_joint_step_, &max_orientation_error_}) {
       if (*array) (*array)->finish();
     }
     write_clips_json(dir_.path("clips.json"), doc_);
@@ -385,6 +411,7 @@ class ResultWriter {
     std::vector<std::uint32_t> counts(plan_.ik ? range.count * 4 : 0);
     std::vector<float> max_error(plan_.ik ? range.count : 0);
     std::vector<float> max_step(plan_.ik ? range.count : 0);
+    std::vector<float> max_orientation(oriented(plan_) ? range.count : 0);
     const std::uint64_t chunk_first = rp.clip_first_point(range.first);
     for (std::uint64_t k = 0; k < range.count; ++k) {
       const std::uint64_t c = range.first + k;
@@ -397,6 +424,10 @@ class ResultWriter {
       for (std::uint64_t f = at; f < at + frames; ++f) {
         ++counts[k * 4 + (result.ik_status[f] & 3u)];
         max_error[k] = std::max(max_error[k], result.ik_error[f]);
+        if (!max_orientation.empty()) {
+          max_orientation[k] = std::max(max_orientation[k], result.ik_orientation_error[f]);
+          summary.sum_orientation_error += result.ik_orientation_error[f];
+        }
         for (std::uint64_t j = 0; f > at && j < dofs_; ++j) {
           max_step[k] = std::max(max_step[k], std::abs(result.joints[f * dofs_ + j] -
                                                        result.joints[(f - 1) * dofs_ + j]));
@@ -404,6 +435,10 @@ class ResultWriter {
       }
       for (int s = 0; s < 4; ++s) summary.status_counts[s] += counts[k * 4 + s];
       summary.max_joint_step = std::max(summary.max_joint_step, double(max_step[k]));
+      if (!max_orientation.empty()) {
+        summary.max_orientation_error =
+            std::max(summary.max_orientation_error, double(max_orientation[k]));
+      }
     }
     frame_offset_->write(offsets);
     flags_->write(flags);
@@ -411,6 +446,7 @@ class ResultWriter {
     status_counts_->write(counts);
     max_error_->write(max_error);
     max_joint_step_->write(max_step);
+    if (max_orientation_error_) max_orientation_error_->write(max_orientation);
   }
 
   const ResultDirectory& dir_;
@@ -421,8 +457,9 @@ class ResultWriter {
   std::uint64_t dofs_ = 0;
   std::uint64_t points_ = 0;
   nlohmann::json doc_;
-  std::unique_ptr<NpyWriter> hand_, joints_, ik_error_, ik_status_;
-  std::unique_ptr<NpyWriter> frame_offset_, flags_, status_counts_, max_error_, max_joint_step_;
+  std::unique_ptr<NpyWriter> hand_, joints_, ik_error_, ik_status_, ik_orientation_error_;
+  std::unique_ptr<NpyWriter> frame_offset_, flags_, status_counts_, max_error_, max_joint_step_,
+      max_orientation_error_;
 };
 
 }  // namespace

@@ -45,17 +45,31 @@ RetargetPlan make_retarget_plan(const DemoSet& demos, const std::vector<Situatio
     const Frame frame = build_frame(situation.object, anchor_of(situation, options.frame), demos.up,
                                     options.axis, options.scale);
     for (const glm::dvec3& p : demo.hand) plan.local_points.push_back(encode(frame, p));
+    for (const glm::dquat& q : demo.hand_orientation) {
+      plan.local_orientations.push_back(encode_orientation(frame, q));
+    }
     plan.demo_first_point.push_back(plan.local_points.size());
     plan.demo_flags.push_back(frame.flags);
     plan.demo_frame_time.push_back(demo.time.size() > 1 ? demo.time[1] - demo.time[0] : 0.0);
     plan.demo_names.push_back(demo.name);
   }
+  // Orientations only when every demo has them, one per sample: they index as local_points do.
+  if (plan.local_orientations.size() != plan.local_points.size()) plan.local_orientations.clear();
   plan.target_frames.reserve(targets.size());
   for (const Situation& target : targets) {
     plan.target_frames.push_back(build_frame(target.object, anchor_of(target, options.frame),
                                              demos.up, options.axis, options.scale));
   }
   return plan;
+}
+
+void clip_orientations(const RetargetPlan& plan, std::uint64_t clip, std::vector<glm::dquat>& out) {
+  const glm::dquat rotation = frame_rotation(plan.target_frames[plan.target_of(clip)]);
+  const std::uint64_t first = plan.demo_first_point[plan.demo_of(clip)];
+  out.resize(plan.clip_frames(clip));
+  for (std::size_t f = 0; f < out.size(); ++f) {
+    out[f] = glm::normalize(rotation * plan.local_orientations[first + f]);
+  }
 }
 
 namespace {
@@ -134,9 +148,10 @@ std::pair<std::string, std::string> chain_names(const std::string& chain_arg,
 }  // namespace
 
 ChainModel load_chain(const Skeleton& skeleton, const std::string& skeleton_name,
-                      const std::string& chain_arg, const std::string& limits_file) {
+                      const std::string& chain_arg, const std::string& limits_file,
+                      bool with_effector_rotation) {
   const auto [base, effector] = chain_names(chain_arg, skeleton, skeleton_name);
-  ChainModel chain = make_chain(skeleton, skeleton_name, base, effector);
+  ChainModel chain = make_chain(skeleton, skeleton_name, base, effector, with_effector_rotation);
   if (limits_file.empty()) {
     apply_default_limits(chain, skeleton);
   } else {
@@ -175,7 +190,8 @@ VirtualHuman load_virtual_human(const JobSpec& spec) {
   VirtualHuman human;
   human.name = spec.skeleton_file.empty() ? "(built-in human)" : spec.skeleton_file.string();
   human.skeleton = load_skeleton(spec.skeleton_file.string(), spec.skeleton_units);
-  human.chain = load_chain(human.skeleton, human.name, spec.chain, spec.limits_file.string());
+  human.chain = load_chain(human.skeleton, human.name, spec.chain, spec.limits_file.string(),
+                           spec.ik && spec.settings.orientation_weight > 0.0);
   human.body_pose =
       load_body_pose(human.skeleton, spec.skeleton_file.string(), spec.body_pose, spec.body_frame);
   if (!spec.limits_file.empty()) {
@@ -209,6 +225,17 @@ PreparedJob prepare_job(const JobSpec& spec) {
   job.situations = resolve_situations(job.targets, targets_name, spec.options.frame,
                                       job.chain ? &*job.chain : nullptr);
   job.plan.retarget = make_retarget_plan(job.demos, job.situations, spec.options);
+  if (spec.ik && spec.settings.orientation_weight > 0.0) {
+    const std::string demos_name =
+        spec.demos_file.empty() ? "(built-in demos)" : spec.demos_file.string();
+    for (std::size_t d = 0; d < job.demos.demos.size(); ++d) {
+      const Demo& demo = job.demos.demos[d];
+      if (demo.hand_orientation.size() != demo.hand.size()) {
+        throw InputError(demos_name, "demos[" + std::to_string(d) + "] \"" + demo.name + "\"",
+                         "has no hand_orientation, which --orientation-weight > 0 solves for");
+      }
+    }
+  }
   if (spec.ik) {
     IkPlan ik{*job.chain, spec.settings, {}};
     for (const Target& target : job.targets.targets) {

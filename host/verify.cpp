@@ -43,7 +43,8 @@ double VerifyReport::residual_agreement() const {
 }
 
 bool VerifyReport::passed() const {
-  return hand_ok() && (!ik || (effector_ok() && residual_ok() && box_ok() && status_ok()));
+  return hand_ok() && (!ik || (effector_ok() && residual_ok() && box_ok() && status_ok())) &&
+         (!oriented || orientation_ok());
 }
 
 bool in_spread_sample(std::uint64_t clip, std::uint64_t clip_count, std::uint64_t wanted) {
@@ -87,6 +88,13 @@ void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReferenc
   const std::size_t dofs = chain.dofs.size();
   const std::vector<double>& time = job.demos.demos[clip / job.situations.size()].time;
   const double frame_time = time.size() > 1 ? time[1] - time[0] : 0.0;
+  // Orientation-aware: the effector rotations by FK, against the plan's orientation targets.
+  const bool oriented = job.plan.ik->settings.orientation_weight > 0.0;
+  std::vector<glm::dquat> orientations;
+  if (oriented) {
+    report.oriented = true;
+    clip_orientations(job.plan.retarget, clip, orientations);
+  }
   for (std::size_t f = 0; f < frames; ++f) {
     const std::span<const double> qb(baseline.joints.data() + f * dofs, dofs);
     const std::span<const double> qc(checked.joints.data() + f * dofs, dofs);
@@ -121,10 +129,13 @@ void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReferenc
     const FrameLocation at{clip, static_cast<std::uint32_t>(f), chain.dofs[worst].name};
     const glm::dvec3 effector_b = effector_position(chain, base, qb);
     const glm::dvec3 effector_c = effector_position(chain, base, qc);
+    const glm::dquat rotation_b = oriented ? effector_rotation(chain, base, qb) : glm::dquat();
+    const glm::dquat rotation_c = oriented ? effector_rotation(chain, base, qc) : glm::dquat();
     if (baseline.ik_status[f] == IkStatus::Converged &&
         checked.ik_status[f] == IkStatus::Converged) {
       report.effector.add(glm::length(effector_c - effector_b), at);
       report.joints.add(joint, at);
+      if (oriented) report.orientation.add(rotation_angle(rotation_b, rotation_c), at);
     } else {
       // Residuals from the joints, against the baseline's target: a recorded error is not trusted.
       const glm::dvec3& target = baseline.hand[f];
@@ -135,7 +146,20 @@ void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReferenc
       }
       const double excess = glm::length(effector_c - target) - allowed;
       report.residual.add(excess > 0.0 || std::isnan(excess) ? excess : 0.0, at);
-      if (excess <= report.rules.residual_epsilon) ++report.residual_within;
+      bool within = excess <= report.rules.residual_epsilon;
+      if (oriented) {
+        double allowed_turn = rotation_angle(rotation_b, orientations[f]);
+        if (followed != nullptr) {
+          const std::span<const double> qf(followed->joints.data() + f * dofs, dofs);
+          allowed_turn = std::max(
+              allowed_turn, rotation_angle(effector_rotation(chain, base, qf), orientations[f]));
+        }
+        const double turn_excess = rotation_angle(rotation_c, orientations[f]) - allowed_turn;
+        report.orientation_residual.add(
+            turn_excess > 0.0 || std::isnan(turn_excess) ? turn_excess : 0.0, at);
+        within = within && turn_excess <= report.rules.orientation_epsilon;
+      }
+      if (within) ++report.residual_within;
     }
     if (baseline.ik_status[f] == checked.ik_status[f] ||
         (followed != nullptr && followed->ik_status[f] == checked.ik_status[f])) {
@@ -337,6 +361,12 @@ void print_report(const VerifyReport& r, const std::string& baseline, const std:
                 100.0 * r.residual_agreement(), rules.residual_epsilon);
     print_row("box", r.box, "rad", "every frame, checked",
               limit_text("<=", rules.box_tolerance, "rad"), verdict(r.box_ok()));
+    if (r.oriented) {
+      print_row("orient", r.orientation, "rad", "both converged",
+                limit_text("<=", rules.orientation_tolerance, "rad"), verdict(r.orientation_ok()));
+      print_row("turn res.", r.orientation_residual, "rad", "not both converged",
+                limit_text("<=", rules.orientation_epsilon, "rad"), "(residual)");
+    }
     char agreement[40];
     std::snprintf(agreement, sizeof agreement, "%.4f%% agree", 100.0 * r.status_agreement());
     std::string first = "-";
@@ -366,6 +396,13 @@ void write_report(const fs::path& path, const VerifyReport& r, const std::string
     checks["residual"]["agreement"] = r.residual_agreement();
     checks["residual"]["threshold"] = rules.residual_agreement;
     checks["box"] = check_json(r.box, "tolerance", rules.box_tolerance, r.box_ok());
+    if (r.oriented) {
+      checks["orientation"] =
+          check_json(r.orientation, "tolerance", rules.orientation_tolerance, r.orientation_ok());
+      // Judged with the residual rule (a frame is within it when both parts are).
+      checks["orientation_residual"] = check_json(r.orientation_residual, nullptr, 0.0, true);
+      checks["orientation_residual"]["epsilon"] = rules.orientation_epsilon;
+    }
     checks["status"] = {{"frames", r.frames},
                         {"matching", r.status_matches},
                         {"agreement", r.status_agreement()},

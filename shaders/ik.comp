@@ -11,6 +11,9 @@ layout(local_size_x_id = 0) in;
 // over the DOFs unroll, the per-DOF arrays stay in registers and the axis branches fold away.
 layout(constant_id = 1) const uint DOFS = 7u;
 layout(constant_id = 2) const uint AXES = 0u;
+// Orientation-aware (IkSettings::orientation_weight > 0): the 6-row solve, with bindings 8 to 10;
+// false compiles the position-only solve, and those bindings are not read.
+layout(constant_id = 3) const bool ORIENTED = false;
 
 layout(std430, set = 0, binding = 0) readonly buffer DemoPoints {
   vec4 demo_points[];
@@ -36,6 +39,17 @@ layout(std430, set = 0, binding = 6) writeonly buffer Statuses {
 layout(std430, set = 0, binding = 7) readonly buffer TargetFrames {
   TargetFrameGpu frames[];
 };
+// Per demo point its encoded hand orientation, and per target its frame's rotation (quaternions
+// x, y, z, w: massreach::encode_orientation and frame_rotation); their product is the target.
+layout(std430, set = 0, binding = 8) readonly buffer DemoOrientations {
+  vec4 demo_orientations[];
+};
+layout(std430, set = 0, binding = 9) readonly buffer TargetRotations {
+  vec4 target_rotations[];
+};
+layout(std430, set = 0, binding = 10) writeonly buffer OrientationErrors {
+  float orientation_errors[];
+};
 
 layout(push_constant) uniform Push {
   IkPush push;
@@ -47,6 +61,7 @@ IkChainGpu ik_chain;
 #define IK_CHAIN ik_chain
 #define IK_DOFS DOFS
 #define IK_AXES AXES
+#define IK_ORIENTED ORIENTED
 #include "ik_solve.glsl"
 
 // The hand targets are decoded here as retarget.comp does (the same float operations, so the same
@@ -69,6 +84,16 @@ void main() {
   const uint demo_len = uint(demo_points.length());
   uint n = first < points ? min(c.frame_count, points - first) : 0u;
   n = c.demo_first_point < demo_len ? min(n, demo_len - c.demo_first_point) : 0u;
+  vec4 target_rotation = vec4(0.0, 0.0, 0.0, 1.0);
+  if (ORIENTED) {
+    if (c.target >= target_rotations.length()) return;
+    target_rotation = target_rotations[c.target];
+    const uint orientation_len = uint(demo_orientations.length());
+    n = c.demo_first_point < orientation_len ? min(n, orientation_len - c.demo_first_point) : 0u;
+    n = first < uint(orientation_errors.length())
+            ? min(n, uint(orientation_errors.length()) - first)
+            : 0u;
+  }
 
   ik_chain = chain;
   float q[DOFS];
@@ -82,10 +107,15 @@ void main() {
     float error;
     uint iterations;
     const float step_time = f > 0u ? c.frame_time : 0.0;
+    if (ORIENTED) {
+      ik_target_orientation =
+          normalize(ik_quat_mul(target_rotation, demo_orientations[c.demo_first_point + f]));
+    }
     const uint status = solve_frame(q, columns, effector, target, base, step_time, restart_budget,
                                     error, iterations);
     for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
     errors[p] = error;
     statuses[p] = status;
+    if (ORIENTED) orientation_errors[p] = ik_orientation_error;
   }
 }

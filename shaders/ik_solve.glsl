@@ -15,6 +15,13 @@
 //     Clamps q into the limits and returns its effector, with its Jacobian in columns: the pose
 //     a run of warm-started frames starts from.
 //
+//   Optionally #define IK_ORIENTED to a constant or specialization constant bool: true solves the
+//   effector's orientation too (IK_CHAIN.orientation_weight > 0; the mirror of the orientation
+//   branch of massreach::detail::solve), false (the default) compiles the position-only solve.
+//   Orientation-aware, the caller sets the private global ik_target_orientation (the effector's
+//   world rotation target, a quaternion x, y, z, w) before each solve_frame, which leaves the
+//   frame's orientation error (radians) in ik_orientation_error.
+//
 //   uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS],
 //                    inout vec3 effector, vec3 target, mat4 base, float step_time,
 //                    inout uint restart_budget, out float error, out uint iterations)
@@ -52,6 +59,9 @@
 #define IK_MAX_DOFS MASSREACH_MAX_CHAIN_DOFS
 #define IK_DOF_COUNT IK_CHAIN.dof_count
 #endif
+#ifndef IK_ORIENTED
+#define IK_ORIENTED false
+#endif
 
 const uint IK_CONVERGED = 0u;
 const uint IK_ITERATION_CAP = 1u;
@@ -66,6 +76,7 @@ const float IK_LAMBDA_GROW = 4.0;
 const float IK_LAMBDA_SHRINK = 0.5;
 const float IK_ERROR_CLAMP = 0.25;
 const float IK_NULL_ERROR_SCALE = 0.02;
+const float IK_ORIENTATION_CLAMP = 0.5;
 // As in massreach/ik.hpp.
 const float IK_STATIONARITY = 1e-3;
 const uint IK_SEED_STARTS = 4u;
@@ -73,8 +84,10 @@ const uint IK_RESTART_BUDGET = 2048u;
 const float IK_TIE_RELATIVE = 1e-3;
 
 // Forward kinematics and the Jacobian in one pass, in the base frame. Returns the effector;
-// columns[k] = axis_k x (effector - joint_k).
-vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
+// columns[k] = axis_k x (effector - joint_k), axes[k] = axis_k (the angular Jacobian's columns),
+// rotation = the last frame's rotation.
+vec3 ik_forward_pose(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS],
+                     out vec3 axes[IK_MAX_DOFS], out mat3 rotation) {
   vec3 joints[IK_MAX_DOFS];
   mat3 r = mat3(1.0);
   vec3 t = vec3(0.0);
@@ -108,10 +121,19 @@ vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
       columns[k] = r[2];
     }
     joints[k] = t;
+    axes[k] = columns[k];
   }
+  rotation = r;
   vec3 effector = t + r * IK_CHAIN.effector_offset.xyz;
   for (uint k = 0u; k < n; ++k) columns[k] = cross(columns[k], effector - joints[k]);
   return effector;
+}
+
+// The same without the axes and the rotation (position-only: the compiler drops them).
+vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
+  vec3 axes[IK_MAX_DOFS];
+  mat3 rotation;
+  return ik_forward_pose(q, columns, axes, rotation);
 }
 
 // Solves A y = b for symmetric positive definite A (upper triangle a00 a01 a02 a11 a12 a22) by
@@ -252,6 +274,217 @@ bool ik_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float
   return held;
 }
 
+// ---- Orientation-aware IK: the mirrors of solve_spd6, rotation_vector, pose_residual,
+// descend_pose and pose_blocked_by_box in ik_solver.hpp. ----
+
+vec4 ik_target_orientation = vec4(0.0, 0.0, 0.0, 1.0);
+float ik_orientation_error = 0.0;
+
+// Quaternions as vec4(x, y, z, w): the product a b, and the rotation matrix (glm's mat3_cast).
+vec4 ik_quat_mul(vec4 a, vec4 b) {
+  return vec4(a.w * b.xyz + b.w * a.xyz + cross(a.xyz, b.xyz), a.w * b.w - dot(a.xyz, b.xyz));
+}
+
+mat3 ik_quat_to_mat3(vec4 q) {
+  float xx = q.x * q.x, yy = q.y * q.y, zz = q.z * q.z;
+  float xy = q.x * q.y, xz = q.x * q.z, yz = q.y * q.z;
+  float wx = q.w * q.x, wy = q.w * q.y, wz = q.w * q.z;
+  return mat3(1.0 - 2.0 * (yy + zz), 2.0 * (xy + wz), 2.0 * (xz - wy),  //
+              2.0 * (xy - wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz + wx),  //
+              2.0 * (xz + wy), 2.0 * (yz - wx), 1.0 - 2.0 * (xx + yy));
+}
+
+// The rotation vector of m, through its quaternion by the largest component (glm's quat_cast).
+vec3 ik_rotation_vector(mat3 m) {
+  float four_x = m[0][0] - m[1][1] - m[2][2];
+  float four_y = m[1][1] - m[0][0] - m[2][2];
+  float four_z = m[2][2] - m[0][0] - m[1][1];
+  float four_w = m[0][0] + m[1][1] + m[2][2];
+  uint biggest = 0u;
+  float largest = four_w;
+  if (four_x > largest) {
+    largest = four_x;
+    biggest = 1u;
+  }
+  if (four_y > largest) {
+    largest = four_y;
+    biggest = 2u;
+  }
+  if (four_z > largest) {
+    largest = four_z;
+    biggest = 3u;
+  }
+  float value = sqrt(largest + 1.0) * 0.5;
+  float mult = 0.25 / value;
+  vec4 q;
+  if (biggest == 0u) {
+    q = vec4((m[1][2] - m[2][1]) * mult, (m[2][0] - m[0][2]) * mult, (m[0][1] - m[1][0]) * mult,
+             value);
+  } else if (biggest == 1u) {
+    q = vec4(value, (m[0][1] + m[1][0]) * mult, (m[2][0] + m[0][2]) * mult,
+             (m[1][2] - m[2][1]) * mult);
+  } else if (biggest == 2u) {
+    q = vec4((m[0][1] + m[1][0]) * mult, value, (m[1][2] + m[2][1]) * mult,
+             (m[2][0] - m[0][2]) * mult);
+  } else {
+    q = vec4((m[2][0] + m[0][2]) * mult, (m[1][2] + m[2][1]) * mult, value,
+             (m[0][1] - m[1][0]) * mult);
+  }
+  if (q.w < 0.0) q = -q;
+  float s = length(q.xyz);
+  if (s == 0.0) return vec3(0.0);
+  return q.xyz * (2.0 * atan(s, q.w) / s);
+}
+
+// Solves A y = b for symmetric positive definite 6 x 6 A = [P Q; Q^T R] by its Schur complement
+// (solve_spd6 in C++): straight-line 3 x 3 algebra, no loops (lavapipe counts every loop iteration
+// of an invocation against one limit).
+void ik_solve_spd6(mat3 p, mat3 q, mat3 r, vec3 bp, vec3 bo, out vec3 yp, out vec3 yo) {
+  mat3 p_inv = inverse(p);
+  mat3 qt = transpose(q);
+  mat3 schur = r - qt * p_inv * q;
+  yo = inverse(schur) * (bo - qt * (p_inv * bp));
+  yp = p_inv * (bp - q * yo);
+}
+
+struct IkPoseResidual {
+  vec3 position;     // aim - effector
+  vec3 orientation;  // rotation vector of goal R^T
+  float weighted;    // sqrt(|position|^2 + w^2 |orientation|^2)
+  bool converged;
+};
+
+IkPoseResidual ik_pose_residual(vec3 aim, mat3 goal, vec3 effector, mat3 rotation) {
+  IkPoseResidual r;
+  r.position = aim - effector;
+  r.orientation = ik_rotation_vector(goal * transpose(rotation));
+  float position = length(r.position);
+  float angle = length(r.orientation);
+  float w = IK_CHAIN.orientation_weight;
+  r.weighted = sqrt(position * position + w * w * angle * angle);
+  r.converged = position <= IK_CHAIN.tolerance && angle <= IK_CHAIN.orientation_tolerance;
+  return r;
+}
+
+// descend_pose: ik_descend with 6 rows, the orientation rows w axis_k against w e_o.
+float ik_descend_pose(vec3 aim, mat3 goal, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
+                      float anchor[IK_MAX_DOFS], inout float q[IK_MAX_DOFS],
+                      inout vec3 columns[IK_MAX_DOFS], inout vec3 axes[IK_MAX_DOFS],
+                      inout vec3 effector, inout mat3 rotation, inout uint iterations,
+                      out bool converged) {
+  uint n = IK_DOF_COUNT;
+  float reach = IK_CHAIN.reach;
+  float max_step = IK_CHAIN.max_step;
+  float lambda_min = IK_LAMBDA_MIN * reach;
+  float lambda_max = IK_LAMBDA_MAX * reach;
+  float error_clamp = IK_ERROR_CLAMP * reach;
+  float null_scale = IK_NULL_ERROR_SCALE * reach;
+  float w = IK_CHAIN.orientation_weight;
+
+  float dq[IK_MAX_DOFS];
+  float trial[IK_MAX_DOFS];
+  IkPoseResidual residual = ik_pose_residual(aim, goal, effector, rotation);
+  float lambda = lambda_min;
+  for (uint step = 0u; !residual.converged && step < IK_CHAIN.max_iterations; ++step) {
+    ++iterations;
+    vec3 ep = residual.position;
+    float position_error = length(ep);
+    if (position_error > error_clamp) ep *= error_clamp / position_error;
+    vec3 eo = residual.orientation;
+    float angle = length(eo);
+    if (angle > IK_ORIENTATION_CLAMP) eo *= IK_ORIENTATION_CLAMP / angle;
+    eo *= w;
+    float damping = lambda_min / lambda;
+    float pull =
+        IK_CHAIN.null_space_gain * min(1.0, residual.weighted / null_scale) * damping * damping;
+
+    uint frozen = 0u;
+    vec3 yp;
+    vec3 yo;
+    for (;;) {
+      // J J^T + lambda^2 I by blocks: position rows P, their cross terms Q, orientation rows R.
+      mat3 p_block = mat3(lambda * lambda);
+      mat3 q_block = mat3(0.0);
+      mat3 r_block = mat3(lambda * lambda);
+      vec3 bp = ep;
+      vec3 bo = eo;
+      for (uint k = 0u; k < n; ++k) {
+        if (((frozen >> k) & 1u) != 0u) continue;
+        vec3 wa = w * axes[k];
+        p_block += outerProduct(columns[k], columns[k]);
+        q_block += outerProduct(columns[k], wa);
+        r_block += outerProduct(wa, wa);
+        dq[k] = pull * (anchor[k] - q[k]);
+        bp -= columns[k] * dq[k];
+        bo -= wa * dq[k];
+      }
+      ik_solve_spd6(p_block, q_block, r_block, bp, bo, yp, yo);
+      uint newly_frozen = 0u;
+      for (uint k = 0u; k < n; ++k) {
+        if (((frozen >> k) & 1u) != 0u) continue;
+        float step_k = dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
+        if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
+          newly_frozen |= 1u << k;
+        }
+      }
+      if (newly_frozen == 0u) break;
+      frozen |= newly_frozen;
+    }
+
+    float largest = 0.0;
+    for (uint k = 0u; k < n; ++k) {
+      dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
+      largest = max(largest, abs(dq[k]));
+    }
+    float scale = largest > max_step ? max_step / largest : 1.0;
+    for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
+
+    // As in ik_descend, the trial's FK goes to its own arrays: a rejection keeps q's.
+    vec3 trial_columns[IK_MAX_DOFS];
+    vec3 trial_axes[IK_MAX_DOFS];
+    mat3 trial_rotation;
+    vec3 trial_effector = ik_forward_pose(trial, trial_columns, trial_axes, trial_rotation);
+    IkPoseResidual trial_residual = ik_pose_residual(aim, goal, trial_effector, trial_rotation);
+    if (trial_residual.weighted < residual.weighted) {
+      for (uint k = 0u; k < n; ++k) {
+        q[k] = trial[k];
+        columns[k] = trial_columns[k];
+        axes[k] = trial_axes[k];
+      }
+      effector = trial_effector;
+      rotation = trial_rotation;
+      residual = trial_residual;
+      lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
+    } else {
+      lambda *= IK_LAMBDA_GROW;
+      if (lambda > lambda_max) break;
+    }
+  }
+  converged = residual.converged;
+  return residual.weighted;
+}
+
+// pose_blocked_by_box: the LIMIT_BOUND test on the weighted residual.
+bool ik_pose_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
+                            float q[IK_MAX_DOFS], vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS],
+                            IkPoseResidual residual) {
+  float threshold = IK_STATIONARITY * IK_CHAIN.reach * residual.weighted;
+  float w2 = IK_CHAIN.orientation_weight * IK_CHAIN.orientation_weight;
+  bool held = false;
+  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
+    float gradient =
+        -(dot(columns[k], residual.position) + w2 * dot(axes[k], residual.orientation));
+    bool at_lower = q[k] <= lower[k];
+    bool at_upper = q[k] >= upper[k];
+    float projected = gradient;
+    if (at_lower) projected = min(projected, 0.0);
+    if (at_upper) projected = max(projected, 0.0);
+    if (abs(projected) > threshold) return false;
+    held = held || (at_lower && gradient > threshold) || (at_upper && gradient < -threshold);
+  }
+  return held;
+}
+
 uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
                  vec3 target, mat4 base, float step_time, inout uint restart_budget,
                  out float error, out uint iterations) {
@@ -284,9 +517,20 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
     anchor[k] = q[k];
   }
 
+  // Orientation-aware: the goal of the last frame's rotation in the base frame, and the warm
+  // start's FK with the axes and the rotation.
+  vec3 axes[IK_MAX_DOFS];
+  mat3 rotation = mat3(1.0);
+  mat3 goal_rotation = mat3(1.0);
+  if (IK_ORIENTED) {
+    goal_rotation = transpose(mat3(base)) * ik_quat_to_mat3(ik_target_orientation);
+    effector = ik_forward_pose(q, columns, axes, rotation);
+  }
+
   // Starts in order: the warm start, the rest posture, the seeds; each clamped into the box.
   // Restarts only within the aim radius, while the clip's restart budget lasts.
   float best_err = 0.0;
+  bool best_converged = false;
   bool last_is_best = true;
   iterations = 0u;
   for (uint start = 0u; start < 2u + IK_SEED_STARTS; ++start) {
@@ -297,26 +541,52 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
                                   : ik_seed_start(start - 2u, k, lower[k], upper[k]);
         q[k] = clamp(value, lower[k], upper[k]);
       }
-      effector = ik_forward(q, columns);
+      if (IK_ORIENTED) {
+        effector = ik_forward_pose(q, columns, axes, rotation);
+      } else {
+        effector = ik_forward(q, columns);
+      }
     }
-    float err = ik_descend(aim, lower, upper, anchor, q, columns, effector, iterations);
+    float err;
+    bool start_converged;
+    if (IK_ORIENTED) {
+      err = ik_descend_pose(aim, goal_rotation, lower, upper, anchor, q, columns, axes, effector,
+                            rotation, iterations, start_converged);
+    } else {
+      err = ik_descend(aim, lower, upper, anchor, q, columns, effector, iterations);
+      start_converged = err <= tolerance;
+    }
     if (start > 0u) restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
     last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
     if (last_is_best) {
       best_err = err;
+      best_converged = start_converged;
       for (uint k = 0u; k < n; ++k) best[k] = q[k];
     }
-    if (best_err <= tolerance) break;
+    if (best_converged) break;
   }
   if (!last_is_best) {
     for (uint k = 0u; k < n; ++k) q[k] = best[k];
-    effector = ik_forward(q, columns);
+    if (IK_ORIENTED) {
+      effector = ik_forward_pose(q, columns, axes, rotation);
+    } else {
+      effector = ik_forward(q, columns);
+    }
   }
 
   error = length(goal - effector);
+  bool held;
+  if (IK_ORIENTED) {
+    IkPoseResidual residual = ik_pose_residual(aim, goal_rotation, effector, rotation);
+    ik_orientation_error = length(residual.orientation);
+    held = ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual);
+  } else {
+    held =
+        !beyond && !best_converged && ik_blocked_by_box(lower, upper, q, columns, aim - effector);
+  }
   if (beyond) return IK_UNREACHABLE;
-  if (best_err <= tolerance) return IK_CONVERGED;
-  if (ik_blocked_by_box(lower, upper, q, columns, aim - effector)) return IK_LIMIT_BOUND;
+  if (best_converged) return IK_CONVERGED;
+  if (held) return IK_LIMIT_BOUND;
   return IK_ITERATION_CAP;
 }
 

@@ -69,18 +69,19 @@ struct IkChainGpu {
   vec4 effector_offset;  // xyz: from the last DOF's frame; w: unused
   uint dof_count;
   uint max_iterations;
-  float tolerance;        // metres
-  float null_space_gain;  // per iteration
-  float max_step;         // radians per iteration and DOF
-  float reach;            // chain_reach(): link lengths after the first joint, effector included
-  uint pad0;
-  uint pad1;
+  float tolerance;           // metres
+  float null_space_gain;     // per iteration
+  float max_step;            // radians per iteration and DOF
+  float reach;               // chain_reach(): link lengths after the first joint, effector included
+  float orientation_weight;  // metres per radian; read only by orientation-aware pipelines
+  float orientation_tolerance;  // radians
 };
 
 #ifdef __cplusplus
 static_assert(sizeof(ChainDofGpu) == 32 && offsetof(ChainDofGpu, limits_rest) == 16);
 static_assert(sizeof(IkChainGpu) == 560 && offsetof(IkChainGpu, effector_offset) == 512 &&
-              offsetof(IkChainGpu, dof_count) == 528 && offsetof(IkChainGpu, reach) == 548);
+              offsetof(IkChainGpu, dof_count) == 528 && offsetof(IkChainGpu, reach) == 548 &&
+              offsetof(IkChainGpu, orientation_tolerance) == 556);
 static_assert(sizeof(TargetFrameGpu) == 64 && offsetof(TargetFrameGpu, axis_z) == 48);
 static_assert(sizeof(ClipGpu) == 32 && offsetof(ClipGpu, frame_time) == 16);
 static_assert(sizeof(RetargetPush) == 32 && sizeof(IkPush) == 16);

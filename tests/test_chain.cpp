@@ -2,6 +2,7 @@
 #include <cmath>
 #include <filesystem>
 #include <functional>
+#include <random>
 #include <string>
 #include <tuple>
 #include <vector>
@@ -9,6 +10,7 @@
 #include <catch2/catch.hpp>
 #include <glm/geometric.hpp>
 #include <glm/gtc/matrix_transform.hpp>
+#include <glm/gtc/quaternion.hpp>
 
 #include "massreach/error.hpp"
 #include "massreach/ik.hpp"
@@ -384,4 +386,42 @@ TEST_CASE("actor_root is T(position) R(orientation)", "[cpu][chain]") {
   const glm::dvec3 p(0.3, -0.2, 0.9);
   const glm::dvec3 expected = glm::dvec3(4, 5, 6) + r * p;
   CHECK(glm::distance(glm::dvec3(m * glm::dvec4(p, 1.0)), expected) < 1e-12);
+}
+
+TEST_CASE("with the effector's rotation the chain's last frame is the effector joint's frame",
+          "[cpu][chain][orientation]") {
+  // Orientation-aware IK solves for the rotation the takes record (the effector joint's world
+  // rotation): the wrist's channels join the chain and leave the effector point where it was.
+  Skeleton cmu = read_bvh(kBvhDir / "01_01.bvh").skeleton;
+  const ChainModel point = make_chain(cmu, "01_01.bvh", "RightArm", "RightHand");
+  const ChainModel frame = make_chain(cmu, "01_01.bvh", "RightArm", "RightHand", true);
+  const int hand = cmu.find("RightHand");
+  REQUIRE(frame.dofs.size() == point.dofs.size() + 3);
+  CHECK(frame.dofs.back().joint == hand);
+  CHECK(frame.dofs[point.dofs.size()].offset == cmu.joints[hand].offset);
+  CHECK(frame.effector_offset == glm::dvec3(0.0));
+  // An end site has no channels: its chain is the same either way.
+  const Skeleton human = default_human();
+  const ChainModel to_end = make_chain(human, "t", "RightArm", "RightHand_end");
+  const ChainModel to_end_frame = make_chain(human, "t", "RightArm", "RightHand_end", true);
+  CHECK(dof_names(to_end_frame) == dof_names(to_end));
+  CHECK(to_end_frame.effector_offset == to_end.effector_offset);
+
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> angle(-1.0, 1.0);
+  const glm::dmat4 base = chain_base(frame, Actor{});
+  for (int i = 0; i < 20; ++i) {
+    std::vector<double> pose(cmu.channel_count, 0.0), q;
+    for (const ChainDof& dof : frame.dofs) {
+      q.push_back(angle(rng));
+      pose[dof.channel] = q.back() * 180.0 / kPi;
+    }
+    const std::vector<glm::dmat4> world = forward_kinematics(cmu, pose);
+    const glm::dquat expected = glm::quat_cast(glm::dmat3(world[hand]));
+    CHECK(rotation_angle(effector_rotation(frame, base, q), expected) < 1e-9);
+    CHECK(glm::length(effector_position(frame, base, q) - glm::dvec3(world[hand][3])) < 1e-9);
+    const std::vector<double> arm_only(q.begin(), q.begin() + std::ptrdiff_t(point.dofs.size()));
+    CHECK(glm::length(effector_position(point, base, arm_only) -
+                      effector_position(frame, base, q)) < 1e-9);
+  }
 }

@@ -16,6 +16,7 @@
 #include "massreach/defaults.hpp"
 #include "massreach/ik.hpp"
 #include "massreach/io.hpp"
+#include "massreach/plan.hpp"
 #include "massreach/skeleton.hpp"
 #include "support.hpp"
 
@@ -637,4 +638,91 @@ TEST_CASE("a limits file's \"body\" sets the rest posture of joints outside the 
     check_refused({"retarget", "--ik", "--backend", "cpu", "--out", out.string(), "--limits", file},
                   out, {file, message});
   }
+}
+
+TEST_CASE("retarget --ik --orientation-weight brings the hand to the demos' orientation",
+          "[cpu][cli][ik][orientation]") {
+  TempDir dir;
+  const double weight = 0.3;
+  const PoseJob job = reachable_pose_job(weight);
+  const fs::path demos = write_text(dir / "demos.json", demos_json(job.demos).dump());
+  const fs::path targets = write_text(dir / "targets.json", targets_json(job.targets).dump());
+  const fs::path out = dir / "out";
+  const CliRun run = run_cli({"retarget", "--demos", demos.string(), "--targets", targets.string(),
+                              "--ik", "--orientation-weight", "0.3", "--bvh", "0", "--backend",
+                              "cpu", "--verify", "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+  CHECK_THAT(run.output, Contains("orientation error"));
+  CHECK_THAT(run.output, Contains("ik_orientation_error.npy"));
+
+  JobSpec spec;
+  spec.ik = true;
+  spec.settings.orientation_weight = weight;
+  const VirtualHuman human = load_virtual_human(spec);
+  // The wrist is in the chain: 7 DOFs through RightHand_end, whose parent is the wrist.
+  REQUIRE(human.chain.dofs.size() == 7);
+  const IkResult r = read_ik_result(out, human.chain);
+  CHECK(r.clips["job"]["files"]["ik_orientation_error"] == "ik_orientation_error.npy");
+  const NpyArray turn_error = read_npy(out / "ik_orientation_error.npy");
+  const std::uint64_t frames = job.demos.demos[0].hand.size();
+  REQUIRE(turn_error.type == NpyType::Float32);
+  REQUIRE(turn_error.shape == std::vector<std::uint64_t>{2 * frames});
+  const NpyArray clip_max = read_npy(out / "clip_ik_max_orientation_error.npy");
+  REQUIRE(clip_max.shape == std::vector<std::uint64_t>{2});
+
+  const std::size_t dofs = human.chain.dofs.size();
+  std::uint64_t converged = 0;
+  for (std::uint64_t c = 0; c < 2; ++c) {
+    const glm::dmat4 base = chain_base(human.chain, *job.targets.targets[c].actor);
+    float largest = 0.0f;
+    for (std::uint64_t f = 0; f < frames; ++f) {
+      const std::uint64_t p = c * frames + f;
+      std::vector<double> q(dofs);
+      for (std::size_t k = 0; k < dofs; ++k) q[k] = r.joints.floats()[p * dofs + k];
+      // The written joints, by FK, against the recorded orientation turned by the frame change.
+      const double turn =
+          rotation_angle(effector_rotation(human.chain, base, q), job.turns[c] * job.recorded[f]);
+      CHECK(turn < 3.14159265358979323846 / 180.0);
+      CHECK(std::abs(turn - double(turn_error.floats()[p])) < 1e-4);
+      CHECK(r.ik_error.floats()[p] < 1e-4f);
+      largest = std::max(largest, turn_error.floats()[p]);
+      if (r.ik_status.bytes()[p] == 0) ++converged;
+    }
+    CHECK(clip_max.floats()[c] == largest);
+  }
+  CHECK(converged >= 2 * frames * 95 / 100);
+  CHECK_THAT(run.output, Contains("verify:   ok"));
+
+  // Weight 0: the position-only job, with no orientation output.
+  const fs::path plain = dir / "plain";
+  const CliRun position_only =
+      run_cli({"retarget", "--demos", demos.string(), "--targets", targets.string(), "--ik",
+               "--bvh", "0", "--backend", "cpu", "--out", plain.string()});
+  REQUIRE(position_only.exit_code == 0);
+  CHECK_FALSE(fs::exists(plain / "ik_orientation_error.npy"));
+  CHECK_FALSE(read_json(plain / "clips.json")["job"]["files"].contains("ik_orientation_error"));
+}
+
+TEST_CASE("retarget refuses a bad orientation weight and demos without orientations",
+          "[cpu][cli][ik][orientation]") {
+  TempDir dir;
+  const PoseJob job = reachable_pose_job(0.3);
+  DemoSet bare = job.demos;
+  bare.demos[0].hand_orientation.clear();
+  const fs::path demos = write_text(dir / "demos.json", demos_json(job.demos).dump());
+  const fs::path bare_demos = write_text(dir / "bare.json", demos_json(bare).dump());
+  const fs::path targets = write_text(dir / "targets.json", targets_json(job.targets).dump());
+  const fs::path out = dir / "out";
+  const auto args = [&](const fs::path& d, std::vector<std::string> extra) {
+    std::vector<std::string> a{"retarget",  "--demos", d.string(), "--targets", targets.string(),
+                               "--backend", "cpu",     "--out",    out.string()};
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  };
+  check_refused(args(demos, {"--ik", "--orientation-weight", "-1"}), out, {"--orientation-weight"});
+  check_refused(args(demos, {"--orientation-weight", "0.3"}), out,
+                {"--orientation-weight", "--ik"});
+  check_refused(args(bare_demos, {"--ik", "--orientation-weight", "0.3"}), out,
+                {"bare.json", "pose-reach", "hand_orientation"});
 }

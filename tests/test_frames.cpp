@@ -85,3 +85,33 @@ TEST_CASE("degenerate anchors give finite frames and a flag", "[cpu][frames]") {
     CHECK(std::abs(std::abs(glm::determinant(f.basis)) - 1.0) < 1e-12);
   }
 }
+
+TEST_CASE("the orientation frame change is a proper rotation, R_target R_demo^T",
+          "[cpu][frames][orientation]") {
+  std::mt19937_64 rng(7);
+  for (int i = 0; i < 500; ++i) {
+    for (AxisMode axis : {AxisMode::Up, AxisMode::Object}) {
+      const Frame demo = build_frame({random_point(rng, 3.0), random_rotation(rng)},
+                                     random_point(rng, 3.0), {0, 1, 0}, axis, true);
+      const Frame target = build_frame({random_point(rng, 3.0), random_rotation(rng)},
+                                       random_point(rng, 3.0), {0, 1, 0}, axis, true);
+      // Both bases are left-handed, so their product is a rotation.
+      CHECK(glm::determinant(demo.basis) == Approx(-1.0).margin(1e-12));
+      CHECK(glm::determinant(target.basis) == Approx(-1.0).margin(1e-12));
+      const glm::dmat3 change = target.basis * glm::transpose(demo.basis);
+      CHECK(glm::determinant(change) == Approx(1.0).margin(1e-12));
+      // The hand's orientation turns as its path does: a direction carried by the hand maps as a
+      // direction of the path.
+      const glm::dquat hand = random_rotation(rng);
+      const glm::dquat mapped = decode_orientation(target, encode_orientation(demo, hand));
+      const glm::dmat3 expected = change * glm::mat3_cast(hand);
+      const glm::dmat3 got = glm::mat3_cast(mapped);
+      for (int c = 0; c < 3; ++c) CHECK(max_abs(got[c] - expected[c]) < 1e-12);
+      const glm::dvec3 step = random_point(rng, 1.0);
+      const glm::dvec3 p = random_point(rng, 2.0);
+      const glm::dvec3 path_step =
+          decode(target, encode(demo, p + step)) - decode(target, encode(demo, p));
+      CHECK(max_abs(path_step / (target.scale / demo.scale) - change * step) < 1e-9);
+    }
+  }
+}

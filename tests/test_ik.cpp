@@ -743,3 +743,227 @@ TEST_CASE("hard jobs: the solver in float agrees with double frame by frame", "[
   CHECK(double(same) >= 0.99 * double(frames));
   CHECK(double(residuals_within) >= 0.99 * double(residual_frames));
 }
+
+// Orientation-aware IK (IkSettings::orientation_weight).
+namespace {
+
+// The chain's last frame by the 4x4 matrices of reference_effector: its world rotation.
+glm::dquat reference_rotation(const ChainModel& chain, const glm::dmat4& base,
+                              const std::vector<double>& q) {
+  glm::dmat4 frame = base;
+  for (std::size_t k = 0; k < q.size(); ++k) {
+    glm::dvec3 axis(0.0);
+    axis[chain.dofs[k].axis] = 1.0;
+    frame = glm::rotate(glm::translate(frame, chain.dofs[k].offset), q[k], axis);
+  }
+  return glm::quat_cast(glm::dmat3(frame));
+}
+
+// Clips of smooth random joint paths inside the limits (reachable_trajectories' paths, 120 Hz),
+// with the orientation of the chain's last frame along them: every pose target is reachable.
+struct PoseTrajectories {
+  Trajectories positions;
+  std::vector<std::vector<glm::dquat>> orientations;
+};
+
+PoseTrajectories reachable_pose_trajectories(const ChainModel& chain, const glm::dmat4& base,
+                                             std::uint64_t seed, int clip_count, int frames,
+                                             double amplitude) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> freq(0.05, 0.4);  // Hz
+  std::uniform_real_distribution<double> phase(0.0, 2.0 * kPi);
+  PoseTrajectories out;
+  for (int c = 0; c < clip_count; ++c) {
+    std::vector<std::array<double, 4>> paths;
+    for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
+      paths.push_back({freq(rng), phase(rng), freq(rng), phase(rng)});
+    }
+    std::vector<glm::dvec3> clip;
+    std::vector<glm::dquat> turns;
+    std::vector<double> q(chain.dofs.size());
+    for (int f = 0; f < frames; ++f) {
+      const double t = f / 120.0;
+      for (std::size_t k = 0; k < q.size(); ++k) {
+        const ChainDof& d = chain.dofs[k];
+        const auto& p = paths[k];
+        const double wave =
+            0.6 * std::sin(2 * kPi * p[0] * t + p[1]) + 0.4 * std::sin(2 * kPi * p[2] * t + p[3]);
+        q[k] = 0.5 * (d.lower + d.upper) + 0.5 * amplitude * (d.upper - d.lower) * wave;
+      }
+      clip.push_back(reference_effector(chain, base, q));
+      turns.push_back(reference_rotation(chain, base, q));
+    }
+    out.positions.clips.push_back(std::move(clip));
+    out.orientations.push_back(std::move(turns));
+  }
+  return out;
+}
+
+struct PoseRun {
+  Run run;
+  std::vector<double> orientation_error;  // recorded by the solver
+  std::vector<double> measured_turn;      // angle(FK rotation, target), by reference_rotation
+};
+
+PoseRun solve_all_poses(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
+                        const PoseTrajectories& trajectories) {
+  PoseRun out;
+  IkWorkspace ws;
+  const std::size_t n = chain.dofs.size();
+  for (std::size_t c = 0; c < trajectories.positions.clips.size(); ++c) {
+    const auto& clip = trajectories.positions.clips[c];
+    std::vector<double> joints(clip.size() * n);
+    std::vector<FrameSolve> solves(clip.size());
+    solve_clip(chain, settings, base, clip, kFrameTime, rest_posture(chain), joints, solves, ws, {},
+               ClipStart::Rest, trajectories.orientations[c]);
+    out.run.q.insert(out.run.q.end(), joints.begin(), joints.end());
+    for (std::size_t f = 0; f < clip.size(); ++f) {
+      const FrameSolve& s = solves[f];
+      out.run.error.push_back(s.error);
+      out.run.status.push_back(s.status);
+      out.run.iterations.push_back(s.iterations);
+      out.orientation_error.push_back(s.orientation_error);
+      const std::vector<double> q(joints.begin() + std::ptrdiff_t(f * n),
+                                  joints.begin() + std::ptrdiff_t((f + 1) * n));
+      out.measured_turn.push_back(
+          rotation_angle(reference_rotation(chain, base, q), trajectories.orientations[c][f]));
+    }
+  }
+  return out;
+}
+
+constexpr double kDegree = kPi / 180.0;
+
+}  // namespace
+
+TEST_CASE("the effector's rotation follows the chain semantics", "[cpu][ik][orientation]") {
+  std::mt19937_64 rng(41);
+  const ChainModel chain = human_arm();
+  for (int i = 0; i < 50; ++i) {
+    const std::vector<double> q = random_pose(rng, chain);
+    const glm::dquat solver = effector_rotation(chain, arm_base(), q);
+    CHECK(rotation_angle(solver, reference_rotation(chain, arm_base(), q)) < 1e-9);
+  }
+}
+
+TEST_CASE("orientation-aware IK reaches reachable pose targets within 1 degree",
+          "[cpu][ik][orientation]") {
+  const ChainModel chain = human_arm();
+  const PoseTrajectories poses = reachable_pose_trajectories(chain, arm_base(), 17, 6, 240, 0.6);
+  IkSettings settings;
+  settings.orientation_weight = 0.3;
+  const PoseRun run = solve_all_poses(chain, settings, arm_base(), poses);
+  const std::size_t frames = run.run.status.size();
+  std::size_t converged = 0, within_degree = 0;
+  for (std::size_t f = 0; f < frames; ++f) {
+    // The recorded error is the angle FK gives: the solver does not report what it did not reach.
+    CHECK(std::abs(run.orientation_error[f] - run.measured_turn[f]) < 1e-9);
+    if (run.run.status[f] == IkStatus::Converged) {
+      ++converged;
+      CHECK(run.run.error[f] <= settings.tolerance);
+      CHECK(run.measured_turn[f] <= settings.orientation_tolerance + 1e-12);
+    }
+    if (run.measured_turn[f] <= kDegree && run.run.error[f] <= 1e-4) ++within_degree;
+  }
+  std::printf(
+      "orientation IK on reachable poses: %zu of %zu frames converged, %zu within 1 deg "
+      "and 0.1 mm\n",
+      converged, frames, within_degree);
+  CHECK(converged >= frames * 99 / 100);
+  CHECK(within_degree == frames);
+}
+
+TEST_CASE("position-only IK leaves the hand's orientation to chance", "[cpu][ik][orientation]") {
+  // The same pose targets solved for position alone: the orientation is off by far more, so the
+  // test above measures the orientation rows at work.
+  const ChainModel chain = human_arm();
+  const PoseTrajectories poses = reachable_pose_trajectories(chain, arm_base(), 17, 6, 240, 0.6);
+  const PoseRun position_only = solve_all_poses(chain, IkSettings{}, arm_base(), poses);
+  double mean_turn = 0.0;
+  for (const double t : position_only.measured_turn) mean_turn += t;
+  mean_turn /= double(position_only.measured_turn.size());
+  CHECK(mean_turn > 10.0 * kDegree);
+  for (const double e : position_only.orientation_error) CHECK(e == 0.0);
+}
+
+TEST_CASE("orientation weight 0 is the position-only solve, bit for bit",
+          "[cpu][ik][orientation]") {
+  const ChainModel chain = human_arm();
+  const PoseTrajectories poses = reachable_pose_trajectories(chain, arm_base(), 23, 3, 120, 0.8);
+  const Run plain = solve_all(chain, IkSettings{}, arm_base(), poses.positions);
+  const PoseRun given = solve_all_poses(chain, IkSettings{}, arm_base(), poses);
+  REQUIRE(plain.q.size() == given.run.q.size());
+  CHECK(std::memcmp(plain.q.data(), given.run.q.data(), plain.q.size() * sizeof(double)) == 0);
+  CHECK(plain.error == given.run.error);
+  CHECK(plain.status == given.run.status);
+  CHECK(plain.iterations == given.run.iterations);
+}
+
+TEST_CASE("the 6 x 6 block solve inverts J J^T + lambda^2 I", "[cpu][ik][orientation]") {
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int trial = 0; trial < 20; ++trial) {
+    // Seven columns of 6 rows: position halves c_k, orientation halves a_k; A dense, row-major.
+    std::array<double, 36> a{};
+    glm::dmat3 p(1e-4), q(0.0), r(1e-4);
+    for (int k = 0; k < 7; ++k) {
+      std::array<double, 6> j{};
+      for (double& v : j) v = u(rng);
+      for (int row = 0; row < 6; ++row) {
+        for (int col = 0; col < 6; ++col) a[row * 6 + col] += j[row] * j[col];
+      }
+      const glm::dvec3 c(j[0], j[1], j[2]), o(j[3], j[4], j[5]);
+      p += glm::outerProduct(c, c);
+      q += glm::outerProduct(c, o);
+      r += glm::outerProduct(o, o);
+    }
+    for (int row = 0; row < 6; ++row) a[row * 6 + row] += 1e-4;
+    const glm::dvec3 bp(u(rng), u(rng), u(rng)), bo(u(rng), u(rng), u(rng));
+    glm::dvec3 yp, yo;
+    detail::solve_spd6(p, q, r, bp, bo, yp, yo);
+    const std::array<double, 6> y{yp.x, yp.y, yp.z, yo.x, yo.y, yo.z};
+    const std::array<double, 6> b{bp.x, bp.y, bp.z, bo.x, bo.y, bo.z};
+    for (int row = 0; row < 6; ++row) {
+      double sum = 0.0;
+      for (int col = 0; col < 6; ++col) sum += a[row * 6 + col] * y[col];
+      CHECK(std::abs(sum - b[row]) < 1e-8);
+    }
+  }
+}
+
+TEST_CASE("orientation-aware IK in float agrees with double on statuses",
+          "[cpu][ik][orientation]") {
+  // The GPU mirrors detail::solve in float (shaders/ik_solve.glsl).
+  const ChainModel chain = human_arm();
+  const PoseTrajectories poses = reachable_pose_trajectories(chain, arm_base(), 29, 4, 240, 0.6);
+  IkSettings settings;
+  settings.orientation_weight = 0.3;
+  const PoseRun reference = solve_all_poses(chain, settings, arm_base(), poses);
+  std::size_t agree = 0, frames = 0;
+  double largest_turn_gap = 0.0;
+  const std::size_t n = chain.dofs.size();
+  for (std::size_t c = 0; c < poses.positions.clips.size(); ++c) {
+    std::array<float, kMaxChainDofs> q{};
+    const std::vector<double> rest = rest_posture(chain);
+    for (std::size_t k = 0; k < n; ++k) q[k] = float(rest[k]);
+    std::array<detail::Vec3<float>, kMaxChainDofs> columns, joints, axes;
+    std::uint32_t budget = kIkRestartBudget;
+    for (std::size_t f = 0; f < poses.positions.clips[c].size(); ++f, ++frames) {
+      const FrameSolve s = detail::solve<float>(
+          chain, settings, arm_base(), poses.positions.clips[c][f], std::span(q.data(), n),
+          f > 0 ? float(kFrameTime) : 0.0f, budget, columns.data(), joints.data(),
+          &poses.orientations[c][f], axes.data());
+      if (s.status == reference.run.status[frames]) ++agree;
+      if (s.status == IkStatus::Converged && reference.run.status[frames] == IkStatus::Converged) {
+        largest_turn_gap = std::max(
+            largest_turn_gap, std::abs(s.orientation_error - reference.orientation_error[frames]));
+      }
+    }
+  }
+  std::printf(
+      "orientation IK float vs double: statuses agree on %zu of %zu frames, converged "
+      "orientation errors within %.3g rad\n",
+      agree, frames, largest_turn_gap);
+  CHECK(agree >= frames * 98 / 100);
+  CHECK(largest_turn_gap <= 1e-3);
+}

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <iostream>
 #include <span>
@@ -226,5 +227,111 @@ TEST_CASE("massreach retarget --ik --backend vulkan --verify passes", "[gpu][ik]
   INFO(run.output);
   CHECK(run.exit_code == 0);
   CHECK(run.output.find("backend:  vulkan") != std::string::npos);
+  CHECK(run.output.find("verify:   ok") != std::string::npos);
+}
+
+TEST_CASE("orientation-aware GPU IK matches the CPU reference frame by frame",
+          "[gpu][ik][orientation]") {
+  // The friendly job's demos with the rest posture's orientation (with_rest_orientation), so some
+  // targets' orientations are reachable and some are not: every status, both sides compared by
+  // --verify's rules, the reference solving each frame from the GPU's previous one.
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  const JobPlan plan = with_rest_orientation(random_reach_plan(120, 60, 5), 0.3);
+  const RetargetPlan& rp = plan.retarget;
+  const ChainModel& chain = plan.ik->chain;
+  const std::size_t dofs = chain.dofs.size();
+  VulkanBackend backend{VulkanOptions{}};
+  std::vector<float> joints, turn_error;
+  std::vector<std::uint8_t> status;
+  for (const ClipRange& range : plan_chunks(rp, backend.max_chunk_points(plan))) {
+    const ChunkResult r = backend.run(plan, range);
+    REQUIRE(r.ik_orientation_error.size() == r.ik_error.size());
+    joints.insert(joints.end(), r.joints.begin(), r.joints.end());
+    turn_error.insert(turn_error.end(), r.ik_orientation_error.begin(),
+                      r.ik_orientation_error.end());
+    status.insert(status.end(), r.ik_status.begin(), r.ik_status.end());
+  }
+  REQUIRE(status.size() == rp.point_count());
+
+  IkWorkspace ws;
+  ClipReference ref;
+  std::vector<glm::dquat> orientations;
+  std::vector<FrameSolve> solves;
+  std::uint64_t frames = 0, same_status = 0, both_converged = 0, apart = 0, residual_frames = 0,
+                worse = 0, reported_wrong = 0;
+  std::array<std::uint64_t, 4> seen{};
+  double largest_turn_apart = 0.0;
+  for (std::uint64_t c = 0; c < rp.clip_count(); ++c) {
+    reference_clip(plan, c, ws, ref);  // the hand targets
+    clip_orientations(rp, c, orientations);
+    const glm::dmat4& base = plan.ik->target_base[rp.target_of(c)];
+    const std::uint64_t first = rp.clip_first_point(c);
+    const std::vector<double> followed(
+        joints.begin() + std::ptrdiff_t(first * dofs),
+        joints.begin() + std::ptrdiff_t((first + ref.hand.size()) * dofs));
+    std::vector<double> ref_joints(followed.size());
+    solves.resize(ref.hand.size());
+    solve_clip(chain, plan.ik->settings, base, ref.hand, rp.demo_frame_time[rp.demo_of(c)],
+               rest_posture(chain), ref_joints, solves, ws, followed, ClipStart::Rest,
+               orientations);
+    for (std::size_t f = 0; f < solves.size(); ++f, ++frames) {
+      const std::uint64_t p = first + f;
+      const std::span<const double> qg(followed.data() + f * dofs, dofs);
+      const std::span<const double> qr(ref_joints.data() + f * dofs, dofs);
+      const double turn_g = rotation_angle(effector_rotation(chain, base, qg), orientations[f]);
+      const double turn_r = rotation_angle(effector_rotation(chain, base, qr), orientations[f]);
+      // The GPU's own orientation error is the angle its joints give (float rounding apart).
+      reported_wrong += !(std::abs(double(turn_error[p]) - turn_g) <= 1e-4);
+      ++seen[std::size_t(solves[f].status)];
+      same_status += status[p] == static_cast<std::uint8_t>(solves[f].status);
+      if (status[p] == 0 && solves[f].status == IkStatus::Converged) {
+        ++both_converged;
+        const double d =
+            glm::length(effector_position(chain, base, qg) - effector_position(chain, base, qr));
+        const double turn =
+            rotation_angle(effector_rotation(chain, base, qg), effector_rotation(chain, base, qr));
+        largest_turn_apart = std::max(largest_turn_apart, turn);
+        apart += !(d <= 1e-4 && turn <= 2e-3);
+      } else {
+        ++residual_frames;
+        const double excess = glm::length(effector_position(chain, base, qg) - ref.hand[f]) -
+                              glm::length(effector_position(chain, base, qr) - ref.hand[f]);
+        worse += !(excess <= 1e-4 && turn_g - turn_r <= 1e-3);
+      }
+    }
+  }
+  std::printf(
+      "orientation GPU IK (%s): %llu frames, statuses agree %.4f%%, %llu both converged "
+      "(orientations within %.3g rad), %llu of %llu others worse, converged/cap/"
+      "unreachable/limit %llu/%llu/%llu/%llu\n",
+      backend.device_name().c_str(), static_cast<unsigned long long>(frames),
+      100.0 * double(same_status) / double(frames), static_cast<unsigned long long>(both_converged),
+      largest_turn_apart, static_cast<unsigned long long>(worse),
+      static_cast<unsigned long long>(residual_frames), static_cast<unsigned long long>(seen[0]),
+      static_cast<unsigned long long>(seen[1]), static_cast<unsigned long long>(seen[2]),
+      static_cast<unsigned long long>(seen[3]));
+  CHECK(both_converged > frames / 4);
+  CHECK(apart == 0);
+  CHECK(worse * 100 <= residual_frames);
+  CHECK(double(same_status) >= 0.99 * double(frames));
+  CHECK(reported_wrong == 0);
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
+TEST_CASE("retarget --ik --orientation-weight --backend vulkan --verify passes",
+          "[gpu][ik][orientation]") {
+  const test::TempDir dir;
+  const test::PoseJob job = test::reachable_pose_job(0.3);
+  const auto demos = test::write_text(dir / "demos.json", test::demos_json(job.demos).dump());
+  const auto targets =
+      test::write_text(dir / "targets.json", test::targets_json(job.targets).dump());
+  const test::CliRun run =
+      test::run_cli({"retarget", "--demos", demos.string(), "--targets", targets.string(), "--ik",
+                     "--orientation-weight", "0.3", "--bvh", "0", "--backend", "vulkan", "--verify",
+                     "--out", (dir / "out").string()});
+  INFO(run.output);
+  CHECK(run.exit_code == 0);
+  CHECK(run.output.find("backend:  vulkan") != std::string::npos);
+  CHECK(run.output.find("orient ") != std::string::npos);
   CHECK(run.output.find("verify:   ok") != std::string::npos);
 }

@@ -130,6 +130,14 @@ int run_retarget(const RetargetArgs& args) {
         static_cast<unsigned long long>(s.status_counts[1]),
         static_cast<unsigned long long>(s.status_counts[2]),
         static_cast<unsigned long long>(s.status_counts[3]), glm::degrees(s.max_joint_step));
+    if (plan.ik->settings.orientation_weight > 0.0) {
+      std::printf(
+          "orient:   weight %g m/rad: orientation error mean %.3g deg, largest %.3g deg "
+          "(ik_orientation_error.npy)\n",
+          plan.ik->settings.orientation_weight,
+          glm::degrees(s.points > 0 ? s.sum_orientation_error / double(s.points) : 0.0),
+          glm::degrees(s.max_orientation_error));
+    }
   }
   int status = 0;
   if (check) {
@@ -142,7 +150,10 @@ int run_retarget(const RetargetArgs& args) {
   for (const auto& [wanted, name] :
        {std::pair{written.hand, ", hand.npy"}, std::pair{written.joints, ", joints.npy"},
         std::pair{written.ik_error, ", ik_error.npy"},
-        std::pair{written.ik_status, ", ik_status.npy"}}) {
+        std::pair{written.ik_status, ", ik_status.npy"},
+        std::pair{
+            written.ik_orientation_error && plan.ik && plan.ik->settings.orientation_weight > 0.0,
+            ", ik_orientation_error.npy"}}) {
     if (wanted) files += name;
   }
   files += ", clip_*.npy";
@@ -206,9 +217,20 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
       ->capture_default_str()
       ->needs(ik);
+  cmd->add_option("--orientation-weight", args.settings.orientation_weight,
+                  "Solve the hand's orientation too (the demos' hand_orientation), its error "
+                  "weighted by W metres per radian; 0: position only")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber)
+      ->needs(ik);
+  cmd->add_option("--orientation-tolerance", args.settings.orientation_tolerance,
+                  "IK orientation tolerance (rad), with --orientation-weight")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber)
+      ->needs(ik);
   cmd->add_option("--outputs", args.outputs,
-                  "Per-frame arrays to write: hand,joints,ik_error,ik_status (default: all that "
-                  "apply)");
+                  "Per-frame arrays to write: hand,joints,ik_error,ik_status,ik_orientation_error "
+                  "(default: all that apply)");
   cmd->add_option("--shard", args.shard,
                   "I/N: compute only the I-th (from 0) of N slices of the clips (massreach merge "
                   "joins them)");

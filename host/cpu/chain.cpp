@@ -101,7 +101,7 @@ std::vector<double> rest_posture(const ChainModel& chain) {
 // without rotation channels only carry their offset on to the next DOF or the effector: the IK
 // moves rotations only.
 ChainModel make_chain(const Skeleton& skeleton, const std::string& file, const std::string& base,
-                      const std::string& effector) {
+                      const std::string& effector, bool with_effector_rotation) {
   ChainModel chain;
   chain.base_joint = find_joint(skeleton, file, base);
   chain.effector_joint = find_joint(skeleton, file, effector);
@@ -119,6 +119,7 @@ ChainModel make_chain(const Skeleton& skeleton, const std::string& file, const s
   std::reverse(path.begin(), path.end());
 
   glm::dvec3 carried(0.0);  // offsets of joints that add no DOF, waiting for the next one
+  if (with_effector_rotation) path.push_back(chain.effector_joint);
   for (int j : path) {
     const Joint& joint = skeleton.joints[j];
     carried += joint.offset;
@@ -134,7 +135,11 @@ ChainModel make_chain(const Skeleton& skeleton, const std::string& file, const s
       carried = glm::dvec3(0.0);
     }
   }
-  chain.effector_offset = carried + skeleton.joints[chain.effector_joint].offset;
+  // The effector's own offset is already carried (or taken by its first DOF) when its rotation
+  // channels are in the chain.
+  chain.effector_offset =
+      carried +
+      (with_effector_rotation ? glm::dvec3(0.0) : skeleton.joints[chain.effector_joint].offset);
 
   if (chain.dofs.empty()) {
     throw InputError(file, joint_place(base),

@@ -25,8 +25,11 @@ void reference_clip(const JobPlan& plan, std::uint64_t clip, IkWorkspace& ws, Cl
   const std::size_t dofs = chain.dofs.size();
   out.joints.resize(std::size_t{frames} * dofs);
   std::vector<FrameSolve> solves(frames);
+  std::vector<glm::dquat> orientations;
+  if (plan.ik->settings.orientation_weight > 0.0) clip_orientations(rp, clip, orientations);
   solve_clip(chain, plan.ik->settings, plan.ik->target_base[rp.target_of(clip)], out.hand,
-             rp.demo_frame_time[rp.demo_of(clip)], rest_posture(chain), out.joints, solves, ws);
+             rp.demo_frame_time[rp.demo_of(clip)], rest_posture(chain), out.joints, solves, ws, {},
+             ClipStart::Rest, orientations);
   store_solves(solves, out);
 }
 
@@ -58,6 +61,8 @@ class CpuBackend final : public Backend {
     out.joints.resize(points * dofs);
     out.ik_error.resize(plan.ik ? points : 0);
     out.ik_status.resize(plan.ik ? points : 0);
+    const bool oriented = plan.ik && plan.ik->settings.orientation_weight > 0.0;
+    out.ik_orientation_error.resize(oriented ? points : 0);
     // A thread start costs about as much as decoding tens of thousands of points.
     const unsigned threads = static_cast<unsigned>(
         std::clamp<std::uint64_t>(points * (plan.ik ? 64 : 1) / kPointsPerThread, 1, threads_));
@@ -77,6 +82,9 @@ class CpuBackend final : public Backend {
         for (std::size_t f = 0; f < clip.hand.size(); ++f) {
           out.ik_error[at + f] = static_cast<float>(clip.ik_error[f]);
           out.ik_status[at + f] = static_cast<std::uint8_t>(clip.ik_status[f]);
+          if (oriented) {
+            out.ik_orientation_error[at + f] = static_cast<float>(clip.ik_orientation_error[f]);
+          }
         }
       }
     });
@@ -85,6 +93,7 @@ class CpuBackend final : public Backend {
     result.joints = out.joints;
     result.ik_error = out.ik_error;
     result.ik_status = out.ik_status;
+    result.ik_orientation_error = out.ik_orientation_error;
     return result;
   }
 
@@ -95,6 +104,7 @@ class CpuBackend final : public Backend {
     std::vector<float> joints;
     std::vector<float> ik_error;
     std::vector<std::uint8_t> ik_status;
+    std::vector<float> ik_orientation_error;
   };
   static constexpr std::uint32_t kSlots = 2;
   unsigned threads_;

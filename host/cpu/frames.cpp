@@ -47,6 +47,12 @@ std::vector<std::string> frame_flag_names(std::uint32_t flags) {
   return names;
 }
 
+glm::dquat frame_rotation(const Frame& f) {
+  glm::dmat3 proper = f.basis;
+  proper[2] = -proper[2];
+  return glm::normalize(glm::quat_cast(proper));
+}
+
 Frame build_frame(const ObjectPose& object, const glm::dvec3& anchor, const glm::dvec3& up,
                   AxisMode axis, bool scale) {
   Frame frame;

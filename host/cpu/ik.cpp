@@ -2,6 +2,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <string>
 
 #include <glm/geometric.hpp>
 
@@ -41,6 +42,21 @@ glm::dvec3 effector_position(const ChainModel& chain, const glm::dmat4& base,
   return glm::dvec3(base * glm::dvec4(local, 1.0));
 }
 
+glm::dquat effector_rotation(const ChainModel& chain, const glm::dmat4& base,
+                             std::span<const double> q) {
+  detail::check_pose(chain, q.size());
+  std::array<glm::dvec3, kMaxChainDofs> columns, joints, axes;
+  glm::dmat3 rotation(1.0);
+  detail::forward<double>(chain, q.data(), columns.data(), joints.data(), axes.data(), &rotation);
+  return glm::normalize(glm::quat_cast(glm::dmat3(base) * rotation));
+}
+
+double rotation_angle(const glm::dquat& a, const glm::dquat& b) {
+  const glm::dquat d = glm::normalize(glm::conjugate(a) * b);
+  const double s = glm::length(glm::dvec3(d.x, d.y, d.z));
+  return 2.0 * std::atan2(s, std::abs(d.w));
+}
+
 void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::span<const double> q,
                        IkWorkspace& ws, std::span<double> jacobian) {
   detail::check_pose(chain, q.size());
@@ -65,6 +81,15 @@ FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, cons
                                ws.columns.data(), ws.joints.data());
 }
 
+FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
+                       const glm::dvec3& target, const glm::dquat& target_orientation,
+                       std::span<double> q, IkWorkspace& ws, double step_time) {
+  std::uint32_t restart_budget = ~std::uint32_t{0};
+  return detail::solve<double>(chain, settings, base, target, q, step_time, restart_budget,
+                               ws.columns.data(), ws.joints.data(), &target_orientation,
+                               ws.axes.data());
+}
+
 // Radians: float rounding of a joint limit of a few radians (2^-22 x 4, with margin).
 constexpr double kOnLimit = 1e-6;
 
@@ -72,12 +97,16 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
                 std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
                 std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow,
-                ClipStart from) {
+                ClipStart from, std::span<const glm::dquat> orientations) {
   const std::size_t dofs = chain.dofs.size();
   if (start.size() != dofs || joints.size() != targets.size() * dofs ||
       solves.size() != targets.size() || (!follow.empty() && follow.size() != joints.size())) {
     throw Error(
         "solve_clip: start, joints, solves and follow must match the chain and the frame count");
+  }
+  const bool oriented = settings.orientation_weight > 0.0;
+  if (oriented && orientations.size() != targets.size()) {
+    throw Error("solve_clip: orientation-aware IK needs one orientation target per frame");
   }
   std::array<double, kMaxChainDofs> q{};
   std::copy(start.begin(), start.end(), q.begin());
@@ -103,9 +132,9 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
     // The velocity bound holds between the clip's frames, and from `start` to the first one only
     // when the arm was holding it.
     const bool bounded = f > 0 || from == ClipStart::Held;
-    solves[f] =
-        detail::solve<double>(chain, settings, base, targets[f], pose, bounded ? frame_time : 0.0,
-                              restart_budget, ws.columns.data(), ws.joints.data());
+    solves[f] = detail::solve<double>(
+        chain, settings, base, targets[f], pose, bounded ? frame_time : 0.0, restart_budget,
+        ws.columns.data(), ws.joints.data(), oriented ? &orientations[f] : nullptr, ws.axes.data());
     std::copy(pose.begin(), pose.end(), joints.begin() + std::ptrdiff_t(f * dofs));
   }
 }

@@ -41,8 +41,10 @@
 #include <span>
 
 #include <glm/geometric.hpp>
+#include <glm/gtc/quaternion.hpp>
 #include <glm/mat3x3.hpp>
 #include <glm/mat4x4.hpp>
+#include <glm/matrix.hpp>
 #include <glm/vec3.hpp>
 
 #include "massreach/error.hpp"
@@ -59,14 +61,20 @@ inline constexpr double kLambdaShrink = 0.5;
 inline constexpr double kErrorClamp = 0.25;
 inline constexpr double kNullErrorScale = 0.02;
 
+inline constexpr double kOrientationClamp = 0.5;  // radians: orientation error per step, at most
+
 template <class T>
 using Vec3 = glm::vec<3, T, glm::defaultp>;
+template <class T>
+using Mat3 = glm::mat<3, 3, T, glm::defaultp>;
 
 // Forward kinematics and the Jacobian in one pass, in the base frame (the first DOF's offset is
 // from the base origin). Fills columns[k] = axis_k x (effector - joint_k) when columns is not
-// empty; joints is scratch. Returns the effector.
+// empty; joints is scratch. With `axes` (and columns) also the rotation axes axis_k, the angular
+// Jacobian's columns; with `rotation` the last frame's rotation. Returns the effector.
 template <class T>
-Vec3<T> forward(const ChainModel& chain, const T* q, Vec3<T>* columns, Vec3<T>* joints) {
+Vec3<T> forward(const ChainModel& chain, const T* q, Vec3<T>* columns, Vec3<T>* joints,
+                Vec3<T>* axes = nullptr, Mat3<T>* rotation = nullptr) {
   glm::mat<3, 3, T, glm::defaultp> r(T(1));
   Vec3<T> t(T(0));
   const std::size_t n = chain.dofs.size();
@@ -84,8 +92,10 @@ Vec3<T> forward(const ChainModel& chain, const T* q, Vec3<T>* columns, Vec3<T>* 
     if (columns != nullptr) {
       columns[k] = r[dof.axis];
       joints[k] = t;
+      if (axes != nullptr) axes[k] = r[dof.axis];
     }
   }
+  if (rotation != nullptr) *rotation = r;
   const Vec3<T> effector = t + r * Vec3<T>(chain.effector_offset);
   if (columns != nullptr) {
     for (std::size_t k = 0; k < n; ++k) columns[k] = glm::cross(columns[k], effector - joints[k]);
@@ -109,6 +119,63 @@ Vec3<T> solve_spd3(const std::array<T, 6>& a, const Vec3<T>& r) {
   return Vec3<T>(c00 * r.x + c01 * r.y + c02 * r.z, c01 * r.x + c11 * r.y + c12 * r.z,
                  c02 * r.x + c12 * r.y + c22 * r.z) /
          det;
+}
+
+// Solves A y = b for symmetric positive definite 6 x 6 A = [P Q; Q^T R] (3 x 3 blocks, y and b as
+// position and orientation halves) by its Schur complement S = R - Q^T P^-1 Q: y_o = S^-1 (b_o -
+// Q^T P^-1 b_p), y_p = P^-1 (b_p - Q y_o). Straight-line 3 x 3 algebra (no loops: lavapipe counts
+// every loop iteration of an invocation against one limit): the orientation-aware solve's
+// J J^T + lambda^2 I, whose blocks P and R are SPD with the damping.
+template <class T>
+void solve_spd6(const Mat3<T>& p, const Mat3<T>& q, const Mat3<T>& r, const Vec3<T>& bp,
+                const Vec3<T>& bo, Vec3<T>& yp, Vec3<T>& yo) {
+  const Mat3<T> p_inv = glm::inverse(p);
+  const Mat3<T> qt = glm::transpose(q);
+  const Mat3<T> schur = r - qt * p_inv * q;
+  yo = glm::inverse(schur) * (bo - qt * (p_inv * bp));
+  yp = p_inv * (bp - q * yo);
+}
+
+// The rotation vector (axis times angle, the angle in [0, pi]) of rotation matrix m.
+template <class T>
+Vec3<T> rotation_vector(const Mat3<T>& m) {
+  glm::qua<T, glm::defaultp> q = glm::quat_cast(m);
+  if (q.w < T(0)) q = -q;
+  const Vec3<T> v(q.x, q.y, q.z);
+  const T s = glm::length(v);
+  if (s == T(0)) return Vec3<T>(T(0));
+  return v * (T(2) * std::atan2(s, q.w) / s);
+}
+
+// What an orientation-aware frame adds: the goal rotation of the last frame in the base frame, the
+// weight of the orientation rows (metres per radian) and the orientation tolerance.
+template <class T>
+struct OrientationGoal {
+  Mat3<T> rotation;
+  T weight;
+  T tolerance;
+};
+
+// A posture's residual against the aim and the orientation goal.
+template <class T>
+struct PoseResidual {
+  Vec3<T> position;     // aim - effector
+  Vec3<T> orientation;  // rotation vector of goal R^T: the world-frame turn still to make
+  T weighted;           // sqrt(|position|^2 + weight^2 |orientation|^2)
+  bool converged;       // position within tolerance and orientation within its tolerance
+};
+
+template <class T>
+PoseResidual<T> pose_residual(const Vec3<T>& aim, const OrientationGoal<T>& goal,
+                              const Vec3<T>& effector, const Mat3<T>& rotation, T tolerance) {
+  PoseResidual<T> r;
+  r.position = aim - effector;
+  r.orientation = rotation_vector(goal.rotation * glm::transpose(rotation));
+  const T position = glm::length(r.position);
+  const T angle = glm::length(r.orientation);
+  r.weighted = std::sqrt(position * position + goal.weight * goal.weight * angle * angle);
+  r.converged = position <= tolerance && angle <= goal.tolerance;
+  return r;
 }
 
 inline void check_pose(const ChainModel& chain, std::size_t q_size) {
@@ -218,6 +285,123 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
   return error;
 }
 
+// The orientation-aware descent: as descend, with 6 rows, the position error's (clamped as there)
+// and the orientation error's rotation vector e_o (clamped to kOrientationClamp) times the weight
+// w, whose Jacobian rows are w axis_k (a world-frame turn about axis_k turns the last frame by as
+// much). J J^T + lambda^2 I is 6 x 6 (solve_spd6). Errors, acceptance and the pull use the weighted
+// residual; the loop ends when the pose converges (PoseResidual::converged). effector, rotation,
+// columns and axes are at q on entry and at the best posture on return. Returns the weighted
+// residual; `converged` says whether it converged.
+template <class T>
+T descend_pose(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim,
+               const OrientationGoal<T>& goal, const Box<T>& box,
+               const std::array<T, kMaxChainDofs>& anchor, T reach, T* q, Vec3<T>& effector,
+               Mat3<T>& rotation, Vec3<T>* columns, Vec3<T>* axes, Vec3<T>* joints,
+               std::uint32_t& iterations, bool& converged) {
+  const std::size_t n = chain.dofs.size();
+  const T tolerance = T(settings.tolerance);
+  const T max_step = T(settings.max_step);
+  const T lambda_min = T(kLambdaMin) * reach;
+  const T lambda_max = T(kLambdaMax) * reach;
+  const T error_clamp = T(kErrorClamp) * reach;
+  const T null_scale = T(kNullErrorScale) * reach;
+  const T w = goal.weight;
+
+  std::array<T, kMaxChainDofs> dq{}, trial{};
+  PoseResidual<T> residual = pose_residual(aim, goal, effector, rotation, tolerance);
+  T lambda = lambda_min;
+  for (std::uint32_t step = 0; !residual.converged && step < settings.max_iterations; ++step) {
+    ++iterations;
+    Vec3<T> ep = residual.position;
+    const T position_error = glm::length(ep);
+    if (position_error > error_clamp) ep *= error_clamp / position_error;
+    Vec3<T> eo = residual.orientation;
+    const T angle = glm::length(eo);
+    if (angle > T(kOrientationClamp)) eo *= T(kOrientationClamp) / angle;
+    eo *= w;
+    const T damping = lambda_min / lambda;
+    const T pull = T(settings.null_space_gain) * std::min(T(1), residual.weighted / null_scale) *
+                   damping * damping;
+
+    std::uint32_t frozen = 0;  // bit k: DOF k sits on a bound and this iteration's step pushes out
+    Vec3<T> yp, yo;
+    for (;;) {
+      // J J^T + lambda^2 I by blocks: position rows P, their cross terms Q, orientation rows R.
+      Mat3<T> p_block(lambda * lambda), q_block(T(0)), r_block(lambda * lambda);
+      Vec3<T> bp = ep, bo = eo;
+      for (std::size_t k = 0; k < n; ++k) {
+        if ((frozen >> k) & 1u) continue;
+        const Vec3<T> wa = w * axes[k];
+        p_block += glm::outerProduct(columns[k], columns[k]);
+        q_block += glm::outerProduct(columns[k], wa);
+        r_block += glm::outerProduct(wa, wa);
+        dq[k] = pull * (anchor[k] - q[k]);
+        bp -= columns[k] * dq[k];
+        bo -= wa * dq[k];
+      }
+      solve_spd6(p_block, q_block, r_block, bp, bo, yp, yo);
+      std::uint32_t newly_frozen = 0;
+      for (std::size_t k = 0; k < n; ++k) {
+        if ((frozen >> k) & 1u) continue;
+        const T step_k = glm::dot(columns[k], yp) + w * glm::dot(axes[k], yo) + dq[k];
+        if ((q[k] <= box.lower[k] && step_k < T(0)) || (q[k] >= box.upper[k] && step_k > T(0))) {
+          newly_frozen |= 1u << k;
+        }
+      }
+      if (newly_frozen == 0) break;
+      frozen |= newly_frozen;
+    }
+
+    T largest = T(0);
+    for (std::size_t k = 0; k < n; ++k) {
+      dq[k] = ((frozen >> k) & 1u) ? T(0)
+                                   : glm::dot(columns[k], yp) + w * glm::dot(axes[k], yo) + dq[k];
+      largest = std::max(largest, std::abs(dq[k]));
+    }
+    const T scale = largest > max_step ? max_step / largest : T(1);
+    for (std::size_t k = 0; k < n; ++k) {
+      trial[k] = std::clamp(q[k] + scale * dq[k], box.lower[k], box.upper[k]);
+    }
+
+    Mat3<T> trial_rotation;
+    const Vec3<T> trial_effector =
+        forward(chain, trial.data(), columns, joints, axes, &trial_rotation);
+    const PoseResidual<T> trial_residual =
+        pose_residual(aim, goal, trial_effector, trial_rotation, tolerance);
+    if (trial_residual.weighted < residual.weighted) {
+      std::copy_n(trial.begin(), n, q);
+      effector = trial_effector;
+      rotation = trial_rotation;
+      residual = trial_residual;
+      lambda = std::max(lambda * T(kLambdaShrink), lambda_min);
+    } else {
+      forward(chain, q, columns, joints, axes, &rotation);
+      lambda *= T(kLambdaGrow);
+      if (lambda > lambda_max) break;
+    }
+  }
+  converged = residual.converged;
+  return residual.weighted;
+}
+
+// Whether the box holds q at a stationary point of the objective whose gradient is `gradient`:
+// every projected component within `threshold`, and some DOF on a bound with the gradient pushing
+// it outward by more.
+template <class T>
+bool held_by_box(std::size_t n, const Box<T>& box, const T* q, const T* gradient, T threshold) {
+  bool held = false;
+  for (std::size_t k = 0; k < n; ++k) {
+    const bool at_lower = q[k] <= box.lower[k];
+    const bool at_upper = q[k] >= box.upper[k];
+    T projected = gradient[k];
+    if (at_lower) projected = std::min(projected, T(0));
+    if (at_upper) projected = std::max(projected, T(0));
+    if (std::abs(projected) > threshold) return false;
+    held = held || (at_lower && gradient[k] > threshold) || (at_upper && gradient[k] < -threshold);
+  }
+  return held;
+}
+
 // IkStatus::LimitBound's test at q (effector and columns at q): the projected gradient of
 // |aim - effector|^2 / 2 over the box is ~0 and some DOF is held on a bound by a positive
 // multiplier.
@@ -225,33 +409,85 @@ template <class T>
 bool blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec3<T>* columns,
                     const Vec3<T>& residual, T reach) {
   const T threshold = T(kIkStationarity) * reach * glm::length(residual);
-  bool held = false;
-  for (std::size_t k = 0; k < n; ++k) {
-    const T gradient = -glm::dot(columns[k], residual);
-    const bool at_lower = q[k] <= box.lower[k];
-    const bool at_upper = q[k] >= box.upper[k];
-    T projected = gradient;
-    if (at_lower) projected = std::min(projected, T(0));
-    if (at_upper) projected = std::max(projected, T(0));
-    if (std::abs(projected) > threshold) return false;
-    held = held || (at_lower && gradient > threshold) || (at_upper && gradient < -threshold);
-  }
-  return held;
+  std::array<T, kMaxChainDofs> gradient{};
+  for (std::size_t k = 0; k < n; ++k) gradient[k] = -glm::dot(columns[k], residual);
+  return held_by_box(n, box, q, gradient.data(), threshold);
 }
 
-// Runs descend from each start in order, the anchor (the warm start), the rest posture, the
-// seeds, each clamped into the box, until one brings the aim within tolerance; the restarts (all
-// but the first) only when `retry` and while restart_budget, the iterations restarts may still
-// spend, is not used up (each takes max_iterations from it). Leaves the best posture in q (the
-// earliest on ties within kIkTieRelative), with effector and columns at it; returns its error.
+// The same on the weighted residual of an orientation-aware frame: the gradient of
+// (|e_p|^2 + w^2 |e_o|^2) / 2 is -(column_k . e_p + w^2 axis_k . e_o).
 template <class T>
-T search(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim, const Box<T>& box,
-         const std::array<T, kMaxChainDofs>& anchor, T reach, bool retry, T* q, Vec3<T>& effector,
-         Vec3<T>* columns, Vec3<T>* joints, std::uint32_t& iterations,
-         std::uint32_t& restart_budget) {
+bool pose_blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec3<T>* columns,
+                         const Vec3<T>* axes, const PoseResidual<T>& residual, T weight, T reach) {
+  const T threshold = T(kIkStationarity) * reach * residual.weighted;
+  std::array<T, kMaxChainDofs> gradient{};
+  for (std::size_t k = 0; k < n; ++k) {
+    gradient[k] = -(glm::dot(columns[k], residual.position) +
+                    weight * weight * glm::dot(axes[k], residual.orientation));
+  }
+  return held_by_box(n, box, q, gradient.data(), threshold);
+}
+
+// The local solve search() runs from each start, at() putting the FK state at q: the
+// position-only descent ...
+template <class T>
+struct PositionDescent {
+  const ChainModel& chain;
+  const IkSettings& settings;
+  const Vec3<T>& aim;
+  const Box<T>& box;
+  const std::array<T, kMaxChainDofs>& anchor;
+  T reach;
+  Vec3<T>& effector;
+  Vec3<T>* columns;
+  Vec3<T>* joints;
+
+  void at(const T* q) { effector = forward(chain, q, columns, joints); }
+  T run(T* q, std::uint32_t& iterations, bool& converged) {
+    const T error =
+        descend(chain, settings, aim, box, anchor, reach, q, effector, columns, joints, iterations);
+    converged = error <= T(settings.tolerance);
+    return error;
+  }
+};
+
+// ... and the orientation-aware one.
+template <class T>
+struct PoseDescent {
+  const ChainModel& chain;
+  const IkSettings& settings;
+  const Vec3<T>& aim;
+  const OrientationGoal<T>& goal;
+  const Box<T>& box;
+  const std::array<T, kMaxChainDofs>& anchor;
+  T reach;
+  Vec3<T>& effector;
+  Mat3<T>& rotation;
+  Vec3<T>* columns;
+  Vec3<T>* axes;
+  Vec3<T>* joints;
+
+  void at(const T* q) { effector = forward(chain, q, columns, joints, axes, &rotation); }
+  T run(T* q, std::uint32_t& iterations, bool& converged) {
+    return descend_pose(chain, settings, aim, goal, box, anchor, reach, q, effector, rotation,
+                        columns, axes, joints, iterations, converged);
+  }
+};
+
+// Runs the descent from each start in order, the anchor (the warm start), the rest posture, the
+// seeds, each clamped into the box, until one converges; the restarts (all but the first) only
+// when `retry` and while restart_budget, the iterations restarts may still spend, is not used up
+// (each takes max_iterations from it). Leaves the best posture in q (the smallest error, the
+// earliest on ties within kIkTieRelative), with the descent's FK state at it; returns its error and
+// sets `converged` to whether it converged.
+template <class T, class Descent>
+T search(const ChainModel& chain, const IkSettings& settings, const Box<T>& box,
+         const std::array<T, kMaxChainDofs>& anchor, bool retry, T* q, Descent& descent,
+         std::uint32_t& iterations, std::uint32_t& restart_budget, bool& converged) {
   const std::size_t n = chain.dofs.size();
   std::array<T, kMaxChainDofs> best{};
   T best_error = T(0);
+  bool best_converged = false;
   bool last_is_best = true;
   for (std::uint32_t start = 0; start < 2 + kIkSeedStarts; ++start) {
     if (start > 0 && (!retry || restart_budget == 0)) break;
@@ -261,30 +497,37 @@ T search(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim
                                    : seed_start(start - 2, k, box.lower[k], box.upper[k]);
       q[k] = std::clamp(value, box.lower[k], box.upper[k]);
     }
-    effector = forward(chain, q, columns, joints);
-    const T error =
-        descend(chain, settings, aim, box, anchor, reach, q, effector, columns, joints, iterations);
+    descent.at(q);
+    bool start_converged = false;
+    const T error = descent.run(q, iterations, start_converged);
     if (start > 0) restart_budget -= std::min(restart_budget, settings.max_iterations);
     last_is_best = start == 0 || error < best_error * (T(1) - T(kIkTieRelative));
     if (last_is_best) {
       best_error = error;
+      best_converged = start_converged;
       std::copy_n(q, n, best.begin());
     }
-    if (best_error <= T(settings.tolerance)) break;
+    if (best_converged) break;
   }
   if (!last_is_best) {
     std::copy_n(best.begin(), n, q);
-    effector = forward(chain, q, columns, joints);
+    descent.at(q);
   }
+  converged = best_converged;
   return best_error;
 }
 
+// One frame. With a target orientation and settings.orientation_weight > 0 (axes then holds
+// the angular columns' scratch), orientation-aware; else the position-only solve.
 template <class T>
 FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                  const glm::dvec3& target, std::span<T> q, T step_time,
-                 std::uint32_t& restart_budget, Vec3<T>* columns, Vec3<T>* joints) {
+                 std::uint32_t& restart_budget, Vec3<T>* columns, Vec3<T>* joints,
+                 const glm::dquat* target_orientation = nullptr, Vec3<T>* axes = nullptr) {
   check_pose(chain, q.size());
   const std::size_t n = chain.dofs.size();
+  const bool oriented = settings.orientation_weight > 0.0 && target_orientation != nullptr;
+  if (oriented && axes == nullptr) throw Error("orientation-aware IK needs the axes' scratch");
 
   const glm::dmat3 base_rotation(base);
   const Vec3<T> goal(glm::transpose(base_rotation) * (target - glm::dvec3(base[3])));
@@ -315,17 +558,39 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
 
   Vec3<T> effector;
   std::uint32_t iterations = 0;
-  // Beyond the aim radius the status is settled, and the warm start stretches the arm.
-  const T best_error = search(chain, settings, aim, box, anchor, reach, !beyond, q.data(), effector,
-                              columns, joints, iterations, restart_budget);
+  bool converged = false;
+  bool held = false;
   FrameSolve result;
+  // Beyond the aim radius the status is settled, and the warm start stretches the arm.
+  if (!oriented) {
+    PositionDescent<T> descent{chain, settings, aim, box, anchor, reach, effector, columns, joints};
+    search(chain, settings, box, anchor, !beyond, q.data(), descent, iterations, restart_budget,
+           converged);
+    held =
+        !beyond && !converged && blocked_by_box(n, box, q.data(), columns, aim - effector, reach);
+  } else {
+    // The goal of the last frame's rotation, in the base frame.
+    const OrientationGoal<T> orientation{
+        Mat3<T>(glm::transpose(base_rotation) * glm::mat3_cast(*target_orientation)),
+        T(settings.orientation_weight), T(settings.orientation_tolerance)};
+    Mat3<T> rotation(T(1));
+    PoseDescent<T> descent{chain, settings, aim,      orientation, box,  anchor,
+                           reach, effector, rotation, columns,     axes, joints};
+    search(chain, settings, box, anchor, !beyond, q.data(), descent, iterations, restart_budget,
+           converged);
+    const PoseResidual<T> residual = pose_residual(aim, orientation, effector, rotation, tolerance);
+    result.orientation_error = double(glm::length(residual.orientation));
+    held =
+        !beyond && !converged &&
+        pose_blocked_by_box(n, box, q.data(), columns, axes, residual, orientation.weight, reach);
+  }
   result.error = double(glm::length(goal - effector));
   result.iterations = iterations;
   if (beyond) {
     result.status = IkStatus::Unreachable;
-  } else if (best_error <= tolerance) {
+  } else if (converged) {
     result.status = IkStatus::Converged;
-  } else if (blocked_by_box(n, box, q.data(), columns, aim - effector, reach)) {
+  } else if (held) {
     result.status = IkStatus::LimitBound;
   } else {
     result.status = IkStatus::IterationCap;

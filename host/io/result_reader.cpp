@@ -65,6 +65,11 @@ void record_job_spec(const JobSpec& spec, const std::string& chain_names, json& 
                           {"tolerance", spec.settings.tolerance},
                           {"null_space_gain", spec.settings.null_space_gain},
                           {"max_step", spec.settings.max_step}};
+    // Only orientation-aware jobs: a position-only job's record stays as it was.
+    if (spec.settings.orientation_weight > 0.0) {
+      job["ik_settings"]["orientation_weight"] = spec.settings.orientation_weight;
+      job["ik_settings"]["orientation_tolerance"] = spec.settings.orientation_tolerance;
+    }
   }
 }
 
@@ -113,6 +118,12 @@ JobSpec read_job_spec(const json& job, const std::string& file) {
         jf::number(jf::require(settings, "null_space_gain", sctx), sctx.field("null_space_gain"));
     spec.settings.max_step =
         jf::number(jf::require(settings, "max_step", sctx), sctx.field("max_step"));
+    if (const json* weight = jf::optional(settings, "orientation_weight", sctx)) {
+      spec.settings.orientation_weight = jf::number(*weight, sctx.field("orientation_weight"));
+      spec.settings.orientation_tolerance =
+          jf::number(jf::require(settings, "orientation_tolerance", sctx),
+                     sctx.field("orientation_tolerance"));
+    }
   }
   return spec;
 }

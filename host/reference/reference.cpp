@@ -98,9 +98,24 @@ void independent_reference_clip(const PreparedJob& job, std::uint64_t clip, IkWo
   const std::size_t frames = out.hand.size();
   const double frame_time = demo.time.size() > 1 ? demo.time[1] - demo.time[0] : 0.0;
   out.joints.resize(frames * dofs);
+  // The hand orientations through the same change of frame: R' R^T q, R' R^T = sum over the axes
+  // of to.a from.a^T (a proper rotation: both bases are left-handed).
+  std::vector<glm::dquat> orientations;
+  if (ik.settings.orientation_weight > 0.0) {
+    glm::dmat3 change(0.0);
+    for (int i = 0; i < 3; ++i) {
+      for (int j = 0; j < 3; ++j) {
+        change[j][i] = to.x[i] * from.x[j] + to.y[i] * from.y[j] + to.z[i] * from.z[j];
+      }
+    }
+    const glm::dquat turn = glm::quat_cast(change);
+    for (const glm::dquat& q : demo.hand_orientation) {
+      orientations.push_back(glm::normalize(turn * q));
+    }
+  }
   std::vector<FrameSolve> solves(frames);
   solve_clip(ik.chain, ik.settings, ik.target_base[clip % targets], out.hand, frame_time,
-             rest_posture(ik.chain), out.joints, solves, ws, follow);
+             rest_posture(ik.chain), out.joints, solves, ws, follow, ClipStart::Rest, orientations);
   store_solves(solves, out);
 }
 

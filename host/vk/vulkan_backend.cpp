@@ -18,9 +18,10 @@ namespace {
 // The outputs of one chunk slot together stay within this, so memory is bounded for any job size.
 constexpr vk::DeviceSize kOutputBudgetBytes = 64ull << 20;
 constexpr vk::DeviceSize kHandBytesPerPoint = 3 * sizeof(float);
-// Joints (dofs floats), error (float) and status (uint32: the host narrows it to uint8) per point.
-constexpr vk::DeviceSize ik_bytes_per_point(std::uint64_t dofs) {
-  return (dofs + 2) * sizeof(float);
+// Joints (dofs floats), error (float), status (uint32: the host narrows it to uint8) and,
+// orientation-aware, the orientation error (float) per point.
+constexpr vk::DeviceSize ik_bytes_per_point(std::uint64_t dofs, bool oriented) {
+  return (dofs + 2 + (oriented ? 1 : 0)) * sizeof(float);
 }
 // Two chunk slots used alternately, so a caller may write chunk k out while k+1 is computed.
 constexpr std::uint32_t kSlots = 2;
@@ -36,11 +37,40 @@ enum IkBinding : std::uint32_t {
   kIkErrors,
   kIkStatuses,
   kIkTargetFrames,
+  kIkDemoOrientations,
+  kIkTargetRotations,
+  kIkOrientationErrors,
   kIkBindingCount
 };
-// The buffers of the per-plan input arena, and of each slot in the output arena.
-enum InputBuffer : std::size_t { kInputPoints, kInputFrames, kInputBases, kInputChain };
-enum OutputBuffer : std::size_t { kOutHand, kOutJoints, kOutErrors, kOutStatuses, kOutputCount };
+// The buffers of the per-plan input arena, and of each slot in the output arena. Position-only
+// jobs leave the orientation buffers empty (the smallest valid buffer): their pipeline does not
+// read them.
+enum InputBuffer : std::size_t {
+  kInputPoints,
+  kInputFrames,
+  kInputBases,
+  kInputChain,
+  kInputOrientations,
+  kInputRotations,
+  kInputCount
+};
+enum OutputBuffer : std::size_t {
+  kOutHand,
+  kOutJoints,
+  kOutErrors,
+  kOutStatuses,
+  kOutOrientationErrors,
+  kOutputCount
+};
+
+bool oriented(const JobPlan& job) {
+  return job.ik && job.ik->settings.orientation_weight > 0.0;
+}
+
+gpu::vec4 to_vec4(const glm::dquat& q) {
+  return {static_cast<float>(q.x), static_cast<float>(q.y), static_cast<float>(q.z),
+          static_cast<float>(q.w)};
+}
 
 std::uint32_t checked_u32(std::uint64_t value, const char* what) {
   if (value > UINT32_MAX) throw Error(std::string(what) + " exceeds 2^32 - 1 on the GPU path");
@@ -82,6 +112,8 @@ gpu::IkChainGpu to_gpu(const IkPlan& ik) {
   g.null_space_gain = static_cast<float>(ik.settings.null_space_gain);
   g.max_step = static_cast<float>(ik.settings.max_step);
   g.reach = static_cast<float>(chain_reach(chain));
+  g.orientation_weight = static_cast<float>(ik.settings.orientation_weight);
+  g.orientation_tolerance = static_cast<float>(ik.settings.orientation_tolerance);
   return g;
 }
 
@@ -131,6 +163,7 @@ struct VulkanBackend::Impl {
     std::size_t points = 0;
     std::size_t frames = 0;
     bool ik = false;
+    bool oriented = false;
     vkx::BufferArena arena;
   };
   // Per-slot clip tables and outputs, grown on demand up to the chunk limit.
@@ -138,6 +171,7 @@ struct VulkanBackend::Impl {
     std::uint64_t clip_capacity = 0;
     std::uint64_t point_capacity = 0;
     std::uint64_t dofs = 0;
+    bool oriented = false;
     vkx::BufferArena clips;    // kSlots buffers of ClipGpu
     vkx::BufferArena outputs;  // kOutputCount buffers per slot, slot-major
     std::array<std::vector<std::uint8_t>, kSlots> statuses;  // narrowed for the ChunkResult
@@ -150,37 +184,43 @@ struct VulkanBackend::Impl {
     return chunks->outputs.mapped(slot * kOutputCount + which);
   }
 
-  // One pipeline per DOF count and axes (specialization constants), made when a plan first needs
-  // it.
-  void prepare_ik(std::uint32_t dofs, std::uint32_t axes) {
-    if (ik && ik_dofs == dofs && ik_axes == axes) return;
+  // One pipeline per DOF count, axes and orientation mode (specialization constants), made when a
+  // plan first needs it.
+  void prepare_ik(std::uint32_t dofs, std::uint32_t axes, bool oriented_solve) {
+    if (ik && ik_dofs == dofs && ik_axes == axes && ik_oriented == oriented_solve) return;
     ik_sets.reset();  // the sets go before the pipeline whose layout they use
     ik.reset();
-    const std::array<std::uint32_t, 2> constants{dofs, axes};
+    const std::array<std::uint32_t, 3> constants{dofs, axes, oriented_solve ? 1u : 0u};
     ik.emplace(context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
                constants);
     ik_sets.emplace(context, *ik, kSlots);
     sets_stale = true;
     ik_dofs = dofs;
     ik_axes = axes;
+    ik_oriented = oriented_solve;
   }
 
   void upload(const JobPlan& job) {
     const RetargetPlan& plan = job.retarget;
     if (inputs && inputs->plan == job.identity.value() &&
         inputs->points == plan.local_points.size() && inputs->frames == plan.target_frames.size() &&
-        inputs->ik == job.ik.has_value()) {
+        inputs->ik == job.ik.has_value() && inputs->oriented == oriented(job)) {
       return;
+    }
+    if (oriented(job) && !plan.has_orientations()) {
+      throw Error("orientation-aware IK needs the demos' hand orientations in the plan");
     }
     if (job.ik && job.ik->target_base.size() != plan.target_frames.size()) {
       throw Error("the IK plan needs one base transform per target");
     }
     const vk::DeviceSize limit = context.properties().limits.maxStorageBufferRange;
-    const std::array<vk::DeviceSize, 4> sizes{
+    const std::array<vk::DeviceSize, kInputCount> sizes{
         plan.local_points.size() * sizeof(gpu::vec4),
         plan.target_frames.size() * sizeof(gpu::TargetFrameGpu),
         job.ik ? plan.target_frames.size() * 16 * sizeof(float) : 0,
-        job.ik ? sizeof(gpu::IkChainGpu) : 0};
+        job.ik ? sizeof(gpu::IkChainGpu) : 0,
+        oriented(job) ? plan.local_orientations.size() * sizeof(gpu::vec4) : 0,
+        oriented(job) ? plan.target_frames.size() * sizeof(gpu::vec4) : 0};
     if (std::any_of(sizes.begin(), sizes.end(), [&](vk::DeviceSize s) { return s > limit; })) {
       throw Error(
           "the job's demo points or target frames exceed the device's maxStorageBufferRange (" +
@@ -190,11 +230,15 @@ struct VulkanBackend::Impl {
     checked_u32(plan.target_frames.size(), "the number of targets");
     const std::optional<gpu::IkChainGpu> chain =
         job.ik ? std::optional(to_gpu(*job.ik)) : std::nullopt;
-    if (chain) prepare_ik(chain->dof_count, axes_of(job.ik->chain));
+    if (chain) prepare_ik(chain->dof_count, axes_of(job.ik->chain), oriented(job));
     inputs.reset();  // free the old plan's memory before allocating the new one's
     sets_stale = true;
-    inputs = Inputs{job.identity.value(), plan.local_points.size(), plan.target_frames.size(),
-                    job.ik.has_value(), vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
+    inputs = Inputs{job.identity.value(),
+                    plan.local_points.size(),
+                    plan.target_frames.size(),
+                    job.ik.has_value(),
+                    oriented(job),
+                    vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
     auto* points = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputPoints));
     for (std::size_t i = 0; i < plan.local_points.size(); ++i)
       points[i] = to_vec4(plan.local_points[i]);
@@ -216,13 +260,23 @@ struct VulkanBackend::Impl {
       }
       std::memcpy(inputs->arena.mapped(kInputChain), &*chain, sizeof(*chain));
     }
+    if (oriented(job)) {
+      auto* turns = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputOrientations));
+      for (std::size_t i = 0; i < plan.local_orientations.size(); ++i) {
+        turns[i] = to_vec4(plan.local_orientations[i]);
+      }
+      auto* rotations = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputRotations));
+      for (std::size_t t = 0; t < plan.target_frames.size(); ++t) {
+        rotations[t] = to_vec4(frame_rotation(plan.target_frames[t]));
+      }
+    }
     inputs->arena.flush();
   }
 
   void reserve(const JobPlan& job, std::uint64_t clip_count, std::uint64_t point_count) {
     const std::uint64_t dofs = job.ik ? job.ik->chain.dofs.size() : 0;
     if (chunks && chunks->clip_capacity >= clip_count && chunks->point_capacity >= point_count &&
-        chunks->dofs == dofs)
+        chunks->dofs == dofs && chunks->oriented == oriented(job))
       return;
     // Grow geometrically so a job with growing chunks reallocates only a few times.
     const std::uint64_t clip_cap =
@@ -240,6 +294,8 @@ struct VulkanBackend::Impl {
       output_sizes[s * kOutputCount + kOutJoints] = ik_points * dofs * sizeof(float);
       output_sizes[s * kOutputCount + kOutErrors] = ik_points * sizeof(float);
       output_sizes[s * kOutputCount + kOutStatuses] = ik_points * sizeof(std::uint32_t);
+      output_sizes[s * kOutputCount + kOutOrientationErrors] =
+          oriented(job) ? ik_points * sizeof(float) : 0;
     }
     // The other slot may hold the previous call's result, which stays valid through this call.
     retired = std::move(chunks);
@@ -248,6 +304,7 @@ struct VulkanBackend::Impl {
     chunks = Chunks{clip_bytes / sizeof(gpu::ClipGpu),
                     point_cap,
                     dofs,
+                    oriented(job),
                     vkx::BufferArena(context, clip_sizes, vkx::MemoryUse::Upload),
                     vkx::BufferArena(context, output_sizes, vkx::MemoryUse::Readback),
                     {}};
@@ -267,7 +324,8 @@ struct VulkanBackend::Impl {
     const std::uint64_t dofs = job.ik ? job.ik->chain.dofs.size() : 0;
     const vk::DeviceSize widest =
         std::max<vk::DeviceSize>(kHandBytesPerPoint, dofs * sizeof(float));
-    const vk::DeviceSize per_point = kHandBytesPerPoint + (job.ik ? ik_bytes_per_point(dofs) : 0);
+    const vk::DeviceSize per_point =
+        kHandBytesPerPoint + (job.ik ? ik_bytes_per_point(dofs, oriented(job)) : 0);
     std::uint64_t points = std::min(range / widest, kOutputBudgetBytes / per_point);
     if (fitted_for == job.identity.value()) points = std::min(points, fitted_points);
     return options.max_chunk_points > 0 ? std::min(points, options.max_chunk_points) : points;
@@ -389,6 +447,10 @@ struct VulkanBackend::Impl {
       std::transform(wide, wide + points, narrow.begin(),
                      [](std::uint32_t s) { return static_cast<std::uint8_t>(s); });
       result.ik_status = narrow;
+      if (oriented(job)) {
+        result.ik_orientation_error = {
+            reinterpret_cast<const float*>(mapped(kOutOrientationErrors)), points};
+      }
     }
     return result;
   }
@@ -402,14 +464,18 @@ struct VulkanBackend::Impl {
           chunks->clips.buffer(s), output(s, kOutHand)};
       retarget_sets.write(s, buffers);
       if (!job.ik) continue;
-      const std::array<vk::Buffer, kIkBindingCount> ik_buffers{inputs->arena.buffer(kInputPoints),
-                                                               inputs->arena.buffer(kInputBases),
-                                                               chunks->clips.buffer(s),
-                                                               inputs->arena.buffer(kInputChain),
-                                                               output(s, kOutJoints),
-                                                               output(s, kOutErrors),
-                                                               output(s, kOutStatuses),
-                                                               inputs->arena.buffer(kInputFrames)};
+      const std::array<vk::Buffer, kIkBindingCount> ik_buffers{
+          inputs->arena.buffer(kInputPoints),
+          inputs->arena.buffer(kInputBases),
+          chunks->clips.buffer(s),
+          inputs->arena.buffer(kInputChain),
+          output(s, kOutJoints),
+          output(s, kOutErrors),
+          output(s, kOutStatuses),
+          inputs->arena.buffer(kInputFrames),
+          inputs->arena.buffer(kInputOrientations),
+          inputs->arena.buffer(kInputRotations),
+          output(s, kOutOrientationErrors)};
       ik_sets->write(s, ik_buffers);
     }
     sets_stale = false;
@@ -437,6 +503,7 @@ struct VulkanBackend::Impl {
   std::optional<vkx::DescriptorSets> ik_sets;
   std::uint32_t ik_dofs = 0;
   std::uint32_t ik_axes = 0;
+  bool ik_oriented = false;
   std::optional<Inputs> inputs;
   std::optional<Chunks> chunks;
   std::optional<Chunks> retired;  // replaced by reserve(), kept one call for the previous result

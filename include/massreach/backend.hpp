@@ -15,10 +15,11 @@ namespace massreach {
 // the next call and until the one after it starts, so a caller may write chunk k out while chunk
 // k+1 is computed (run_job does).
 struct ChunkResult {
-  std::span<const float> hand;              // 3 per point
-  std::span<const float> joints;            // dofs per point (IK only)
-  std::span<const float> ik_error;          // 1 per point (IK only)
-  std::span<const std::uint8_t> ik_status;  // 1 per point (IK only)
+  std::span<const float> hand;                  // 3 per point
+  std::span<const float> joints;                // dofs per point (IK only)
+  std::span<const float> ik_error;              // 1 per point (IK only)
+  std::span<const std::uint8_t> ik_status;      // 1 per point (IK only)
+  std::span<const float> ik_orientation_error;  // 1 per point (IK with orientation_weight > 0)
 };
 
 class Backend {
@@ -32,12 +33,13 @@ class Backend {
 };
 
 // One clip computed by the reference, in double: the replayed hand path and, with IK, the joint
-// values (dofs per frame, radians), the remaining error, the status and the solver iterations of
-// every frame.
+// values (dofs per frame, radians), the remaining error (and orientation error), the status and the
+// solver iterations of every frame.
 struct ClipReference {
   std::vector<glm::dvec3> hand;
   std::vector<double> joints;
   std::vector<double> ik_error;
+  std::vector<double> ik_orientation_error;  // radians (0 when solving position only)
   std::vector<IkStatus> ik_status;
   std::vector<std::uint32_t> ik_iterations;
 };

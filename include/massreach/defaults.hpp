@@ -27,4 +27,10 @@ JobPlan random_reach_plan(std::uint64_t target_count, std::uint32_t max_frames, 
 JobPlan spread_reach_plan(std::uint64_t target_count, FrameKind frame, double radius,
                           std::uint64_t seed);
 
+// `plan` (with IK) solving for the hand's orientation too, at `orientation_weight`. The built-in
+// demos carry no orientations, so they are synthesised: every sample's hand orientation is the
+// effector's rotation at the rest posture in target 0's situation, encoded in target 0's frame;
+// each target then asks for that orientation turned by its frame change (reachable or not).
+JobPlan with_rest_orientation(const JobPlan& plan, double orientation_weight);
+
 }  // namespace massreach

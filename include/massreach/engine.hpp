@@ -20,9 +20,10 @@ class ReferenceCheck;
 // Which per-frame arrays a job writes (the per-clip columns and clips.json are always written).
 struct OutputSelection {
   bool hand = true;
-  bool joints = true;     // IK only
-  bool ik_error = true;   // IK only
-  bool ik_status = true;  // IK only
+  bool joints = true;                // IK only
+  bool ik_error = true;              // IK only
+  bool ik_status = true;             // IK only
+  bool ik_orientation_error = true;  // IK with orientation_weight > 0 only (else not written)
 };
 // "hand,joints,ik_error,ik_status" (any non-empty subset, any order). Throws InputError naming
 // --outputs for unknown or repeated names, and for IK outputs when the job has no IK.
@@ -78,6 +79,9 @@ struct RunSummary {
   double seconds = 0.0;
   std::uint64_t status_counts[4] = {0, 0, 0, 0};  // frames per IkStatus (IK)
   double max_joint_step = 0.0;  // radians, the largest DOF change between frames of a clip (IK)
+  // radians, orientation-aware IK: the largest and the sum of the frames' orientation errors
+  double max_orientation_error = 0.0;
+  double sum_orientation_error = 0.0;
   std::uint64_t bvh_written = 0;
 };
 

@@ -4,6 +4,7 @@
 #include <string>
 #include <vector>
 
+#include <glm/gtc/quaternion.hpp>
 #include <glm/mat3x3.hpp>
 #include <glm/vec3.hpp>
 
@@ -48,6 +49,18 @@ inline glm::dvec3 encode(const Frame& f, const glm::dvec3& p) {
 // p = o + d R local
 inline glm::dvec3 decode(const Frame& f, const glm::dvec3& local) {
   return f.origin + f.scale * (f.basis * local);
+}
+
+// Orientations go through eq. (1)'s rotation part, R_target R_demo^T, a proper rotation: both
+// bases are left-handed (det -1), so the product has det +1. A basis with its z axis reversed is a
+// proper rotation P = R diag(1, 1, -1), and P_target P_demo^T = R_target R_demo^T: an orientation
+// encodes as the quaternion of P_demo^T q and decodes as P_target local, like a point.
+glm::dquat frame_rotation(const Frame& f);  // the quaternion of P
+inline glm::dquat encode_orientation(const Frame& f, const glm::dquat& world) {
+  return glm::conjugate(frame_rotation(f)) * world;
+}
+inline glm::dquat decode_orientation(const Frame& f, const glm::dquat& local) {
+  return frame_rotation(f) * local;
 }
 
 }  // namespace massreach

@@ -45,11 +45,15 @@ struct ChainModel {
   int effector_joint = -1;
 };
 
-// Builds the chain from `base` to `effector` (joint names). Throws InputError naming `file` and the
-// joint: unknown names (with the nearest names suggested), joints not ancestor and descendant, a
-// chain with no rotation channels or more than kMaxChainDofs.
+// Builds the chain from `base` to `effector` (joint names): the rotation channels of the joints
+// from the base to the effector's parent, the effector a point. with_effector_rotation also takes
+// the effector joint's own rotation channels, last, with no offset after them: the chain's last
+// frame is then the effector joint's frame (its wrist, for orientation-aware IK), and its point
+// stays where it was. Throws InputError naming `file` and the joint: unknown names (with the
+// nearest names suggested), joints not ancestor and descendant, a chain with no rotation channels
+// or more than kMaxChainDofs.
 ChainModel make_chain(const Skeleton& skeleton, const std::string& file, const std::string& base,
-                      const std::string& effector);
+                      const std::string& effector, bool with_effector_rotation = false);
 
 // Sets per-DOF limits and rest values: from a JSON limits file when given, else the human-arm
 // defaults for the known naming schemes. Throws InputError naming the file and the field.
@@ -70,7 +74,8 @@ std::vector<double> rest_posture(const ChainModel& chain);
 // "The aim" is the target, or beyond the aim radius (0.9999 x chain_reach from the first joint)
 // the point at that radius toward it.
 enum class IkStatus : std::uint8_t {
-  // The target is within the aim radius and |effector - target| <= tolerance.
+  // The target is within the aim radius and |effector - target| <= tolerance (orientation-aware:
+  // and the orientation error <= orientation_tolerance).
   Converged = 0,
   // Within the aim radius, not converged and not LimitBound: at the returned posture some motion
   // inside the box still reduces the error (a projected gradient component above the threshold),
@@ -82,6 +87,8 @@ enum class IkStatus : std::uint8_t {
   // motion that keeps the box reduces the error to first order. The projected gradient of
   // |aim - effector|^2 / 2 is ~0 (every component below kStationarity x reach x error), and at
   // least one DOF sits on a bound with a positive multiplier (the gradient pushes it outward).
+  // Orientation-aware, the same test on the weighted residual (|e_p|^2 + w^2 |e_o|^2) / 2, e_o
+  // the orientation error's rotation vector and w the orientation weight.
   LimitBound = 3
 };
 const char* to_string(IkStatus status);
@@ -93,10 +100,18 @@ struct IkSettings {
   // frame), per iteration, at full error: free redundant motion stays where it was.
   double null_space_gain = 0.05;
   double max_step = 0.5;  // radians per iteration and DOF
+  // Orientation-aware IK (README "Hand orientation"): 0 solves for the position alone (3 rows);
+  // > 0 also for the effector's world rotation, its rotation-vector error weighted by this (metres
+  // per radian) in 3 more rows. A frame then converges when the position is within `tolerance`
+  // and the orientation within `orientation_tolerance`.
+  double orientation_weight = 0.0;
+  double orientation_tolerance = 1e-3;  // radians
 };
 
 struct FrameSolve {
   double error = 0.0;  // metres, |effector - target| after the solve
+  // radians, the angle of q_effector^-1 q_target after the solve (0 when solving position only)
+  double orientation_error = 0.0;
   IkStatus status = IkStatus::Converged;
   std::uint32_t iterations = 0;
 };
@@ -105,6 +120,7 @@ struct FrameSolve {
 struct IkWorkspace {
   std::array<glm::dvec3, kMaxChainDofs> columns;  // Jacobian columns at the current pose
   std::array<glm::dvec3, kMaxChainDofs> joints;   // joint positions during forward kinematics
+  std::array<glm::dvec3, kMaxChainDofs> axes;     // rotation axes (orientation-aware solves)
 };
 
 // Sum of the link lengths after the first joint, effector offset included: no pose puts the
@@ -114,6 +130,15 @@ double chain_reach(const ChainModel& chain);
 // Effector position for joint values q (radians) with the chain's parent frame at `base`.
 glm::dvec3 effector_position(const ChainModel& chain, const glm::dmat4& base,
                              std::span<const double> q);
+
+// World rotation of the chain's last frame for joint values q: the effector's orientation, which
+// orientation-aware IK solves for (the effector joint's own frame: make_chain's
+// with_effector_rotation, or an effector without rotation channels such as an end site).
+glm::dquat effector_rotation(const ChainModel& chain, const glm::dmat4& base,
+                             std::span<const double> q);
+
+// The angle (radians, in [0, pi]) of the rotation a^-1 b.
+double rotation_angle(const glm::dquat& a, const glm::dquat& b);
 
 // Analytic position Jacobian (3 x dofs, row-major) at q.
 void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::span<const double> q,
@@ -128,6 +153,11 @@ void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::spa
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                        const glm::dvec3& target, std::span<double> q, IkWorkspace& ws,
                        double step_time = 0.0);
+// The same with a world orientation target for the effector (effector_rotation), used when
+// settings.orientation_weight > 0 (else the position-only solve above, exactly).
+FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
+                       const glm::dvec3& target, const glm::dquat& target_orientation,
+                       std::span<double> q, IkWorkspace& ws, double step_time = 0.0);
 
 // LimitBound's stationarity threshold, relative to chain_reach x error (IkStatus).
 inline constexpr double kIkStationarity = 1e-3;
@@ -161,6 +191,9 @@ inline constexpr double kIkTieRelative = 1e-3;
 // frame that does not converge is seen on that frame and does not carry through the rest of the
 // clip; a wrong frame still shows on the frame itself.
 //
+// `orientations` (empty, or one world rotation per frame): the effector's orientation targets,
+// solved for when settings.orientation_weight > 0 (then they must be given); ignored at weight 0.
+//
 // `from` says what `start` is: ClipStart::Rest, a posture the clip may leave at once (frame 0 is
 // solved within the joint limits only); ClipStart::Held, the posture the arm held one frame_time
 // before frame 0 (a sequence's next reach), so the velocity bound holds from it to frame 0 too.
@@ -169,7 +202,7 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
                 std::span<const glm::dvec3> targets, double frame_time,
                 std::span<const double> start, std::span<double> joints,
                 std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow = {},
-                ClipStart from = ClipStart::Rest);
+                ClipStart from = ClipStart::Rest, std::span<const glm::dquat> orientations = {});
 
 // What the engine needs to run IK on every clip: the chain, the settings, and the world transform
 // of the chain's parent frame in each target situation.

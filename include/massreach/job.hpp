@@ -29,8 +29,8 @@ struct Demo {
   std::vector<glm::dvec3> hand;  // world positions, one per time sample
   glm::dvec3 shoulder{0.0};
   ObjectPose object;
-  // The effector's world rotation per time sample (empty when the file has none). Recorded for
-  // orientation-aware IK; nothing uses it yet.
+  // The effector's world rotation per time sample (empty when the file has none): the
+  // orientation targets of orientation-aware IK (IkSettings::orientation_weight).
   std::vector<glm::dquat> hand_orientation;
   std::optional<DemoSource> source;
 };

@@ -31,7 +31,10 @@ struct ClipRange {
 struct RetargetPlan {
   RetargetOptions options;
   std::uint64_t target_count = 0;
-  std::vector<glm::dvec3> local_points;         // every demo's hand path, encoded, concatenated
+  std::vector<glm::dvec3> local_points;  // every demo's hand path, encoded, concatenated
+  // Every demo's hand orientation, encoded (encode_orientation), alongside local_points; empty
+  // unless every demo has one per sample.
+  std::vector<glm::dquat> local_orientations;
   std::vector<std::uint64_t> demo_first_point;  // demo d owns [d], [d+1]) of local_points
   std::vector<std::uint32_t> demo_flags;        // FrameFlag bits of each demo's frame
   std::vector<double> demo_frame_time;          // seconds per frame (first time step)
@@ -39,6 +42,7 @@ struct RetargetPlan {
   std::vector<Frame> target_frames;
 
   std::uint64_t demo_count() const { return demo_flags.size(); }
+  bool has_orientations() const { return !local_orientations.empty(); }
   std::uint64_t clip_count() const { return demo_count() * target_count; }
   std::uint64_t point_count() const { return local_points.size() * target_count; }
   std::uint64_t demo_of(std::uint64_t clip) const { return clip / target_count; }
@@ -81,6 +85,10 @@ struct JobPlan {
   std::optional<IkPlan> ik;
   PlanIdentity identity;
 };
+
+// A clip's orientation targets: its demo's hand orientations through the frame change onto its
+// target (decode_orientation), one per frame. Needs plan.has_orientations().
+void clip_orientations(const RetargetPlan& plan, std::uint64_t clip, std::vector<glm::dquat>& out);
 
 // The demo's own situation: its object, its shoulder, its first hand sample.
 Situation demo_situation(const Demo& demo);
@@ -144,7 +152,9 @@ struct VirtualHuman {
 };
 VirtualHuman load_virtual_human(const JobSpec& spec);
 
-// Reads the inputs and builds the plan. Throws InputError on bad input, naming the file.
+// Reads the inputs and builds the plan. Throws InputError on bad input, naming the file; with
+// settings.orientation_weight > 0 also a demo without hand_orientation (named). Orientation-aware,
+// the chain takes the effector joint's own rotation channels (make_chain's with_effector_rotation).
 PreparedJob prepare_job(const JobSpec& spec);
 
 // The skeleton in `file` (empty: the built-in human), converted to metres.
@@ -152,9 +162,10 @@ Skeleton load_skeleton(const std::string& file, double metres_per_unit);
 
 // The arm chain `chain_arg` names ("BASE:EFFECTOR"; empty: the right arm of a known naming
 // scheme), with the limits of `limits_file` (empty: the human-arm defaults). `skeleton_name` names
-// the skeleton in errors.
+// the skeleton in errors. with_effector_rotation: make_chain's (orientation-aware IK).
 ChainModel load_chain(const Skeleton& skeleton, const std::string& skeleton_name,
-                      const std::string& chain_arg, const std::string& limits_file);
+                      const std::string& chain_arg, const std::string& limits_file,
+                      bool with_effector_rotation = false);
 
 // The pose of the joints the IK does not move (massreach/body_pose.hpp): frame `frame` of the
 // skeleton file's own motion when given (it needs a skeleton file: the built-in human has no

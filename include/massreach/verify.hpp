@@ -32,6 +32,13 @@ struct VerifyRules {
   // radians: every checked frame's joints within the limits and, after a clip's first frame,
   // within max_velocity x frame_time of its previous frame (the float rounding of the bound)
   double box_tolerance = 1e-5;
+  // Orientation-aware IK (orientation_weight > 0): radians, the angle between the effector
+  // rotations of the two sides where both converged (each within orientation_tolerance, 1e-3 rad,
+  // of the target); and where not both converged, the checked side's orientation error no more
+  // than the baseline's plus orientation_epsilon (counted with the residual rule: a frame is
+  // within it when both its position and its orientation are).
+  double orientation_tolerance = 2e-3;
+  double orientation_epsilon = 1e-3;
 };
 
 // Where a difference is: the clip, its frame, and the coordinate (x, y, z) or DOF it is largest in.
@@ -55,12 +62,15 @@ struct VerifyReport {
   bool ik = false;
   std::uint64_t clips = 0;
   std::uint64_t frames = 0;
-  CheckResult hand;      // metres, per coordinate
-  CheckResult effector;  // metres, frames where both converged
-  CheckResult joints;    // radians, frames where both converged (reported, not judged: a 7-DOF
-                         // arm reaches one point in many postures)
-  CheckResult residual;  // metres, how much worse the checked side's error is (0 when better)
-  CheckResult box;       // radians, how far the checked side's joints leave the frame's box
+  CheckResult hand;         // metres, per coordinate
+  CheckResult effector;     // metres, frames where both converged
+  CheckResult joints;       // radians, frames where both converged (reported, not judged: a 7-DOF
+                            // arm reaches one point in many postures)
+  CheckResult residual;     // metres, how much worse the checked side's error is (0 when better)
+  CheckResult box;          // radians, how far the checked side's joints leave the frame's box
+  bool oriented = false;    // the job solves for orientation too
+  CheckResult orientation;  // radians, effector rotations apart, both converged
+  CheckResult orientation_residual;   // radians, how much worse the checked orientation error is
   std::uint64_t residual_within = 0;  // of residual.frames, those within residual_epsilon
   std::uint64_t status_matches = 0;
   std::optional<FrameLocation> first_status_mismatch;
@@ -72,6 +82,7 @@ struct VerifyReport {
   double residual_agreement() const;  // residual_within / residual.frames (1 with none)
   bool residual_ok() const { return residual_agreement() >= rules.residual_agreement; }
   bool box_ok() const { return box.max <= rules.box_tolerance; }
+  bool orientation_ok() const { return orientation.max <= rules.orientation_tolerance; }
   bool status_ok() const { return status_agreement() >= rules.status_agreement; }
   bool passed() const;
 };
