@@ -18,6 +18,7 @@
 #include "massreach/io.hpp"
 #include "massreach/plan.hpp"
 #include "massreach/skeleton.hpp"
+#include "pose_job.hpp"
 #include "support.hpp"
 
 using namespace massreach;
@@ -649,8 +650,8 @@ TEST_CASE("retarget --ik --orientation-weight brings the hand to the demos' orie
   const fs::path targets = write_text(dir / "targets.json", targets_json(job.targets).dump());
   const fs::path out = dir / "out";
   const CliRun run = run_cli({"retarget", "--demos", demos.string(), "--targets", targets.string(),
-                              "--ik", "--orientation-weight", "0.3", "--bvh", "0", "--backend",
-                              "cpu", "--verify", "--out", out.string()});
+                              "--ik", "--orientation-weight", "0.3", "--frame", "object-shoulder",
+                              "--bvh", "0", "--backend", "cpu", "--verify", "--out", out.string()});
   INFO(run.output);
   REQUIRE(run.exit_code == 0);
   CHECK_THAT(run.output, Contains("orientation error"));
@@ -696,9 +697,9 @@ TEST_CASE("retarget --ik --orientation-weight brings the hand to the demos' orie
 
   // Weight 0: the position-only job, with no orientation output.
   const fs::path plain = dir / "plain";
-  const CliRun position_only =
-      run_cli({"retarget", "--demos", demos.string(), "--targets", targets.string(), "--ik",
-               "--bvh", "0", "--backend", "cpu", "--out", plain.string()});
+  const CliRun position_only = run_cli({"retarget", "--demos", demos.string(), "--targets",
+                                        targets.string(), "--ik", "--frame", "object-shoulder",
+                                        "--bvh", "0", "--backend", "cpu", "--out", plain.string()});
   REQUIRE(position_only.exit_code == 0);
   CHECK_FALSE(fs::exists(plain / "ik_orientation_error.npy"));
   CHECK_FALSE(read_json(plain / "clips.json")["job"]["files"].contains("ik_orientation_error"));

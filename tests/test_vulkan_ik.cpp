@@ -16,6 +16,7 @@
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/vulkan.hpp"
+#include "pose_job.hpp"
 #include "support.hpp"
 #include "vk/vulkan_backend.hpp"
 
@@ -327,8 +328,8 @@ TEST_CASE("retarget --ik --orientation-weight --backend vulkan --verify passes",
       test::write_text(dir / "targets.json", test::targets_json(job.targets).dump());
   const test::CliRun run =
       test::run_cli({"retarget", "--demos", demos.string(), "--targets", targets.string(), "--ik",
-                     "--orientation-weight", "0.3", "--bvh", "0", "--backend", "vulkan", "--verify",
-                     "--out", (dir / "out").string()});
+                     "--orientation-weight", "0.3", "--frame", "object-shoulder", "--bvh", "0",
+                     "--backend", "vulkan", "--verify", "--out", (dir / "out").string()});
   INFO(run.output);
   CHECK(run.exit_code == 0);
   CHECK(run.output.find("backend:  vulkan") != std::string::npos);
