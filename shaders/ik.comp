@@ -76,6 +76,7 @@ void main() {
   vec3 columns[DOFS];
   vec3 effector = ik_start(q, columns);
   uint restart_budget = IK_RESTART_BUDGET;
+  vec4 failed_target = vec4(0.0);
   for (uint f = 0u; f < n; ++f) {
     const uint p = first + f;
     const vec3 target = decode(frame, demo_points[c.demo_first_point + f].xyz);
@@ -83,7 +84,7 @@ void main() {
     uint iterations;
     const float step_time = f > 0u ? c.frame_time : 0.0;
     const uint status = solve_frame(q, columns, effector, target, base, step_time, restart_budget,
-                                    error, iterations);
+                                    failed_target, error, iterations);
     for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
     errors[p] = error;
     statuses[p] = status;

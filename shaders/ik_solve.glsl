@@ -17,7 +17,8 @@
 //
 //   uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS],
 //                    inout vec3 effector, vec3 target, mat4 base, float step_time,
-//                    inout uint restart_budget, out float error, out uint iterations)
+//                    inout uint restart_budget, inout vec4 failed_target,
+//                    out float error, out uint iterations)
 //     q:          joint values, radians, the first IK_CHAIN.dof_count used: the warm start
 //                 (the previous frame's solution, or ik_start's) on entry, the solution on
 //                 return, always within the limits.
@@ -34,6 +35,9 @@
 //                 restarts stop when it is used up. It also keeps a
 //                 clip's loop iterations far below the 65535 per invocation after which lavapipe
 //                 ends every loop.
+//     failed_target: xyz the target (world) of the clip's last frame whose restarts all failed,
+//                 w 1 once there is one (vec4(0) at the clip's start): restarts pause while the
+//                 target is within IK_RETRY_TRAVEL reach of it (RestartState in ik_solver.hpp).
 //     error:      |effector - target| after the solve, metres (the real target, even when out of
 //                 reach).
 //     iterations: steps taken over all starts, accepted or rejected (0 when the warm start is
@@ -71,6 +75,7 @@ const float IK_STATIONARITY = 1e-3;
 const uint IK_SEED_STARTS = 4u;
 const uint IK_RESTART_BUDGET = 2048u;
 const float IK_TIE_RELATIVE = 1e-3;
+const float IK_RETRY_TRAVEL = 0.05;
 
 // Forward kinematics and the Jacobian in one pass, in the base frame. Returns the effector;
 // columns[k] = axis_k x (effector - joint_k).
@@ -254,7 +259,7 @@ bool ik_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float
 
 uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
                  vec3 target, mat4 base, float step_time, inout uint restart_budget,
-                 out float error, out uint iterations) {
+                 inout vec4 failed_target, out float error, out uint iterations) {
   uint n = IK_DOF_COUNT;
   vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
   float reach = IK_CHAIN.reach;
@@ -285,12 +290,15 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
   }
 
   // Starts in order: the warm start, the rest posture, the seeds; each clamped into the box.
-  // Restarts only within the aim radius, while the clip's restart budget lasts.
+  // Restarts only within the aim radius, while the clip's restart budget lasts, and not near the
+  // target of the last frame whose restarts all failed.
+  bool retry = !beyond && (failed_target.w == 0.0 ||
+                           length(target - failed_target.xyz) > IK_RETRY_TRAVEL * reach);
   float best_err = 0.0;
   bool last_is_best = true;
   iterations = 0u;
   for (uint start = 0u; start < 2u + IK_SEED_STARTS; ++start) {
-    if (start > 0u && (beyond || restart_budget == 0u)) break;
+    if (start > 0u && (!retry || restart_budget == 0u)) break;
     if (start > 0u) {
       for (uint k = 0u; k < n; ++k) {
         float value = start == 1u ? IK_CHAIN.dofs[k].limits_rest.z
@@ -313,6 +321,7 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
     effector = ik_forward(q, columns);
   }
 
+  if (retry && best_err > tolerance) failed_target = vec4(target, 1.0);
   error = length(goal - effector);
   if (beyond) return IK_UNREACHABLE;
   if (best_err <= tolerance) return IK_CONVERGED;

@@ -442,11 +442,11 @@ TEST_CASE("the solver in float agrees with double on statuses", "[cpu][ik]") {
   for (const auto& clip : trajectories.clips) {
     std::vector<float> q;
     for (const ChainDof& d : chain.dofs) q.push_back(static_cast<float>(d.rest));
-    std::uint32_t budget = kIkRestartBudget;
+    detail::RestartState restarts;
     for (std::size_t f = 0; f < clip.size(); ++f) {
       const float step_time = f > 0 ? static_cast<float>(kFrameTime) : 0.0f;
       const FrameSolve s = detail::solve<float>(chain, settings, base, clip[f], std::span(q),
-                                                step_time, budget, columns.data(), joints.data());
+                                                step_time, restarts, columns.data(), joints.data());
       same += s.status == reference.status[frame];
       within += s.error <= 1e-4;
       for (std::size_t k = 0; k < q.size(); ++k) {
@@ -505,17 +505,33 @@ std::vector<double> solve_spd(std::vector<double> a, std::vector<double> b, std:
   return b;
 }
 
+// Bounds per DOF for the independent solve: the joint limits, or a frame's narrower box.
+struct Bounds {
+  std::vector<double> lower, upper;
+};
+
+Bounds joint_limits(const ChainModel& chain) {
+  Bounds b;
+  for (const ChainDof& d : chain.dofs) {
+    b.lower.push_back(d.lower);
+    b.upper.push_back(d.upper);
+  }
+  return b;
+}
+
 // The smallest |target - effector| that an independent bounded least-squares solve finds within
-// the joint limits: projected Levenberg-Marquardt (Gauss-Newton on the free DOFs, a DOF leaving
-// the active set when its gradient points inward) over finite differences of reference_effector,
-// from each of `starts` in turn until one comes within `enough`.
+// `bounds`: projected Levenberg-Marquardt (Gauss-Newton on the free DOFs, a DOF leaving the
+// active set when its gradient points inward) over finite differences of reference_effector,
+// from each of `starts` (clamped into the bounds) in turn until one comes within `enough`.
 double independent_least_squares(const ChainModel& chain, const glm::dmat4& base,
                                  const glm::dvec3& target,
-                                 const std::vector<std::vector<double>>& starts, double enough) {
+                                 const std::vector<std::vector<double>>& starts, double enough,
+                                 const Bounds& bounds) {
   const std::size_t n = chain.dofs.size();
   double best = INFINITY;
   for (const std::vector<double>& start : starts) {
     std::vector<double> q = start;
+    for (std::size_t k = 0; k < n; ++k) q[k] = std::clamp(q[k], bounds.lower[k], bounds.upper[k]);
     double error = glm::length(reference_effector(chain, base, q) - target);
     double mu = 1e-3;
     for (int it = 0; it < 100 && error > 1e-7 && mu < 1e6; ++it) {
@@ -533,8 +549,7 @@ double independent_least_squares(const ChainModel& chain, const glm::dmat4& base
       std::vector<std::size_t> free;
       for (std::size_t k = 0; k < n; ++k) {
         const double g = glm::dot(columns[k], residual);
-        const bool held =
-            (q[k] <= chain.dofs[k].lower && g > 0) || (q[k] >= chain.dofs[k].upper && g < 0);
+        const bool held = (q[k] <= bounds.lower[k] && g > 0) || (q[k] >= bounds.upper[k] && g < 0);
         if (!held) free.push_back(k);
       }
       const std::size_t m = free.size();
@@ -548,8 +563,8 @@ double independent_least_squares(const ChainModel& chain, const glm::dmat4& base
       const std::vector<double> step = solve_spd(a, b, m);
       std::vector<double> trial = q;
       for (std::size_t i = 0; i < m; ++i) {
-        const ChainDof& d = chain.dofs[free[i]];
-        trial[free[i]] = std::clamp(q[free[i]] + step[i], d.lower, d.upper);
+        const std::size_t k = free[i];
+        trial[k] = std::clamp(q[k] + step[i], bounds.lower[k], bounds.upper[k]);
       }
       const double trial_error = glm::length(reference_effector(chain, base, trial) - target);
       if (trial_error < error) {
@@ -666,8 +681,10 @@ TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
   // brings within 0.1 mm, at least 99% are converged. A sample of the frames (every 7th) of a
   // job against objects within 0.6 m of the shoulder, under both frames. The independent solve
   // looks at each frame alone; the clip solve also keeps the velocity bound from frame to frame,
-  // which holds the arm on its branch where the independent solve may jump to another one: that
-  // goal is checked with the bound lifted, and the cost of continuity is measured beside it.
+  // which holds the arm on its branch where the independent solve may jump to another one: the
+  // goal is checked with the bound lifted, and the cost of continuity is measured beside it (a
+  // regression floor: with the bound, every frame missed has no solution inside its own bounds,
+  // which the next test case checks).
   for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
     for (const bool bounded : {false, true}) {
       JobPlan plan = spread_reach_plan(40, kind, 0.6, 23);
@@ -676,6 +693,7 @@ TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
       }
       const ChainModel& chain = plan.ik->chain;
       const std::vector<std::vector<double>> starts = independent_starts(chain, 12);
+      const Bounds limits = joint_limits(chain);
       IkWorkspace ws;
       ClipReference ref;
       std::size_t sampled = 0, reachable = 0, found = 0;
@@ -683,7 +701,9 @@ TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
         reference_clip(plan, c, ws, ref);
         const glm::dmat4& base = plan.ik->target_base[plan.retarget.target_of(c)];
         for (std::size_t f = c % 7; f < ref.hand.size(); f += 7, ++sampled) {
-          if (independent_least_squares(chain, base, ref.hand[f], starts, 1e-4) > 1e-4) continue;
+          if (independent_least_squares(chain, base, ref.hand[f], starts, 1e-4, limits) > 1e-4) {
+            continue;
+          }
           ++reachable;
           found += ref.ik_status[f] == IkStatus::Converged;
         }
@@ -695,9 +715,60 @@ TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
           to_string(kind), bounded ? "velocity bound" : "no velocity bound", sampled, reachable,
           fraction);
       CHECK(reachable > sampled / 2);
-      // README's stated floors (not the goal: 0.99 is not met yet, see README).
-      CHECK(fraction >= (bounded ? 0.88 : 0.95));
+      // The goal without the bound; README's stated floor with it.
+      CHECK(fraction >= (bounded ? 0.90 : 0.99));
     }
+  }
+}
+
+TEST_CASE("hard jobs: under the velocity bound, the solutions inside each frame's bounds are found",
+          "[cpu][ik]") {
+  // The goal test's job with the bound: each sampled frame's own bounds are the joint limits and
+  // the velocity bound around the solve's previous posture. Where the independent solve finds a
+  // posture inside them within 0.1 mm (from that previous posture and 12 spread starts), the frame
+  // must be converged: the frames the clip solve misses are those its history leaves no solution.
+  for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
+    const JobPlan plan = spread_reach_plan(40, kind, 0.6, 23);
+    const ChainModel& chain = plan.ik->chain;
+    const std::size_t n = chain.dofs.size();
+    const std::vector<std::vector<double>> spread = independent_starts(chain, 12);
+    IkWorkspace ws;
+    ClipReference ref;
+    std::size_t solvable = 0, found = 0;
+    for (std::uint64_t c = 0; c < plan.retarget.clip_count(); ++c) {
+      reference_clip(plan, c, ws, ref);
+      const glm::dmat4& base = plan.ik->target_base[plan.retarget.target_of(c)];
+      const double frame_time = plan.retarget.demo_frame_time[plan.retarget.demo_of(c)];
+      for (std::size_t f = 1 + c % 7; f < ref.hand.size(); f += 7) {
+        const std::vector<double> previous(ref.joints.begin() + std::ptrdiff_t((f - 1) * n),
+                                           ref.joints.begin() + std::ptrdiff_t(f * n));
+        Bounds box = joint_limits(chain);
+        std::vector<std::vector<double>> starts{previous};
+        for (std::size_t k = 0; k < n; ++k) {
+          const double travel = chain.dofs[k].max_velocity * frame_time;
+          box.lower[k] = std::max(box.lower[k], previous[k] - travel);
+          box.upper[k] = std::min(box.upper[k], previous[k] + travel);
+        }
+        // The spread starts mapped from the limits onto the box.
+        for (std::vector<double> start : spread) {
+          for (std::size_t k = 0; k < n; ++k) {
+            const ChainDof& d = chain.dofs[k];
+            const double u = (start[k] - d.lower) / (d.upper - d.lower);
+            start[k] = box.lower[k] + u * (box.upper[k] - box.lower[k]);
+          }
+          starts.push_back(start);
+        }
+        if (independent_least_squares(chain, base, ref.hand[f], starts, 1e-4, box) > 1e-4) continue;
+        ++solvable;
+        found += ref.ik_status[f] == IkStatus::Converged;
+      }
+    }
+    std::printf(
+        "%s, 40 objects within 0.6 m, velocity bound: %zu sampled frames with a solution "
+        "inside their own bounds, %zu of them converged\n",
+        to_string(kind), solvable, found);
+    CHECK(solvable > 1000);
+    CHECK(double(found) >= 0.999 * double(solvable));
   }
 }
 
@@ -720,14 +791,14 @@ TEST_CASE("hard jobs: the solver in float agrees with double frame by frame", "[
         static_cast<float>(plan.retarget.demo_frame_time[plan.retarget.demo_of(c)]);
     std::vector<float> q;
     for (const ChainDof& d : chain.dofs) q.push_back(static_cast<float>(d.rest));
-    std::uint32_t budget = kIkRestartBudget;
+    detail::RestartState restarts;
     for (std::size_t f = 0; f < ref.hand.size(); ++f, ++frames) {
       for (std::size_t k = 0; f > 0 && k < dofs; ++k) {
         q[k] = static_cast<float>(ref.joints[(f - 1) * dofs + k]);
       }
       const FrameSolve s =
           detail::solve<float>(chain, plan.ik->settings, base, ref.hand[f], std::span(q),
-                               f > 0 ? frame_time : 0.0f, budget, columns.data(), joints.data());
+                               f > 0 ? frame_time : 0.0f, restarts, columns.data(), joints.data());
       same += s.status == ref.ik_status[f];
       if (s.status != IkStatus::Converged || ref.ik_status[f] != IkStatus::Converged) {
         ++residual_frames;

@@ -60,8 +60,8 @@ void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::spa
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                        const glm::dvec3& target, std::span<double> q, IkWorkspace& ws,
                        double step_time) {
-  std::uint32_t restart_budget = ~std::uint32_t{0};
-  return detail::solve<double>(chain, settings, base, target, q, step_time, restart_budget,
+  detail::RestartState restarts{.budget = ~std::uint32_t{0}};
+  return detail::solve<double>(chain, settings, base, target, q, step_time, restarts,
                                ws.columns.data(), ws.joints.data());
 }
 
@@ -81,7 +81,7 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
   }
   std::array<double, kMaxChainDofs> q{};
   std::copy(start.begin(), start.end(), q.begin());
-  std::uint32_t restart_budget = kIkRestartBudget;
+  detail::RestartState restarts;
   for (std::size_t f = 0; f < targets.size(); ++f) {
     // A non-finite followed posture is not followed: that frame of the followed solve is wrong
     // on its own, and this one starts from the reference's own posture.
@@ -105,7 +105,7 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
     const bool bounded = f > 0 || from == ClipStart::Held;
     solves[f] =
         detail::solve<double>(chain, settings, base, targets[f], pose, bounded ? frame_time : 0.0,
-                              restart_budget, ws.columns.data(), ws.joints.data());
+                              restarts, ws.columns.data(), ws.joints.data());
     std::copy(pose.begin(), pose.end(), joints.begin() + std::ptrdiff_t(f * dofs));
   }
 }

@@ -11,8 +11,9 @@
 //   starts, in order: q, rest, kIkSeedStarts fixed postures (seed_start), each clamped into the
 //   box; each runs `descend` (below) until the aim is within tolerance; the posture with the
 //   smallest error is kept (the earliest on ties within kIkTieRelative). Restarts only within the
-//   aim radius, and only while the clip's restart budget (kIkRestartBudget iterations, each
-//   restart charged max_iterations) lasts.
+//   aim radius, only while the clip's restart budget (kIkRestartBudget iterations, each restart
+//   charged max_iterations) lasts, and not while the target is within kIkRetryTravel reach of the
+//   last target whose restarts all failed (RestartState).
 //   descend: one FK + Jacobian; err = |aim - effector|.
 //   while err > tolerance and iterations < max_iterations:
 //     e    = aim - effector, clamped to length kErrorClamp reach (Buss: big jumps in stages);
@@ -279,10 +280,23 @@ T search(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim
   return best_error;
 }
 
+// A clip's restarts: the iterations they may still take, and the target of the last frame whose
+// restarts all failed. A target that close to it shares its fate (the arm is held in the same
+// corner), and restarts spent there would leave no budget for the frames further on.
+struct RestartState {
+  std::uint32_t budget = kIkRestartBudget;
+  bool has_failed = false;
+  glm::dvec3 failed_target{0.0};
+
+  bool allows(const glm::dvec3& target, double reach) const {
+    return !has_failed || glm::length(target - failed_target) > kIkRetryTravel * reach;
+  }
+};
+
 template <class T>
 FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
-                 const glm::dvec3& target, std::span<T> q, T step_time,
-                 std::uint32_t& restart_budget, Vec3<T>* columns, Vec3<T>* joints) {
+                 const glm::dvec3& target, std::span<T> q, T step_time, RestartState& restarts,
+                 Vec3<T>* columns, Vec3<T>* joints) {
   check_pose(chain, q.size());
   const std::size_t n = chain.dofs.size();
 
@@ -316,8 +330,13 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
   Vec3<T> effector;
   std::uint32_t iterations = 0;
   // Beyond the aim radius the status is settled, and the warm start stretches the arm.
-  const T best_error = search(chain, settings, aim, box, anchor, reach, !beyond, q.data(), effector,
-                              columns, joints, iterations, restart_budget);
+  const bool retry = !beyond && restarts.allows(target, double(reach));
+  const T best_error = search(chain, settings, aim, box, anchor, reach, retry, q.data(), effector,
+                              columns, joints, iterations, restarts.budget);
+  if (retry && best_error > tolerance) {
+    restarts.has_failed = true;
+    restarts.failed_target = target;
+  }
   FrameSolve result;
   result.error = double(glm::length(goal - effector));
   result.iterations = iterations;

@@ -139,6 +139,10 @@ inline constexpr std::uint32_t kIkSeedStarts = 4;
 // budget's state follows from how many restarts each frame made, which float and double agree
 // on far more often than on iteration counts.
 inline constexpr std::uint32_t kIkRestartBudget = 2048;
+// After a frame's restarts all fail, the clip's next frames restart only once their target is more
+// than this x chain_reach from that frame's target (measured: on the hard jobs of the goal test,
+// the budget then reaches the frames where restarts find a solution).
+inline constexpr double kIkRetryTravel = 0.05;
 // A later start replaces the best one only when its error is smaller by more than this fraction:
 // errors that tie up to rounding keep the earlier start in float and in double alike.
 inline constexpr double kIkTieRelative = 1e-3;
@@ -147,7 +151,9 @@ inline constexpr double kIkTieRelative = 1e-3;
 // solution, the first from `start`: the posture the arm holds before the clip (the rest posture,
 // or the previous reach's last pose in a sequence). `targets` are world positions one frame_time
 // apart; after the first frame each DOF moves at most max_velocity x frame_time per frame (no
-// bound when frame_time <= 0). The clip's restarts share kIkRestartBudget iterations. Frame f's
+// bound when frame_time <= 0). The clip's restarts share kIkRestartBudget iterations, and pause
+// after a frame whose restarts all fail until the target has moved kIkRetryTravel x chain_reach
+// from that frame's. Frame f's
 // solution goes to joints[f * dofs, (f + 1) * dofs) and its result to solves[f].
 // This is the one per-clip solve of the CPU reference: the engine, verification and sequences
 // call it.
@@ -155,8 +161,8 @@ inline constexpr double kIkTieRelative = 1e-3;
 // `follow` (empty, or frames x dofs joint values of another solve of the same clip, e.g. the
 // GPU's) makes it verify frame by frame ("teacher forcing"): frame f > 0 starts from follow's
 // frame f - 1 instead of this solve's own, with the velocity bound around it, and the restart
-// budget is this solve's own count along that track; followed values within float rounding of a
-// joint limit (1e-6 rad) are taken as on it, as the followed float solve held them. Each frame is
+// budget and pause are this solve's own along that track; followed values within float rounding of
+// a joint limit (1e-6 rad) are taken as on it, as the followed float solve held them. Each frame is
 // then the reference's answer to the followed solve's situation, so one float/double fork on a
 // frame that does not converge is seen on that frame and does not carry through the rest of the
 // clip; a wrong frame still shows on the frame itself.
