@@ -206,6 +206,13 @@ struct CliRun {
   long max_rss_kib = 0;
 };
 
+// A Vulkan validation message in the massreach binary's output fails the test.
+inline void throw_on_validation_messages(const std::string& output) {
+  if (output.find("massreach: vulkan validation") != std::string::npos) {
+    throw std::runtime_error("Vulkan validation messages from massreach:\n" + output);
+  }
+}
+
 // The massreach binary started in the background, stdin from /dev/null, stdout and stderr to a
 // log. Spawned directly (no shell), so the memory is the binary's own, and with SIGINT and SIGTERM
 // at their default dispositions (a child of a non-interactive shell would ignore SIGINT), so tests
@@ -258,9 +265,7 @@ class CliProcess {
     run.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
     run.max_rss_kib = usage.ru_maxrss;
     run.output = read_text(log_);
-    if (run.output.find("massreach: vulkan validation") != std::string::npos) {
-      throw std::runtime_error("Vulkan validation messages from massreach:\n" + run.output);
-    }
+    throw_on_validation_messages(run.output);
     return run;
   }
 
