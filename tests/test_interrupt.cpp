@@ -4,6 +4,7 @@
 #include <signal.h>
 
 #include <chrono>
+#include <functional>
 #include <map>
 #include <random>
 #include <thread>
@@ -102,6 +103,30 @@ bool wait_until_catches(const CliProcess& process, int sig) {
   return false;
 }
 
+// Runs the job `args` once per signal (SIGINT, then SIGTERM), signals it once `running` says the
+// signal will land mid-run, and checks that it stopped cleanly: said so, exit 130 / 143, its
+// DIR.partial removed and the earlier result at `out` unchanged.
+void check_signals_stop_cleanly(const std::vector<std::string>& args, const fs::path& out,
+                                const std::function<bool(const CliProcess&, int)>& running) {
+  const auto earlier_files = directory_files(out);
+  fs::path partial = out;
+  partial += ".partial";
+  for (const auto& [sig, name, code] :
+       {std::tuple{SIGINT, "SIGINT", 130}, std::tuple{SIGTERM, "SIGTERM", 143}}) {
+    CliProcess job(args);
+    REQUIRE(running(job, sig));
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    job.signal(sig);
+    const auto run = job.wait();
+    INFO(run.output);
+    CHECK(run.exit_code == code);
+    CHECK_THAT(run.output, Catch::Contains(std::string("interrupted by ") + name) &&
+                               Catch::Contains("removed"));
+    CHECK_FALSE(fs::exists(partial));
+    CHECK(directory_files(out) == earlier_files);
+  }
+}
+
 }  // namespace
 
 TEST_CASE("SIGINT and SIGTERM stop a sequence cleanly: said, removed, exit 130 / 143",
@@ -113,25 +138,12 @@ TEST_CASE("SIGINT and SIGTERM stop a sequence cleanly: said, removed, exit 130 /
                "cpu", "--out", out.string()});
   INFO(earlier.output);
   REQUIRE(earlier.exit_code == 0);
-  const auto earlier_files = directory_files(out);
   // Far more reaches than a test waits for (minutes of IK), so the signal lands mid-run.
   const fs::path long_sequence = sequence_file(dir, "long.json", 20000);
 
-  for (const auto& [sig, name, code] :
-       {std::tuple{SIGINT, "SIGINT", 130}, std::tuple{SIGTERM, "SIGTERM", 143}}) {
-    CliProcess job({"sequence", "--objects", long_sequence.string(), "--backend", "cpu", "--out",
-                    out.string()});
-    REQUIRE(wait_until_catches(job, sig));
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    job.signal(sig);
-    const auto run = job.wait();
-    INFO(run.output);
-    CHECK(run.exit_code == code);
-    CHECK_THAT(run.output, Catch::Contains(std::string("interrupted by ") + name) &&
-                               Catch::Contains("removed"));
-    CHECK_FALSE(fs::exists(dir / "out.partial"));
-    CHECK(directory_files(out) == earlier_files);
-  }
+  check_signals_stop_cleanly(
+      {"sequence", "--objects", long_sequence.string(), "--backend", "cpu", "--out", out.string()},
+      out, wait_until_catches);
 }
 
 TEST_CASE("SIGINT and SIGTERM stop a job cleanly: said, removed, exit 130 / 143", "[cpu][cli]") {
@@ -141,20 +153,8 @@ TEST_CASE("SIGINT and SIGTERM stop a job cleanly: said, removed, exit 130 / 143"
   REQUIRE(earlier.exit_code == 0);
   const auto earlier_files = directory_files(out);
 
-  for (const auto& [sig, name, code] :
-       {std::tuple{SIGINT, "SIGINT", 130}, std::tuple{SIGTERM, "SIGTERM", 143}}) {
-    CliProcess job(long_job(dir, out));
-    REQUIRE(wait_for_partial(out));
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    job.signal(sig);
-    const auto run = job.wait();
-    INFO(run.output);
-    CHECK(run.exit_code == code);
-    CHECK_THAT(run.output, Catch::Contains(std::string("interrupted by ") + name) &&
-                               Catch::Contains("removed"));
-    CHECK_FALSE(fs::exists(dir / "out.partial"));
-    CHECK(directory_files(out) == earlier_files);
-  }
+  check_signals_stop_cleanly(long_job(dir, out), out,
+                             [&](const CliProcess&, int) { return wait_for_partial(out); });
   // A later run into the same --out works.
   const auto later = run_cli(
       {"retarget", "--backend", "cpu", "--frame", "object-shoulder", "--out", out.string()});
