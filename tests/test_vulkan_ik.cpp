@@ -186,11 +186,9 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
   // All plans stay alive: the backend keeps a job's inputs while the same plan object comes back.
   std::vector<JobPlan> plans;
   plans.reserve(3);
-  for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
-    const JobPlan& plan = plans.emplace_back(spread_reach_plan(60, kind, 0.6, 31));
+  const auto check_against_reference = [&](const JobPlan& plan, const std::string& label) {
     const Agreement a = compare_with_reference(plan, run_all(backend, plan));
-    print_agreement(std::string(to_string(kind)) + ", 60 objects within 0.6 m",
-                    backend.device_name(), a);
+    print_agreement(label, backend.device_name(), a);
     CHECK(a.positions_apart == 0);
     // --verify's rules (VerifyRules): 99% of the frames not both converged within the epsilon.
     CHECK(a.residuals_worse * 100 <= a.residual_frames);
@@ -198,20 +196,15 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
     CHECK(a.outside_limits == 0);
     CHECK(a.velocity_broken == 0);
     for (std::size_t k = 0; k < 4; ++k) seen[k] += a.reference_statuses[k];
+  };
+  for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
+    check_against_reference(plans.emplace_back(spread_reach_plan(60, kind, 0.6, 31)),
+                            std::string(to_string(kind)) + ", 60 objects within 0.6 m");
   }
-  {
-    // Few iterations leave frames at the cap: the fourth status, compared by the same rules.
-    JobPlan& plan = plans.emplace_back(spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 32));
-    plan.ik->settings.max_iterations = 3;
-    const Agreement a = compare_with_reference(plan, run_all(backend, plan));
-    print_agreement("object-shoulder, 3 iterations", backend.device_name(), a);
-    CHECK(a.positions_apart == 0);
-    CHECK(a.residuals_worse * 100 <= a.residual_frames);
-    CHECK(a.status_rate() >= 0.99);
-    CHECK(a.outside_limits == 0);
-    CHECK(a.velocity_broken == 0);
-    for (std::size_t k = 0; k < 4; ++k) seen[k] += a.reference_statuses[k];
-  }
+  // Few iterations leave frames at the cap: the fourth status, compared by the same rules.
+  JobPlan& capped = plans.emplace_back(spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 32));
+  capped.ik->settings.max_iterations = 3;
+  check_against_reference(capped, "object-shoulder, 3 iterations");
   CHECK(seen[std::size_t(IkStatus::IterationCap)] > 0);
   CHECK(seen[std::size_t(IkStatus::Converged)] > 0);
   CHECK(seen[std::size_t(IkStatus::Unreachable)] > 0);
