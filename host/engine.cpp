@@ -22,6 +22,7 @@
 #include "massreach/interrupt.hpp"
 #include "massreach/io.hpp"
 #include "massreach/verify.hpp"
+#include "model/joint_step.hpp"
 
 namespace massreach {
 
@@ -397,11 +398,8 @@ class ResultWriter {
       for (std::uint64_t f = at; f < at + frames; ++f) {
         ++counts[k * 4 + (result.ik_status[f] & 3u)];
         max_error[k] = std::max(max_error[k], result.ik_error[f]);
-        for (std::uint64_t j = 0; f > at && j < dofs_; ++j) {
-          max_step[k] = std::max(max_step[k], std::abs(result.joints[f * dofs_ + j] -
-                                                       result.joints[(f - 1) * dofs_ + j]));
-        }
       }
+      max_step[k] = max_joint_step(result.joints.subspan(at * dofs_, frames * dofs_), dofs_);
       for (int s = 0; s < 4; ++s) summary.status_counts[s] += counts[k * 4 + s];
       summary.max_joint_step = std::max(summary.max_joint_step, double(max_step[k]));
     }

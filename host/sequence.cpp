@@ -16,6 +16,7 @@
 #include "massreach/interrupt.hpp"
 #include "massreach/io.hpp"
 #include "massreach/plan.hpp"
+#include "model/joint_step.hpp"
 
 namespace massreach {
 
@@ -155,11 +156,7 @@ SequenceResult play_sequence(const DemoSet& demos, const SequenceSpec& spec,
     std::vector<FrameSolve> solves(frames);
     solve_clip(chain, options.ik, base, path, frame_time, start, joints, solves, ws, {},
                r == 0 ? ClipStart::Rest : ClipStart::Held);
-    for (std::uint32_t f = 1; f < frames; ++f) {
-      clip.max_joint_step = std::max(
-          clip.max_joint_step, max_abs_difference(std::span(joints).subspan(f * dofs, dofs),
-                                                  std::span(joints).subspan((f - 1) * dofs, dofs)));
-    }
+    clip.max_joint_step = max_joint_step(std::span<const double>(joints), dofs);
     if (r > 0) {
       const SequenceClip& previous = result.clips.back();
       const std::span<const double> first(joints.data(), dofs);

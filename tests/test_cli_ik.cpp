@@ -67,7 +67,8 @@ struct IkResult {
 };
 
 // Reads a result directory and checks what holds for every IK result: shapes and types, statuses
-// 0..3, finite errors, and per-clip columns (clip_*.npy) that match the arrays.
+// 0..3, finite errors, and per-clip columns (clip_*.npy) that match the arrays (the largest joint
+// step: between consecutive frames of the clip, not across clips).
 IkResult read_ik_result(const fs::path& out, const ChainModel& chain) {
   IkResult r{read_json(out / "clips.json"),   read_npy(out / "hand.npy"),
              read_npy(out / "joints.npy"),    read_npy(out / "ik_error.npy"),
@@ -94,7 +95,7 @@ IkResult read_ik_result(const fs::path& out, const ChainModel& chain) {
     REQUIRE(first + count <= points);
     covered += count;
     std::uint64_t counts[4] = {0, 0, 0, 0};
-    float max_error = 0.0f;
+    float max_error = 0.0f, max_step = 0.0f;
     for (std::uint64_t f = first; f < first + count; ++f) {
       const float error = r.ik_error.floats()[f];
       const std::uint8_t status = r.ik_status.bytes()[f];
@@ -103,9 +104,13 @@ IkResult read_ik_result(const fs::path& out, const ChainModel& chain) {
       REQUIRE(status <= 3);
       ++counts[status];
       max_error = std::max(max_error, error);
+      for (std::uint64_t k = 0; f > first && k < dofs; ++k) {
+        max_step = std::max(max_step, std::abs(joints[f * dofs + k] - joints[(f - 1) * dofs + k]));
+      }
     }
     for (int s = 0; s < 4; ++s) CHECK(clip.ik_counts[s] == counts[s]);
     CHECK(clip.ik_max_error == max_error);
+    CHECK(clip.max_joint_step == max_step);
   }
   CHECK(covered == points);
   return r;
