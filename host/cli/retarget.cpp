@@ -33,9 +33,7 @@ struct RetargetArgs {
   std::string frame = "object-hand";
   std::string axis = "up";
   bool no_scale = false;
-  std::string backend = "vulkan";
-  std::string device;
-  unsigned threads = 0;
+  BackendArgs backend;
   std::string out = "massreach-out";
   bool verify = false;
   std::uint64_t verify_clips = 1000;
@@ -92,8 +90,8 @@ int run_retarget(const RetargetArgs& args) {
   std::optional<ReferenceCheck> check;
   if (args.verify) run.verify = &check.emplace(job, args.verify_clips, args.verify_rules);
 
-  std::unique_ptr<Backend> backend =
-      make_backend(args.backend, args.device, args.threads, args.memory_limit);
+  std::unique_ptr<Backend> backend = make_backend(args.backend.backend, args.backend.device,
+                                                  args.backend.threads, args.memory_limit);
   run.out_dir = args.out;
   run.max_chunk_points = args.chunk_points;
   if (args.outputs) run.outputs = parse_outputs(*args.outputs, plan.ik.has_value());
@@ -173,13 +171,7 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
       ->check(CLI::IsMember({"up", "object"}))
       ->capture_default_str();
   cmd->add_flag("--no-scale", args.no_scale, "Do not scale by the object distance");
-  cmd->add_option("--backend", args.backend, "Where to compute")
-      ->check(CLI::IsMember({"vulkan", "cpu"}))
-      ->capture_default_str();
-  cmd->add_option("--device", args.device,
-                  "Vulkan device by name (substring) or index; default MASSREACH_DEVICE, else the "
-                  "best ranked");
-  cmd->add_option("--threads", args.threads, "CPU backend threads (0: all cores)");
+  add_backend_options(cmd, args.backend);
   cmd->add_option("--out", args.out, "Result directory")->capture_default_str();
   CLI::Option* verify = cmd->add_flag(
       "--verify", args.verify, "Recompute a sample of clips on the CPU reference and compare");
