@@ -378,6 +378,27 @@ TEST_CASE("massreach sequence refuses bad input with exit 2 and no output", "[cp
   CHECK_FALSE(fs::exists(out));
 }
 
+TEST_CASE("verify and compare refuse a sequence result, saying what it is (exit 2)",
+          "[cpu][sequence][verify]") {
+  const TempDir dir;
+  const fs::path file = write_text(
+      dir / "objects.json",
+      R"({"format": "massreach.sequence/1", "objects": [{"position": [-0.42, 1.02, 0.36]}]})");
+  const fs::path out = dir / "seq";
+  const CliRun run =
+      run_cli({"sequence", "--objects", file.string(), "--backend", "cpu", "--out", out.string()});
+  INFO(run.output);
+  REQUIRE(run.exit_code == 0);
+  const std::string said = (out / "clips.json").string() +
+                           ": format: \"massreach.clips/1\" is a `massreach sequence` result";
+  const CliRun verify = run_cli({"verify", out.string()});
+  CHECK(verify.exit_code == 2);
+  CHECK_THAT(verify.output, Contains(said));
+  const CliRun compare = run_cli({"compare", out.string(), out.string()});
+  CHECK(compare.exit_code == 2);
+  CHECK_THAT(compare.output, Contains(said));
+}
+
 TEST_CASE("sequence --body-frame N poses the body as frame N of --skeleton", "[cpu][sequence]") {
   // Two objects in front of the shoulder where frame 200 of the CMU take puts it.
   constexpr std::uint64_t kFrame = 200;

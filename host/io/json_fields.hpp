@@ -30,7 +30,9 @@ struct Context {
 // Reads and parses a whole file. Syntax errors, including numbers too large for a double, are
 // reported at "line L, column C".
 nlohmann::json parse_file(const std::filesystem::path& path);
-// parse_file, then requires the root's "format" field to be the string `format`.
+// The root's "format" field must be the string `format`.
+void require_format(const nlohmann::json& doc, std::string_view format, const Context& root);
+// parse_file, then require_format.
 nlohmann::json parse_document(const std::filesystem::path& path, std::string_view format);
 
 // How a value looks in a message: "a string \"x\"", "an array of 2", "null", ...

@@ -187,13 +187,16 @@ json parse_file(const std::filesystem::path& path) {
   return std::move(builder.root);
 }
 
-json parse_document(const std::filesystem::path& path, std::string_view format) {
-  const Context root{path.string(), {}};
-  json doc = parse_file(path);
+void require_format(const json& doc, std::string_view format, const Context& root) {
   const std::string found = string(require(doc, "format", root), root.field("format"));
   if (found != format) {
     root.field("format").fail("expected \"" + std::string(format) + "\", found \"" + found + "\"");
   }
+}
+
+json parse_document(const std::filesystem::path& path, std::string_view format) {
+  json doc = parse_file(path);
+  require_format(doc, format, Context{path.string(), {}});
   return doc;
 }
 

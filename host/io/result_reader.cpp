@@ -123,8 +123,17 @@ ResultReader::ResultReader(const fs::path& dir) : dir_(dir) {
   if (!fs::exists(clips)) {
     throw InputError(file, "file", "missing: " + dir.string() + " is not a massreach result");
   }
-  const json doc = jf::parse_document(clips, "massreach.clips/2");
   const jf::Context root{file, {}};
+  const json doc = jf::parse_file(clips);
+  // A sequence's reaches each start from the last one's end: not a demos x targets job whose clips
+  // can be made again one by one, so say what it is rather than only that the format differs.
+  const json* format = jf::optional(doc, "format", root);
+  if (format != nullptr && *format == "massreach.clips/1") {
+    root.field("format").fail(
+        "\"massreach.clips/1\" is a `massreach sequence` result; verify and compare read "
+        "`massreach retarget` results (\"massreach.clips/2\") only");
+  }
+  jf::require_format(doc, "massreach.clips/2", root);
   const json& job = jf::object(jf::require(doc, "job", root), root.field("job"));
   const jf::Context ctx = root.field("job");
   job_.spec = read_job_spec(job, file);
