@@ -499,7 +499,7 @@ ShardResult read_shard(const fs::path& dir) {
   if (!fs::exists(file)) {
     throw InputError(dir.string(), "directory", "no clips.json: not a massreach shard result");
   }
-  ShardResult shard{dir, json_fields::parse_document(file, "massreach.clips/2")};
+  ShardResult shard{dir, read_clips_document(file)};
   const json_fields::Context ctx{file.string(), ""};
   const nlohmann::json* info = json_fields::optional(shard.doc, "shard", ctx);
   if (info == nullptr) {

@@ -378,7 +378,7 @@ TEST_CASE("massreach sequence refuses bad input with exit 2 and no output", "[cp
   CHECK_FALSE(fs::exists(out));
 }
 
-TEST_CASE("verify and compare refuse a sequence result, saying what it is (exit 2)",
+TEST_CASE("verify, compare and merge refuse a sequence result, saying what it is (exit 2)",
           "[cpu][sequence][verify]") {
   const TempDir dir;
   const fs::path file = write_text(
@@ -397,6 +397,10 @@ TEST_CASE("verify and compare refuse a sequence result, saying what it is (exit 
   const CliRun compare = run_cli({"compare", out.string(), out.string()});
   CHECK(compare.exit_code == 2);
   CHECK_THAT(compare.output, Contains(said));
+  const CliRun merge = run_cli({"merge", (dir / "merged").string(), out.string()});
+  CHECK(merge.exit_code == 2);
+  CHECK_THAT(merge.output, Contains(said));
+  CHECK_FALSE(fs::exists(dir / "merged"));
 }
 
 TEST_CASE("sequence --body-frame N poses the body as frame N of --skeleton", "[cpu][sequence]") {

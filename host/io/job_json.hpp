@@ -1,6 +1,7 @@
 #pragma once
 // How a job was made, in clips.json's "job" object: written by run_job, read back by the result
 // reader, so that `massreach verify DIR` makes the same job again (host/io/result_reader.cpp).
+#include <filesystem>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -16,5 +17,10 @@ void record_job_spec(const JobSpec& spec, const std::string& chain_names, nlohma
 
 // The spec recorded in `job` (from `file`); a field missing or wrong throws InputError naming it.
 JobSpec read_job_spec(const nlohmann::json& job, const std::string& file);
+
+// A retarget result's clips.json (massreach.clips/2), parsed. A sequence's (massreach.clips/1) is
+// refused as what it is: its reaches each start from the last one's end, not a demos x targets
+// job that verify, compare or merge can take clip by clip.
+nlohmann::json read_clips_document(const std::filesystem::path& file);
 
 }  // namespace massreach

@@ -117,23 +117,27 @@ JobSpec read_job_spec(const json& job, const std::string& file) {
   return spec;
 }
 
+json read_clips_document(const fs::path& file) {
+  const jf::Context root{file.string(), {}};
+  const json doc = jf::parse_file(file);
+  const json* format = jf::optional(doc, "format", root);
+  if (format != nullptr && *format == "massreach.clips/1") {
+    root.field("format").fail(
+        "\"massreach.clips/1\" is a `massreach sequence` result; verify, compare and merge read "
+        "`massreach retarget` results (\"massreach.clips/2\") only");
+  }
+  jf::require_format(doc, "massreach.clips/2", root);
+  return doc;
+}
+
 ResultReader::ResultReader(const fs::path& dir) : dir_(dir) {
   const fs::path clips = dir / "clips.json";
   const std::string file = clips.string();
   if (!fs::exists(clips)) {
     throw InputError(file, "file", "missing: " + dir.string() + " is not a massreach result");
   }
+  const json doc = read_clips_document(clips);
   const jf::Context root{file, {}};
-  const json doc = jf::parse_file(clips);
-  // A sequence's reaches each start from the last one's end: not a demos x targets job whose clips
-  // can be made again one by one, so say what it is rather than only that the format differs.
-  const json* format = jf::optional(doc, "format", root);
-  if (format != nullptr && *format == "massreach.clips/1") {
-    root.field("format").fail(
-        "\"massreach.clips/1\" is a `massreach sequence` result; verify and compare read "
-        "`massreach retarget` results (\"massreach.clips/2\") only");
-  }
-  jf::require_format(doc, "massreach.clips/2", root);
   const json& job = jf::object(jf::require(doc, "job", root), root.field("job"));
   const jf::Context ctx = root.field("job");
   job_.spec = read_job_spec(job, file);
