@@ -22,6 +22,7 @@
 #include "massreach/interrupt.hpp"
 #include "massreach/io.hpp"
 #include "massreach/verify.hpp"
+#include "model/joint_step.hpp"
 
 namespace massreach {
 
@@ -428,11 +429,8 @@ class ResultWriter {
           max_orientation[k] = std::max(max_orientation[k], result.ik_orientation_error[f]);
           summary.sum_orientation_error += result.ik_orientation_error[f];
         }
-        for (std::uint64_t j = 0; f > at && j < dofs_; ++j) {
-          max_step[k] = std::max(max_step[k], std::abs(result.joints[f * dofs_ + j] -
-                                                       result.joints[(f - 1) * dofs_ + j]));
-        }
       }
+      max_step[k] = max_joint_step(result.joints.subspan(at * dofs_, frames * dofs_), dofs_);
       for (int s = 0; s < 4; ++s) summary.status_counts[s] += counts[k * 4 + s];
       summary.max_joint_step = std::max(summary.max_joint_step, double(max_step[k]));
       if (!max_orientation.empty()) {
@@ -538,7 +536,7 @@ ShardResult read_shard(const fs::path& dir) {
   if (!fs::exists(file)) {
     throw InputError(dir.string(), "directory", "no clips.json: not a massreach shard result");
   }
-  ShardResult shard{dir, json_fields::parse_document(file, "massreach.clips/2")};
+  ShardResult shard{dir, read_clips_document(file)};
   const json_fields::Context ctx{file.string(), ""};
   const nlohmann::json* info = json_fields::optional(shard.doc, "shard", ctx);
   if (info == nullptr) {

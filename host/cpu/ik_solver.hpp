@@ -11,8 +11,9 @@
 //   starts, in order: q, rest, kIkSeedStarts fixed postures (seed_start), each clamped into the
 //   box; each runs `descend` (below) until the aim is within tolerance; the posture with the
 //   smallest error is kept (the earliest on ties within kIkTieRelative). Restarts only within the
-//   aim radius, and only while the clip's restart budget (kIkRestartBudget iterations, each
-//   restart charged max_iterations) lasts.
+//   aim radius, only while the clip's restart budget (kIkRestartBudget iterations, each restart
+//   charged max_iterations) lasts, and not while the target is within kIkRetryTravel reach of the
+//   last target whose restarts all failed (RestartState).
 //   descend: one FK + Jacobian; err = |aim - effector|.
 //   while err > tolerance and iterations < max_iterations:
 //     e    = aim - effector, clamped to length kErrorClamp reach (Buss: big jumps in stages);
@@ -517,13 +518,26 @@ T search(const ChainModel& chain, const IkSettings& settings, const Box<T>& box,
   return best_error;
 }
 
+// A clip's restarts: the iterations they may still take, and the target of the last frame whose
+// restarts all failed. A target that close to it shares its fate (the arm is held in the same
+// corner), and restarts spent there would leave no budget for the frames further on.
+struct RestartState {
+  std::uint32_t budget = kIkRestartBudget;
+  bool has_failed = false;
+  glm::dvec3 failed_target{0.0};
+
+  bool allows(const glm::dvec3& target, double reach) const {
+    return !has_failed || glm::length(target - failed_target) > kIkRetryTravel * reach;
+  }
+};
+
 // One frame. With a target orientation and settings.orientation_weight > 0 (axes then holds
 // the angular columns' scratch), orientation-aware; else the position-only solve.
 template <class T>
 FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
-                 const glm::dvec3& target, std::span<T> q, T step_time,
-                 std::uint32_t& restart_budget, Vec3<T>* columns, Vec3<T>* joints,
-                 const glm::dquat* target_orientation = nullptr, Vec3<T>* axes = nullptr) {
+                 const glm::dvec3& target, std::span<T> q, T step_time, RestartState& restarts,
+                 Vec3<T>* columns, Vec3<T>* joints, const glm::dquat* target_orientation = nullptr,
+                 Vec3<T>* axes = nullptr) {
   check_pose(chain, q.size());
   const std::size_t n = chain.dofs.size();
   const bool oriented = settings.orientation_weight > 0.0 && target_orientation != nullptr;
@@ -560,11 +574,12 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
   std::uint32_t iterations = 0;
   bool converged = false;
   bool held = false;
-  FrameSolve result;
   // Beyond the aim radius the status is settled, and the warm start stretches the arm.
+  const bool retry = !beyond && restarts.allows(target, double(reach));
+  FrameSolve result;
   if (!oriented) {
     PositionDescent<T> descent{chain, settings, aim, box, anchor, reach, effector, columns, joints};
-    search(chain, settings, box, anchor, !beyond, q.data(), descent, iterations, restart_budget,
+    search(chain, settings, box, anchor, retry, q.data(), descent, iterations, restarts.budget,
            converged);
     held =
         !beyond && !converged && blocked_by_box(n, box, q.data(), columns, aim - effector, reach);
@@ -576,13 +591,17 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
     Mat3<T> rotation(T(1));
     PoseDescent<T> descent{chain, settings, aim,      orientation, box,  anchor,
                            reach, effector, rotation, columns,     axes, joints};
-    search(chain, settings, box, anchor, !beyond, q.data(), descent, iterations, restart_budget,
+    search(chain, settings, box, anchor, retry, q.data(), descent, iterations, restarts.budget,
            converged);
     const PoseResidual<T> residual = pose_residual(aim, orientation, effector, rotation, tolerance);
     result.orientation_error = double(glm::length(residual.orientation));
     held =
         !beyond && !converged &&
         pose_blocked_by_box(n, box, q.data(), columns, axes, residual, orientation.weight, reach);
+  }
+  if (retry && !converged) {
+    restarts.has_failed = true;
+    restarts.failed_target = target;
   }
   result.error = double(glm::length(goal - effector));
   result.iterations = iterations;

@@ -128,13 +128,26 @@ JobSpec read_job_spec(const json& job, const std::string& file) {
   return spec;
 }
 
+json read_clips_document(const fs::path& file) {
+  const jf::Context root{file.string(), {}};
+  const json doc = jf::parse_file(file);
+  const json* format = jf::optional(doc, "format", root);
+  if (format != nullptr && *format == "massreach.clips/1") {
+    root.field("format").fail(
+        "\"massreach.clips/1\" is a `massreach sequence` result; verify, compare and merge read "
+        "`massreach retarget` results (\"massreach.clips/2\") only");
+  }
+  jf::require_format(doc, "massreach.clips/2", root);
+  return doc;
+}
+
 ResultReader::ResultReader(const fs::path& dir) : dir_(dir) {
   const fs::path clips = dir / "clips.json";
   const std::string file = clips.string();
   if (!fs::exists(clips)) {
     throw InputError(file, "file", "missing: " + dir.string() + " is not a massreach result");
   }
-  const json doc = jf::parse_document(clips, "massreach.clips/2");
+  const json doc = read_clips_document(clips);
   const jf::Context root{file, {}};
   const json& job = jf::object(jf::require(doc, "job", root), root.field("job"));
   const jf::Context ctx = root.field("job");
