@@ -699,6 +699,14 @@ TEST_CASE("retarget --ik --orientation-weight brings the hand to the demos' orie
   }
   CHECK(converged >= 2 * frames * 95 / 100);
   CHECK_THAT(run.output, Contains("verify:   ok"));
+  // The finished result made again from clips.json (its orientation settings recorded there)
+  // and checked with the orientation rules.
+  const CliRun later = run_cli({"verify", out.string()});
+  INFO(later.output);
+  CHECK(later.exit_code == 0);
+  CHECK_THAT(later.output, Contains("orient "));
+  CHECK_THAT(later.output, Contains("verify:   ok"));
+  CHECK(r.clips["job"]["ik_settings"]["orientation_weight"] == weight);
 
   // Weight 0: the position-only job, with no orientation output.
   const fs::path plain = dir / "plain";
