@@ -211,6 +211,7 @@ PreparedJob prepare_job(const JobSpec& spec) {
   job.plan.retarget = make_retarget_plan(job.demos, job.situations, spec.options);
   if (spec.ik) {
     IkPlan ik{*job.chain, spec.settings, {}};
+    ik.settings.elbow = make_elbow_hint(*job.chain, spec.elbow);
     for (const Target& target : job.targets.targets) {
       const Actor actor = target.actor.value_or(Actor{});
       ik.target_base.push_back(chain_base(*job.chain, actor));

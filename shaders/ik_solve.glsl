@@ -66,6 +66,7 @@ const float IK_LAMBDA_GROW = 4.0;
 const float IK_LAMBDA_SHRINK = 0.5;
 const float IK_ERROR_CLAMP = 0.25;
 const float IK_NULL_ERROR_SCALE = 0.02;
+const float IK_ELBOW_GAIN = 1.0;
 // As in massreach/ik.hpp.
 const float IK_STATIONARITY = 1e-3;
 const uint IK_SEED_STARTS = 4u;
@@ -145,6 +146,57 @@ float ik_seed_start(uint seed, uint k, float lower, float upper) {
   return lower + level * 0.125 * (upper - lower);
 }
 
+// The elbow hint's term at q (elbow_gradient in C++): swivel[k] = IK_ELBOW_GAIN d . (axis_k x
+// (elbow - joint_k)) / reach before the elbow DOF, 0 from it on; d the hint's direction, or the
+// unit vector from the elbow toward its point. FK up to the elbow, as in ik_forward.
+void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
+  uint n = IK_DOF_COUNT;
+  uint elbow = IK_CHAIN.elbow_dof;
+  vec3 axes[IK_MAX_DOFS];
+  vec3 joints[IK_MAX_DOFS];
+  mat3 r = mat3(1.0);
+  vec3 t = vec3(0.0);
+  for (uint k = 0u; k < n; ++k) {
+    vec4 offset_axis = IK_CHAIN.dofs[k].offset_axis;
+    t += r * offset_axis.xyz;
+    if (k == elbow) break;
+    float c = cos(q[k]);
+    float s = sin(q[k]);
+#ifdef IK_AXES
+    uint axis = (IK_AXES >> (2u * k)) & 3u;
+#else
+    uint axis = uint(offset_axis.w);
+#endif
+    if (axis == 0u) {
+      vec3 ri = r[1];
+      r[1] = c * ri + s * r[2];
+      r[2] = c * r[2] - s * ri;
+      axes[k] = r[0];
+    } else if (axis == 1u) {
+      vec3 ri = r[2];
+      r[2] = c * ri + s * r[0];
+      r[0] = c * r[0] - s * ri;
+      axes[k] = r[1];
+    } else {
+      vec3 ri = r[0];
+      r[0] = c * ri + s * r[1];
+      r[1] = c * r[1] - s * ri;
+      axes[k] = r[2];
+    }
+    joints[k] = t;
+  }
+  vec3 d = IK_CHAIN.elbow_hint.xyz;
+  if (IK_CHAIN.elbow_kind == 2u) {
+    vec3 to_point = d - t;
+    float distance = length(to_point);
+    d = distance > 0.0 ? to_point / distance : vec3(0.0);
+  }
+  for (uint k = 0u; k < n; ++k) {
+    swivel[k] =
+        k < elbow ? IK_ELBOW_GAIN * dot(d, cross(axes[k], t - joints[k])) / IK_CHAIN.reach : 0.0;
+  }
+}
+
 // Damped least squares from q inside the box [lower, upper], with effector and columns at q;
 // on return they are at the best posture found. Returns |aim - effector|; adds to iterations.
 float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
@@ -161,6 +213,8 @@ float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
 
   float dq[IK_MAX_DOFS];
   float trial[IK_MAX_DOFS];
+  float swivel[IK_MAX_DOFS];
+  bool hinted = IK_CHAIN.elbow_kind != 0u;
   float err = length(aim - effector);
   float lambda = lambda_min;
   for (uint step = 0u; err > tolerance && step < IK_CHAIN.max_iterations; ++step) {
@@ -169,6 +223,7 @@ float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
     if (err > error_clamp) e *= error_clamp / err;
     float damping = lambda_min / lambda;
     float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
+    if (hinted) ik_elbow_gradient(q, swivel);
 
     uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
     vec3 y;
@@ -185,7 +240,8 @@ float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
         a11 += jk.y * jk.y;
         a12 += jk.y * jk.z;
         a22 += jk.z * jk.z;
-        dq[k] = pull * (anchor[k] - q[k]);
+        float free_motion = anchor[k] - q[k];
+        dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
         rhs -= jk * dq[k];
       }
       y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);

@@ -73,14 +73,16 @@ struct IkChainGpu {
   float null_space_gain;  // per iteration
   float max_step;         // radians per iteration and DOF
   float reach;            // chain_reach(): link lengths after the first joint, effector included
-  uint pad0;
-  uint pad1;
+  uint elbow_kind;        // ElbowHint::Kind: 0 none, 1 direction, 2 point
+  uint elbow_dof;         // the chain's first DOF of the elbow joint
+  vec4 elbow_hint;        // xyz: the hint's direction or point, base frame; w: unused
 };
 
 #ifdef __cplusplus
 static_assert(sizeof(ChainDofGpu) == 32 && offsetof(ChainDofGpu, limits_rest) == 16);
-static_assert(sizeof(IkChainGpu) == 560 && offsetof(IkChainGpu, effector_offset) == 512 &&
-              offsetof(IkChainGpu, dof_count) == 528 && offsetof(IkChainGpu, reach) == 548);
+static_assert(sizeof(IkChainGpu) == 576 && offsetof(IkChainGpu, effector_offset) == 512 &&
+              offsetof(IkChainGpu, dof_count) == 528 && offsetof(IkChainGpu, reach) == 548 &&
+              offsetof(IkChainGpu, elbow_hint) == 560);
 static_assert(sizeof(TargetFrameGpu) == 64 && offsetof(TargetFrameGpu, axis_z) == 48);
 static_assert(sizeof(ClipGpu) == 32 && offsetof(ClipGpu, frame_time) == 16);
 static_assert(sizeof(RetargetPush) == 32 && sizeof(IkPush) == 16);

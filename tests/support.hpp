@@ -14,6 +14,7 @@
 #include <map>
 #include <random>
 #include <regex>
+#include <span>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -23,6 +24,7 @@
 #include <glm/gtc/quaternion.hpp>
 #include <nlohmann/json.hpp>
 
+#include "massreach/ik.hpp"
 #include "massreach/io.hpp"
 #include "massreach/job.hpp"
 
@@ -340,6 +342,16 @@ inline glm::dvec3 random_point(std::mt19937_64& rng, double extent) {
 inline glm::dquat random_rotation(std::mt19937_64& rng) {
   std::normal_distribution<double> n;
   return glm::normalize(glm::dquat(n(rng), n(rng), n(rng), n(rng)));
+}
+
+// World position of the joint where chain DOF `dof` starts (its offset's end), by FK of the DOFs
+// before it with that offset as the effector: the chain's own FK, apart from the solver.
+inline glm::dvec3 dof_joint_position(const ChainModel& chain, std::uint32_t dof,
+                                     const glm::dmat4& base, std::span<const double> q) {
+  ChainModel upper;
+  upper.dofs.assign(chain.dofs.begin(), chain.dofs.begin() + dof);
+  upper.effector_offset = chain.dofs[dof].offset;
+  return effector_position(upper, base, q.first(dof));
 }
 
 }  // namespace massreach::test

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <set>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -16,6 +17,7 @@
 #include "massreach/defaults.hpp"
 #include "massreach/ik.hpp"
 #include "massreach/io.hpp"
+#include "massreach/plan.hpp"
 #include "massreach/skeleton.hpp"
 #include "support.hpp"
 
@@ -636,5 +638,103 @@ TEST_CASE("a limits file's \"body\" sets the rest posture of joints outside the 
     const std::string file = limits("bad.json", body);
     check_refused({"retarget", "--ik", "--backend", "cpu", "--out", out.string(), "--limits", file},
                   out, {file, message});
+  }
+}
+
+TEST_CASE("retarget --elbow down lowers the elbow, keeps the hand, and verify remakes the job",
+          "[cpu][cli][ik]") {
+  TempDir dir;
+  const auto retarget = [&](const fs::path& out, const std::vector<std::string>& extra) {
+    std::vector<std::string> a{"retarget",  "--ik", "--bvh", "0",
+                               "--backend", "cpu",  "--out", out.string()};
+    a.insert(a.end(), extra.begin(), extra.end());
+    const CliRun run = run_cli(a);
+    INFO(run.output);
+    REQUIRE(run.exit_code == 0);
+    return run;
+  };
+  const fs::path plain = dir / "plain", down = dir / "down";
+  retarget(plain, {});
+  const CliRun hinted = retarget(down, {"--elbow", "down", "--verify"});
+  CHECK_THAT(hinted.output, Contains("verify:   ok"));
+  // The hint is part of the job: recorded, so that `massreach verify DIR` makes the same one.
+  CHECK(read_json(down / "clips.json")["job"]["elbow"] == "down");
+  CHECK(read_json(plain / "clips.json")["job"]["elbow"].is_null());
+  const CliRun verify = run_cli({"verify", down.string()});
+  INFO(verify.output);
+  CHECK(verify.exit_code == 0);
+
+  // The same job as the CLI made it, for the chain and each target's base.
+  JobSpec spec;
+  spec.ik = true;
+  const PreparedJob job = prepare_job(spec);
+  const ChainModel& chain = *job.chain;
+  const std::uint32_t elbow = make_elbow_hint(chain, "down").dof;
+  const IkResult a = read_ik_result(plain, chain), b = read_ik_result(down, chain);
+  const std::size_t dofs = chain.dofs.size();
+  const auto qa = a.joints.floats(), qb = b.joints.floats();
+  const auto sa = a.ik_status.bytes(), sb = b.ik_status.bytes();
+  const auto hand = b.hand.floats();
+  std::size_t both = 0, lower = 0;
+  double drop = 0.0, worst_hand = 0.0;
+  for (const ResultClip& clip : b.rows) {
+    const glm::dmat4& base = job.plan.ik->target_base[clip.target];
+    for (std::uint64_t p = clip.frame_offset; p < clip.frame_offset + clip.frame_count; ++p) {
+      if (sa[p] != 0 || sb[p] != 0) continue;
+      std::vector<double> pa(qa.begin() + p * dofs, qa.begin() + (p + 1) * dofs);
+      std::vector<double> pb(qb.begin() + p * dofs, qb.begin() + (p + 1) * dofs);
+      ++both;
+      const glm::dvec3 target(hand[3 * p], hand[3 * p + 1], hand[3 * p + 2]);
+      // joints.npy holds floats: the hand within float rounding of the tolerance.
+      worst_hand = std::max(worst_hand, glm::length(effector_position(chain, base, pb) - target));
+      const double d = dof_joint_position(chain, elbow, base, pa).y -
+                       dof_joint_position(chain, elbow, base, pb).y;
+      drop += d;
+      lower += d > 0.0;
+    }
+  }
+  INFO("frames converged in both " << both << ", elbow lower on " << lower << ", mean drop "
+                                   << drop / double(both) << " m, hand error " << worst_hand);
+  REQUIRE(both > 1000);
+  CHECK(worst_hand <= 2e-5);
+  CHECK(double(lower) >= 0.9 * double(both));
+  CHECK(drop / double(both) >= 0.02);
+}
+
+TEST_CASE("retarget and sequence refuse bad --elbow values with exit 2, writing nothing",
+          "[cpu][cli][ik]") {
+  TempDir dir;
+  const fs::path out = dir / "out";
+  const fs::path objects = write_text(dir / "objects.json", R"({"format": "massreach.sequence/1",
+    "objects": [{"position": [-0.2, 1.2, 0.4]}]})");
+  struct Bad {
+    std::vector<std::string> args;
+    std::string message;
+  };
+  const std::vector<std::string> ik{"retarget", "--ik", "--backend", "cpu", "--out", out.string()};
+  const auto with = [](std::vector<std::string> a, const std::vector<std::string>& extra) {
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  };
+  const std::vector<Bad> cases{
+      {with(ik, {"--elbow", "sideways"}), "--elbow: sideways: expected down, out or a point"},
+      {with(ik, {"--elbow", "1,2"}), "expected down, out or a point X,Y,Z"},
+      {with(ik, {"--elbow", "1,2,3,4"}), "expected down, out or a point X,Y,Z"},
+      {with(ik, {"--elbow", "nan,0,0"}), "expected down, out or a point X,Y,Z"},
+      {with(ik, {"--elbow", "0,,1"}), "expected down, out or a point X,Y,Z"},
+      {with(ik, {"--elbow", "down", "--chain", "RightHand:RightHand_end"}), "has no elbow"},
+      {with(ik, {"--elbow", "out", "--chain", "RightForeArm:RightHand_end"}),
+       "starts at the elbow"},
+      {{"retarget", "--elbow", "down", "--backend", "cpu", "--out", out.string()}, "--ik"},
+      {{"sequence", "--objects", objects.string(), "--backend", "cpu", "--elbow", "up", "--out",
+        out.string()},
+       "--elbow: up: expected down, out or a point"},
+  };
+  for (const Bad& bad : cases) {
+    const CliRun run = run_cli(bad.args);
+    INFO(run.output);
+    CHECK(run.exit_code == 2);
+    CHECK_THAT(run.output, Contains(bad.message));
+    CHECK_FALSE(fs::exists(out));
   }
 }

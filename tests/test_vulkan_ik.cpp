@@ -228,3 +228,24 @@ TEST_CASE("massreach retarget --ik --backend vulkan --verify passes", "[gpu][ik]
   CHECK(run.output.find("backend:  vulkan") != std::string::npos);
   CHECK(run.output.find("verify:   ok") != std::string::npos);
 }
+
+TEST_CASE("GPU IK with an elbow hint matches the CPU reference", "[gpu][ik]") {
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  VulkanBackend backend;
+  // A direction and a point (behind the right hip, root frame): both kinds of hint the shader has.
+  for (const std::string hint : {"down", "-0.6,0.1,-0.4"}) {
+    JobPlan plan = random_reach_plan(200, 60, 9);
+    plan.ik->settings.elbow = make_elbow_hint(plan.ik->chain, hint);
+    const IkOutputs gpu = run_all(backend, plan);
+    REQUIRE(gpu.joints.size() == plan.retarget.point_count() * plan.ik->chain.dofs.size());
+    const Agreement a = compare_with_reference(plan, gpu);
+    print_agreement("friendly job, --elbow " + hint, backend.device_name(), a);
+    INFO(hint);
+    CHECK(a.positions_apart == 0);
+    CHECK(a.residuals_worse == 0);
+    CHECK(a.status_rate() >= 0.999);
+    CHECK(a.outside_limits == 0);
+    CHECK(a.velocity_broken == 0);
+  }
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}

@@ -32,6 +32,12 @@ CLI::Option* add_arm_options(CLI::App* cmd, ArmArgs& args) {
   return skeleton;
 }
 
+CLI::Option* add_elbow_option(CLI::App* cmd, std::string& elbow) {
+  return cmd->add_option("--elbow", elbow,
+                         "Elbow swivel preference: down, out, or X,Y,Z, a point in the actor's "
+                         "root frame (metres); default: none");
+}
+
 void set_virtual_human(JobSpec& spec, const ArmArgs& arm, const BodyArgs& body) {
   spec.skeleton_file = arm.skeleton;
   spec.skeleton_units = arm.skeleton_units;

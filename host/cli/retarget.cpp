@@ -48,6 +48,7 @@ struct RetargetArgs {
   std::string bvh = "8";
   BodyArgs body;
   IkSettings settings;
+  std::string elbow;
   // The mass job
   std::optional<std::string> outputs;  // unset: all that apply
   std::string shard;                   // empty: the whole job
@@ -78,6 +79,7 @@ int run_retarget(const RetargetArgs& args) {
   spec.ik = args.ik;
   set_virtual_human(spec, args.arm, args.body);
   spec.settings = args.settings;
+  spec.elbow = args.elbow;
   const PreparedJob job = prepare_job(spec);
   const JobPlan& plan = job.plan;
   const RetargetOptions& options = spec.options;
@@ -206,6 +208,7 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
       ->capture_default_str()
       ->needs(ik);
+  add_elbow_option(cmd, args.elbow)->needs(ik);
   cmd->add_option("--outputs", args.outputs,
                   "Per-frame arrays to write: hand,joints,ik_error,ik_status (default: all that "
                   "apply)");

@@ -27,6 +27,7 @@ struct SequenceArgs {
   ArmArgs arm;
   BodyArgs body;
   IkSettings settings;
+  std::string elbow;
 };
 
 int run_sequence(const SequenceArgs& args) {
@@ -47,6 +48,7 @@ int run_sequence(const SequenceArgs& args) {
   options.retarget.axis = args.axis == "object" ? AxisMode::Object : AxisMode::Up;
   options.retarget.scale = !args.no_scale;
   options.ik = args.settings;
+  options.ik.elbow = make_elbow_hint(chain, args.elbow);
   options.blend_seconds = args.blend;
 
   const std::unique_ptr<Backend> backend =
@@ -119,6 +121,7 @@ Command add_sequence_command(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--tolerance", args->settings.tolerance, "IK position tolerance (m)")
       ->capture_default_str();
+  add_elbow_option(cmd, args->elbow);
   return {cmd, [args] { return run_sequence(*args); }};
 }
 

@@ -1,13 +1,17 @@
 // Arm chains cut out of a skeleton, their joint limits, and the actor's root transform.
 #include <algorithm>
 #include <cctype>
+#include <charconv>
+#include <cmath>
 #include <cstdio>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
 #include <utility>
 #include <vector>
 
+#include <glm/geometric.hpp>
 #include <glm/gtc/matrix_transform.hpp>
 #include <nlohmann/json.hpp>
 
@@ -306,6 +310,78 @@ void apply_default_limits(ChainModel& chain, const Skeleton& skeleton) {
       dof.max_velocity = radians(limit.max_velocity);
     }
   }
+}
+
+namespace {
+
+// "X,Y,Z": three finite numbers, or nullopt.
+std::optional<glm::dvec3> parse_point(const std::string& text) {
+  glm::dvec3 point(0.0);
+  const char* at = text.data();
+  const char* const end = text.data() + text.size();
+  for (int i = 0; i < 3; ++i) {
+    if (i > 0) {
+      if (at == end || *at != ',') return std::nullopt;
+      ++at;
+    }
+    const auto [stop, ec] = std::from_chars(at, end, point[i]);
+    if (ec != std::errc() || !std::isfinite(point[i])) return std::nullopt;
+    at = stop;
+  }
+  if (at != end) return std::nullopt;
+  return point;
+}
+
+bool names_elbow(std::string joint) {
+  std::transform(joint.begin(), joint.end(), joint.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return joint.ends_with("forearm") || joint.ends_with("elbow") || joint.ends_with("lowerarm");
+}
+
+}  // namespace
+
+ElbowHint make_elbow_hint(const ChainModel& chain, const std::string& hint,
+                          const std::string& option) {
+  ElbowHint result;
+  if (hint.empty()) return result;
+  const std::optional<glm::dvec3> point = parse_point(hint);
+  if (hint != "down" && hint != "out" && !point) {
+    throw InputError(option, hint, "expected down, out or a point X,Y,Z (metres, root frame)");
+  }
+  const auto elbow = std::find_if(chain.dofs.begin(), chain.dofs.end(), [](const ChainDof& dof) {
+    return names_elbow(dof.name.substr(0, dof.name.rfind('.')));
+  });
+  if (elbow == chain.dofs.end()) {
+    throw InputError(option, hint,
+                     "the chain has no elbow: no joint named *ForeArm, *Elbow or *lowerarm");
+  }
+  if (elbow == chain.dofs.begin()) {
+    throw InputError(option, hint,
+                     "the chain starts at the elbow: no DOF of it moves the elbow (start the "
+                     "--chain above it)");
+  }
+  result.dof = static_cast<std::uint32_t>(elbow - chain.dofs.begin());
+  // Root frame to base frame: base_in_root is rigid.
+  const glm::dmat3 to_base = glm::transpose(glm::dmat3(chain.base_in_root));
+  const glm::dvec3 base_origin(chain.base_in_root[3]);
+  if (point) {
+    result.kind = ElbowHint::Kind::Point;
+    result.value = to_base * (*point - base_origin);
+    return result;
+  }
+  result.kind = ElbowHint::Kind::Direction;
+  if (hint == "down") {
+    result.value = to_base * glm::dvec3(0.0, -1.0, 0.0);
+    return result;
+  }
+  const double side = glm::dvec3(chain.base_in_root * glm::dvec4(chain.dofs[0].offset, 1.0)).x;
+  if (std::abs(side) < 1e-6) {
+    throw InputError(option, hint,
+                     "the chain's first joint lies on the body's mid-plane (root x = 0): out has "
+                     "no side");
+  }
+  result.value = to_base * glm::dvec3(side > 0.0 ? 1.0 : -1.0, 0.0, 0.0);
+  return result;
 }
 
 }  // namespace massreach

@@ -20,7 +20,9 @@
 //            (lambda_min / lambda)^2: free redundant motion stays near the warm start (the
 //            previous frame's posture); the pull fades as the error does, so the null-space
 //            motion's second-order error never keeps the solve from converging, and fades as
-//            damping grows;
+//            damping grows; with an elbow hint (settings.elbow) z_k = pull (anchor_k - q_k +
+//            swivel_k), swivel = kElbowGain x the gradient of d . elbow over the reach
+//            (elbow_gradient): the free motion also turns the elbow toward the hint;
 //     y    = (J J^T + lambda^2 I)^-1 (e - J z) over the unfrozen columns (3x3, by the
 //            adjugate);
 //     dq_k = J_k . y + z_k  (= damped J^+ e + (I - J^+ J) z, without the n x n matrix);
@@ -58,6 +60,8 @@ inline constexpr double kLambdaGrow = 4.0;
 inline constexpr double kLambdaShrink = 0.5;
 inline constexpr double kErrorClamp = 0.25;
 inline constexpr double kNullErrorScale = 0.02;
+// The elbow hint's weight against the pull toward the warm start, per radian of (anchor - q).
+inline constexpr double kElbowGain = 1.0;
 
 template <class T>
 using Vec3 = glm::vec<3, T, glm::defaultp>;
@@ -135,6 +139,42 @@ T seed_start(std::uint32_t seed, std::size_t k, T lower, T upper) {
   return lower + level * T(0.125) * (upper - lower);
 }
 
+// The elbow hint's term at q: swivel_k = kElbowGain d . (axis_k x (elbow - joint_k)) / reach for
+// the DOFs before the elbow, 0 from it on, with d the hint's direction or the unit vector from the
+// elbow toward its point: the gradient of d . elbow, the elbow's motion along d. FK up to the
+// elbow, the rotations as in forward().
+template <class T>
+void elbow_gradient(const ChainModel& chain, const ElbowHint& hint, const T* q, T reach,
+                    std::array<T, kMaxChainDofs>& swivel) {
+  std::array<Vec3<T>, kMaxChainDofs> axes, joints;
+  glm::mat<3, 3, T, glm::defaultp> r(T(1));
+  Vec3<T> t(T(0));
+  for (std::uint32_t k = 0; k <= hint.dof; ++k) {
+    const ChainDof& dof = chain.dofs[k];
+    t += r * Vec3<T>(dof.offset);
+    if (k == hint.dof) break;
+    const T c = std::cos(q[k]);
+    const T s = std::sin(q[k]);
+    const int i = (dof.axis + 1) % 3;
+    const int j = (dof.axis + 2) % 3;
+    const Vec3<T> ri = r[i];
+    r[i] = c * ri + s * r[j];
+    r[j] = c * r[j] - s * ri;
+    axes[k] = r[dof.axis];
+    joints[k] = t;
+  }
+  Vec3<T> d(hint.value);
+  if (hint.kind == ElbowHint::Kind::Point) {
+    const Vec3<T> to_point = d - t;
+    const T distance = glm::length(to_point);
+    d = distance > T(0) ? to_point / distance : Vec3<T>(T(0));
+  }
+  swivel.fill(T(0));
+  for (std::uint32_t k = 0; k < hint.dof; ++k) {
+    swivel[k] = T(kElbowGain) * glm::dot(d, glm::cross(axes[k], t - joints[k])) / reach;
+  }
+}
+
 // Damped least squares from q, inside the box, with effector and columns at q; on return they are
 // at the best posture found. Returns the error |aim - effector| and counts the iterations.
 template <class T>
@@ -149,7 +189,8 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
   const T error_clamp = T(kErrorClamp) * reach;
   const T null_scale = T(kNullErrorScale) * reach;
 
-  std::array<T, kMaxChainDofs> dq{}, trial{};
+  std::array<T, kMaxChainDofs> dq{}, trial{}, swivel{};
+  const bool hinted = settings.elbow.kind != ElbowHint::Kind::None;
   T error = glm::length(aim - effector);
   T lambda = lambda_min;
   for (std::uint32_t step = 0; error > tolerance && step < settings.max_iterations; ++step) {
@@ -159,6 +200,7 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
     const T damping = lambda_min / lambda;
     const T pull =
         T(settings.null_space_gain) * std::min(T(1), error / null_scale) * damping * damping;
+    if (hinted) elbow_gradient(chain, settings.elbow, q, reach, swivel);
 
     std::uint32_t frozen = 0;  // bit k: DOF k sits on a bound and this iteration's step pushes out
     Vec3<T> y;
@@ -174,7 +216,8 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
         a[3] += jk.y * jk.y;
         a[4] += jk.y * jk.z;
         a[5] += jk.z * jk.z;
-        dq[k] = pull * (anchor[k] - q[k]);
+        const T free_motion = anchor[k] - q[k];
+        dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
         rhs -= jk * dq[k];
       }
       y = solve_spd3(a, rhs);

@@ -65,6 +65,7 @@ void record_job_spec(const JobSpec& spec, const std::string& chain_names, json& 
                           {"tolerance", spec.settings.tolerance},
                           {"null_space_gain", spec.settings.null_space_gain},
                           {"max_step", spec.settings.max_step}};
+    job["elbow"] = spec.elbow.empty() ? json(nullptr) : json(spec.elbow);
   }
 }
 
@@ -113,6 +114,9 @@ JobSpec read_job_spec(const json& job, const std::string& file) {
         jf::number(jf::require(settings, "null_space_gain", sctx), sctx.field("null_space_gain"));
     spec.settings.max_step =
         jf::number(jf::require(settings, "max_step", sctx), sctx.field("max_step"));
+    // Absent in results written before the elbow hint: none.
+    const json* elbow = jf::optional(job, "elbow", ctx);
+    if (elbow != nullptr && !elbow->is_null()) spec.elbow = jf::string(*elbow, ctx.field("elbow"));
   }
   return spec;
 }

@@ -82,6 +82,9 @@ gpu::IkChainGpu to_gpu(const IkPlan& ik) {
   g.null_space_gain = static_cast<float>(ik.settings.null_space_gain);
   g.max_step = static_cast<float>(ik.settings.max_step);
   g.reach = static_cast<float>(chain_reach(chain));
+  g.elbow_kind = static_cast<std::uint32_t>(ik.settings.elbow.kind);
+  g.elbow_dof = ik.settings.elbow.dof;
+  g.elbow_hint = to_vec4(ik.settings.elbow.value);
   return g;
 }
 

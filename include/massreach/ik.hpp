@@ -86,6 +86,26 @@ enum class IkStatus : std::uint8_t {
 };
 const char* to_string(IkStatus status);
 
+// A swivel preference for the elbow (--elbow, README "Elbow hint"): each iteration's null-space
+// term also turns the arm so that the elbow joint moves along `value` (Direction, a unit vector)
+// or toward it (Point, metres), both in the chain's base frame. Only the null space of the
+// position task carries it, so it moves the elbow without moving the hand.
+struct ElbowHint {
+  enum class Kind : std::uint8_t { None = 0, Direction = 1, Point = 2 };
+  Kind kind = Kind::None;
+  std::uint32_t dof = 0;  // the chain's first DOF of the elbow joint: the DOFs before it move it
+  glm::dvec3 value{0.0};
+};
+
+// The hint `hint` asks for: "" (none), "down" (-Y of the actor's root frame: world down for an
+// upright actor), "out" (the root frame's X axis, on the side of the chain's first joint: away
+// from the body for skeletons that face +-Z, as the known schemes do) or "X,Y,Z" (a point in the
+// actor's root frame, metres). The elbow is the first chain joint named *ForeArm, *Elbow or
+// *lowerarm (any case). Throws InputError naming `option` for any other value, a chain without
+// such a joint or without DOFs before it, and "out" for a chain on the body's mid-plane.
+ElbowHint make_elbow_hint(const ChainModel& chain, const std::string& hint,
+                          const std::string& option = "--elbow");
+
 struct IkSettings {
   std::uint32_t max_iterations = 32;
   double tolerance = 1e-5;  // metres
@@ -93,6 +113,7 @@ struct IkSettings {
   // frame), per iteration, at full error: free redundant motion stays where it was.
   double null_space_gain = 0.05;
   double max_step = 0.5;  // radians per iteration and DOF
+  ElbowHint elbow;        // none: the pull toward the warm start alone
 };
 
 struct FrameSolve {

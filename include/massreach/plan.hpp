@@ -116,6 +116,7 @@ struct JobSpec {
   std::string body_pose = "natural";    // or "zero" (load_body_pose)
   std::optional<std::uint64_t> body_frame;  // a frame of the skeleton file's motion instead
   IkSettings settings;
+  std::string elbow;  // --elbow as given (make_elbow_hint); empty: none
 };
 
 // A job made from its spec: the inputs as read, the virtual human where one is needed (IK, or
