@@ -66,7 +66,6 @@ const float IK_LAMBDA_GROW = 4.0;
 const float IK_LAMBDA_SHRINK = 0.5;
 const float IK_ERROR_CLAMP = 0.25;
 const float IK_NULL_ERROR_SCALE = 0.02;
-const float IK_ELBOW_GAIN = 1.0;
 // As in massreach/ik.hpp.
 const float IK_STATIONARITY = 1e-3;
 const uint IK_SEED_STARTS = 4u;
@@ -146,12 +145,13 @@ float ik_seed_start(uint seed, uint k, float lower, float upper) {
   return lower + level * 0.125 * (upper - lower);
 }
 
-// The elbow hint's term at q (elbow_gradient in C++): swivel[k] = IK_ELBOW_GAIN d . (axis_k x
+// The elbow hint's term at q (elbow_gradient in C++): swivel[k] = weight d . (axis_k x
 // (elbow - joint_k)) / reach before the elbow DOF, 0 from it on; d the hint's direction, or the
 // unit vector from the elbow toward its point. FK up to the elbow, as in ik_forward.
 void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
   uint n = IK_DOF_COUNT;
   uint elbow = IK_CHAIN.elbow_dof;
+  float weight = IK_CHAIN.elbow_hint.w;
   vec3 axes[IK_MAX_DOFS];
   vec3 joints[IK_MAX_DOFS];
   mat3 r = mat3(1.0);
@@ -192,8 +192,7 @@ void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
     d = distance > 0.0 ? to_point / distance : vec3(0.0);
   }
   for (uint k = 0u; k < n; ++k) {
-    swivel[k] =
-        k < elbow ? IK_ELBOW_GAIN * dot(d, cross(axes[k], t - joints[k])) / IK_CHAIN.reach : 0.0;
+    swivel[k] = k < elbow ? weight * dot(d, cross(axes[k], t - joints[k])) / IK_CHAIN.reach : 0.0;
   }
 }
 

@@ -75,7 +75,7 @@ struct IkChainGpu {
   float reach;            // chain_reach(): link lengths after the first joint, effector included
   uint elbow_kind;        // ElbowHint::Kind: 0 none, 1 direction, 2 point
   uint elbow_dof;         // the chain's first DOF of the elbow joint
-  vec4 elbow_hint;        // xyz: the hint's direction or point, base frame; w: unused
+  vec4 elbow_hint;        // xyz: the hint's direction or point, base frame; w: its weight
 };
 
 #ifdef __cplusplus

@@ -641,7 +641,7 @@ TEST_CASE("a limits file's \"body\" sets the rest posture of joints outside the 
   }
 }
 
-TEST_CASE("retarget --elbow down lowers the elbow, keeps the hand, and verify remakes the job",
+TEST_CASE("retarget --elbow out moves the elbow out, keeps the hand, and verify remakes the job",
           "[cpu][cli][ik]") {
   TempDir dir;
   const auto retarget = [&](const fs::path& out, const std::vector<std::string>& extra) {
@@ -653,14 +653,16 @@ TEST_CASE("retarget --elbow down lowers the elbow, keeps the hand, and verify re
     REQUIRE(run.exit_code == 0);
     return run;
   };
-  const fs::path plain = dir / "plain", down = dir / "down";
+  const fs::path plain = dir / "plain", out = dir / "out";
   retarget(plain, {});
-  const CliRun hinted = retarget(down, {"--elbow", "down", "--verify"});
+  const CliRun hinted = retarget(out, {"--elbow", "out", "--elbow-weight", "4", "--verify"});
   CHECK_THAT(hinted.output, Contains("verify:   ok"));
   // The hint is part of the job: recorded, so that `massreach verify DIR` makes the same one.
-  CHECK(read_json(down / "clips.json")["job"]["elbow"] == "down");
+  const nlohmann::json recorded = read_json(out / "clips.json")["job"];
+  CHECK(recorded["elbow"] == "out");
+  CHECK(recorded["ik_settings"]["elbow_weight"] == 4.0);
   CHECK(read_json(plain / "clips.json")["job"]["elbow"].is_null());
-  const CliRun verify = run_cli({"verify", down.string()});
+  const CliRun verify = run_cli({"verify", out.string()});
   INFO(verify.output);
   CHECK(verify.exit_code == 0);
 
@@ -669,14 +671,14 @@ TEST_CASE("retarget --elbow down lowers the elbow, keeps the hand, and verify re
   spec.ik = true;
   const PreparedJob job = prepare_job(spec);
   const ChainModel& chain = *job.chain;
-  const std::uint32_t elbow = make_elbow_hint(chain, "down").dof;
-  const IkResult a = read_ik_result(plain, chain), b = read_ik_result(down, chain);
+  const std::uint32_t elbow = make_elbow_hint(chain, "out").dof;
+  const IkResult a = read_ik_result(plain, chain), b = read_ik_result(out, chain);
   const std::size_t dofs = chain.dofs.size();
   const auto qa = a.joints.floats(), qb = b.joints.floats();
   const auto sa = a.ik_status.bytes(), sb = b.ik_status.bytes();
   const auto hand = b.hand.floats();
-  std::size_t both = 0, lower = 0;
-  double drop = 0.0, worst_hand = 0.0;
+  std::size_t both = 0, farther = 0;
+  double gain = 0.0, worst_hand = 0.0;
   for (const ResultClip& clip : b.rows) {
     const glm::dmat4& base = job.plan.ik->target_base[clip.target];
     for (std::uint64_t p = clip.frame_offset; p < clip.frame_offset + clip.frame_count; ++p) {
@@ -687,18 +689,20 @@ TEST_CASE("retarget --elbow down lowers the elbow, keeps the hand, and verify re
       const glm::dvec3 target(hand[3 * p], hand[3 * p + 1], hand[3 * p + 2]);
       // joints.npy holds floats: the hand within float rounding of the tolerance.
       worst_hand = std::max(worst_hand, glm::length(effector_position(chain, base, pb) - target));
-      const double d = dof_joint_position(chain, elbow, base, pa).y -
-                       dof_joint_position(chain, elbow, base, pb).y;
-      drop += d;
-      lower += d > 0.0;
+      // The built-in targets' actor faces +Z: out, on the right arm's side, is -X.
+      const double d = dof_joint_position(chain, elbow, base, pa).x -
+                       dof_joint_position(chain, elbow, base, pb).x;
+      gain += d;
+      farther += d > 0.0;
     }
   }
-  INFO("frames converged in both " << both << ", elbow lower on " << lower << ", mean drop "
-                                   << drop / double(both) << " m, hand error " << worst_hand);
+  INFO("frames converged in both " << both << ", elbow farther out on " << farther << ", by "
+                                   << gain / double(both) << " m on average, hand error "
+                                   << worst_hand);
   REQUIRE(both > 1000);
   CHECK(worst_hand <= 2e-5);
-  CHECK(double(lower) >= 0.9 * double(both));
-  CHECK(drop / double(both) >= 0.02);
+  CHECK(double(farther) >= 0.9 * double(both));
+  CHECK(gain / double(both) >= 0.02);
 }
 
 TEST_CASE("retarget and sequence refuse bad --elbow values with exit 2, writing nothing",
@@ -726,6 +730,9 @@ TEST_CASE("retarget and sequence refuse bad --elbow values with exit 2, writing 
       {with(ik, {"--elbow", "out", "--chain", "RightForeArm:RightHand_end"}),
        "starts at the elbow"},
       {{"retarget", "--elbow", "down", "--backend", "cpu", "--out", out.string()}, "--ik"},
+      {with(ik, {"--elbow", "down", "--elbow-weight", "0"}), "--elbow-weight"},
+      {with(ik, {"--elbow", "down", "--elbow-weight", "-1"}), "--elbow-weight"},
+      {with(ik, {"--elbow-weight", "2"}), "--elbow"},
       {{"sequence", "--objects", objects.string(), "--backend", "cpu", "--elbow", "up", "--out",
         out.string()},
        "--elbow: up: expected down, out or a point"},

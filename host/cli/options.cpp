@@ -1,5 +1,9 @@
 #include "cli/options.hpp"
 
+#include <cmath>
+#include <cstdlib>
+#include <string>
+
 #include "massreach/vulkan.hpp"
 
 namespace massreach::cli {
@@ -32,10 +36,24 @@ CLI::Option* add_arm_options(CLI::App* cmd, ArmArgs& args) {
   return skeleton;
 }
 
-CLI::Option* add_elbow_option(CLI::App* cmd, std::string& elbow) {
-  return cmd->add_option("--elbow", elbow,
-                         "Elbow swivel preference: down, out, or X,Y,Z, a point in the actor's "
-                         "root frame (metres); default: none");
+CLI::Option* add_elbow_options(CLI::App* cmd, std::string& elbow, double& weight) {
+  CLI::Option* hint = cmd->add_option("--elbow", elbow,
+                                      "Elbow swivel preference: down, out, or X,Y,Z, a point in "
+                                      "the actor's root frame (metres); default: none");
+  cmd->add_option("--elbow-weight", weight,
+                  "Weight of --elbow against the pull toward the previous frame's posture")
+      ->check(CLI::Validator(
+          [](std::string& value) {
+            char* end = nullptr;
+            const double w = std::strtod(value.c_str(), &end);
+            return !value.empty() && *end == '\0' && std::isfinite(w) && w > 0.0
+                       ? std::string()
+                       : "expected a positive number, found " + value;
+          },
+          "W > 0"))
+      ->capture_default_str()
+      ->needs(hint);
+  return hint;
 }
 
 void set_virtual_human(JobSpec& spec, const ArmArgs& arm, const BodyArgs& body) {

@@ -54,8 +54,9 @@ struct BodyArgs {
 };
 void add_body_options(CLI::App* cmd, BodyArgs& args, CLI::Option* skeleton);
 
-// --elbow as `retarget` documents it (make_elbow_hint resolves the value against the chain).
-CLI::Option* add_elbow_option(CLI::App* cmd, std::string& elbow);
+// --elbow and --elbow-weight as `retarget` documents them (make_elbow_hint resolves the value
+// against the chain). Returns --elbow.
+CLI::Option* add_elbow_options(CLI::App* cmd, std::string& elbow, double& weight);
 
 // The virtual human the arm and body options describe, into the spec's fields for it
 // (load_virtual_human() reads them).

@@ -208,7 +208,7 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
       ->capture_default_str()
       ->needs(ik);
-  add_elbow_option(cmd, args.elbow)->needs(ik);
+  add_elbow_options(cmd, args.elbow, args.settings.elbow_weight)->needs(ik);
   cmd->add_option("--outputs", args.outputs,
                   "Per-frame arrays to write: hand,joints,ik_error,ik_status (default: all that "
                   "apply)");

@@ -121,7 +121,7 @@ Command add_sequence_command(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--tolerance", args->settings.tolerance, "IK position tolerance (m)")
       ->capture_default_str();
-  add_elbow_option(cmd, args->elbow);
+  add_elbow_options(cmd, args->elbow, args->settings.elbow_weight);
   return {cmd, [args] { return run_sequence(*args); }};
 }
 

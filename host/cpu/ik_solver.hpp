@@ -21,7 +21,7 @@
 //            previous frame's posture); the pull fades as the error does, so the null-space
 //            motion's second-order error never keeps the solve from converging, and fades as
 //            damping grows; with an elbow hint (settings.elbow) z_k = pull (anchor_k - q_k +
-//            swivel_k), swivel = kElbowGain x the gradient of d . elbow over the reach
+//            swivel_k), swivel = elbow_weight x the gradient of d . elbow over the reach
 //            (elbow_gradient): the free motion also turns the elbow toward the hint;
 //     y    = (J J^T + lambda^2 I)^-1 (e - J z) over the unfrozen columns (3x3, by the
 //            adjugate);
@@ -60,8 +60,6 @@ inline constexpr double kLambdaGrow = 4.0;
 inline constexpr double kLambdaShrink = 0.5;
 inline constexpr double kErrorClamp = 0.25;
 inline constexpr double kNullErrorScale = 0.02;
-// The elbow hint's weight against the pull toward the warm start, per radian of (anchor - q).
-inline constexpr double kElbowGain = 1.0;
 
 template <class T>
 using Vec3 = glm::vec<3, T, glm::defaultp>;
@@ -139,12 +137,12 @@ T seed_start(std::uint32_t seed, std::size_t k, T lower, T upper) {
   return lower + level * T(0.125) * (upper - lower);
 }
 
-// The elbow hint's term at q: swivel_k = kElbowGain d . (axis_k x (elbow - joint_k)) / reach for
+// The elbow hint's term at q: swivel_k = weight d . (axis_k x (elbow - joint_k)) / reach for
 // the DOFs before the elbow, 0 from it on, with d the hint's direction or the unit vector from the
 // elbow toward its point: the gradient of d . elbow, the elbow's motion along d. FK up to the
 // elbow, the rotations as in forward().
 template <class T>
-void elbow_gradient(const ChainModel& chain, const ElbowHint& hint, const T* q, T reach,
+void elbow_gradient(const ChainModel& chain, const ElbowHint& hint, T weight, const T* q, T reach,
                     std::array<T, kMaxChainDofs>& swivel) {
   std::array<Vec3<T>, kMaxChainDofs> axes, joints;
   glm::mat<3, 3, T, glm::defaultp> r(T(1));
@@ -171,7 +169,7 @@ void elbow_gradient(const ChainModel& chain, const ElbowHint& hint, const T* q, 
   }
   swivel.fill(T(0));
   for (std::uint32_t k = 0; k < hint.dof; ++k) {
-    swivel[k] = T(kElbowGain) * glm::dot(d, glm::cross(axes[k], t - joints[k])) / reach;
+    swivel[k] = weight * glm::dot(d, glm::cross(axes[k], t - joints[k])) / reach;
   }
 }
 
@@ -200,7 +198,7 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
     const T damping = lambda_min / lambda;
     const T pull =
         T(settings.null_space_gain) * std::min(T(1), error / null_scale) * damping * damping;
-    if (hinted) elbow_gradient(chain, settings.elbow, q, reach, swivel);
+    if (hinted) elbow_gradient(chain, settings.elbow, T(settings.elbow_weight), q, reach, swivel);
 
     std::uint32_t frozen = 0;  // bit k: DOF k sits on a bound and this iteration's step pushes out
     Vec3<T> y;
@@ -328,6 +326,10 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
                  std::uint32_t& restart_budget, Vec3<T>* columns, Vec3<T>* joints) {
   check_pose(chain, q.size());
   const std::size_t n = chain.dofs.size();
+  if (settings.elbow.kind != ElbowHint::Kind::None &&
+      (settings.elbow.dof == 0 || settings.elbow.dof >= n)) {
+    throw Error("IK elbow hint: the elbow DOF must lie inside the chain, after its first DOF");
+  }
 
   const glm::dmat3 base_rotation(base);
   const Vec3<T> goal(glm::transpose(base_rotation) * (target - glm::dvec3(base[3])));

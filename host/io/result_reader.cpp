@@ -64,7 +64,8 @@ void record_job_spec(const JobSpec& spec, const std::string& chain_names, json& 
     job["ik_settings"] = {{"max_iterations", spec.settings.max_iterations},
                           {"tolerance", spec.settings.tolerance},
                           {"null_space_gain", spec.settings.null_space_gain},
-                          {"max_step", spec.settings.max_step}};
+                          {"max_step", spec.settings.max_step},
+                          {"elbow_weight", spec.settings.elbow_weight}};
     job["elbow"] = spec.elbow.empty() ? json(nullptr) : json(spec.elbow);
   }
 }
@@ -114,7 +115,10 @@ JobSpec read_job_spec(const json& job, const std::string& file) {
         jf::number(jf::require(settings, "null_space_gain", sctx), sctx.field("null_space_gain"));
     spec.settings.max_step =
         jf::number(jf::require(settings, "max_step", sctx), sctx.field("max_step"));
-    // Absent in results written before the elbow hint: none.
+    // Absent in results written before the elbow hint: none, and the default weight.
+    if (const json* weight = jf::optional(settings, "elbow_weight", sctx)) {
+      spec.settings.elbow_weight = jf::number(*weight, sctx.field("elbow_weight"));
+    }
     const json* elbow = jf::optional(job, "elbow", ctx);
     if (elbow != nullptr && !elbow->is_null()) spec.elbow = jf::string(*elbow, ctx.field("elbow"));
   }

@@ -84,7 +84,7 @@ gpu::IkChainGpu to_gpu(const IkPlan& ik) {
   g.reach = static_cast<float>(chain_reach(chain));
   g.elbow_kind = static_cast<std::uint32_t>(ik.settings.elbow.kind);
   g.elbow_dof = ik.settings.elbow.dof;
-  g.elbow_hint = to_vec4(ik.settings.elbow.value);
+  g.elbow_hint = to_vec4(ik.settings.elbow.value, ik.settings.elbow_weight);
   return g;
 }
 

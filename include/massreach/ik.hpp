@@ -114,6 +114,9 @@ struct IkSettings {
   double null_space_gain = 0.05;
   double max_step = 0.5;  // radians per iteration and DOF
   ElbowHint elbow;        // none: the pull toward the warm start alone
+  // The elbow hint's weight against that pull (--elbow-weight): per radian of (anchor - q), the
+  // hint's term per metre the elbow moves along it for every reach of arm.
+  double elbow_weight = 1.0;
 };
 
 struct FrameSolve {
