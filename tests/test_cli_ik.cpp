@@ -745,3 +745,44 @@ TEST_CASE("retarget and sequence refuse bad --elbow values with exit 2, writing 
     CHECK_FALSE(fs::exists(out));
   }
 }
+
+TEST_CASE("sequence --elbow out moves the elbow out over the whole sequence", "[cpu][cli][ik]") {
+  TempDir dir;
+  const Actor actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
+  const fs::path objects = write_text(dir / "objects.json", R"({"format": "massreach.sequence/1",
+    "actor": {"position": [0, 0.98, 0]},
+    "objects": [{"position": [-0.3, 1.2, 0.4]}, {"position": [-0.1, 1.0, 0.35]},
+                {"position": [-0.35, 1.35, 0.3]}]})");
+  const auto sequence = [&](const fs::path& out, const std::vector<std::string>& extra) {
+    std::vector<std::string> a{"sequence", "--objects", objects.string(), "--backend",
+                               "cpu",      "--out",     out.string()};
+    a.insert(a.end(), extra.begin(), extra.end());
+    const CliRun run = run_cli(a);
+    INFO(run.output);
+    REQUIRE(run.exit_code == 0);
+  };
+  sequence(dir / "plain", {});
+  sequence(dir / "out", {"--elbow", "out", "--elbow-weight", "4"});
+  const ChainModel chain = load_virtual_human(JobSpec{}).chain;
+  const glm::dmat4 base = chain_base(chain, actor);
+  const std::uint32_t elbow = make_elbow_hint(chain, "out").dof;
+  const NpyArray ja = read_npy(dir / "plain" / "joints.npy"),
+                 jb = read_npy(dir / "out" / "joints.npy");
+  const NpyArray sa = read_npy(dir / "plain" / "ik_status.npy"),
+                 sb = read_npy(dir / "out" / "ik_status.npy");
+  const std::size_t dofs = chain.dofs.size();
+  REQUIRE(ja.shape == jb.shape);
+  std::size_t both = 0, farther = 0;
+  for (std::size_t f = 0; f < sa.bytes().size(); ++f) {
+    if (sa.bytes()[f] != 0 || sb.bytes()[f] != 0) continue;
+    ++both;
+    std::vector<double> qa(ja.floats().begin() + f * dofs, ja.floats().begin() + (f + 1) * dofs);
+    std::vector<double> qb(jb.floats().begin() + f * dofs, jb.floats().begin() + (f + 1) * dofs);
+    // The actor faces +Z: out, on the right arm's side, is -X.
+    farther +=
+        dof_joint_position(chain, elbow, base, qb).x < dof_joint_position(chain, elbow, base, qa).x;
+  }
+  INFO("frames converged in both " << both << ", elbow farther out on " << farther);
+  REQUIRE(both > 300);
+  CHECK(double(farther) >= 0.9 * double(both));
+}
