@@ -238,6 +238,7 @@ PreparedJob prepare_job(const JobSpec& spec) {
   }
   if (spec.ik) {
     IkPlan ik{*job.chain, spec.settings, {}};
+    ik.settings.elbow = make_elbow_hint(*job.chain, spec.elbow);
     for (const Target& target : job.targets.targets) {
       const Actor actor = target.actor.value_or(Actor{});
       ik.target_base.push_back(chain_base(*job.chain, actor));

@@ -54,6 +54,10 @@ struct BodyArgs {
 };
 void add_body_options(CLI::App* cmd, BodyArgs& args, CLI::Option* skeleton);
 
+// --elbow and --elbow-weight as `retarget` documents them (make_elbow_hint resolves the value
+// against the chain). Returns --elbow.
+CLI::Option* add_elbow_options(CLI::App* cmd, std::string& elbow, double& weight);
+
 // The virtual human the arm and body options describe, into the spec's fields for it
 // (load_virtual_human() reads them).
 void set_virtual_human(JobSpec& spec, const ArmArgs& arm, const BodyArgs& body);
