@@ -647,6 +647,152 @@ TEST_CASE("a limits file's \"body\" sets the rest posture of joints outside the 
   }
 }
 
+TEST_CASE("retarget --elbow out moves the elbow out, keeps the hand, and verify remakes the job",
+          "[cpu][cli][ik]") {
+  TempDir dir;
+  const auto retarget = [&](const fs::path& out, const std::vector<std::string>& extra) {
+    std::vector<std::string> a{"retarget",  "--ik", "--bvh", "0",
+                               "--backend", "cpu",  "--out", out.string()};
+    a.insert(a.end(), extra.begin(), extra.end());
+    const CliRun run = run_cli(a);
+    INFO(run.output);
+    REQUIRE(run.exit_code == 0);
+    return run;
+  };
+  const fs::path plain = dir / "plain", out = dir / "out";
+  retarget(plain, {});
+  const CliRun hinted = retarget(out, {"--elbow", "out", "--elbow-weight", "4", "--verify"});
+  CHECK_THAT(hinted.output, Contains("verify:   ok"));
+  // The hint is part of the job: recorded, so that `massreach verify DIR` makes the same one.
+  const nlohmann::json recorded = read_json(out / "clips.json")["job"];
+  CHECK(recorded["elbow"] == "out");
+  CHECK(recorded["ik_settings"]["elbow_weight"] == 4.0);
+  CHECK(read_json(plain / "clips.json")["job"]["elbow"].is_null());
+  const CliRun verify = run_cli({"verify", out.string()});
+  INFO(verify.output);
+  CHECK(verify.exit_code == 0);
+
+  // The same job as the CLI made it, for the chain and each target's base.
+  JobSpec spec;
+  spec.ik = true;
+  const PreparedJob job = prepare_job(spec);
+  const ChainModel& chain = *job.chain;
+  const std::uint32_t elbow = make_elbow_hint(chain, "out").dof;
+  const IkResult a = read_ik_result(plain, chain), b = read_ik_result(out, chain);
+  const std::size_t dofs = chain.dofs.size();
+  const auto qa = a.joints.floats(), qb = b.joints.floats();
+  const auto sa = a.ik_status.bytes(), sb = b.ik_status.bytes();
+  const auto hand = b.hand.floats();
+  std::size_t both = 0, farther = 0;
+  double gain = 0.0, worst_hand = 0.0;
+  for (const ResultClip& clip : b.rows) {
+    const glm::dmat4& base = job.plan.ik->target_base[clip.target];
+    for (std::uint64_t p = clip.frame_offset; p < clip.frame_offset + clip.frame_count; ++p) {
+      if (sa[p] != 0 || sb[p] != 0) continue;
+      std::vector<double> pa(qa.begin() + p * dofs, qa.begin() + (p + 1) * dofs);
+      std::vector<double> pb(qb.begin() + p * dofs, qb.begin() + (p + 1) * dofs);
+      ++both;
+      const glm::dvec3 target(hand[3 * p], hand[3 * p + 1], hand[3 * p + 2]);
+      // joints.npy holds floats: the hand within float rounding of the tolerance.
+      worst_hand = std::max(worst_hand, glm::length(effector_position(chain, base, pb) - target));
+      // The built-in targets' actor faces +Z: out, on the right arm's side, is -X.
+      const double d = dof_joint_position(chain, elbow, base, pa).x -
+                       dof_joint_position(chain, elbow, base, pb).x;
+      gain += d;
+      farther += d > 0.0;
+    }
+  }
+  INFO("frames converged in both " << both << ", elbow farther out on " << farther << ", by "
+                                   << gain / double(both) << " m on average, hand error "
+                                   << worst_hand);
+  REQUIRE(both > 1000);
+  CHECK(worst_hand <= 2e-5);
+  CHECK(double(farther) >= 0.9 * double(both));
+  CHECK(gain / double(both) >= 0.02);
+}
+
+TEST_CASE("retarget and sequence refuse bad --elbow values with exit 2, writing nothing",
+          "[cpu][cli][ik]") {
+  TempDir dir;
+  const fs::path out = dir / "out";
+  const fs::path objects = write_text(dir / "objects.json", R"({"format": "massreach.sequence/1",
+    "objects": [{"position": [-0.2, 1.2, 0.4]}]})");
+  struct Bad {
+    std::vector<std::string> args;
+    std::string message;
+  };
+  const std::vector<std::string> ik{"retarget", "--ik", "--backend", "cpu", "--out", out.string()};
+  const auto with = [](std::vector<std::string> a, const std::vector<std::string>& extra) {
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  };
+  const std::vector<Bad> cases{
+      {with(ik, {"--elbow", "sideways"}), "--elbow: sideways: expected down, out or a point"},
+      {with(ik, {"--elbow", "1,2"}), "expected down, out or a point X,Y,Z"},
+      {with(ik, {"--elbow", "1,2,3,4"}), "expected down, out or a point X,Y,Z"},
+      {with(ik, {"--elbow", "nan,0,0"}), "expected down, out or a point X,Y,Z"},
+      {with(ik, {"--elbow", "0,,1"}), "expected down, out or a point X,Y,Z"},
+      {with(ik, {"--elbow", "down", "--chain", "RightHand:RightHand_end"}), "has no elbow"},
+      {with(ik, {"--elbow", "out", "--chain", "RightForeArm:RightHand_end"}),
+       "starts at the elbow"},
+      {{"retarget", "--elbow", "down", "--backend", "cpu", "--out", out.string()}, "--ik"},
+      {with(ik, {"--elbow", "down", "--elbow-weight", "0"}), "--elbow-weight"},
+      {with(ik, {"--elbow", "down", "--elbow-weight", "-1"}), "--elbow-weight"},
+      {with(ik, {"--elbow-weight", "2"}), "--elbow"},
+      {{"sequence", "--objects", objects.string(), "--backend", "cpu", "--elbow", "up", "--out",
+        out.string()},
+       "--elbow: up: expected down, out or a point"},
+  };
+  for (const Bad& bad : cases) {
+    const CliRun run = run_cli(bad.args);
+    INFO(run.output);
+    CHECK(run.exit_code == 2);
+    CHECK_THAT(run.output, Contains(bad.message));
+    CHECK_FALSE(fs::exists(out));
+  }
+}
+
+TEST_CASE("sequence --elbow out moves the elbow out over the whole sequence", "[cpu][cli][ik]") {
+  TempDir dir;
+  const Actor actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
+  const fs::path objects = write_text(dir / "objects.json", R"({"format": "massreach.sequence/1",
+    "actor": {"position": [0, 0.98, 0]},
+    "objects": [{"position": [-0.3, 1.2, 0.4]}, {"position": [-0.1, 1.0, 0.35]},
+                {"position": [-0.35, 1.35, 0.3]}]})");
+  const auto sequence = [&](const fs::path& out, const std::vector<std::string>& extra) {
+    std::vector<std::string> a{"sequence", "--objects", objects.string(), "--backend",
+                               "cpu",      "--out",     out.string()};
+    a.insert(a.end(), extra.begin(), extra.end());
+    const CliRun run = run_cli(a);
+    INFO(run.output);
+    REQUIRE(run.exit_code == 0);
+  };
+  sequence(dir / "plain", {});
+  sequence(dir / "out", {"--elbow", "out", "--elbow-weight", "4"});
+  const ChainModel chain = load_virtual_human(JobSpec{}).chain;
+  const glm::dmat4 base = chain_base(chain, actor);
+  const std::uint32_t elbow = make_elbow_hint(chain, "out").dof;
+  const NpyArray ja = read_npy(dir / "plain" / "joints.npy"),
+                 jb = read_npy(dir / "out" / "joints.npy");
+  const NpyArray sa = read_npy(dir / "plain" / "ik_status.npy"),
+                 sb = read_npy(dir / "out" / "ik_status.npy");
+  const std::size_t dofs = chain.dofs.size();
+  REQUIRE(ja.shape == jb.shape);
+  std::size_t both = 0, farther = 0;
+  for (std::size_t f = 0; f < sa.bytes().size(); ++f) {
+    if (sa.bytes()[f] != 0 || sb.bytes()[f] != 0) continue;
+    ++both;
+    std::vector<double> qa(ja.floats().begin() + f * dofs, ja.floats().begin() + (f + 1) * dofs);
+    std::vector<double> qb(jb.floats().begin() + f * dofs, jb.floats().begin() + (f + 1) * dofs);
+    // The actor faces +Z: out, on the right arm's side, is -X.
+    farther +=
+        dof_joint_position(chain, elbow, base, qb).x < dof_joint_position(chain, elbow, base, qa).x;
+  }
+  INFO("frames converged in both " << both << ", elbow farther out on " << farther);
+  REQUIRE(both > 300);
+  CHECK(double(farther) >= 0.9 * double(both));
+}
+
 TEST_CASE("retarget --ik --orientation-weight brings the hand to the demos' orientation",
           "[cpu][cli][ik][orientation]") {
   TempDir dir;
@@ -740,150 +886,4 @@ TEST_CASE("retarget refuses a bad orientation weight and demos without orientati
                 {"--orientation-weight", "--ik"});
   check_refused(args(bare_demos, {"--ik", "--orientation-weight", "0.3"}), out,
                 {"bare.json", "pose-reach", "hand_orientation"});
-
-  TEST_CASE("retarget --elbow out moves the elbow out, keeps the hand, and verify remakes the job",
-            "[cpu][cli][ik]") {
-    TempDir dir;
-    const auto retarget = [&](const fs::path& out, const std::vector<std::string>& extra) {
-      std::vector<std::string> a{"retarget",  "--ik", "--bvh", "0",
-                                 "--backend", "cpu",  "--out", out.string()};
-      a.insert(a.end(), extra.begin(), extra.end());
-      const CliRun run = run_cli(a);
-      INFO(run.output);
-      REQUIRE(run.exit_code == 0);
-      return run;
-    };
-    const fs::path plain = dir / "plain", out = dir / "out";
-    retarget(plain, {});
-    const CliRun hinted = retarget(out, {"--elbow", "out", "--elbow-weight", "4", "--verify"});
-    CHECK_THAT(hinted.output, Contains("verify:   ok"));
-    // The hint is part of the job: recorded, so that `massreach verify DIR` makes the same one.
-    const nlohmann::json recorded = read_json(out / "clips.json")["job"];
-    CHECK(recorded["elbow"] == "out");
-    CHECK(recorded["ik_settings"]["elbow_weight"] == 4.0);
-    CHECK(read_json(plain / "clips.json")["job"]["elbow"].is_null());
-    const CliRun verify = run_cli({"verify", out.string()});
-    INFO(verify.output);
-    CHECK(verify.exit_code == 0);
-
-    // The same job as the CLI made it, for the chain and each target's base.
-    JobSpec spec;
-    spec.ik = true;
-    const PreparedJob job = prepare_job(spec);
-    const ChainModel& chain = *job.chain;
-    const std::uint32_t elbow = make_elbow_hint(chain, "out").dof;
-    const IkResult a = read_ik_result(plain, chain), b = read_ik_result(out, chain);
-    const std::size_t dofs = chain.dofs.size();
-    const auto qa = a.joints.floats(), qb = b.joints.floats();
-    const auto sa = a.ik_status.bytes(), sb = b.ik_status.bytes();
-    const auto hand = b.hand.floats();
-    std::size_t both = 0, farther = 0;
-    double gain = 0.0, worst_hand = 0.0;
-    for (const ResultClip& clip : b.rows) {
-      const glm::dmat4& base = job.plan.ik->target_base[clip.target];
-      for (std::uint64_t p = clip.frame_offset; p < clip.frame_offset + clip.frame_count; ++p) {
-        if (sa[p] != 0 || sb[p] != 0) continue;
-        std::vector<double> pa(qa.begin() + p * dofs, qa.begin() + (p + 1) * dofs);
-        std::vector<double> pb(qb.begin() + p * dofs, qb.begin() + (p + 1) * dofs);
-        ++both;
-        const glm::dvec3 target(hand[3 * p], hand[3 * p + 1], hand[3 * p + 2]);
-        // joints.npy holds floats: the hand within float rounding of the tolerance.
-        worst_hand = std::max(worst_hand, glm::length(effector_position(chain, base, pb) - target));
-        // The built-in targets' actor faces +Z: out, on the right arm's side, is -X.
-        const double d = dof_joint_position(chain, elbow, base, pa).x -
-                         dof_joint_position(chain, elbow, base, pb).x;
-        gain += d;
-        farther += d > 0.0;
-      }
-    }
-    INFO("frames converged in both " << both << ", elbow farther out on " << farther << ", by "
-                                     << gain / double(both) << " m on average, hand error "
-                                     << worst_hand);
-    REQUIRE(both > 1000);
-    CHECK(worst_hand <= 2e-5);
-    CHECK(double(farther) >= 0.9 * double(both));
-    CHECK(gain / double(both) >= 0.02);
-  }
-
-  TEST_CASE("retarget and sequence refuse bad --elbow values with exit 2, writing nothing",
-            "[cpu][cli][ik]") {
-    TempDir dir;
-    const fs::path out = dir / "out";
-    const fs::path objects = write_text(dir / "objects.json", R"({"format": "massreach.sequence/1",
-    "objects": [{"position": [-0.2, 1.2, 0.4]}]})");
-    struct Bad {
-      std::vector<std::string> args;
-      std::string message;
-    };
-    const std::vector<std::string> ik{"retarget", "--ik",  "--backend",
-                                      "cpu",      "--out", out.string()};
-    const auto with = [](std::vector<std::string> a, const std::vector<std::string>& extra) {
-      a.insert(a.end(), extra.begin(), extra.end());
-      return a;
-    };
-    const std::vector<Bad> cases{
-        {with(ik, {"--elbow", "sideways"}), "--elbow: sideways: expected down, out or a point"},
-        {with(ik, {"--elbow", "1,2"}), "expected down, out or a point X,Y,Z"},
-        {with(ik, {"--elbow", "1,2,3,4"}), "expected down, out or a point X,Y,Z"},
-        {with(ik, {"--elbow", "nan,0,0"}), "expected down, out or a point X,Y,Z"},
-        {with(ik, {"--elbow", "0,,1"}), "expected down, out or a point X,Y,Z"},
-        {with(ik, {"--elbow", "down", "--chain", "RightHand:RightHand_end"}), "has no elbow"},
-        {with(ik, {"--elbow", "out", "--chain", "RightForeArm:RightHand_end"}),
-         "starts at the elbow"},
-        {{"retarget", "--elbow", "down", "--backend", "cpu", "--out", out.string()}, "--ik"},
-        {with(ik, {"--elbow", "down", "--elbow-weight", "0"}), "--elbow-weight"},
-        {with(ik, {"--elbow", "down", "--elbow-weight", "-1"}), "--elbow-weight"},
-        {with(ik, {"--elbow-weight", "2"}), "--elbow"},
-        {{"sequence", "--objects", objects.string(), "--backend", "cpu", "--elbow", "up", "--out",
-          out.string()},
-         "--elbow: up: expected down, out or a point"},
-    };
-    for (const Bad& bad : cases) {
-      const CliRun run = run_cli(bad.args);
-      INFO(run.output);
-      CHECK(run.exit_code == 2);
-      CHECK_THAT(run.output, Contains(bad.message));
-      CHECK_FALSE(fs::exists(out));
-    }
-  }
-
-  TEST_CASE("sequence --elbow out moves the elbow out over the whole sequence", "[cpu][cli][ik]") {
-    TempDir dir;
-    const Actor actor{{0.0, kDefaultHumanPelvisHeight, 0.0}, {1.0, 0.0, 0.0, 0.0}};
-    const fs::path objects = write_text(dir / "objects.json", R"({"format": "massreach.sequence/1",
-    "actor": {"position": [0, 0.98, 0]},
-    "objects": [{"position": [-0.3, 1.2, 0.4]}, {"position": [-0.1, 1.0, 0.35]},
-                {"position": [-0.35, 1.35, 0.3]}]})");
-    const auto sequence = [&](const fs::path& out, const std::vector<std::string>& extra) {
-      std::vector<std::string> a{"sequence", "--objects", objects.string(), "--backend",
-                                 "cpu",      "--out",     out.string()};
-      a.insert(a.end(), extra.begin(), extra.end());
-      const CliRun run = run_cli(a);
-      INFO(run.output);
-      REQUIRE(run.exit_code == 0);
-    };
-    sequence(dir / "plain", {});
-    sequence(dir / "out", {"--elbow", "out", "--elbow-weight", "4"});
-    const ChainModel chain = load_virtual_human(JobSpec{}).chain;
-    const glm::dmat4 base = chain_base(chain, actor);
-    const std::uint32_t elbow = make_elbow_hint(chain, "out").dof;
-    const NpyArray ja = read_npy(dir / "plain" / "joints.npy"),
-                   jb = read_npy(dir / "out" / "joints.npy");
-    const NpyArray sa = read_npy(dir / "plain" / "ik_status.npy"),
-                   sb = read_npy(dir / "out" / "ik_status.npy");
-    const std::size_t dofs = chain.dofs.size();
-    REQUIRE(ja.shape == jb.shape);
-    std::size_t both = 0, farther = 0;
-    for (std::size_t f = 0; f < sa.bytes().size(); ++f) {
-      if (sa.bytes()[f] != 0 || sb.bytes()[f] != 0) continue;
-      ++both;
-      std::vector<double> qa(ja.floats().begin() + f * dofs, ja.floats().begin() + (f + 1) * dofs);
-      std::vector<double> qb(jb.floats().begin() + f * dofs, jb.floats().begin() + (f + 1) * dofs);
-      // The actor faces +Z: out, on the right arm's side, is -X.
-      farther += dof_joint_position(chain, elbow, base, qb).x <
-                 dof_joint_position(chain, elbow, base, qa).x;
-    }
-    INFO("frames converged in both " << both << ", elbow farther out on " << farther);
-    REQUIRE(both > 300);
-    CHECK(double(farther) >= 0.9 * double(both));
-  }
+}

@@ -819,6 +819,148 @@ TEST_CASE("hard jobs: the solver in float agrees with double frame by frame", "[
   CHECK(double(residuals_within) >= 0.99 * double(residual_frames));
 }
 
+namespace {
+
+// Every clip of `plan` solved by the CPU reference with the elbow hint `hint`.
+std::vector<ClipReference> solve_with_hint(JobPlan plan, const std::string& hint,
+                                           double weight = 1.0) {
+  plan.ik->settings.elbow = make_elbow_hint(plan.ik->chain, hint);
+  plan.ik->settings.elbow_weight = weight;
+  std::vector<ClipReference> clips(plan.retarget.clip_count());
+  IkWorkspace ws;
+  for (std::uint64_t c = 0; c < clips.size(); ++c) reference_clip(plan, c, ws, clips[c]);
+  return clips;
+}
+
+}  // namespace
+
+TEST_CASE("the elbow hint moves the swivel the way asked without moving the hand", "[cpu][ik]") {
+  // The built-in human's right arm (-X side, facing +Z) reaching for objects in front of it.
+  const JobPlan plan = random_reach_plan(24, 0, 11);
+  const ChainModel& chain = plan.ik->chain;
+  const std::uint32_t elbow = make_elbow_hint(chain, "down").dof;
+  REQUIRE(chain.dofs[elbow].name.starts_with("RightForeArm."));
+  const glm::dmat4& base = plan.ik->target_base[0];  // one standing actor for every target
+  const glm::dmat4 root = actor_root({0.0, kDefaultHumanPelvisHeight, 0.0}, glm::dquat(1, 0, 0, 0));
+  const glm::dvec3 point_in_root{-0.6, 0.1, -0.4};  // behind the right hip
+  const glm::dvec3 point(root * glm::dvec4(point_in_root, 1.0));
+  const std::vector<ClipReference> none = solve_with_hint(plan, "");
+  const std::size_t dofs = chain.dofs.size();
+
+  // What each hint should increase, at the elbow's world position, and by how much at the least on
+  // average (metres) at the default weight: the measured gains are 2 mm, 3.6 cm and 8.6 mm.
+  struct Case {
+    std::string hint;
+    const char* what;
+    std::function<double(const glm::dvec3&)> score;
+    double least;
+  };
+  const std::string point_hint = "-0.6,0.1,-0.4";  // point_in_root
+  const std::vector<Case> cases{
+      {"down", "elbow lower", [](const glm::dvec3& e) { return -e.y; }, 0.001},
+      {"out", "elbow farther out (-X)", [](const glm::dvec3& e) { return -e.x; }, 0.02},
+      {point_hint, "elbow nearer the point",
+       [&](const glm::dvec3& e) { return -glm::length(e - point); }, 0.005}};
+  for (const Case& c : cases) {
+    double default_gain = 0.0;
+    for (const double weight : {1.0, 4.0}) {
+      const std::vector<ClipReference> hinted = solve_with_hint(plan, c.hint, weight);
+      std::size_t frames = 0, both = 0, converged_none = 0, converged_hinted = 0, moved_way = 0;
+      std::size_t outside_limits = 0, too_fast = 0;
+      double gain = 0.0, worst_hand = 0.0;
+      for (std::size_t clip = 0; clip < none.size(); ++clip) {
+        const ClipReference& a = none[clip];
+        const ClipReference& b = hinted[clip];
+        const double frame_time = plan.retarget.demo_frame_time[plan.retarget.demo_of(clip)];
+        for (std::size_t f = 0; f < a.hand.size(); ++f, ++frames) {
+          const std::span<const double> qa(a.joints.data() + f * dofs, dofs);
+          const std::span<const double> qb(b.joints.data() + f * dofs, dofs);
+          for (std::size_t k = 0; k < dofs; ++k) {
+            outside_limits += !(qb[k] >= chain.dofs[k].lower && qb[k] <= chain.dofs[k].upper);
+            if (f > 0) {
+              too_fast += std::abs(qb[k] - b.joints[(f - 1) * dofs + k]) >
+                          chain.dofs[k].max_velocity * frame_time + 1e-12;
+            }
+          }
+          converged_none += a.ik_status[f] == IkStatus::Converged;
+          converged_hinted += b.ik_status[f] == IkStatus::Converged;
+          if (a.ik_status[f] != IkStatus::Converged || b.ik_status[f] != IkStatus::Converged) {
+            continue;
+          }
+          ++both;
+          worst_hand =
+              std::max(worst_hand, glm::length(effector_position(chain, base, qb) - b.hand[f]));
+          const double d = c.score(test::dof_joint_position(chain, elbow, base, qb)) -
+                           c.score(test::dof_joint_position(chain, elbow, base, qa));
+          gain += d;
+          moved_way += d > 0.0;
+        }
+      }
+      const double mean_gain = gain / double(both);
+      std::printf(
+          "elbow hint %s, weight %g: %zu frames, converged %zu (none: %zu), both %zu; %s on %.4f "
+          "of "
+          "them, by %.4f m on average; hand error at most %.3g m\n",
+          c.hint.c_str(), weight, frames, converged_hinted, converged_none, both, c.what,
+          double(moved_way) / double(both), mean_gain, worst_hand);
+      INFO(c.hint << ", weight " << weight);
+      // The hand stays on its target: the hint moves only the null space.
+      CHECK(worst_hand <= IkSettings{}.tolerance);
+      // Frames that converge without the hint still converge with it.
+      CHECK(double(converged_hinted) >= 0.999 * double(converged_none));
+      CHECK(double(moved_way) >= 0.9 * double(both));
+      CHECK(outside_limits == 0);
+      CHECK(too_fast == 0);
+      if (weight == 1.0) {
+        CHECK(mean_gain >= c.least);
+        default_gain = mean_gain;
+      } else {
+        // A heavier hint moves the elbow farther (measured: about twice as far at 4).
+        CHECK(mean_gain >= 1.5 * default_gain);
+      }
+    }
+  }
+}
+
+TEST_CASE("hard jobs: the elbow hint does not keep a frame from converging from the same start",
+          "[cpu][ik]") {
+  // Objects within 0.6 m of the shoulder, turned at random: frames beside the limits and out of
+  // reach. Each hinted frame starts from the unhinted solve's previous posture (solve_clip's
+  // `follow`), so what is compared is the hint's effect on one frame's solve, not the different
+  // track it steers the arm onto (README: on its own track the arm meets other limits).
+  for (const FrameKind frame : {FrameKind::ObjectHand, FrameKind::ObjectShoulder}) {
+    const JobPlan plan = spread_reach_plan(12, frame, 0.6, 4);
+    const ChainModel& chain = plan.ik->chain;
+    const std::vector<ClipReference> none = solve_with_hint(plan, "");
+    for (const std::string hint : {"down", "out", "-0.6,0.1,-0.4"}) {
+      IkSettings settings = plan.ik->settings;
+      settings.elbow = make_elbow_hint(chain, hint);
+      IkWorkspace ws;
+      std::size_t converged = 0, lost = 0;
+      for (std::uint64_t c = 0; c < none.size(); ++c) {
+        const ClipReference& a = none[c];
+        std::vector<double> joints(a.joints.size());
+        std::vector<FrameSolve> solves(a.hand.size());
+        solve_clip(chain, settings, plan.ik->target_base[plan.retarget.target_of(c)], a.hand,
+                   plan.retarget.demo_frame_time[plan.retarget.demo_of(c)], rest_posture(chain),
+                   joints, solves, ws, a.joints);
+        for (std::size_t f = 0; f < solves.size(); ++f) {
+          if (a.ik_status[f] != IkStatus::Converged) continue;
+          ++converged;
+          lost += solves[f].status != IkStatus::Converged;
+        }
+      }
+      std::printf(
+          "elbow hint %s, %s, from the unhinted starts: %zu frames converged without it, "
+          "%zu of them not with it\n",
+          hint.c_str(), to_string(frame), converged, lost);
+      INFO(hint << " " << to_string(frame));
+      REQUIRE(converged > 1000);
+      CHECK(double(lost) <= 0.002 * double(converged));
+    }
+  }
+}
+
 // Orientation-aware IK (IkSettings::orientation_weight).
 namespace {
 
@@ -1041,146 +1183,4 @@ TEST_CASE("orientation-aware IK in float agrees with double on statuses",
       agree, frames, largest_turn_gap);
   CHECK(agree >= frames * 98 / 100);
   CHECK(largest_turn_gap <= 1e-3);
-
-  namespace {
-
-  // Every clip of `plan` solved by the CPU reference with the elbow hint `hint`.
-  std::vector<ClipReference> solve_with_hint(JobPlan plan, const std::string& hint,
-                                             double weight = 1.0) {
-    plan.ik->settings.elbow = make_elbow_hint(plan.ik->chain, hint);
-    plan.ik->settings.elbow_weight = weight;
-    std::vector<ClipReference> clips(plan.retarget.clip_count());
-    IkWorkspace ws;
-    for (std::uint64_t c = 0; c < clips.size(); ++c) reference_clip(plan, c, ws, clips[c]);
-    return clips;
-  }
-
-  }  // namespace
-
-  TEST_CASE("the elbow hint moves the swivel the way asked without moving the hand", "[cpu][ik]") {
-    // The built-in human's right arm (-X side, facing +Z) reaching for objects in front of it.
-    const JobPlan plan = random_reach_plan(24, 0, 11);
-    const ChainModel& chain = plan.ik->chain;
-    const std::uint32_t elbow = make_elbow_hint(chain, "down").dof;
-    REQUIRE(chain.dofs[elbow].name.starts_with("RightForeArm."));
-    const glm::dmat4& base = plan.ik->target_base[0];  // one standing actor for every target
-    const glm::dmat4 root =
-        actor_root({0.0, kDefaultHumanPelvisHeight, 0.0}, glm::dquat(1, 0, 0, 0));
-    const glm::dvec3 point_in_root{-0.6, 0.1, -0.4};  // behind the right hip
-    const glm::dvec3 point(root * glm::dvec4(point_in_root, 1.0));
-    const std::vector<ClipReference> none = solve_with_hint(plan, "");
-    const std::size_t dofs = chain.dofs.size();
-
-    // What each hint should increase, at the elbow's world position, and by how much at the least
-    // on average (metres) at the default weight: the measured gains are 2 mm, 3.6 cm and 8.6 mm.
-    struct Case {
-      std::string hint;
-      const char* what;
-      std::function<double(const glm::dvec3&)> score;
-      double least;
-    };
-    const std::string point_hint = "-0.6,0.1,-0.4";  // point_in_root
-    const std::vector<Case> cases{
-        {"down", "elbow lower", [](const glm::dvec3& e) { return -e.y; }, 0.001},
-        {"out", "elbow farther out (-X)", [](const glm::dvec3& e) { return -e.x; }, 0.02},
-        {point_hint, "elbow nearer the point",
-         [&](const glm::dvec3& e) { return -glm::length(e - point); }, 0.005}};
-    for (const Case& c : cases) {
-      double default_gain = 0.0;
-      for (const double weight : {1.0, 4.0}) {
-        const std::vector<ClipReference> hinted = solve_with_hint(plan, c.hint, weight);
-        std::size_t frames = 0, both = 0, converged_none = 0, converged_hinted = 0, moved_way = 0;
-        std::size_t outside_limits = 0, too_fast = 0;
-        double gain = 0.0, worst_hand = 0.0;
-        for (std::size_t clip = 0; clip < none.size(); ++clip) {
-          const ClipReference& a = none[clip];
-          const ClipReference& b = hinted[clip];
-          const double frame_time = plan.retarget.demo_frame_time[plan.retarget.demo_of(clip)];
-          for (std::size_t f = 0; f < a.hand.size(); ++f, ++frames) {
-            const std::span<const double> qa(a.joints.data() + f * dofs, dofs);
-            const std::span<const double> qb(b.joints.data() + f * dofs, dofs);
-            for (std::size_t k = 0; k < dofs; ++k) {
-              outside_limits += !(qb[k] >= chain.dofs[k].lower && qb[k] <= chain.dofs[k].upper);
-              if (f > 0) {
-                too_fast += std::abs(qb[k] - b.joints[(f - 1) * dofs + k]) >
-                            chain.dofs[k].max_velocity * frame_time + 1e-12;
-              }
-            }
-            converged_none += a.ik_status[f] == IkStatus::Converged;
-            converged_hinted += b.ik_status[f] == IkStatus::Converged;
-            if (a.ik_status[f] != IkStatus::Converged || b.ik_status[f] != IkStatus::Converged) {
-              continue;
-            }
-            ++both;
-            worst_hand =
-                std::max(worst_hand, glm::length(effector_position(chain, base, qb) - b.hand[f]));
-            const double d = c.score(test::dof_joint_position(chain, elbow, base, qb)) -
-                             c.score(test::dof_joint_position(chain, elbow, base, qa));
-            gain += d;
-            moved_way += d > 0.0;
-          }
-        }
-        const double mean_gain = gain / double(both);
-        std::printf(
-            "elbow hint %s, weight %g: %zu frames, converged %zu (none: %zu), both %zu; %s on %.4f "
-            "of "
-            "them, by %.4f m on average; hand error at most %.3g m\n",
-            c.hint.c_str(), weight, frames, converged_hinted, converged_none, both, c.what,
-            double(moved_way) / double(both), mean_gain, worst_hand);
-        INFO(c.hint << ", weight " << weight);
-        // The hand stays on its target: the hint moves only the null space.
-        CHECK(worst_hand <= IkSettings{}.tolerance);
-        // Frames that converge without the hint still converge with it.
-        CHECK(double(converged_hinted) >= 0.999 * double(converged_none));
-        CHECK(double(moved_way) >= 0.9 * double(both));
-        CHECK(outside_limits == 0);
-        CHECK(too_fast == 0);
-        if (weight == 1.0) {
-          CHECK(mean_gain >= c.least);
-          default_gain = mean_gain;
-        } else {
-          // A heavier hint moves the elbow farther (measured: about twice as far at 4).
-          CHECK(mean_gain >= 1.5 * default_gain);
-        }
-      }
-    }
-  }
-
-  TEST_CASE("hard jobs: the elbow hint does not keep a frame from converging from the same start",
-            "[cpu][ik]") {
-    // Objects within 0.6 m of the shoulder, turned at random: frames beside the limits and out of
-    // reach. Each hinted frame starts from the unhinted solve's previous posture (solve_clip's
-    // `follow`), so what is compared is the hint's effect on one frame's solve, not the different
-    // track it steers the arm onto (README: on its own track the arm meets other limits).
-    for (const FrameKind frame : {FrameKind::ObjectHand, FrameKind::ObjectShoulder}) {
-      const JobPlan plan = spread_reach_plan(12, frame, 0.6, 4);
-      const ChainModel& chain = plan.ik->chain;
-      const std::vector<ClipReference> none = solve_with_hint(plan, "");
-      for (const std::string hint : {"down", "out", "-0.6,0.1,-0.4"}) {
-        IkSettings settings = plan.ik->settings;
-        settings.elbow = make_elbow_hint(chain, hint);
-        IkWorkspace ws;
-        std::size_t converged = 0, lost = 0;
-        for (std::uint64_t c = 0; c < none.size(); ++c) {
-          const ClipReference& a = none[c];
-          std::vector<double> joints(a.joints.size());
-          std::vector<FrameSolve> solves(a.hand.size());
-          solve_clip(chain, settings, plan.ik->target_base[plan.retarget.target_of(c)], a.hand,
-                     plan.retarget.demo_frame_time[plan.retarget.demo_of(c)], rest_posture(chain),
-                     joints, solves, ws, a.joints);
-          for (std::size_t f = 0; f < solves.size(); ++f) {
-            if (a.ik_status[f] != IkStatus::Converged) continue;
-            ++converged;
-            lost += solves[f].status != IkStatus::Converged;
-          }
-        }
-        std::printf(
-            "elbow hint %s, %s, from the unhinted starts: %zu frames converged without it, "
-            "%zu of them not with it\n",
-            hint.c_str(), to_string(frame), converged, lost);
-        INFO(hint << " " << to_string(frame));
-        REQUIRE(converged > 1000);
-        CHECK(double(lost) <= 0.002 * double(converged));
-      }
-    }
-  }
+}

@@ -225,6 +225,75 @@ TEST_CASE("massreach retarget --ik --backend vulkan --verify passes", "[gpu][ik]
   CHECK(run.output.find("verify:   ok") != std::string::npos);
 }
 
+TEST_CASE("GPU IK with an elbow hint matches the CPU reference and follows the hint", "[gpu][ik]") {
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  VulkanBackend backend{VulkanOptions{}};
+  // All plans stay alive: the backend keeps a job's inputs while the same plan object comes back.
+  std::vector<JobPlan> plans;
+  plans.reserve(4);
+  const JobPlan& plain = plans.emplace_back(random_reach_plan(200, 60, 9));
+  const IkOutputs unhinted = run_all(backend, plain);
+  const ChainModel& chain = plain.ik->chain;
+  const glm::dmat4& base = plain.ik->target_base[0];  // one standing actor for every target
+  const glm::dmat4 root = actor_root({0.0, kDefaultHumanPelvisHeight, 0.0}, glm::dquat(1, 0, 0, 0));
+  const glm::dvec3 point(root * glm::dvec4(-0.6, 0.1, -0.4, 1.0));  // behind the right hip
+  const std::size_t dofs = chain.dofs.size();
+  // Both kinds of hint the shader has, a direction and a point, with what each should increase.
+  struct Hint {
+    std::string text;
+    std::function<double(const glm::dvec3&)> score;
+  };
+  for (const Hint& hint :
+       {Hint{"down", [](const glm::dvec3& e) { return -e.y; }},
+        Hint{"-0.6,0.1,-0.4", [&](const glm::dvec3& e) { return -glm::length(e - point); }}}) {
+    JobPlan& plan = plans.emplace_back(random_reach_plan(200, 60, 9));
+    plan.ik->settings.elbow = make_elbow_hint(chain, hint.text);
+    const IkOutputs gpu = run_all(backend, plan);
+    REQUIRE(gpu.joints.size() == unhinted.joints.size());
+    const Agreement a = compare_with_reference(plan, gpu);
+    print_agreement("friendly job, --elbow " + hint.text, backend.device_name(), a);
+    INFO(hint.text);
+    CHECK(a.positions_apart == 0);
+    CHECK(a.residuals_worse == 0);
+    CHECK(a.status_rate() >= 0.999);
+    CHECK(a.outside_limits == 0);
+    CHECK(a.velocity_broken == 0);
+
+    // The GPU's own elbow, against its unhinted solve, moves the asked way.
+    const std::uint32_t elbow = plan.ik->settings.elbow.dof;
+    std::size_t both = 0, moved = 0;
+    std::vector<double> qa(dofs), qb(dofs);
+    for (std::size_t p = 0; p < gpu.status.size(); ++p) {
+      if (gpu.status[p] != 0 || unhinted.status[p] != 0) continue;
+      ++both;
+      for (std::size_t k = 0; k < dofs; ++k) {
+        qa[k] = unhinted.joints[p * dofs + k];
+        qb[k] = gpu.joints[p * dofs + k];
+      }
+      moved += hint.score(test::dof_joint_position(chain, elbow, base, qb)) >
+               hint.score(test::dof_joint_position(chain, elbow, base, qa));
+    }
+    std::cout << "GPU --elbow " << hint.text << ": elbow moved the asked way on " << moved << " of "
+              << both << " frames converged with and without it\n";
+    CHECK(both > 30000);
+    CHECK(double(moved) >= 0.9 * double(both));
+  }
+  {
+    // A hard job with the hint, by the rules of the hard jobs above.
+    JobPlan& plan = plans.emplace_back(spread_reach_plan(30, FrameKind::ObjectHand, 0.6, 31));
+    plan.ik->settings.elbow = make_elbow_hint(plan.ik->chain, "out");
+    const Agreement a = compare_with_reference(plan, run_all(backend, plan));
+    print_agreement("object-hand, 30 objects within 0.6 m, --elbow out", backend.device_name(), a);
+    CHECK(a.positions_apart == 0);
+    CHECK(a.residuals_worse * 100 <= a.residual_frames);
+    CHECK(a.status_rate() >= 0.99);
+    CHECK(a.outside_limits == 0);
+    CHECK(a.velocity_broken == 0);
+    CHECK(a.reference_statuses[std::size_t(IkStatus::LimitBound)] > 0);
+  }
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
 TEST_CASE("orientation-aware GPU IK matches the CPU reference frame by frame",
           "[gpu][ik][orientation]") {
   // The friendly job's demos with the rest posture's orientation (with_rest_orientation), so some
@@ -329,73 +398,4 @@ TEST_CASE("retarget --ik --orientation-weight --backend vulkan --verify passes",
   CHECK(run.output.find("backend:  vulkan") != std::string::npos);
   CHECK(run.output.find("orient ") != std::string::npos);
   CHECK(run.output.find("verify:   ok") != std::string::npos);
-}
-
-TEST_CASE("GPU IK with an elbow hint matches the CPU reference and follows the hint", "[gpu][ik]") {
-  const std::uint64_t validation_start = vulkan_validation_messages();
-  VulkanBackend backend{VulkanOptions{}};
-  // All plans stay alive: the backend keeps a job's inputs while the same plan object comes back.
-  std::vector<JobPlan> plans;
-  plans.reserve(4);
-  const JobPlan& plain = plans.emplace_back(random_reach_plan(200, 60, 9));
-  const IkOutputs unhinted = run_all(backend, plain);
-  const ChainModel& chain = plain.ik->chain;
-  const glm::dmat4& base = plain.ik->target_base[0];  // one standing actor for every target
-  const glm::dmat4 root = actor_root({0.0, kDefaultHumanPelvisHeight, 0.0}, glm::dquat(1, 0, 0, 0));
-  const glm::dvec3 point(root * glm::dvec4(-0.6, 0.1, -0.4, 1.0));  // behind the right hip
-  const std::size_t dofs = chain.dofs.size();
-  // Both kinds of hint the shader has, a direction and a point, with what each should increase.
-  struct Hint {
-    std::string text;
-    std::function<double(const glm::dvec3&)> score;
-  };
-  for (const Hint& hint :
-       {Hint{"down", [](const glm::dvec3& e) { return -e.y; }},
-        Hint{"-0.6,0.1,-0.4", [&](const glm::dvec3& e) { return -glm::length(e - point); }}}) {
-    JobPlan& plan = plans.emplace_back(random_reach_plan(200, 60, 9));
-    plan.ik->settings.elbow = make_elbow_hint(chain, hint.text);
-    const IkOutputs gpu = run_all(backend, plan);
-    REQUIRE(gpu.joints.size() == unhinted.joints.size());
-    const Agreement a = compare_with_reference(plan, gpu);
-    print_agreement("friendly job, --elbow " + hint.text, backend.device_name(), a);
-    INFO(hint.text);
-    CHECK(a.positions_apart == 0);
-    CHECK(a.residuals_worse == 0);
-    CHECK(a.status_rate() >= 0.999);
-    CHECK(a.outside_limits == 0);
-    CHECK(a.velocity_broken == 0);
-
-    // The GPU's own elbow, against its unhinted solve, moves the asked way.
-    const std::uint32_t elbow = plan.ik->settings.elbow.dof;
-    std::size_t both = 0, moved = 0;
-    std::vector<double> qa(dofs), qb(dofs);
-    for (std::size_t p = 0; p < gpu.status.size(); ++p) {
-      if (gpu.status[p] != 0 || unhinted.status[p] != 0) continue;
-      ++both;
-      for (std::size_t k = 0; k < dofs; ++k) {
-        qa[k] = unhinted.joints[p * dofs + k];
-        qb[k] = gpu.joints[p * dofs + k];
-      }
-      moved += hint.score(test::dof_joint_position(chain, elbow, base, qb)) >
-               hint.score(test::dof_joint_position(chain, elbow, base, qa));
-    }
-    std::cout << "GPU --elbow " << hint.text << ": elbow moved the asked way on " << moved << " of "
-              << both << " frames converged with and without it\n";
-    CHECK(both > 30000);
-    CHECK(double(moved) >= 0.9 * double(both));
-  }
-  {
-    // A hard job with the hint, by the rules of the hard jobs above.
-    JobPlan& plan = plans.emplace_back(spread_reach_plan(30, FrameKind::ObjectHand, 0.6, 31));
-    plan.ik->settings.elbow = make_elbow_hint(plan.ik->chain, "out");
-    const Agreement a = compare_with_reference(plan, run_all(backend, plan));
-    print_agreement("object-hand, 30 objects within 0.6 m, --elbow out", backend.device_name(), a);
-    CHECK(a.positions_apart == 0);
-    CHECK(a.residuals_worse * 100 <= a.residual_frames);
-    CHECK(a.status_rate() >= 0.99);
-    CHECK(a.outside_limits == 0);
-    CHECK(a.velocity_broken == 0);
-    CHECK(a.reference_statuses[std::size_t(IkStatus::LimitBound)] > 0);
-  }
-  CHECK(vulkan_validation_messages() - validation_start == 0);
 }
