@@ -1,7 +1,10 @@
 // Decode throughput (points/s) on Vulkan and on the CPU reference (1 thread and all), for 10^4 to
 // 10^8 points, beside this machine's memory-copy bandwidth measured in the same run. Prints JSON.
 //
-//   bench_retarget [--max-points N] [--repeats R]
+//   bench_retarget [--min-points N] [--max-points N] [--repeats R] [--backends a,b,...]
+//
+// --backends keeps only the named ones (vulkan, cpu-1-thread, cpu-all-threads); the ratio to the
+// one-thread CPU reference needs cpu-1-thread among them.
 //
 // Throughput counts the backend computing every chunk of the job into its output buffers (what
 // `massreach retarget` does before writing to disk); file writing is not included. The memory
@@ -58,12 +61,17 @@ JobPlan make_plan(std::uint64_t points) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  std::uint64_t min_points = 10'000;
   std::uint64_t max_points = 100'000'000;
   int repeats = 3;
+  std::string only;
   for (int i = 1; i + 1 < argc; i += 2) {
+    if (std::strcmp(argv[i], "--min-points") == 0)
+      min_points = std::strtoull(argv[i + 1], nullptr, 10);
     if (std::strcmp(argv[i], "--max-points") == 0)
       max_points = std::strtoull(argv[i + 1], nullptr, 10);
     if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
+    if (std::strcmp(argv[i], "--backends") == 0) only = argv[i + 1];
   }
   const unsigned threads = resolve_thread_count(0);
   const bench::Limits limits = bench::measure_limits();
@@ -72,9 +80,15 @@ int main(int argc, char** argv) {
                            {"limits", bench::to_json(limits)},
                            {"threads", threads},
                            {"repeats", repeats}};
-  const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+  std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+  if (!only.empty()) {
+    std::erase_if(backends, [&](const bench::NamedBackend& b) {
+      return ("," + only + ",").find("," + b.name + ",") == std::string::npos;
+    });
+  }
 
-  for (std::uint64_t points = 10'000; points <= max_points; points *= 10) {
+  for (std::uint64_t points = std::max<std::uint64_t>(min_points, 1); points <= max_points;
+       points *= 10) {
     const JobPlan plan = make_plan(points);
     nlohmann::json row = {{"points", plan.retarget.point_count()}};
     double cpu_one = 0.0;
@@ -94,7 +108,9 @@ int main(int argc, char** argv) {
       }
     }
     for (const bench::NamedBackend& e : backends) {
-      row[e.name]["ratio_to_cpu_1_thread"] = row[e.name]["points_per_s"].get<double>() / cpu_one;
+      if (cpu_one > 0.0) {
+        row[e.name]["ratio_to_cpu_1_thread"] = row[e.name]["points_per_s"].get<double>() / cpu_one;
+      }
     }
     report["sizes"].push_back(row);
     std::fprintf(stderr, "%llu points done\n", static_cast<unsigned long long>(points));

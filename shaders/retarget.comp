@@ -3,29 +3,32 @@
 // [points, 3] float, tightly packed, as hand.npy stores it.
 //
 // Shape, chosen for memory speed on lavapipe (llvmpipe 22.3), where every per-lane storage-buffer
-// access is a loop over the subgroup's lanes and a load costs about twice a store:
+// access is a loop over the subgroup's lanes, one scalar load or store per component, and a load
+// costs about twice a store:
 // - Each subgroup takes `clips_per_group` consecutive clips. Clips of one demo share its points,
 //   so a lane loads its demo points once and decodes them into every target of the run: per
 //   point only the stores remain.
-// - Lanes run over a clip's frames, GROUPS_PER_LANE groups of four points each: four points fill
-//   exactly three vec4, so the body of a clip is written with 16-byte stores, adjacent lanes
-//   writing adjacent 48 bytes. The three unaligned points at most at each end of a clip are
-//   "extras", one per lane, stored as floats.
-// - Where a four-point group starts depends on the clip's first output point modulo 4, which
-//   repeats every fourth clip of a run (the clips of a demo are contiguous in the output, each
-//   frame_count points long): the run is walked in four passes, one per residue of the clip index,
-//   each with its own preloaded points.
+// - Stores are 64-bit words (two floats each; the device needs shaderInt64): half as many
+//   per-lane store iterations as floats would take. Four points fill exactly three 16-byte
+//   u64vec2, adjacent lanes writing adjacent 48 bytes of four-point groups aligned in the output.
+//   The three unaligned points at most at each end of a clip are "extras", one per lane, stored
+//   as floats.
+// - The clips are written in output order, so memory sees one forward stream per subgroup (the
+//   hardware prefetchers follow it; jumping between clips cost about a fifth of the speed). Where
+//   a clip's first group starts (its head, 0 to 3 points) depends on its output position modulo
+//   4, so each lane keeps a window of seven points per group and takes the four from the head on.
 // - A run's clips are consecutive targets written one after another, so only the run's first
 //   table entry is read; a clip's target frame is read with one lane per word and handed to all
 //   lanes by subgroupBroadcast, a register move: 2 loads instead of 16 per-lane ones.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_ballot : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #include "layout.h"
 
 layout(local_size_x_id = 0) in;
 // Four-point groups per lane per block of frames: a block is gl_SubgroupSize * 4 * GROUPS_PER_LANE
-// frames, preloaded in registers.
+// frames, preloaded in registers (seven points per group).
 layout(constant_id = 1) const uint GROUPS_PER_LANE = 4u;
 
 layout(std430, set = 0, binding = 0) readonly buffer DemoPoints {
@@ -43,8 +46,8 @@ layout(std430, set = 0, binding = 2) readonly buffer Clips {
 layout(std430, set = 0, binding = 3) writeonly buffer Hand {
   float hand[];
 };
-layout(std430, set = 0, binding = 3) writeonly buffer Hand4 {
-  vec4 hand4[];
+layout(std430, set = 0, binding = 3) writeonly buffer Hand8 {
+  u64vec2 hand8[];
 };
 
 layout(push_constant) uniform Push {
@@ -52,6 +55,11 @@ layout(push_constant) uniform Push {
 };
 
 #include "decode.glsl"
+
+// Two floats as one 64-bit word, the low one first in memory: the same bytes as the two floats.
+uint64_t pair(float low, float high) {
+  return packUint2x32(uvec2(floatBitsToUint(low), floatBitsToUint(high)));
+}
 
 // Whether the subgroup can share reads by broadcast: all of its lanes exist, at least eight (one
 // per word of half a TargetFrameGpu).
@@ -84,53 +92,56 @@ void decode_run(uint first, uint last, uint first_target, uint demo_first, uint 
   // The subgroup's invocations: the last one of a work-group may be partly filled.
   const uint lanes = min(gl_SubgroupSize, gl_WorkGroupSize.x - gl_SubgroupID * gl_SubgroupSize);
   const uint out_points = uint(hand.length()) / 3u;
-  for (uint residue = 0u; residue < 4u && first + residue < last; ++residue) {
-    // Every clip of this pass starts at the same output position modulo 4.
-    const uint phase = (output_first + residue * frame_count) & 3u;
-    const uint head = min(frame_count, (4u - phase) & 3u);
-    const uint groups = (frame_count - head) / 4u;
-    const uint tail = head + 4u * groups;
-    const uint extras = head + frame_count - tail;
-    const uint block_groups = lanes * GROUPS_PER_LANE;
-    for (uint block = 0u; block * block_groups < max(groups, 1u); ++block) {
-      vec3 local[4u * GROUPS_PER_LANE];
+  const uint block_groups = lanes * GROUPS_PER_LANE;
+  for (uint block = 0u; block * block_groups < max(frame_count / 4u, 1u); ++block) {
+    // Group g's window: points 4g .. 4g + 6, of which a clip uses the four from its head on.
+    vec3 window[7u * GROUPS_PER_LANE];
+    for (uint i = 0u; i < GROUPS_PER_LANE; ++i) {
+      const uint g = block * block_groups + i * lanes + lane;
+      for (uint k = 0u; k < 7u; ++k) {
+        window[7u * i + k] =
+            4u * g + k < frame_count ? demo_points[demo_first + 4u * g + k].xyz : vec3(0.0);
+      }
+    }
+    for (uint clip = first; clip < last; ++clip) {
+      // The run's clips are consecutive targets with consecutive outputs: no table read.
+      const uvec2 to =
+          uvec2(first_target + clip - first, output_first + (clip - first) * frame_count);
+      // Bounds: a clip whose target or output lies outside the buffers is skipped whole.
+      if (to.x >= frames.length() || to.y > out_points || frame_count > out_points - to.y) {
+        continue;
+      }
+      // Output groups of four points start at multiples of 4; the clip's first `head` points come
+      // before its first group.
+      const uint head = min(frame_count, (4u - (to.y & 3u)) & 3u);
+      const uint groups = (frame_count - head) / 4u;
+      const uint tail = head + 4u * groups;
+      const uint extras = head + frame_count - tail;
+      const TargetFrameGpu f = target_frame(to.x);
+      // The head's and the tail's points (at most 3 each), in the first block.
+      for (uint e = lane; block == 0u && e < extras; e += lanes) {
+        const uint frame = e < head ? e : tail + e - head;
+        const vec3 p = decode(f, demo_points[demo_first + frame].xyz);
+        const uint o = 3u * (to.y + frame);
+        hand[o] = p.x;
+        hand[o + 1u] = p.y;
+        hand[o + 2u] = p.z;
+      }
       for (uint i = 0u; i < GROUPS_PER_LANE; ++i) {
         const uint g = block * block_groups + i * lanes + lane;
+        if (g >= groups) continue;
+        vec3 p[4];
         for (uint k = 0u; k < 4u; ++k) {
-          local[4u * i + k] =
-              g < groups ? demo_points[demo_first + head + 4u * g + k].xyz : vec3(0.0);
+          const uint w = 7u * i + k;
+          p[k] = decode(f, head == 0u   ? window[w]
+                           : head == 1u ? window[w + 1u]
+                           : head == 2u ? window[w + 2u]
+                                        : window[w + 3u]);
         }
-      }
-      for (uint clip = first + residue; clip < last; clip += 4u) {
-        // The run's clips are consecutive targets with consecutive outputs: no table read.
-        const uvec2 to =
-            uvec2(first_target + clip - first, output_first + (clip - first) * frame_count);
-        // Bounds: a clip whose target or output lies outside the buffers is skipped whole.
-        if (to.x >= frames.length() || to.y > out_points || frame_count > out_points - to.y) {
-          continue;
-        }
-        const TargetFrameGpu f = target_frame(to.x);
-        // The head's and the tail's points (at most 3 each), in the first block.
-        for (uint e = lane; block == 0u && e < extras; e += lanes) {
-          const uint frame = e < head ? e : tail + e - head;
-          const vec3 p = decode(f, demo_points[demo_first + frame].xyz);
-          const uint o = 3u * (to.y + frame);
-          hand[o] = p.x;
-          hand[o + 1u] = p.y;
-          hand[o + 2u] = p.z;
-        }
-        for (uint i = 0u; i < GROUPS_PER_LANE; ++i) {
-          const uint g = block * block_groups + i * lanes + lane;
-          if (g >= groups) continue;
-          const vec3 p0 = decode(f, local[4u * i]);
-          const vec3 p1 = decode(f, local[4u * i + 1u]);
-          const vec3 p2 = decode(f, local[4u * i + 2u]);
-          const vec3 p3 = decode(f, local[4u * i + 3u]);
-          const uint o = 3u * (to.y + head + 4u * g) / 4u;
-          hand4[o] = vec4(p0, p1.x);
-          hand4[o + 1u] = vec4(p1.yz, p2.xy);
-          hand4[o + 2u] = vec4(p2.z, p3);
-        }
+        const uint o = 3u * (to.y + head + 4u * g) / 4u;
+        hand8[o] = u64vec2(pair(p[0].x, p[0].y), pair(p[0].z, p[1].x));
+        hand8[o + 1u] = u64vec2(pair(p[1].y, p[1].z), pair(p[2].x, p[2].y));
+        hand8[o + 2u] = u64vec2(pair(p[2].z, p[3].x), pair(p[3].y, p[3].z));
       }
     }
   }

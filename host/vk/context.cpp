@@ -342,6 +342,8 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
         info.subgroup_size = chain.get<vk::PhysicalDeviceSubgroupProperties>().subgroupSize;
       }
       if (!compute_family(pd.getQueueFamilyProperties())) why_not = "no compute queue";
+      // retarget.comp stores 64-bit words.
+      if (pd.getFeatures().shaderInt64 != VK_TRUE) why_not = "no shaderInt64";
     }
     devices_.push_back(std::move(info));
     unusable.push_back(std::move(why_not));
@@ -384,11 +386,13 @@ Context::Context(const VulkanOptions& options)
   const float priority = 1.0f;
   const vk::DeviceQueueCreateInfo queue_info{
       .queueFamilyIndex = queue_family_, .queueCount = 1, .pQueuePriorities = &priority};
+  const vk::PhysicalDeviceFeatures features{.shaderInt64 = VK_TRUE};  // for retarget.comp
   const vk::DeviceCreateInfo create_info{
       .queueCreateInfoCount = 1,
       .pQueueCreateInfos = &queue_info,
       .enabledExtensionCount = static_cast<std::uint32_t>(extension_names.size()),
       .ppEnabledExtensionNames = extension_names.data(),
+      .pEnabledFeatures = &features,
   };
   device_ = guarded([&] { return vk::raii::Device(pd, create_info); });
   queue_ = guarded([&] { return vk::raii::Queue(device_, queue_family_, 0); });
