@@ -13,8 +13,8 @@
 //   u64vec2, adjacent lanes writing adjacent 48 bytes of four-point groups aligned in the output.
 //   The three unaligned points at most at each end of a clip are "extras", one per lane, stored
 //   as floats.
-// - The clips are written in output order, so memory sees one forward stream per subgroup (the
-//   hardware prefetchers follow it; jumping between clips cost about a fifth of the speed). Where
+// - The clips are written in output order, one forward stream per subgroup (measured about 1.25x
+//   faster than four passes over the run, one per output phase, which jumped between clips). Where
 //   a clip's first group starts (its head, 0 to 3 points) depends on its output position modulo
 //   4, so each lane keeps a window of seven points per group and takes the four from the head on.
 // - A run's clips are consecutive targets written one after another, so only the run's first
