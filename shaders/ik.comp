@@ -14,6 +14,8 @@ layout(constant_id = 2) const uint AXES = 0u;
 // Orientation-aware (IkSettings::orientation_weight > 0): the 6-row solve, with bindings 8 to 10;
 // false compiles the position-only solve, and those bindings are not read.
 layout(constant_id = 3) const bool ORIENTED = false;
+// With an elbow hint (chain.elbow_kind != 0): false compiles the solve without the hint's code.
+layout(constant_id = 4) const bool HINTED = false;
 
 layout(std430, set = 0, binding = 0) readonly buffer DemoPoints {
   vec4 demo_points[];
@@ -62,6 +64,7 @@ IkChainGpu ik_chain;
 #define IK_DOFS DOFS
 #define IK_AXES AXES
 #define IK_ORIENTED ORIENTED
+#define IK_HINTED HINTED
 #include "ik_solve.glsl"
 
 // The hand targets are decoded here as retarget.comp does (the same float operations, so the same

@@ -15,6 +15,10 @@
 //     Clamps q into the limits and returns its effector, with its Jacobian in columns: the pose
 //     a run of warm-started frames starts from.
 //
+//   Optionally #define IK_HINTED to a constant or specialization constant bool, whether the chain
+//   has an elbow hint (IK_CHAIN.elbow_kind != 0, read per iteration without it): false compiles
+//   the solve without the hint's code, which lavapipe would otherwise run under an empty mask.
+//
 //   Optionally #define IK_ORIENTED to a constant or specialization constant bool: true solves the
 //   effector's orientation too (IK_CHAIN.orientation_weight > 0; the mirror of the orientation
 //   branch of massreach::detail::solve), false (the default) compiles the position-only solve.
@@ -65,6 +69,9 @@
 #endif
 #ifndef IK_ORIENTED
 #define IK_ORIENTED false
+#endif
+#ifndef IK_HINTED
+#define IK_HINTED (IK_CHAIN.elbow_kind != 0u)
 #endif
 
 const uint IK_CONVERGED = 0u;
@@ -240,7 +247,7 @@ float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
   float dq[IK_MAX_DOFS];
   float trial[IK_MAX_DOFS];
   float swivel[IK_MAX_DOFS];
-  bool hinted = IK_CHAIN.elbow_kind != 0u;
+  bool hinted = IK_HINTED;
   float err = length(aim - effector);
   float lambda = lambda_min;
   for (uint step = 0u; err > tolerance && step < IK_CHAIN.max_iterations; ++step) {
@@ -444,7 +451,7 @@ float ik_descend_pose(vec3 aim, mat3 goal, float lower[IK_MAX_DOFS], float upper
   float dq[IK_MAX_DOFS];
   float trial[IK_MAX_DOFS];
   float swivel[IK_MAX_DOFS];
-  bool hinted = IK_CHAIN.elbow_kind != 0u;
+  bool hinted = IK_HINTED;
   IkPoseResidual residual = ik_pose_residual(aim, goal, effector, rotation);
   float lambda = lambda_min;
   for (uint step = 0u; !residual.converged && step < IK_CHAIN.max_iterations; ++step) {

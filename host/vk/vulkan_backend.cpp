@@ -187,13 +187,17 @@ struct VulkanBackend::Impl {
     return chunks->outputs.mapped(slot * kOutputCount + which);
   }
 
-  // One pipeline per DOF count, axes and orientation mode (specialization constants), made when a
-  // plan first needs it.
-  void prepare_ik(std::uint32_t dofs, std::uint32_t axes, bool oriented_solve) {
-    if (ik && ik_dofs == dofs && ik_axes == axes && ik_oriented == oriented_solve) return;
+  // One pipeline per DOF count, axes, orientation mode and elbow hint (specialization constants),
+  // made when a plan first needs it.
+  void prepare_ik(std::uint32_t dofs, std::uint32_t axes, bool oriented_solve, bool hinted) {
+    if (ik && ik_dofs == dofs && ik_axes == axes && ik_oriented == oriented_solve &&
+        ik_hinted == hinted) {
+      return;
+    }
     ik_sets.reset();  // the sets go before the pipeline whose layout they use
     ik.reset();
-    const std::array<std::uint32_t, 3> constants{dofs, axes, oriented_solve ? 1u : 0u};
+    const std::array<std::uint32_t, 4> constants{dofs, axes, oriented_solve ? 1u : 0u,
+                                                 hinted ? 1u : 0u};
     ik.emplace(context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
                constants);
     ik_sets.emplace(context, *ik, kSlots);
@@ -201,6 +205,7 @@ struct VulkanBackend::Impl {
     ik_dofs = dofs;
     ik_axes = axes;
     ik_oriented = oriented_solve;
+    ik_hinted = hinted;
   }
 
   void upload(const JobPlan& job) {
@@ -233,7 +238,9 @@ struct VulkanBackend::Impl {
     checked_u32(plan.target_frames.size(), "the number of targets");
     const std::optional<gpu::IkChainGpu> chain =
         job.ik ? std::optional(to_gpu(*job.ik)) : std::nullopt;
-    if (chain) prepare_ik(chain->dof_count, axes_of(job.ik->chain), oriented(job));
+    if (chain) {
+      prepare_ik(chain->dof_count, axes_of(job.ik->chain), oriented(job), chain->elbow_kind != 0);
+    }
     inputs.reset();  // free the old plan's memory before allocating the new one's
     sets_stale = true;
     inputs = Inputs{job.identity.value(),
@@ -507,6 +514,7 @@ struct VulkanBackend::Impl {
   std::uint32_t ik_dofs = 0;
   std::uint32_t ik_axes = 0;
   bool ik_oriented = false;
+  bool ik_hinted = false;
   std::optional<Inputs> inputs;
   std::optional<Chunks> chunks;
   std::optional<Chunks> retired;  // replaced by reserve(), kept one call for the previous result
