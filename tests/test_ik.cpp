@@ -78,16 +78,22 @@ bool within_limits(const ChainModel& chain, const std::vector<double>& q) {
   return true;
 }
 
-// The chain semantics spelled out with 4x4 matrices, independent of the solver's FK.
-glm::dvec3 reference_effector(const ChainModel& chain, const glm::dmat4& base,
-                              const std::vector<double>& q) {
+// The chain semantics spelled out with 4x4 matrices, independent of the solver's FK: the world
+// transform of the chain's last frame.
+glm::dmat4 reference_last_frame(const ChainModel& chain, const glm::dmat4& base,
+                                const std::vector<double>& q) {
   glm::dmat4 frame = base;
   for (std::size_t k = 0; k < q.size(); ++k) {
     glm::dvec3 axis(0.0);
     axis[chain.dofs[k].axis] = 1.0;
     frame = glm::rotate(glm::translate(frame, chain.dofs[k].offset), q[k], axis);
   }
-  return glm::dvec3(frame * glm::dvec4(chain.effector_offset, 1.0));
+  return frame;
+}
+
+glm::dvec3 reference_effector(const ChainModel& chain, const glm::dmat4& base,
+                              const std::vector<double>& q) {
+  return glm::dvec3(reference_last_frame(chain, base, q) * glm::dvec4(chain.effector_offset, 1.0));
 }
 
 // Clips of smooth random joint paths inside the limits, 120 Hz; their FK are the targets, so
@@ -97,13 +103,15 @@ struct Trajectories {
   double max_joint_step = 0.0;  // of the generating paths, radians per frame
 };
 
-Trajectories reachable_trajectories(const ChainModel& chain, const glm::dmat4& base,
-                                    std::uint64_t seed, int clip_count, int frames,
-                                    double amplitude) {
+// Smooth random joint paths inside the limits, sampled at 120 Hz: per clip, per frame, the DOFs'
+// values (two sine waves per DOF around the middle of its range, `amplitude` of its half-range).
+std::vector<std::vector<std::vector<double>>> smooth_joint_paths(const ChainModel& chain,
+                                                                 std::uint64_t seed, int clip_count,
+                                                                 int frames, double amplitude) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> freq(0.05, 0.4);  // Hz
   std::uniform_real_distribution<double> phase(0.0, 2.0 * kPi);
-  Trajectories out;
+  std::vector<std::vector<std::vector<double>>> out;
   for (int c = 0; c < clip_count; ++c) {
     struct Path {
       double f1, p1, f2, p2;
@@ -112,10 +120,10 @@ Trajectories reachable_trajectories(const ChainModel& chain, const glm::dmat4& b
     for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
       paths.push_back({freq(rng), phase(rng), freq(rng), phase(rng)});
     }
-    std::vector<glm::dvec3> clip;
-    std::vector<double> q(chain.dofs.size()), previous;
+    std::vector<std::vector<double>> clip;
     for (int f = 0; f < frames; ++f) {
       const double t = f / 120.0;
+      std::vector<double> q(chain.dofs.size());
       for (std::size_t k = 0; k < q.size(); ++k) {
         const ChainDof& d = chain.dofs[k];
         const Path& p = paths[k];
@@ -123,11 +131,25 @@ Trajectories reachable_trajectories(const ChainModel& chain, const glm::dmat4& b
             0.6 * std::sin(2 * kPi * p.f1 * t + p.p1) + 0.4 * std::sin(2 * kPi * p.f2 * t + p.p2);
         q[k] = 0.5 * (d.lower + d.upper) + 0.5 * amplitude * (d.upper - d.lower) * wave;
       }
-      for (std::size_t k = 0; f > 0 && k < q.size(); ++k) {
-        out.max_joint_step = std::max(out.max_joint_step, std::abs(q[k] - previous[k]));
+      clip.push_back(std::move(q));
+    }
+    out.push_back(std::move(clip));
+  }
+  return out;
+}
+
+// Effector paths of smooth_joint_paths: every target is reachable.
+Trajectories reachable_trajectories(const ChainModel& chain, const glm::dmat4& base,
+                                    std::uint64_t seed, int clip_count, int frames,
+                                    double amplitude) {
+  Trajectories out;
+  for (const auto& path : smooth_joint_paths(chain, seed, clip_count, frames, amplitude)) {
+    std::vector<glm::dvec3> clip;
+    for (std::size_t f = 0; f < path.size(); ++f) {
+      for (std::size_t k = 0; f > 0 && k < path[f].size(); ++k) {
+        out.max_joint_step = std::max(out.max_joint_step, std::abs(path[f][k] - path[f - 1][k]));
       }
-      previous = q;
-      clip.push_back(effector_position(chain, base, q));
+      clip.push_back(effector_position(chain, base, path[f]));
     }
     out.clips.push_back(std::move(clip));
   }
@@ -964,19 +986,13 @@ TEST_CASE("hard jobs: the elbow hint does not keep a frame from converging from 
 // Orientation-aware IK (IkSettings::orientation_weight).
 namespace {
 
-// The chain's last frame by the 4x4 matrices of reference_effector: its world rotation.
+// The world rotation of the chain's last frame, by reference_last_frame.
 glm::dquat reference_rotation(const ChainModel& chain, const glm::dmat4& base,
                               const std::vector<double>& q) {
-  glm::dmat4 frame = base;
-  for (std::size_t k = 0; k < q.size(); ++k) {
-    glm::dvec3 axis(0.0);
-    axis[chain.dofs[k].axis] = 1.0;
-    frame = glm::rotate(glm::translate(frame, chain.dofs[k].offset), q[k], axis);
-  }
-  return glm::quat_cast(glm::dmat3(frame));
+  return glm::quat_cast(glm::dmat3(reference_last_frame(chain, base, q)));
 }
 
-// Clips of smooth random joint paths inside the limits (reachable_trajectories' paths, 120 Hz),
+// Clips of smooth random joint paths inside the limits (smooth_joint_paths),
 // with the orientation of the chain's last frame along them: every pose target is reachable.
 struct PoseTrajectories {
   Trajectories positions;
@@ -986,27 +1002,11 @@ struct PoseTrajectories {
 PoseTrajectories reachable_pose_trajectories(const ChainModel& chain, const glm::dmat4& base,
                                              std::uint64_t seed, int clip_count, int frames,
                                              double amplitude) {
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> freq(0.05, 0.4);  // Hz
-  std::uniform_real_distribution<double> phase(0.0, 2.0 * kPi);
   PoseTrajectories out;
-  for (int c = 0; c < clip_count; ++c) {
-    std::vector<std::array<double, 4>> paths;
-    for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
-      paths.push_back({freq(rng), phase(rng), freq(rng), phase(rng)});
-    }
+  for (const auto& path : smooth_joint_paths(chain, seed, clip_count, frames, amplitude)) {
     std::vector<glm::dvec3> clip;
     std::vector<glm::dquat> turns;
-    std::vector<double> q(chain.dofs.size());
-    for (int f = 0; f < frames; ++f) {
-      const double t = f / 120.0;
-      for (std::size_t k = 0; k < q.size(); ++k) {
-        const ChainDof& d = chain.dofs[k];
-        const auto& p = paths[k];
-        const double wave =
-            0.6 * std::sin(2 * kPi * p[0] * t + p[1]) + 0.4 * std::sin(2 * kPi * p[2] * t + p[3]);
-        q[k] = 0.5 * (d.lower + d.upper) + 0.5 * amplitude * (d.upper - d.lower) * wave;
-      }
+    for (const std::vector<double>& q : path) {
       clip.push_back(reference_effector(chain, base, q));
       turns.push_back(reference_rotation(chain, base, q));
     }
