@@ -99,27 +99,195 @@ void main() {
   }
 
   ik_chain = chain;
+  const float lambda_min = IK_LAMBDA_MIN * chain.reach;
+  const float lambda_max = IK_LAMBDA_MAX * chain.reach;
+  const mat3 base_rotation_t = transpose(mat3(base));
+
+  // The lane's posture: q (always within the limits), its FK (columns, axes, rotation, effector)
+  // and its residual for the current frame. The clip starts at the rest posture.
   float q[DOFS];
-  for (uint k = 0u; k < DOFS; ++k) q[k] = chain.dofs[k].limits_rest.z;
+  for (uint k = 0u; k < DOFS; ++k) {
+    const vec4 lr = chain.dofs[k].limits_rest;
+    q[k] = clamp(lr.z, lr.x, lr.y);
+  }
   vec3 columns[DOFS];
-  vec3 effector = ik_start(q, columns);
+  vec3 axes[DOFS];
+  mat3 rotation;
+  vec3 effector = ik_forward_pose(q, columns, axes, rotation);
+  IkPoseResidual residual;
+  // The clip's restart state (RestartState in ik_solver.hpp).
   uint restart_budget = IK_RESTART_BUDGET;
   vec4 failed_target = vec4(0.0);
-  for (uint f = 0u; f < n; ++f) {
-    const uint p = first + f;
-    const vec3 target = decode(frame, demo_points[c.demo_first_point + f].xyz);
-    float error;
-    uint iterations;
-    const float step_time = f > 0u ? c.frame_time : 0.0;
-    if (ORIENTED) {
-      ik_target_orientation =
-          normalize(ik_quat_mul(target_rotation, demo_orientations[c.demo_first_point + f]));
+  // The current frame f: its target, the box the velocity bound leaves, its start and best.
+  uint f = 0u;
+  vec3 target = vec3(0.0);
+  vec3 goal = vec3(0.0);
+  vec3 aim = vec3(0.0);
+  bool beyond = false;
+  bool retry = false;
+  mat3 goal_rotation = mat3(1.0);
+  float lower[DOFS];
+  float upper[DOFS];
+  float anchor[DOFS];
+  uint start = 0u;
+  float best[DOFS];
+  float best_err = 0.0;
+  bool best_converged = false;
+  bool last_is_best = true;
+  // The current start's descent.
+  float lambda = lambda_min;
+  uint step = 0u;
+  bool stalled = false;
+
+  // Step at a time: every trip of this loop does one FK per lane, of the posture its own state
+  // asks for (a descent's trial, a restart's start, or the frame's best restored), so a lane whose
+  // frame is done goes on with its next frame while the others of its subgroup still descend
+  // (lavapipe runs a loop until its last lane leaves it; a frame loop around the descent made every
+  // frame cost a subgroup its slowest lane's iterations). Mode, between trips:
+  const uint DESCEND = 0u;  // the start's descent goes on, or has just ended
+  const uint RESTART = 1u;  // the FK evaluates start `start`
+  const uint RESTORE = 2u;  // the FK evaluates best (a restart found none better)
+  const uint FINISH = 3u;   // the frame is solved: its outputs are written, the next one set up
+  const uint SETUP = 4u;
+  const uint DONE = 5u;
+  uint mode = n > 0u ? SETUP : DONE;
+  // Loop trips (lavapipe ends every loop of an invocation after 65535 in all): per frame, one
+  // descent of at most max_iterations trips from the warm start, restarts of at most
+  // max_iterations + 1 trips each only while the clip's restart budget (IK_RESTART_BUDGET) lasts,
+  // one trip for the restore; the transitions loop runs one pass per trip plus one per frame
+  // whose warm start converges at once; the freeze loop one pass per trip plus one per frozen DOF.
+  for (;;) {
+    // Transitions, no FK: end the start whose descent is over, finish and set up frames, until
+    // the lane has a posture to evaluate or its clip is done.
+    for (;;) {
+      if (mode == DESCEND && !ik_descending(residual, step, stalled)) {
+        const float err = residual.weighted;
+        const bool start_converged = ORIENTED ? residual.converged : err <= chain.tolerance;
+        if (start > 0u) restart_budget -= min(restart_budget, chain.max_iterations);
+        last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
+        if (last_is_best) {
+          best_err = err;
+          best_converged = start_converged;
+          for (uint k = 0u; k < DOFS; ++k) best[k] = q[k];
+        }
+        // Starts in order: the warm start, the rest posture, the seeds. Restarts only within the
+        // aim radius, while the clip's restart budget lasts, and not near the target of the last
+        // frame whose restarts all failed.
+        ++start;
+        const bool again = !best_converged && start < 2u + IK_SEED_STARTS && retry &&
+                           restart_budget != 0u;
+        mode = again ? RESTART : (last_is_best ? FINISH : RESTORE);
+      }
+      if (mode == FINISH) {
+        if (retry && !best_converged) failed_target = vec4(target, 1.0);
+        bool held;
+        if (ORIENTED) {
+          held = ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual);
+        } else {
+          held = !beyond && !best_converged &&
+                 ik_blocked_by_box(lower, upper, q, columns, residual.position);
+        }
+        const uint status = beyond           ? IK_UNREACHABLE
+                            : best_converged ? IK_CONVERGED
+                            : held           ? IK_LIMIT_BOUND
+                                             : IK_ITERATION_CAP;
+        const uint p = first + f;
+        for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
+        errors[p] = length(goal - effector);
+        statuses[p] = status;
+        if (ORIENTED) orientation_errors[p] = length(residual.orientation);
+        ++f;
+        mode = f < n ? SETUP : DONE;
+      }
+      if (mode == SETUP) {
+        target = decode(frame, demo_points[c.demo_first_point + f].xyz);
+        if (ORIENTED) {
+          // The effector's world rotation target, in the base frame.
+          const vec4 target_orientation =
+              normalize(ik_quat_mul(target_rotation, demo_orientations[c.demo_first_point + f]));
+          goal_rotation = base_rotation_t * ik_quat_to_mat3(target_orientation);
+        }
+        goal = base_rotation_t * (target - base[3].xyz);
+        const vec3 pivot = chain.dofs[0].offset_axis.xyz;
+        const vec3 to_goal = goal - pivot;
+        const float goal_distance = length(to_goal);
+        const float aim_radius = (1.0 - IK_REACH_MARGIN) * chain.reach;
+        beyond = goal_distance > aim_radius;
+        aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
+        // Each DOF stays within max_velocity x frame_time of the previous frame's solution (the
+        // joint limits only on the clip's first frame); the warm start q is within that box.
+        for (uint k = 0u; k < DOFS; ++k) {
+          const vec4 lr = chain.dofs[k].limits_rest;
+          lower[k] = lr.x;
+          upper[k] = lr.y;
+          if (f > 0u && c.frame_time > 0.0) {
+            const float travel = lr.w * c.frame_time;
+            lower[k] = max(lower[k], q[k] - travel);
+            upper[k] = min(upper[k], q[k] + travel);
+          }
+          anchor[k] = q[k];
+        }
+        retry = !beyond && (failed_target.w == 0.0 ||
+                            length(target - failed_target.xyz) > IK_RETRY_TRAVEL * chain.reach);
+        start = 0u;
+        best_err = 0.0;
+        best_converged = false;
+        last_is_best = true;
+        // The warm start's FK is the previous frame's (the same q, so the same values).
+        residual = ik_residual(aim, goal_rotation, effector, rotation);
+        lambda = lambda_min;
+        step = 0u;
+        stalled = false;
+        mode = DESCEND;
+      }
+      if (mode != DESCEND || ik_descending(residual, step, stalled)) break;
     }
-    const uint status = solve_frame(q, columns, effector, target, base, step_time, restart_budget,
-                                    failed_target, error, iterations);
-    for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
-    errors[p] = error;
-    statuses[p] = status;
-    if (ORIENTED) orientation_errors[p] = ik_orientation_error;
+    if (mode == DONE) break;
+
+    float trial[DOFS];
+    ik_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes, trial);
+    float candidate[DOFS];
+    for (uint k = 0u; k < DOFS; ++k) {
+      candidate[k] = mode == DESCEND   ? trial[k]
+                     : mode == RESTART ? ik_start_value(start, k, lower[k], upper[k])
+                                       : best[k];
+    }
+    // The trial's FK goes to its own arrays, so a rejection keeps q's instead of redoing the FK
+    // at q (the reference's way; same values).
+    vec3 candidate_columns[DOFS];
+    vec3 candidate_axes[DOFS];
+    mat3 candidate_rotation;
+    const vec3 candidate_effector =
+        ik_forward_pose(candidate, candidate_columns, candidate_axes, candidate_rotation);
+    const IkPoseResidual candidate_residual =
+        ik_residual(aim, goal_rotation, candidate_effector, candidate_rotation);
+    const bool take = mode != DESCEND || candidate_residual.weighted < residual.weighted;
+    if (take) {
+      for (uint k = 0u; k < DOFS; ++k) {
+        q[k] = candidate[k];
+        columns[k] = candidate_columns[k];
+        axes[k] = candidate_axes[k];
+      }
+      effector = candidate_effector;
+      rotation = candidate_rotation;
+      residual = candidate_residual;
+    }
+    if (mode == DESCEND) {
+      ++step;
+      if (take) {
+        lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
+      } else {
+        lambda *= IK_LAMBDA_GROW;
+        // No step reduces the error even this short: a stationary point (or rounding's floor).
+        stalled = lambda > lambda_max;
+      }
+    } else if (mode == RESTART) {
+      lambda = lambda_min;
+      step = 0u;
+      stalled = false;
+      mode = DESCEND;
+    } else {
+      mode = FINISH;
+    }
   }
 }
