@@ -30,9 +30,13 @@ using namespace massreach;
 namespace {
 
 // Iterations per frame of the reference solver on a sample of the job's clips, and the lane
-// efficiency a SIMT device would get on them: clips run one per lane, `width` consecutive clips
-// per subgroup, frames in lockstep (the frame loop is around the iteration loop), so each frame
-// costs the subgroup its slowest lane's iterations; useful lane-iterations / executed ones.
+// efficiency (useful lane-iterations / executed ones) a SIMT device would get on them, clips one
+// per lane, `width` consecutive clips per subgroup, in two models: "frame_lockstep" (a frame loop
+// around the iteration loop: each frame costs the subgroup its slowest lane's iterations) and
+// "step_at_a_time" (shaders/ik.comp: one loop in which each lane steps its own frames, so the
+// subgroup runs as many trips as its slowest lane's iterations over the whole clip). Neither
+// counts the FK of a restart's start or of the best restored (the reference does not report
+// restarts).
 nlohmann::json iteration_profile(const JobPlan& plan) {
   IkWorkspace ws;
   ClipReference clip;
@@ -47,22 +51,34 @@ nlohmann::json iteration_profile(const JobPlan& plan) {
   }
   nlohmann::json out = {{"sampled_clips", sample},
                         {"reference_iterations_per_frame", double(iterations) / double(frames)}};
-  for (const std::uint64_t width : {8u, 32u}) {
-    std::uint64_t executed = 0;
+  for (const std::uint64_t width : {8u, 16u, 32u}) {
+    std::uint64_t lockstep = 0, stepped = 0;
     for (std::uint64_t first = 0; first < per_clip.size(); first += width) {
       const std::uint64_t last = std::min<std::uint64_t>(first + width, per_clip.size());
       std::size_t longest = 0;
-      for (std::uint64_t c = first; c < last; ++c) longest = std::max(longest, per_clip[c].size());
+      std::uint64_t slowest_clip = 0;
+      for (std::uint64_t c = first; c < last; ++c) {
+        longest = std::max(longest, per_clip[c].size());
+        std::uint64_t clip_iterations = 0;
+        for (std::uint32_t n : per_clip[c]) clip_iterations += n;
+        slowest_clip = std::max(slowest_clip, clip_iterations);
+      }
+      stepped += slowest_clip * width;
       for (std::size_t f = 0; f < longest; ++f) {
         std::uint32_t slowest = 0;
         for (std::uint64_t c = first; c < last; ++c) {
           if (f < per_clip[c].size()) slowest = std::max(slowest, per_clip[c][f]);
         }
-        executed += std::uint64_t{slowest} * width;
+        lockstep += std::uint64_t{slowest} * width;
       }
     }
-    out["lane_efficiency_subgroup_" + std::to_string(width)] =
-        executed == 0 ? 1.0 : double(iterations) / double(executed);
+    const auto efficiency = [&](std::uint64_t executed) {
+      return executed == 0 ? 1.0 : double(iterations) / double(executed);
+    };
+    std::string suffix = "_subgroup_";
+    suffix += std::to_string(width);
+    out["lane_efficiency_frame_lockstep" + suffix] = efficiency(lockstep);
+    out["lane_efficiency_step_at_a_time" + suffix] = efficiency(stepped);
   }
   return out;
 }
@@ -93,6 +109,8 @@ void run_job_bench(const std::string& name, const std::string& description, cons
     job["results"][e.name] = {{"device", e.backend->device_name()},
                               {"wall_seconds", t.wall},
                               {"frame_solves_per_s", rate},
+                              {"cpu_seconds", t.cpu},
+                              {"frame_solves_per_cpu_s", frames / t.cpu},
                               {"fraction_within_1mm", double(within) / frames},
                               {"fraction_converged", double(converged) / frames}};
     if (plan.ik->settings.orientation_weight > 0.0) {

@@ -4,6 +4,7 @@
 // the first from the rest posture. Decodes the
 // hand targets from the demo points; writes joints [points, dofs], error and status per point.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_ballot : require
 #include "layout.h"
 
 layout(local_size_x_id = 0) in;
@@ -16,6 +17,9 @@ layout(constant_id = 2) const uint AXES = 0u;
 layout(constant_id = 3) const bool ORIENTED = false;
 // With an elbow hint (chain.elbow_kind != 0): false compiles the solve without the hint's code.
 layout(constant_id = 4) const bool HINTED = false;
+#ifndef WAITING_EIGHTHS
+#define WAITING_EIGHTHS 4u
+#endif
 
 layout(std430, set = 0, binding = 0) readonly buffer DemoPoints {
   vec4 demo_points[];
@@ -71,6 +75,37 @@ IkChainGpu ik_chain;
 // values as its hand output): one vec4 per frame from the small, cached demo points, where reading
 // the hand output took three per-lane loads from memory on lavapipe.
 #include "decode.glsl"
+
+// A lane's mode between steps.
+const uint DESCEND = 0u;  // the start's descent goes on
+const uint RESTART = 1u;  // the next step evaluates start `start`
+const uint RESTORE = 2u;  // the next step evaluates best (no restart found a better posture)
+const uint FINISH = 3u;   // the frame is solved: the next phase writes it and sets up the next one
+const uint SETUP = 4u;
+const uint DONE = 5u;
+
+// The end of a start whose descent is over: keep it if best, then the next start (the rest
+// posture, then the seeds: only within the aim radius, while the clip's restart budget lasts, and
+// not near the target of the last frame whose restarts all failed: retry), or the frame's end,
+// restoring the best posture if a later start left q elsewhere.
+void end_start(IkPoseResidual residual, float q[DOFS], uint max_iterations, float tolerance,
+               bool retry, inout uint start, inout uint restart_budget, inout float best[DOFS],
+               inout float best_err, inout bool best_converged, inout bool last_is_best,
+               out uint mode) {
+  const float err = residual.weighted;
+  const bool start_converged = ORIENTED ? residual.converged : err <= tolerance;
+  if (start > 0u) restart_budget -= min(restart_budget, max_iterations);
+  last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
+  if (last_is_best) {
+    best_err = err;
+    best_converged = start_converged;
+    for (uint k = 0u; k < DOFS; ++k) best[k] = q[k];
+  }
+  ++start;
+  const bool again =
+      !best_converged && start < 2u + IK_SEED_STARTS && retry && restart_budget != 0u;
+  mode = again ? RESTART : (last_is_best ? FINISH : RESTORE);
+}
 
 void main() {
   const uint group = gl_WorkGroupID.y * push.groups_x + gl_WorkGroupID.x;
@@ -139,45 +174,16 @@ void main() {
   uint step = 0u;
   bool stalled = false;
 
-  // Step at a time: every trip of this loop does one FK per lane, of the posture its own state
-  // asks for (a descent's trial, a restart's start, or the frame's best restored), so a lane whose
-  // frame is done goes on with its next frame while the others of its subgroup still descend
-  // (lavapipe runs a loop until its last lane leaves it; a frame loop around the descent made every
-  // frame cost a subgroup its slowest lane's iterations). Mode, between trips:
-  const uint DESCEND = 0u;  // the start's descent goes on, or has just ended
-  const uint RESTART = 1u;  // the FK evaluates start `start`
-  const uint RESTORE = 2u;  // the FK evaluates best (a restart found none better)
-  const uint FINISH = 3u;   // the frame is solved: its outputs are written, the next one set up
-  const uint SETUP = 4u;
-  const uint DONE = 5u;
   uint mode = n > 0u ? SETUP : DONE;
   // Loop trips (lavapipe ends every loop of an invocation after 65535 in all): per frame, one
-  // descent of at most max_iterations trips from the warm start, restarts of at most
-  // max_iterations + 1 trips each only while the clip's restart budget (IK_RESTART_BUDGET) lasts,
-  // one trip for the restore; the transitions loop runs one pass per trip plus one per frame
-  // whose warm start converges at once; the freeze loop one pass per trip plus one per frozen DOF.
+  // descent of at most max_iterations steps from the warm start, restarts of at most
+  // max_iterations + 1 steps each only while the clip's restart budget (IK_RESTART_BUDGET) lasts,
+  // one step for the restore; the phase and transition loops at most one pass per step plus one
+  // per frame; the freeze loop one pass per step plus one per frozen DOF.
   for (;;) {
-    // Transitions, no FK: end the start whose descent is over, finish and set up frames, until
-    // the lane has a posture to evaluate or its clip is done.
+    // Transitions, no FK: finish and set up frames (a frame whose warm start converges at once
+    // is finished in the same phase).
     for (;;) {
-      if (mode == DESCEND && !ik_descending(residual, step, stalled)) {
-        const float err = residual.weighted;
-        const bool start_converged = ORIENTED ? residual.converged : err <= chain.tolerance;
-        if (start > 0u) restart_budget -= min(restart_budget, chain.max_iterations);
-        last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
-        if (last_is_best) {
-          best_err = err;
-          best_converged = start_converged;
-          for (uint k = 0u; k < DOFS; ++k) best[k] = q[k];
-        }
-        // Starts in order: the warm start, the rest posture, the seeds. Restarts only within the
-        // aim radius, while the clip's restart budget lasts, and not near the target of the last
-        // frame whose restarts all failed.
-        ++start;
-        const bool again = !best_converged && start < 2u + IK_SEED_STARTS && retry &&
-                           restart_budget != 0u;
-        mode = again ? RESTART : (last_is_best ? FINISH : RESTORE);
-      }
       if (mode == FINISH) {
         if (retry && !best_converged) failed_target = vec4(target, 1.0);
         bool held;
@@ -239,55 +245,78 @@ void main() {
         step = 0u;
         stalled = false;
         mode = DESCEND;
+        if (!ik_descending(residual, step, stalled)) {
+          end_start(residual, q, chain.max_iterations, chain.tolerance, retry, start,
+                    restart_budget, best, best_err, best_converged, last_is_best, mode);
+        }
       }
-      if (mode != DESCEND || ik_descending(residual, step, stalled)) break;
+      if (mode != FINISH) break;
     }
     if (mode == DONE) break;
 
-    float trial[DOFS];
-    ik_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes, trial);
-    float candidate[DOFS];
-    for (uint k = 0u; k < DOFS; ++k) {
-      candidate[k] = mode == DESCEND   ? trial[k]
-                     : mode == RESTART ? ik_start_value(start, k, lower[k], upper[k])
-                                       : best[k];
-    }
-    // The trial's FK goes to its own arrays, so a rejection keeps q's instead of redoing the FK
-    // at q (the reference's way; same values).
-    vec3 candidate_columns[DOFS];
-    vec3 candidate_axes[DOFS];
-    mat3 candidate_rotation;
-    const vec3 candidate_effector =
-        ik_forward_pose(candidate, candidate_columns, candidate_axes, candidate_rotation);
-    const IkPoseResidual candidate_residual =
-        ik_residual(aim, goal_rotation, candidate_effector, candidate_rotation);
-    const bool take = mode != DESCEND || candidate_residual.weighted < residual.weighted;
-    if (take) {
+    // Steps: each trip does one FK per lane, of the posture its own state asks for (a descent's
+    // trial, a restart's start, or the frame's best restored). A lane whose frame is solved waits
+    // for the next phase, which comes once WAITING_EIGHTHS / 8 of the lanes wait: the
+    // transitions (the output stores, the next target's load) run once per phase for all of them
+    // instead of on every trip (lavapipe runs them under a mask whether a lane needs them or not),
+    // while the other lanes go on with their own frames and starts (a frame loop around the
+    // descent made every frame cost a subgroup its slowest lane's iterations).
+    const uint lanes = subgroupBallotBitCount(subgroupBallot(true));
+    const uint enough = max(1u, (lanes * WAITING_EIGHTHS) / 8u);
+    for (;;) {
+      float trial[DOFS];
+      ik_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes, trial);
+      float candidate[DOFS];
       for (uint k = 0u; k < DOFS; ++k) {
-        q[k] = candidate[k];
-        columns[k] = candidate_columns[k];
-        axes[k] = candidate_axes[k];
+        candidate[k] = mode == DESCEND   ? trial[k]
+                       : mode == RESTART ? ik_start_value(start, k, lower[k], upper[k])
+                                         : best[k];
       }
-      effector = candidate_effector;
-      rotation = candidate_rotation;
-      residual = candidate_residual;
-    }
-    if (mode == DESCEND) {
-      ++step;
+      // The trial's FK goes to its own arrays, so a rejection keeps q's instead of redoing the FK
+      // at q (the reference's way; same values).
+      vec3 candidate_columns[DOFS];
+      vec3 candidate_axes[DOFS];
+      mat3 candidate_rotation;
+      const vec3 candidate_effector =
+          ik_forward_pose(candidate, candidate_columns, candidate_axes, candidate_rotation);
+      const IkPoseResidual candidate_residual =
+          ik_residual(aim, goal_rotation, candidate_effector, candidate_rotation);
+      const bool take = mode != DESCEND || candidate_residual.weighted < residual.weighted;
       if (take) {
-        lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
-      } else {
-        lambda *= IK_LAMBDA_GROW;
-        // No step reduces the error even this short: a stationary point (or rounding's floor).
-        stalled = lambda > lambda_max;
+        for (uint k = 0u; k < DOFS; ++k) {
+          q[k] = candidate[k];
+          columns[k] = candidate_columns[k];
+          axes[k] = candidate_axes[k];
+        }
+        effector = candidate_effector;
+        rotation = candidate_rotation;
+        residual = candidate_residual;
       }
-    } else if (mode == RESTART) {
-      lambda = lambda_min;
-      step = 0u;
-      stalled = false;
-      mode = DESCEND;
-    } else {
-      mode = FINISH;
+      if (mode == DESCEND) {
+        ++step;
+        if (take) {
+          lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
+        } else {
+          lambda *= IK_LAMBDA_GROW;
+          // No step reduces the error even this short: a stationary point (or rounding's floor).
+          stalled = lambda > lambda_max;
+        }
+      } else if (mode == RESTART) {
+        lambda = lambda_min;
+        step = 0u;
+        stalled = false;
+        mode = DESCEND;
+      } else {
+        mode = FINISH;
+      }
+      if (mode == DESCEND && !ik_descending(residual, step, stalled)) {
+        end_start(residual, q, chain.max_iterations, chain.tolerance, retry, start, restart_budget,
+                  best, best_err, best_converged, last_is_best, mode);
+      }
+      // The exits close the body: every lane has a step to take on entry, and lavapipe runs a
+      // loop's body once more under an empty mask when every lane leaves it at the top.
+      if (mode == FINISH) break;
+      if (lanes - subgroupBallotBitCount(subgroupBallot(true)) >= enough) break;
     }
   }
 }
