@@ -48,6 +48,16 @@ inline std::vector<NamedBackend> benchmark_backends(nlohmann::json& report) {
   return backends;
 }
 
+// Keeps the backends that `only` names (comma-separated, e.g. "vulkan,cpu-1-thread"; empty keeps
+// all). False when none is left: `only` names none of them, or Vulkan is unavailable.
+inline bool keep_backends(std::vector<NamedBackend>& backends, const std::string& only) {
+  if (only.empty()) return true;
+  std::erase_if(backends, [&](const NamedBackend& b) {
+    return ("," + only + ",").find("," + b.name + ",") == std::string::npos;
+  });
+  return !backends.empty();
+}
+
 struct Timing {
   double wall = 0.0;  // seconds in backend.run() over the whole job, median over repeats
   double gpu = 0.0;   // seconds from GPU timestamps (Vulkan only), median over repeats

@@ -3,7 +3,10 @@
 // Prints JSON with the devices and, per job, the fraction of frames within 1 mm and converged, the
 // CPU reference's iterations per frame and the lane efficiency they imply on a SIMT device.
 //
-//   bench_ik [--clips N] [--repeats R]
+//   bench_ik [--clips N] [--repeats R] [--backends a,b,...]
+//
+// --backends keeps only the named ones (vulkan, cpu-1-thread, cpu-all-threads); the ratio to the
+// one-thread CPU reference needs cpu-1-thread among them.
 //
 // Two jobs, N clips each: the built-in demonstrations (120 Hz, 121-145 frames) replayed
 // object-hand against N/3 random objects within the arm's reach ("friendly"), and object-shoulder
@@ -33,8 +36,9 @@ namespace {
 // efficiency (useful lane-iterations / executed ones) a SIMT device would get on them, clips one
 // per lane, `width` consecutive clips per subgroup, in two models: "frame_lockstep" (a frame loop
 // around the iteration loop: each frame costs the subgroup its slowest lane's iterations) and
-// "step_at_a_time" (shaders/ik.comp: one loop in which each lane steps its own frames, so the
-// subgroup runs as many trips as its slowest lane's iterations over the whole clip). Neither
+// "step_at_a_time" (shaders/ik.comp's orientation-aware solve: one loop in which each lane steps
+// its own frames, so the subgroup runs as many trips as its slowest lane's iterations over the
+// whole clip). Neither
 // counts the FK of a restart's start or of the best restored (the reference does not report
 // restarts).
 nlohmann::json iteration_profile(const JobPlan& plan) {
@@ -122,8 +126,10 @@ void run_job_bench(const std::string& name, const std::string& description, cons
     }
   }
   for (const bench::NamedBackend& e : backends) {
-    job["results"][e.name]["ratio_to_cpu_1_thread"] =
-        job["results"][e.name]["frame_solves_per_s"].get<double>() / cpu_one;
+    if (cpu_one > 0.0) {
+      job["results"][e.name]["ratio_to_cpu_1_thread"] =
+          job["results"][e.name]["frame_solves_per_s"].get<double>() / cpu_one;
+    }
   }
   report["jobs"][name] = job;
 }
@@ -133,9 +139,11 @@ void run_job_bench(const std::string& name, const std::string& description, cons
 int main(int argc, char** argv) {
   std::uint64_t clips = 12'000;
   int repeats = 3;
+  std::string only;
   for (int i = 1; i + 1 < argc; i += 2) {
     if (std::strcmp(argv[i], "--clips") == 0) clips = std::strtoull(argv[i + 1], nullptr, 10);
     if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
+    if (std::strcmp(argv[i], "--backends") == 0) only = argv[i + 1];
   }
   const std::uint64_t targets = std::max<std::uint64_t>(1, clips / default_demos().demos.size());
   const JobPlan friendly = random_reach_plan(targets, 0, 11);
@@ -148,7 +156,14 @@ int main(int argc, char** argv) {
                            {"tolerance_m", friendly.ik->settings.tolerance},
                            {"threads", threads},
                            {"repeats", repeats}};
-  const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+  std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+  if (!bench::keep_backends(backends, only)) {
+    std::fprintf(stderr,
+                 "bench_ik: --backends %s names none of vulkan, cpu-1-thread, cpu-all-threads (or "
+                 "Vulkan is unavailable)\n",
+                 only.c_str());
+    return 2;
+  }
   run_job_bench(
       "friendly",
       "object-hand, objects within reach in front of the right shoulder (random_reach_plan)",

@@ -1,8 +1,9 @@
 #version 450
 // Solves the IK of a chunk's clips: one clip per invocation, its frames in order, each
 // warm-started from the previous frame's solution (and held within the velocity bound of it) and
-// the first from the rest posture. Decodes the
-// hand targets from the demo points; writes joints [points, dofs], error and status per point.
+// the first from the rest posture; position-only frame by frame (solve_clip_position),
+// orientation-aware one step at a time per lane (solve_clip_pose). Decodes the hand targets from
+// the demo points; writes joints [points, dofs], error and status per point.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_ballot : require
 #include "layout.h"
@@ -17,9 +18,6 @@ layout(constant_id = 2) const uint AXES = 0u;
 layout(constant_id = 3) const bool ORIENTED = false;
 // With an elbow hint (chain.elbow_kind != 0): false compiles the solve without the hint's code.
 layout(constant_id = 4) const bool HINTED = false;
-#ifndef WAITING_EIGHTHS
-#define WAITING_EIGHTHS 4u
-#endif
 
 layout(std430, set = 0, binding = 0) readonly buffer DemoPoints {
   vec4 demo_points[];
@@ -88,17 +86,16 @@ const uint DONE = 5u;
 // posture, then the seeds: only within the aim radius, while the clip's restart budget lasts, and
 // not near the target of the last frame whose restarts all failed: retry), or the frame's end,
 // restoring the best posture if a later start left q elsewhere.
-void end_start(IkPoseResidual residual, float q[DOFS], uint max_iterations, float tolerance,
-               bool retry, inout uint start, inout uint restart_budget, inout float best[DOFS],
+void end_start(IkPoseResidual residual, float q[DOFS], uint max_iterations, bool retry,
+               inout uint start, inout uint restart_budget, inout float best[DOFS],
                inout float best_err, inout bool best_converged, inout bool last_is_best,
                out uint mode) {
   const float err = residual.weighted;
-  const bool start_converged = ORIENTED ? residual.converged : err <= tolerance;
   if (start > 0u) restart_budget -= min(restart_budget, max_iterations);
   last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
   if (last_is_best) {
     best_err = err;
-    best_converged = start_converged;
+    best_converged = residual.converged;
     for (uint k = 0u; k < DOFS; ++k) best[k] = q[k];
   }
   ++start;
@@ -107,42 +104,48 @@ void end_start(IkPoseResidual residual, float q[DOFS], uint max_iterations, floa
   mode = again ? RESTART : (last_is_best ? FINISH : RESTORE);
 }
 
-void main() {
-  const uint group = gl_WorkGroupID.y * push.groups_x + gl_WorkGroupID.x;
-  const uint clip = group * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
-  if (clip >= push.clip_count || clip >= clips.length()) return;
-  const ClipGpu c = clips[clip];
-  if (c.target >= bases.length() || c.target >= frames.length()) return;
-  const mat4 base = bases[c.target];
-  const TargetFrameGpu frame = frames[c.target];
-  // Bounds checks hoisted out of the loop: clamp the frame count to what every buffer holds.
-  const uint points =
-      min(uint(joints.length()) / DOFS, min(uint(errors.length()), uint(statuses.length())));
-  const uint first = c.output_first_point;
-  const uint demo_len = uint(demo_points.length());
-  uint n = first < points ? min(c.frame_count, points - first) : 0u;
-  n = c.demo_first_point < demo_len ? min(n, demo_len - c.demo_first_point) : 0u;
-  vec4 target_rotation = vec4(0.0, 0.0, 0.0, 1.0);
-  if (ORIENTED) {
-    if (c.target >= target_rotations.length()) return;
-    target_rotation = target_rotations[c.target];
-    const uint orientation_len = uint(demo_orientations.length());
-    n = c.demo_first_point < orientation_len ? min(n, orientation_len - c.demo_first_point) : 0u;
-    n = first < uint(orientation_errors.length())
-            ? min(n, uint(orientation_errors.length()) - first)
-            : 0u;
+// Position-only: the clip's frames in order, each solved by solve_frame, warm-started from the
+// previous frame's solution. The lanes of a subgroup go frame by frame together (each frame costs
+// the subgroup its slowest lane's iterations): measured on lavapipe, the friendly job's lanes
+// need about the same iterations per frame (bench_ik: lane efficiency 0.89), and stepping each
+// lane's own frames as solve_clip_pose does cost it about 10% more than it gained.
+void solve_clip_position(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n) {
+  float q[DOFS];
+  for (uint k = 0u; k < DOFS; ++k) q[k] = ik_chain.dofs[k].limits_rest.z;
+  vec3 columns[DOFS];
+  vec3 effector = ik_start(q, columns);
+  uint restart_budget = IK_RESTART_BUDGET;
+  vec4 failed_target = vec4(0.0);
+  for (uint f = 0u; f < n; ++f) {
+    const uint p = first + f;
+    const vec3 target = decode(frame, demo_points[c.demo_first_point + f].xyz);
+    float error;
+    uint iterations;
+    const float step_time = f > 0u ? c.frame_time : 0.0;
+    const uint status = solve_frame(q, columns, effector, target, base, step_time, restart_budget,
+                                    failed_target, error, iterations);
+    for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
+    errors[p] = error;
+    statuses[p] = status;
   }
+}
 
-  ik_chain = chain;
-  const float lambda_min = IK_LAMBDA_MIN * chain.reach;
-  const float lambda_max = IK_LAMBDA_MAX * chain.reach;
+// Orientation-aware: the same frames, starts and operations as solve_frame with descend_pose
+// (same float results), but stepped one FK at a time per lane, each lane on its own frame (see
+// the steps loop). The 6-row solve takes ~20 iterations per frame on bench_ik's friendly job, and
+// they vary far more between the lanes (lane efficiency 0.30 frame by frame, 0.64 step at a
+// time): measured, about 1.9x the frame-by-frame kernel's frame-solves/s.
+void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
+                     vec4 target_rotation) {
+  const float lambda_min = IK_LAMBDA_MIN * ik_chain.reach;
+  const float lambda_max = IK_LAMBDA_MAX * ik_chain.reach;
   const mat3 base_rotation_t = transpose(mat3(base));
 
   // The lane's posture: q (always within the limits), its FK (columns, axes, rotation, effector)
   // and its residual for the current frame. The clip starts at the rest posture.
   float q[DOFS];
   for (uint k = 0u; k < DOFS; ++k) {
-    const vec4 lr = chain.dofs[k].limits_rest;
+    const vec4 lr = ik_chain.dofs[k].limits_rest;
     q[k] = clamp(lr.z, lr.x, lr.y);
   }
   vec3 columns[DOFS];
@@ -186,13 +189,7 @@ void main() {
     for (;;) {
       if (mode == FINISH) {
         if (retry && !best_converged) failed_target = vec4(target, 1.0);
-        bool held;
-        if (ORIENTED) {
-          held = ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual);
-        } else {
-          held = !beyond && !best_converged &&
-                 ik_blocked_by_box(lower, upper, q, columns, residual.position);
-        }
+        const bool held = ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual);
         const uint status = beyond           ? IK_UNREACHABLE
                             : best_converged ? IK_CONVERGED
                             : held           ? IK_LIMIT_BOUND
@@ -201,29 +198,27 @@ void main() {
         for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
         errors[p] = length(goal - effector);
         statuses[p] = status;
-        if (ORIENTED) orientation_errors[p] = length(residual.orientation);
+        orientation_errors[p] = length(residual.orientation);
         ++f;
         mode = f < n ? SETUP : DONE;
       }
       if (mode == SETUP) {
         target = decode(frame, demo_points[c.demo_first_point + f].xyz);
-        if (ORIENTED) {
-          // The effector's world rotation target, in the base frame.
-          const vec4 target_orientation =
-              normalize(ik_quat_mul(target_rotation, demo_orientations[c.demo_first_point + f]));
-          goal_rotation = base_rotation_t * ik_quat_to_mat3(target_orientation);
-        }
+        // The effector's world rotation target, in the base frame.
+        const vec4 target_orientation =
+            normalize(ik_quat_mul(target_rotation, demo_orientations[c.demo_first_point + f]));
+        goal_rotation = base_rotation_t * ik_quat_to_mat3(target_orientation);
         goal = base_rotation_t * (target - base[3].xyz);
-        const vec3 pivot = chain.dofs[0].offset_axis.xyz;
+        const vec3 pivot = ik_chain.dofs[0].offset_axis.xyz;
         const vec3 to_goal = goal - pivot;
         const float goal_distance = length(to_goal);
-        const float aim_radius = (1.0 - IK_REACH_MARGIN) * chain.reach;
+        const float aim_radius = (1.0 - IK_REACH_MARGIN) * ik_chain.reach;
         beyond = goal_distance > aim_radius;
         aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
         // Each DOF stays within max_velocity x frame_time of the previous frame's solution (the
         // joint limits only on the clip's first frame); the warm start q is within that box.
         for (uint k = 0u; k < DOFS; ++k) {
-          const vec4 lr = chain.dofs[k].limits_rest;
+          const vec4 lr = ik_chain.dofs[k].limits_rest;
           lower[k] = lr.x;
           upper[k] = lr.y;
           if (f > 0u && c.frame_time > 0.0) {
@@ -234,20 +229,20 @@ void main() {
           anchor[k] = q[k];
         }
         retry = !beyond && (failed_target.w == 0.0 ||
-                            length(target - failed_target.xyz) > IK_RETRY_TRAVEL * chain.reach);
+                            length(target - failed_target.xyz) > IK_RETRY_TRAVEL * ik_chain.reach);
         start = 0u;
         best_err = 0.0;
         best_converged = false;
         last_is_best = true;
         // The warm start's FK is the previous frame's (the same q, so the same values).
-        residual = ik_residual(aim, goal_rotation, effector, rotation);
+        residual = ik_pose_residual(aim, goal_rotation, effector, rotation);
         lambda = lambda_min;
         step = 0u;
         stalled = false;
         mode = DESCEND;
-        if (!ik_descending(residual, step, stalled)) {
-          end_start(residual, q, chain.max_iterations, chain.tolerance, retry, start,
-                    restart_budget, best, best_err, best_converged, last_is_best, mode);
+        if (!ik_pose_descending(residual, step, stalled)) {
+          end_start(residual, q, ik_chain.max_iterations, retry, start, restart_budget, best,
+                    best_err, best_converged, last_is_best, mode);
         }
       }
       if (mode != FINISH) break;
@@ -256,16 +251,20 @@ void main() {
 
     // Steps: each trip does one FK per lane, of the posture its own state asks for (a descent's
     // trial, a restart's start, or the frame's best restored). A lane whose frame is solved waits
-    // for the next phase, which comes once WAITING_EIGHTHS / 8 of the lanes wait: the
-    // transitions (the output stores, the next target's load) run once per phase for all of them
+    // for the next phase, which comes once a quarter of the subgroup's lanes (at least one)
+    // wait: the transitions (the output stores, the next target's load) run once per phase
     // instead of on every trip (lavapipe runs them under a mask whether a lane needs them or not),
     // while the other lanes go on with their own frames and starts (a frame loop around the
-    // descent made every frame cost a subgroup its slowest lane's iterations).
+    // descent made every frame cost a subgroup its slowest lane's iterations). Measured with
+    // bench_ik (friendly-orientation, lavapipe), frame-solves per CPU second over the frame
+    // loop's with a phase once an eighth, a quarter or half of the lanes wait: 1.96x, 1.94x,
+    // 1.89x with 8 lanes; 2.06x, 2.19x, 2.10x with 16; all 8 lanes of 8 was slower than 4.
     const uint lanes = subgroupBallotBitCount(subgroupBallot(true));
-    const uint enough = max(1u, (lanes * WAITING_EIGHTHS) / 8u);
+    const uint enough = max(1u, lanes / 4u);
     for (;;) {
       float trial[DOFS];
-      ik_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes, trial);
+      ik_pose_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
+                    trial);
       float candidate[DOFS];
       for (uint k = 0u; k < DOFS; ++k) {
         candidate[k] = mode == DESCEND   ? trial[k]
@@ -280,7 +279,7 @@ void main() {
       const vec3 candidate_effector =
           ik_forward_pose(candidate, candidate_columns, candidate_axes, candidate_rotation);
       const IkPoseResidual candidate_residual =
-          ik_residual(aim, goal_rotation, candidate_effector, candidate_rotation);
+          ik_pose_residual(aim, goal_rotation, candidate_effector, candidate_rotation);
       const bool take = mode != DESCEND || candidate_residual.weighted < residual.weighted;
       if (take) {
         for (uint k = 0u; k < DOFS; ++k) {
@@ -309,14 +308,48 @@ void main() {
       } else {
         mode = FINISH;
       }
-      if (mode == DESCEND && !ik_descending(residual, step, stalled)) {
-        end_start(residual, q, chain.max_iterations, chain.tolerance, retry, start, restart_budget,
-                  best, best_err, best_converged, last_is_best, mode);
+      if (mode == DESCEND && !ik_pose_descending(residual, step, stalled)) {
+        end_start(residual, q, ik_chain.max_iterations, retry, start, restart_budget, best,
+                  best_err, best_converged, last_is_best, mode);
       }
       // The exits close the body: every lane has a step to take on entry, and lavapipe runs a
       // loop's body once more under an empty mask when every lane leaves it at the top.
       if (mode == FINISH) break;
       if (lanes - subgroupBallotBitCount(subgroupBallot(true)) >= enough) break;
     }
+  }
+}
+
+void main() {
+  const uint group = gl_WorkGroupID.y * push.groups_x + gl_WorkGroupID.x;
+  const uint clip = group * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+  if (clip >= push.clip_count || clip >= clips.length()) return;
+  const ClipGpu c = clips[clip];
+  if (c.target >= bases.length() || c.target >= frames.length()) return;
+  const mat4 base = bases[c.target];
+  const TargetFrameGpu frame = frames[c.target];
+  // Bounds checks hoisted out of the loop: clamp the frame count to what every buffer holds.
+  const uint points =
+      min(uint(joints.length()) / DOFS, min(uint(errors.length()), uint(statuses.length())));
+  const uint first = c.output_first_point;
+  const uint demo_len = uint(demo_points.length());
+  uint n = first < points ? min(c.frame_count, points - first) : 0u;
+  n = c.demo_first_point < demo_len ? min(n, demo_len - c.demo_first_point) : 0u;
+  vec4 target_rotation = vec4(0.0, 0.0, 0.0, 1.0);
+  if (ORIENTED) {
+    if (c.target >= target_rotations.length()) return;
+    target_rotation = target_rotations[c.target];
+    const uint orientation_len = uint(demo_orientations.length());
+    n = c.demo_first_point < orientation_len ? min(n, orientation_len - c.demo_first_point) : 0u;
+    n = first < uint(orientation_errors.length())
+            ? min(n, uint(orientation_errors.length()) - first)
+            : 0u;
+  }
+
+  ik_chain = chain;
+  if (ORIENTED) {
+    solve_clip_pose(c, base, frame, first, n, target_rotation);
+  } else {
+    solve_clip_position(c, base, frame, first, n);
   }
 }

@@ -11,6 +11,10 @@
 //   IK_CHAIN.dof_count. Optionally #define IK_AXES to the chain's axes as a constant, 2 bits per
 //   DOF from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w.
 //
+//   vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS])
+//     Clamps q into the limits and returns its effector, with its Jacobian in columns: the pose
+//     a run of warm-started frames starts from.
+//
 //   Optionally #define IK_HINTED to a constant or specialization constant bool, whether the chain
 //   has an elbow hint (IK_CHAIN.elbow_kind != 0, read per iteration without it): false compiles
 //   the solve without the hint's code, which lavapipe would otherwise run under an empty mask.
@@ -18,18 +22,41 @@
 //   Optionally #define IK_ORIENTED to a constant or specialization constant bool: true solves the
 //   effector's orientation too (IK_CHAIN.orientation_weight > 0; the mirror of the orientation
 //   branch of massreach::detail::solve), false (the default) compiles the position-only solve.
+//   solve_frame below is the position-only solve (IK_ORIENTED false). Orientation-aware, the
+//   caller runs the loops itself from the pieces: per iteration of a start's descent,
+//   ik_pose_descending (whether to take another) and ik_pose_trial (the step to a trial posture),
+//   then ik_forward_pose and ik_pose_residual at the trial and the acceptance; the starts as in
+//   solve_frame (ik_start_value), the status by ik_pose_blocked_by_box (ik.comp, which steps each
+//   lane's own frame: the 6-row solve takes many more iterations per frame, and varies more).
 //
-//   The file gives the pieces of one frame's solve, not its loops: the caller runs them, so that
-//   it can step each lane's own frame (ik.comp). Per iteration of a start's descent:
-//   ik_descending (whether to take another), ik_trial (the step to a trial posture),
-//   ik_forward_pose and ik_residual at the trial, and the caller's acceptance (the trial's
-//   weighted residual below the current one: take it and halve lambda down to IK_LAMBDA_MIN x
-//   reach; otherwise quadruple lambda, and the descent stalls past IK_LAMBDA_MAX x reach). Starts
-//   in order: the warm start, then ik_start_value's (the rest posture, the seeds), each counted
-//   against the clip's IK_RESTART_BUDGET; at the end, the best start's posture, and the statuses
-//   IK_CONVERGED .. IK_LIMIT_BOUND (the values of massreach::IkStatus) by ik_blocked_by_box or
-//   ik_pose_blocked_by_box. massreach::detail::solve in ik_solver.hpp is the same algorithm in
-//   one function.
+//   uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS],
+//                    inout vec3 effector, vec3 target, mat4 base, float step_time,
+//                    inout uint restart_budget, inout vec4 failed_target,
+//                    out float error, out uint iterations)
+//     q:          joint values, radians, the first IK_CHAIN.dof_count used: the warm start
+//                 (the previous frame's solution, or ik_start's) on entry, the solution on
+//                 return, always within the limits.
+//     columns, effector: q's Jacobian and effector (base frame), kept in step with q. The
+//                 reference clamps q and redoes its FK every frame; for a q within the limits
+//                 that gives these same values, so a warm start skips both.
+//     target:     the effector target, world space, metres.
+//     base:       world transform of the chain's parent frame; rigid (rotation and translation).
+//     step_time:  seconds since the arm held q: each DOF stays within max_velocity x step_time
+//                 of it (IK_CHAIN.dofs[k].limits_rest.w, radians per second); 0 on a clip's
+//                 first frame (the joint limits only).
+//     restart_budget: iterations the clip's restarts may still take (IK_RESTART_BUDGET at its
+//                 start); each restart takes max_iterations from it, whatever it used, and
+//                 restarts stop when it is used up. It also keeps a
+//                 clip's loop iterations far below the 65535 per invocation after which lavapipe
+//                 ends every loop.
+//     failed_target: xyz the target (world) of the clip's last frame whose restarts all failed,
+//                 w 1 once there is one (vec4(0) at the clip's start): restarts pause while the
+//                 target is within IK_RETRY_TRAVEL reach of it (RestartState in ik_solver.hpp).
+//     error:      |effector - target| after the solve, metres (the real target, even when out of
+//                 reach).
+//     iterations: steps taken over all starts, accepted or rejected (0 when the warm start is
+//                 within tolerance).
+//     returns:    the status, IK_CONVERGED .. IK_LIMIT_BOUND, the values of massreach::IkStatus.
 #ifndef MASSREACH_IK_SOLVE_GLSL
 #define MASSREACH_IK_SOLVE_GLSL
 
@@ -141,10 +168,25 @@ vec3 ik_solve_spd3(float a00, float a01, float a02, float a11, float a12, float 
          det;
 }
 
+vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
+  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
+    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
+    q[k] = clamp(q[k], lr.x, lr.y);
+  }
+  return ik_forward(q, columns);
+}
+
 // Fixed start `seed` of DOF k, spread over the box by integer arithmetic (seed_start in C++).
 float ik_seed_start(uint seed, uint k, float lower, float upper) {
   float level = float((5u * seed + 3u * k + 1u) % 8u) + 0.5;
   return lower + level * 0.125 * (upper - lower);
+}
+
+// DOF k of start `start` (1: the rest posture, 2..: the seeds), clamped into [lower, upper].
+float ik_start_value(uint start, uint k, float lower, float upper) {
+  float value =
+      start == 1u ? IK_CHAIN.dofs[k].limits_rest.z : ik_seed_start(start - 2u, k, lower, upper);
+  return clamp(value, lower, upper);
 }
 
 // The elbow hint's term at q (elbow_gradient in C++): swivel[k] = weight d . (axis_k x
@@ -198,6 +240,97 @@ void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
   }
 }
 
+// Damped least squares from q inside the box [lower, upper], with effector and columns at q;
+// on return they are at the best posture found. Returns |aim - effector|; adds to iterations.
+float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
+                 float anchor[IK_MAX_DOFS], inout float q[IK_MAX_DOFS],
+                 inout vec3 columns[IK_MAX_DOFS], inout vec3 effector, inout uint iterations) {
+  uint n = IK_DOF_COUNT;
+  float reach = IK_CHAIN.reach;
+  float tolerance = IK_CHAIN.tolerance;
+  float max_step = IK_CHAIN.max_step;
+  float lambda_min = IK_LAMBDA_MIN * reach;
+  float lambda_max = IK_LAMBDA_MAX * reach;
+  float error_clamp = IK_ERROR_CLAMP * reach;
+  float null_scale = IK_NULL_ERROR_SCALE * reach;
+
+  float dq[IK_MAX_DOFS];
+  float trial[IK_MAX_DOFS];
+  float swivel[IK_MAX_DOFS];
+  bool hinted = IK_HINTED;
+  float err = length(aim - effector);
+  float lambda = lambda_min;
+  for (uint step = 0u; err > tolerance && step < IK_CHAIN.max_iterations; ++step) {
+    ++iterations;
+    vec3 e = aim - effector;
+    if (err > error_clamp) e *= error_clamp / err;
+    float damping = lambda_min / lambda;
+    float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
+    if (hinted) ik_elbow_gradient(q, swivel);
+
+    uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
+    vec3 y;
+    for (;;) {
+      float l2 = lambda * lambda;
+      float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
+      vec3 rhs = e;
+      for (uint k = 0u; k < n; ++k) {
+        if (((frozen >> k) & 1u) != 0u) continue;
+        vec3 jk = columns[k];
+        a00 += jk.x * jk.x;
+        a01 += jk.x * jk.y;
+        a02 += jk.x * jk.z;
+        a11 += jk.y * jk.y;
+        a12 += jk.y * jk.z;
+        a22 += jk.z * jk.z;
+        float free_motion = anchor[k] - q[k];
+        dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
+        rhs -= jk * dq[k];
+      }
+      y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
+      uint newly_frozen = 0u;
+      for (uint k = 0u; k < n; ++k) {
+        if (((frozen >> k) & 1u) != 0u) continue;
+        float step_k = dot(columns[k], y) + dq[k];
+        if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
+          newly_frozen |= 1u << k;
+        }
+      }
+      if (newly_frozen == 0u) break;
+      frozen |= newly_frozen;
+    }
+
+    float largest = 0.0;
+    for (uint k = 0u; k < n; ++k) {
+      dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], y) + dq[k];
+      largest = max(largest, abs(dq[k]));
+    }
+    float scale = largest > max_step ? max_step / largest : 1.0;
+    for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
+
+    // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
+    // the FK at q (the reference's way; same values): with SIMD lanes in lockstep, as on lavapipe,
+    // the redo cost every iteration where any lane rejects.
+    vec3 trial_columns[IK_MAX_DOFS];
+    vec3 trial_effector = ik_forward(trial, trial_columns);
+    float trial_err = length(aim - trial_effector);
+    if (trial_err < err) {
+      for (uint k = 0u; k < n; ++k) {
+        q[k] = trial[k];
+        columns[k] = trial_columns[k];
+      }
+      effector = trial_effector;
+      err = trial_err;
+      lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
+    } else {
+      lambda *= IK_LAMBDA_GROW;
+      // No step reduces the error even this short: a stationary point (or rounding's floor).
+      if (lambda > lambda_max) break;
+    }
+  }
+  return err;
+}
+
 // IK_LIMIT_BOUND's test at q (blocked_by_box in C++): the projected gradient of
 // |aim - effector|^2 / 2 over the box is ~0 and some DOF is held on a bound by a positive
 // multiplier.
@@ -218,8 +351,9 @@ bool ik_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float
   return held;
 }
 
-// ---- Orientation-aware IK: the mirrors of solve_spd6, rotation_vector, pose_residual and
-// pose_blocked_by_box in ik_solver.hpp. ----
+// ---- Orientation-aware IK: the mirrors of solve_spd6, rotation_vector, pose_residual,
+// descend_pose (ik_pose_descending and ik_pose_trial, below) and pose_blocked_by_box in
+// ik_solver.hpp. ----
 
 // Quaternions as vec4(x, y, z, w): the product a b, and the rotation matrix (glm's mat3_cast).
 vec4 ik_quat_mul(vec4 a, vec4 b) {
@@ -328,37 +462,27 @@ bool ik_pose_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
   return held;
 }
 
-// ---- One step of the descent, for a caller that steps each lane's own state (ik.comp). ----
+// ---- The orientation-aware descent one iteration at a time, for a caller that steps each lane's
+// own frame (ik.comp): descend_pose's loop test and body. ----
 
-// The residual at a posture with this effector and last frame's rotation: orientation-aware,
-// ik_pose_residual; position-only, position = aim - effector, weighted = |position| (the
-// descent's error) and converged = weighted <= tolerance.
-IkPoseResidual ik_residual(vec3 aim, mat3 goal, vec3 effector, mat3 rotation) {
-  if (IK_ORIENTED) return ik_pose_residual(aim, goal, effector, rotation);
-  IkPoseResidual r;
-  r.position = aim - effector;
-  r.orientation = vec3(0.0);
-  r.weighted = length(r.position);
-  r.converged = r.weighted <= IK_CHAIN.tolerance;
-  return r;
+// Whether descend_pose takes another iteration at this residual: not converged, under the
+// iteration cap, and the damping not yet past IK_LAMBDA_MAX x reach (stalled).
+bool ik_pose_descending(IkPoseResidual residual, uint step, bool stalled) {
+  return !residual.converged && step < IK_CHAIN.max_iterations && !stalled;
 }
 
-// Whether the descent (descend / descend_pose in C++) takes another iteration at this residual:
-// not converged, under the iteration cap, and the damping not yet past IK_LAMBDA_MAX (stalled).
-bool ik_descending(IkPoseResidual residual, uint step, bool stalled) {
-  bool open = IK_ORIENTED ? !residual.converged : residual.weighted > IK_CHAIN.tolerance;
-  return open && step < IK_CHAIN.max_iterations && !stalled;
-}
-
-// One descent iteration up to its trial posture (the body of descend / descend_pose in C++): the
-// damped least-squares step with damping lambda from q (columns, axes, residual at q), with the
-// null-space pull toward anchor (and the elbow hint's swivel), DOFs that sit on a bound of
-// [lower, upper] and push out frozen, the step scaled to max_step and clamped into the box.
-// Orientation-aware, 6 rows: the orientation rows w axis_k against w e_o. descending false: the
-// freeze loop ends after one pass (the caller ignores trial).
-void ik_trial(bool descending, IkPoseResidual residual, float lambda, float lower[IK_MAX_DOFS],
-              float upper[IK_MAX_DOFS], float anchor[IK_MAX_DOFS], float q[IK_MAX_DOFS],
-              vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS], out float trial[IK_MAX_DOFS]) {
+// One iteration of descend_pose up to its trial posture: ik_descend's damped least-squares step
+// with 6 rows (the orientation rows w axis_k against w e_o) and damping lambda from q (columns,
+// axes and residual at q), the null-space pull toward anchor (and the elbow hint's swivel), DOFs
+// that sit on a bound of [lower, upper] and push out frozen, the step scaled to max_step and
+// clamped into the box. The caller evaluates the trial (ik_forward_pose, ik_pose_residual) and
+// accepts it if its weighted residual is smaller (lambda halves, down to IK_LAMBDA_MIN x reach)
+// or rejects it (lambda x IK_LAMBDA_GROW). descending false: the freeze loop ends after one pass
+// (the caller ignores trial).
+void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float lower[IK_MAX_DOFS],
+                   float upper[IK_MAX_DOFS], float anchor[IK_MAX_DOFS], float q[IK_MAX_DOFS],
+                   vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS],
+                   out float trial[IK_MAX_DOFS]) {
   uint n = IK_DOF_COUNT;
   float reach = IK_CHAIN.reach;
   float max_step = IK_CHAIN.max_step;
@@ -370,68 +494,44 @@ void ik_trial(bool descending, IkPoseResidual residual, float lambda, float lowe
 
   float dq[IK_MAX_DOFS];
   float swivel[IK_MAX_DOFS];
-  vec3 e = residual.position;
-  float position_error = IK_ORIENTED ? length(e) : residual.weighted;
-  if (position_error > error_clamp) e *= error_clamp / position_error;
-  vec3 eo = vec3(0.0);
-  if (IK_ORIENTED) {
-    eo = residual.orientation;
-    float angle = length(eo);
-    if (angle > IK_ORIENTATION_CLAMP) eo *= IK_ORIENTATION_CLAMP / angle;
-    eo *= w;
-  }
+  vec3 ep = residual.position;
+  float position_error = length(ep);
+  if (position_error > error_clamp) ep *= error_clamp / position_error;
+  vec3 eo = residual.orientation;
+  float angle = length(eo);
+  if (angle > IK_ORIENTATION_CLAMP) eo *= IK_ORIENTATION_CLAMP / angle;
+  eo *= w;
   float damping = lambda_min / lambda;
   float pull =
       IK_CHAIN.null_space_gain * min(1.0, residual.weighted / null_scale) * damping * damping;
   if (hinted) ik_elbow_gradient(q, swivel);
 
   uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
-  vec3 y;
-  vec3 yo = vec3(0.0);
+  vec3 yp;
+  vec3 yo;
   for (;;) {
-    if (IK_ORIENTED) {
-      // J J^T + lambda^2 I by blocks: position rows P, their cross terms Q, orientation rows R.
-      mat3 p_block = mat3(lambda * lambda);
-      mat3 q_block = mat3(0.0);
-      mat3 r_block = mat3(lambda * lambda);
-      vec3 bp = e;
-      vec3 bo = eo;
-      for (uint k = 0u; k < n; ++k) {
-        if (((frozen >> k) & 1u) != 0u) continue;
-        vec3 wa = w * axes[k];
-        p_block += outerProduct(columns[k], columns[k]);
-        q_block += outerProduct(columns[k], wa);
-        r_block += outerProduct(wa, wa);
-        float free_motion = anchor[k] - q[k];
-        dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
-        bp -= columns[k] * dq[k];
-        bo -= wa * dq[k];
-      }
-      ik_solve_spd6(p_block, q_block, r_block, bp, bo, y, yo);
-    } else {
-      float l2 = lambda * lambda;
-      float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
-      vec3 rhs = e;
-      for (uint k = 0u; k < n; ++k) {
-        if (((frozen >> k) & 1u) != 0u) continue;
-        vec3 jk = columns[k];
-        a00 += jk.x * jk.x;
-        a01 += jk.x * jk.y;
-        a02 += jk.x * jk.z;
-        a11 += jk.y * jk.y;
-        a12 += jk.y * jk.z;
-        a22 += jk.z * jk.z;
-        float free_motion = anchor[k] - q[k];
-        dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
-        rhs -= jk * dq[k];
-      }
-      y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
+    // J J^T + lambda^2 I by blocks: position rows P, their cross terms Q, orientation rows R.
+    mat3 p_block = mat3(lambda * lambda);
+    mat3 q_block = mat3(0.0);
+    mat3 r_block = mat3(lambda * lambda);
+    vec3 bp = ep;
+    vec3 bo = eo;
+    for (uint k = 0u; k < n; ++k) {
+      if (((frozen >> k) & 1u) != 0u) continue;
+      vec3 wa = w * axes[k];
+      p_block += outerProduct(columns[k], columns[k]);
+      q_block += outerProduct(columns[k], wa);
+      r_block += outerProduct(wa, wa);
+      float free_motion = anchor[k] - q[k];
+      dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
+      bp -= columns[k] * dq[k];
+      bo -= wa * dq[k];
     }
+    ik_solve_spd6(p_block, q_block, r_block, bp, bo, yp, yo);
     uint newly_frozen = 0u;
     for (uint k = 0u; k < n; ++k) {
       if (((frozen >> k) & 1u) != 0u) continue;
-      float step_k = IK_ORIENTED ? dot(columns[k], y) + w * dot(axes[k], yo) + dq[k]
-                                 : dot(columns[k], y) + dq[k];
+      float step_k = dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
       if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
         newly_frozen |= 1u << k;
       }
@@ -442,19 +542,84 @@ void ik_trial(bool descending, IkPoseResidual residual, float lambda, float lowe
 
   float largest = 0.0;
   for (uint k = 0u; k < n; ++k) {
-    float step_k = IK_ORIENTED ? dot(columns[k], y) + w * dot(axes[k], yo) + dq[k]
-                               : dot(columns[k], y) + dq[k];
-    dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : step_k;
+    dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
     largest = max(largest, abs(dq[k]));
   }
   float scale = largest > max_step ? max_step / largest : 1.0;
   for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
 }
 
-// DOF k of start `start` (1: the rest posture, 2..: the seeds), clamped into [lower, upper].
-float ik_start_value(uint start, uint k, float lower, float upper) {
-  float value =
-      start == 1u ? IK_CHAIN.dofs[k].limits_rest.z : ik_seed_start(start - 2u, k, lower, upper);
-  return clamp(value, lower, upper);
+uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
+                 vec3 target, mat4 base, float step_time, inout uint restart_budget,
+                 inout vec4 failed_target, out float error, out uint iterations) {
+  uint n = IK_DOF_COUNT;
+  vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
+  float reach = IK_CHAIN.reach;
+  float tolerance = IK_CHAIN.tolerance;
+
+  vec3 pivot = IK_CHAIN.dofs[0].offset_axis.xyz;
+  vec3 to_goal = goal - pivot;
+  float goal_distance = length(to_goal);
+  float aim_radius = (1.0 - IK_REACH_MARGIN) * reach;
+  bool beyond = goal_distance > aim_radius;
+  vec3 aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
+
+  // q is within the limits (ik_start's clamp, or a previous solve), so the box holds it.
+  float lower[IK_MAX_DOFS];
+  float upper[IK_MAX_DOFS];
+  float anchor[IK_MAX_DOFS];
+  float best[IK_MAX_DOFS];
+  for (uint k = 0u; k < n; ++k) {
+    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
+    lower[k] = lr.x;
+    upper[k] = lr.y;
+    if (step_time > 0.0) {
+      float travel = lr.w * step_time;
+      lower[k] = max(lower[k], q[k] - travel);
+      upper[k] = min(upper[k], q[k] + travel);
+    }
+    anchor[k] = q[k];
+  }
+
+  // Starts in order: the warm start, the rest posture, the seeds; each clamped into the box.
+  // Restarts only within the aim radius, while the clip's restart budget lasts, and not near the
+  // target of the last frame whose restarts all failed.
+  bool retry = !beyond && (failed_target.w == 0.0 ||
+                           length(target - failed_target.xyz) > IK_RETRY_TRAVEL * reach);
+  float best_err = 0.0;
+  bool best_converged = false;
+  bool last_is_best = true;
+  iterations = 0u;
+  for (uint start = 0u; start < 2u + IK_SEED_STARTS; ++start) {
+    if (start > 0u && (!retry || restart_budget == 0u)) break;
+    if (start > 0u) {
+      for (uint k = 0u; k < n; ++k) q[k] = ik_start_value(start, k, lower[k], upper[k]);
+      effector = ik_forward(q, columns);
+    }
+    float err = ik_descend(aim, lower, upper, anchor, q, columns, effector, iterations);
+    bool start_converged = err <= tolerance;
+    if (start > 0u) restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
+    last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
+    if (last_is_best) {
+      best_err = err;
+      best_converged = start_converged;
+      for (uint k = 0u; k < n; ++k) best[k] = q[k];
+    }
+    if (best_converged) break;
+  }
+  if (!last_is_best) {
+    for (uint k = 0u; k < n; ++k) q[k] = best[k];
+    effector = ik_forward(q, columns);
+  }
+
+  if (retry && !best_converged) failed_target = vec4(target, 1.0);
+  error = length(goal - effector);
+  bool held =
+      !beyond && !best_converged && ik_blocked_by_box(lower, upper, q, columns, aim - effector);
+  if (beyond) return IK_UNREACHABLE;
+  if (best_converged) return IK_CONVERGED;
+  if (held) return IK_LIMIT_BOUND;
+  return IK_ITERATION_CAP;
 }
+
 #endif
