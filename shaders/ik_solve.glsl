@@ -260,72 +260,79 @@ float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
   bool hinted = IK_HINTED;
   float err = length(aim - effector);
   float lambda = lambda_min;
-  for (uint step = 0u; err > tolerance && step < IK_CHAIN.max_iterations; ++step) {
-    ++iterations;
-    vec3 e = aim - effector;
-    if (err > error_clamp) e *= error_clamp / err;
-    float damping = lambda_min / lambda;
-    float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
-    if (hinted) ik_elbow_gradient(q, swivel);
+  // The loop's test closes its body: lavapipe tests a loop's mask at the end of each pass, so a
+  // test at the top cost every descent one more pass under an empty mask. Lanes that need no
+  // iteration sit out under the if.
+  if (err > tolerance && IK_CHAIN.max_iterations > 0u) {
+    for (uint step = 0u;;) {
+      ++iterations;
+      vec3 e = aim - effector;
+      if (err > error_clamp) e *= error_clamp / err;
+      float damping = lambda_min / lambda;
+      float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
+      if (hinted) ik_elbow_gradient(q, swivel);
 
-    uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
-    vec3 y;
-    for (;;) {
-      float l2 = lambda * lambda;
-      float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
-      vec3 rhs = e;
-      for (uint k = 0u; k < n; ++k) {
-        if (((frozen >> k) & 1u) != 0u) continue;
-        vec3 jk = columns[k];
-        a00 += jk.x * jk.x;
-        a01 += jk.x * jk.y;
-        a02 += jk.x * jk.z;
-        a11 += jk.y * jk.y;
-        a12 += jk.y * jk.z;
-        a22 += jk.z * jk.z;
-        float free_motion = anchor[k] - q[k];
-        dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
-        rhs -= jk * dq[k];
-      }
-      y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
-      uint newly_frozen = 0u;
-      for (uint k = 0u; k < n; ++k) {
-        if (((frozen >> k) & 1u) != 0u) continue;
-        float step_k = dot(columns[k], y) + dq[k];
-        if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
-          newly_frozen |= 1u << k;
+      uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
+      vec3 y;
+      for (;;) {
+        float l2 = lambda * lambda;
+        float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
+        vec3 rhs = e;
+        for (uint k = 0u; k < n; ++k) {
+          if (((frozen >> k) & 1u) != 0u) continue;
+          vec3 jk = columns[k];
+          a00 += jk.x * jk.x;
+          a01 += jk.x * jk.y;
+          a02 += jk.x * jk.z;
+          a11 += jk.y * jk.y;
+          a12 += jk.y * jk.z;
+          a22 += jk.z * jk.z;
+          float free_motion = anchor[k] - q[k];
+          dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
+          rhs -= jk * dq[k];
         }
+        y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
+        uint newly_frozen = 0u;
+        for (uint k = 0u; k < n; ++k) {
+          if (((frozen >> k) & 1u) != 0u) continue;
+          float step_k = dot(columns[k], y) + dq[k];
+          if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
+            newly_frozen |= 1u << k;
+          }
+        }
+        if (newly_frozen == 0u) break;
+        frozen |= newly_frozen;
       }
-      if (newly_frozen == 0u) break;
-      frozen |= newly_frozen;
-    }
 
-    float largest = 0.0;
-    for (uint k = 0u; k < n; ++k) {
-      dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], y) + dq[k];
-      largest = max(largest, abs(dq[k]));
-    }
-    float scale = largest > max_step ? max_step / largest : 1.0;
-    for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
-
-    // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
-    // the FK at q (the reference's way; same values): with SIMD lanes in lockstep, as on lavapipe,
-    // the redo cost every iteration where any lane rejects.
-    vec3 trial_columns[IK_MAX_DOFS];
-    vec3 trial_effector = ik_forward(trial, trial_columns);
-    float trial_err = length(aim - trial_effector);
-    if (trial_err < err) {
+      float largest = 0.0;
       for (uint k = 0u; k < n; ++k) {
-        q[k] = trial[k];
-        columns[k] = trial_columns[k];
+        dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], y) + dq[k];
+        largest = max(largest, abs(dq[k]));
       }
-      effector = trial_effector;
-      err = trial_err;
-      lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
-    } else {
-      lambda *= IK_LAMBDA_GROW;
-      // No step reduces the error even this short: a stationary point (or rounding's floor).
-      if (lambda > lambda_max) break;
+      float scale = largest > max_step ? max_step / largest : 1.0;
+      for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
+
+      // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
+      // the FK at q (the reference's way; same values): with SIMD lanes in lockstep, as on
+      // lavapipe, the redo cost every iteration where any lane rejects.
+      vec3 trial_columns[IK_MAX_DOFS];
+      vec3 trial_effector = ik_forward(trial, trial_columns);
+      float trial_err = length(aim - trial_effector);
+      if (trial_err < err) {
+        for (uint k = 0u; k < n; ++k) {
+          q[k] = trial[k];
+          columns[k] = trial_columns[k];
+        }
+        effector = trial_effector;
+        err = trial_err;
+        lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
+      } else {
+        lambda *= IK_LAMBDA_GROW;
+        // No step reduces the error even this short: a stationary point (or rounding's floor).
+        if (lambda > lambda_max) break;
+      }
+      ++step;
+      if (!(err > tolerance && step < IK_CHAIN.max_iterations)) break;
     }
   }
   return err;
@@ -590,8 +597,7 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
   bool best_converged = false;
   bool last_is_best = true;
   iterations = 0u;
-  for (uint start = 0u; start < 2u + IK_SEED_STARTS; ++start) {
-    if (start > 0u && (!retry || restart_budget == 0u)) break;
+  for (uint start = 0u;; ++start) {
     if (start > 0u) {
       for (uint k = 0u; k < n; ++k) q[k] = ik_start_value(start, k, lower[k], upper[k]);
       effector = ik_forward(q, columns);
@@ -605,7 +611,10 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
       best_converged = start_converged;
       for (uint k = 0u; k < n; ++k) best[k] = q[k];
     }
-    if (best_converged) break;
+    // The next start's test closes the body, as ik_descend's.
+    if (best_converged || start + 1u >= 2u + IK_SEED_STARTS || !retry || restart_budget == 0u) {
+      break;
+    }
   }
   if (!last_is_best) {
     for (uint k = 0u; k < n; ++k) q[k] = best[k];
