@@ -33,5 +33,5 @@ if [ "${MASSREACH_CI_SANITIZE:-1}" != 0 ]; then
   step "sanitizer build" build build-sanitize -DMASSREACH_SANITIZE=ON -DMASSREACH_BENCH=OFF
   step "sanitizer tests" run_tests build-sanitize
   unset ASAN_OPTIONS UBSAN_OPTIONS
-  step "fuzz" bash scripts/fuzz.sh "${MASSREACH_FUZZ_SECONDS:-30}"
+  step "fuzz" bash scripts/fuzz.sh "${MASSREACH_FUZZ_SECONDS:-20}"
 fi

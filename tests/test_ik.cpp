@@ -703,6 +703,12 @@ TEST_CASE("hard jobs: every status means what its definition says", "[cpu][ik]")
 }
 
 TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
+#ifdef MASSREACH_SANITIZED
+  // Minutes of double-precision solves under ASan for a statistic the plain build's run checks;
+  // the same solver code runs sanitized in the other hard-job cases.
+  WARN("skipped in the sanitizer build: the plain build's run checks it");
+  return;
+#endif
   // Issue 6's goal: of the frames that an independent multi-start bounded least-squares solve
   // brings within 0.1 mm, at least 99% are converged. A sample of the frames (every 7th) of a
   // job against objects within 0.6 m of the shoulder, under both frames. The independent solve
@@ -749,6 +755,12 @@ TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
 
 TEST_CASE("hard jobs: under the velocity bound, the solutions inside each frame's bounds are found",
           "[cpu][ik]") {
+#ifdef MASSREACH_SANITIZED
+  // Minutes of double-precision solves under ASan for a statistic the plain build's run checks;
+  // the same solver code runs sanitized in the other hard-job cases.
+  WARN("skipped in the sanitizer build: the plain build's run checks it");
+  return;
+#endif
   // The goal test's job with the bound: each sampled frame's own bounds are the joint limits and
   // the velocity bound around the solve's previous posture. Where the independent solve finds a
   // posture inside them within 0.1 mm (from that previous posture and 12 spread starts), the frame
