@@ -30,6 +30,7 @@ struct IkOutputs {
   std::vector<float> joints;
   std::vector<float> error;
   std::vector<std::uint8_t> status;
+  std::vector<float> orientation_error;  // orientation-aware jobs only
   std::uint64_t chunks = 0;
 };
 
@@ -40,6 +41,8 @@ IkOutputs run_all(Backend& backend, const JobPlan& plan) {
     out.joints.insert(out.joints.end(), r.joints.begin(), r.joints.end());
     out.error.insert(out.error.end(), r.ik_error.begin(), r.ik_error.end());
     out.status.insert(out.status.end(), r.ik_status.begin(), r.ik_status.end());
+    out.orientation_error.insert(out.orientation_error.end(), r.ik_orientation_error.begin(),
+                                 r.ik_orientation_error.end());
     ++out.chunks;
   }
   return out;
@@ -48,15 +51,20 @@ IkOutputs run_all(Backend& backend, const JobPlan& plan) {
 // The GPU against the reference on what can be compared on every frame: effector positions where
 // both converge, residuals where either does not (the GPU's error, recomputed in double from its
 // joints, no worse than the reference's plus kResidualSlack), statuses everywhere (a rate).
-constexpr double kPositionTolerance = 1e-4;  // metres, effector against effector
-constexpr double kResidualSlack = 1e-4;      // metres
-constexpr double kVelocitySlack = 1e-5;      // radians per frame: float rounding of the bound
+// Orientation-aware jobs also compare the effector's orientation by --verify's rules.
+constexpr double kPositionTolerance = 1e-4;     // metres, effector against effector
+constexpr double kResidualSlack = 1e-4;         // metres
+constexpr double kVelocitySlack = 1e-5;         // radians per frame: float rounding of the bound
+constexpr double kOrientationTolerance = 2e-3;  // radians, effector against effector
+constexpr double kOrientationSlack = 1e-3;      // radians
 
 struct Agreement {
   std::uint64_t frames = 0, both_converged = 0, positions_apart = 0, residual_frames = 0,
                 residuals_worse = 0, same_status = 0, outside_limits = 0, velocity_broken = 0;
+  // Orientation-aware: frames whose reported orientation error is not the angle of its joints.
+  std::uint64_t orientation_reported_wrong = 0;
   std::array<std::uint64_t, 4> reference_statuses{}, gpu_statuses{};
-  double max_position = 0.0, worst_residual_excess = -INFINITY;
+  double max_position = 0.0, max_turn = 0.0, worst_residual_excess = -INFINITY;
 
   double status_rate() const { return double(same_status) / double(frames); }
 };
@@ -70,10 +78,13 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
   IkWorkspace ws;
   ClipReference ref;
   Agreement a;
+  const bool oriented = plan.ik->settings.orientation_weight > 0.0;
   std::vector<double> q(dofs), followed;
   std::vector<FrameSolve> solves;
+  std::vector<glm::dquat> orientations;
   for (std::uint64_t c = 0; c < rp.clip_count(); ++c) {
     reference_clip(plan, c, ws, ref);
+    if (oriented) clip_orientations(rp, c, orientations);
     const glm::dmat4& base = plan.ik->target_base[rp.target_of(c)];
     const double frame_time = rp.demo_frame_time[rp.demo_of(c)];
     const std::uint64_t first = rp.clip_first_point(c);
@@ -81,7 +92,7 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
     followed.assign(clip_joints.begin(), clip_joints.end());
     solves.resize(ref.hand.size());
     solve_clip(chain, plan.ik->settings, base, ref.hand, frame_time, rest_posture(chain),
-               ref.joints, solves, ws, followed);
+               ref.joints, solves, ws, followed, ClipStart::Rest, orientations);
     for (std::size_t f = 0; f < solves.size(); ++f) {
       ref.ik_status[f] = solves[f].status;
       ref.ik_error[f] = solves[f].error;
@@ -102,24 +113,35 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
       a.outside_limits += outside;
       a.velocity_broken += too_fast;
       const glm::dvec3 effector = effector_position(chain, base, q);
+      const std::span<const double> ref_q(ref.joints.data() + f * dofs, dofs);
+      // Orientation-aware: the angles to the target of the GPU's and the reference's effectors.
+      double turn_gpu = 0.0, turn_ref = 0.0;
+      if (oriented) {
+        turn_gpu = rotation_angle(effector_rotation(chain, base, q), orientations[f]);
+        turn_ref = rotation_angle(effector_rotation(chain, base, ref_q), orientations[f]);
+        a.orientation_reported_wrong +=
+            !(std::abs(double(gpu.orientation_error[p]) - turn_gpu) <= 1e-4);
+      }
       const IkStatus ref_status = ref.ik_status[f];
       const std::uint8_t gpu_status = gpu.status[p];
       ++a.reference_statuses[std::size_t(ref_status)];
       ++a.gpu_statuses[gpu_status & 3u];
       a.same_status += gpu_status == static_cast<std::uint8_t>(ref_status);
       if (ref_status == IkStatus::Converged && gpu_status == 0) {
-        const double d =
-            glm::length(effector - effector_position(chain, base,
-                                                     std::span<const double>(
-                                                         ref.joints.data() + f * dofs, dofs)));
+        const double d = glm::length(effector - effector_position(chain, base, ref_q));
+        const double turn = oriented ? rotation_angle(effector_rotation(chain, base, q),
+                                                      effector_rotation(chain, base, ref_q))
+                                     : 0.0;
         ++a.both_converged;
         a.max_position = std::isnan(d) ? INFINITY : std::max(a.max_position, d);
-        a.positions_apart += !(d <= kPositionTolerance);
+        a.max_turn = std::isnan(turn) ? INFINITY : std::max(a.max_turn, turn);
+        a.positions_apart += !(d <= kPositionTolerance && turn <= kOrientationTolerance);
       } else {
         const double excess = glm::length(effector - ref.hand[f]) - ref.ik_error[f];
         ++a.residual_frames;
         a.worst_residual_excess = std::max(a.worst_residual_excess, excess);
-        a.residuals_worse += !(excess <= kResidualSlack);
+        a.residuals_worse +=
+            !(excess <= kResidualSlack && turn_gpu - turn_ref <= kOrientationSlack);
       }
     }
   }
@@ -128,8 +150,9 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
 
 void print_agreement(const std::string& job, const std::string& device, const Agreement& a) {
   std::cout << "GPU vs CPU IK, " << job << " on " << device << ": " << a.frames << " frames; "
-            << a.both_converged << " both converged, effector max " << a.max_position << " m, "
-            << a.positions_apart << " apart > " << kPositionTolerance << " m; " << a.residual_frames
+            << a.both_converged << " both converged, effector max " << a.max_position << " m and "
+            << a.max_turn << " rad, " << a.positions_apart << " apart > " << kPositionTolerance
+            << " m or " << kOrientationTolerance << " rad; " << a.residual_frames
             << " not both converged, GPU error - reference error worst " << a.worst_residual_excess
             << " m, " << a.residuals_worse << " worse by > " << kResidualSlack
             << " m; statuses agree on " << 100.0 * a.status_rate()
@@ -294,91 +317,38 @@ TEST_CASE("GPU IK with an elbow hint matches the CPU reference and follows the h
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
-TEST_CASE("orientation-aware GPU IK matches the CPU reference frame by frame",
-          "[gpu][ik][orientation]") {
-  // The friendly job's demos with the rest posture's orientation (with_rest_orientation), so some
-  // targets' orientations are reachable and some are not: every status, both sides compared by
-  // --verify's rules, the reference solving each frame from the GPU's previous one.
+TEST_CASE(
+    "orientation-aware GPU IK matches the CPU reference frame by frame, friendly and hard jobs",
+    "[gpu][ik][orientation]") {
+  // Demos with the rest posture's orientation (with_rest_orientation), so some targets'
+  // orientations are reachable and some are not: the friendly job (objects within reach) and a
+  // hard one (objects within 0.6 m of the shoulder, object-shoulder), compared by --verify's
+  // rules, the reference solving each frame from the GPU's previous one.
   const std::uint64_t validation_start = vulkan_validation_messages();
-  const JobPlan plan = with_rest_orientation(random_reach_plan(120, 60, 5), 0.3);
-  const RetargetPlan& rp = plan.retarget;
-  const ChainModel& chain = plan.ik->chain;
-  const std::size_t dofs = chain.dofs.size();
   VulkanBackend backend{VulkanOptions{}};
-  std::vector<float> joints, turn_error;
-  std::vector<std::uint8_t> status;
-  for (const ClipRange& range : plan_chunks(rp, backend.max_chunk_points(plan))) {
-    const ChunkResult r = backend.run(plan, range);
-    REQUIRE(r.ik_orientation_error.size() == r.ik_error.size());
-    joints.insert(joints.end(), r.joints.begin(), r.joints.end());
-    turn_error.insert(turn_error.end(), r.ik_orientation_error.begin(),
-                      r.ik_orientation_error.end());
-    status.insert(status.end(), r.ik_status.begin(), r.ik_status.end());
-  }
-  REQUIRE(status.size() == rp.point_count());
-
-  IkWorkspace ws;
-  ClipReference ref;
-  std::vector<glm::dquat> orientations;
-  std::vector<FrameSolve> solves;
-  std::uint64_t frames = 0, same_status = 0, both_converged = 0, apart = 0, residual_frames = 0,
-                worse = 0, reported_wrong = 0;
+  // All plans stay alive: the backend keeps a job's inputs while the same plan object comes back.
+  std::vector<JobPlan> plans;
+  plans.reserve(2);
+  plans.push_back(with_rest_orientation(random_reach_plan(120, 60, 5), 0.3));
+  plans.push_back(
+      with_rest_orientation(spread_reach_plan(24, FrameKind::ObjectShoulder, 0.6, 33), 0.3));
   std::array<std::uint64_t, 4> seen{};
-  double largest_turn_apart = 0.0;
-  for (std::uint64_t c = 0; c < rp.clip_count(); ++c) {
-    reference_clip(plan, c, ws, ref);  // the hand targets
-    clip_orientations(rp, c, orientations);
-    const glm::dmat4& base = plan.ik->target_base[rp.target_of(c)];
-    const std::uint64_t first = rp.clip_first_point(c);
-    const std::vector<double> followed(
-        joints.begin() + std::ptrdiff_t(first * dofs),
-        joints.begin() + std::ptrdiff_t((first + ref.hand.size()) * dofs));
-    std::vector<double> ref_joints(followed.size());
-    solves.resize(ref.hand.size());
-    solve_clip(chain, plan.ik->settings, base, ref.hand, rp.demo_frame_time[rp.demo_of(c)],
-               rest_posture(chain), ref_joints, solves, ws, followed, ClipStart::Rest,
-               orientations);
-    for (std::size_t f = 0; f < solves.size(); ++f, ++frames) {
-      const std::uint64_t p = first + f;
-      const std::span<const double> qg(followed.data() + f * dofs, dofs);
-      const std::span<const double> qr(ref_joints.data() + f * dofs, dofs);
-      const double turn_g = rotation_angle(effector_rotation(chain, base, qg), orientations[f]);
-      const double turn_r = rotation_angle(effector_rotation(chain, base, qr), orientations[f]);
-      // The GPU's own orientation error is the angle its joints give (float rounding apart).
-      reported_wrong += !(std::abs(double(turn_error[p]) - turn_g) <= 1e-4);
-      ++seen[std::size_t(solves[f].status)];
-      same_status += status[p] == static_cast<std::uint8_t>(solves[f].status);
-      if (status[p] == 0 && solves[f].status == IkStatus::Converged) {
-        ++both_converged;
-        const double d =
-            glm::length(effector_position(chain, base, qg) - effector_position(chain, base, qr));
-        const double turn =
-            rotation_angle(effector_rotation(chain, base, qg), effector_rotation(chain, base, qr));
-        largest_turn_apart = std::max(largest_turn_apart, turn);
-        apart += !(d <= 1e-4 && turn <= 2e-3);
-      } else {
-        ++residual_frames;
-        const double excess = glm::length(effector_position(chain, base, qg) - ref.hand[f]) -
-                              glm::length(effector_position(chain, base, qr) - ref.hand[f]);
-        worse += !(excess <= 1e-4 && turn_g - turn_r <= 1e-3);
-      }
-    }
+  for (std::size_t i = 0; i < plans.size(); ++i) {
+    const IkOutputs gpu = run_all(backend, plans[i]);
+    REQUIRE(gpu.orientation_error.size() == gpu.status.size());
+    const Agreement a = compare_with_reference(plans[i], gpu);
+    print_agreement(i == 0 ? "orientation, friendly" : "orientation, object-shoulder within 0.6 m",
+                    backend.device_name(), a);
+    CHECK(a.both_converged > a.frames / (i == 0 ? 4 : 20));
+    CHECK(a.positions_apart == 0);
+    CHECK(a.residuals_worse * 100 <= a.residual_frames);
+    CHECK(a.status_rate() >= 0.99);
+    CHECK(a.orientation_reported_wrong == 0);
+    CHECK(a.outside_limits == 0);
+    CHECK(a.velocity_broken == 0);
+    for (std::size_t k = 0; k < 4; ++k) seen[k] += a.reference_statuses[k];
   }
-  std::printf(
-      "orientation GPU IK (%s): %llu frames, statuses agree %.4f%%, %llu both converged "
-      "(orientations within %.3g rad), %llu of %llu others worse, converged/cap/"
-      "unreachable/limit %llu/%llu/%llu/%llu\n",
-      backend.device_name().c_str(), static_cast<unsigned long long>(frames),
-      100.0 * double(same_status) / double(frames), static_cast<unsigned long long>(both_converged),
-      largest_turn_apart, static_cast<unsigned long long>(worse),
-      static_cast<unsigned long long>(residual_frames), static_cast<unsigned long long>(seen[0]),
-      static_cast<unsigned long long>(seen[1]), static_cast<unsigned long long>(seen[2]),
-      static_cast<unsigned long long>(seen[3]));
-  CHECK(both_converged > frames / 4);
-  CHECK(apart == 0);
-  CHECK(worse * 100 <= residual_frames);
-  CHECK(double(same_status) >= 0.99 * double(frames));
-  CHECK(reported_wrong == 0);
+  for (const std::uint64_t count : seen) CHECK(count > 0);
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
