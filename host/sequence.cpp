@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "io/clip_bvh.hpp"
+#include "io/job_json.hpp"
 #include "io/json_fields.hpp"
 #include "io/json_output.hpp"
 #include "io/result_dir.hpp"
@@ -225,6 +226,8 @@ void write_sequence(const SequenceResult& result, const DemoSet& demos, const Se
                 {"device", output.device},
                 {"demos_file", output.demos_file},
                 {"objects_file", output.objects_file},
+                {"ik_settings", ik_settings_record(options.ik)},
+                {"elbow", output.elbow.empty() ? json(nullptr) : json(output.elbow)},
                 {"demo_count", demos.demos.size()},
                 {"target_count", result.clips.size()},
                 {"clip_count", result.clips.size()},

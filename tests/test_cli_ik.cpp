@@ -791,6 +791,14 @@ TEST_CASE("sequence --elbow out moves the elbow out over the whole sequence", "[
   INFO("frames converged in both " << both << ", elbow farther out on " << farther);
   REQUIRE(both > 300);
   CHECK(double(farther) >= 0.9 * double(both));
+  // Each clips.json records how it was solved.
+  const nlohmann::json plain = read_json(dir / "plain" / "clips.json")["job"];
+  const nlohmann::json hinted = read_json(dir / "out" / "clips.json")["job"];
+  CHECK(plain["elbow"].is_null());
+  CHECK(plain["ik_settings"]["max_iterations"] == IkSettings{}.max_iterations);
+  CHECK(plain["ik_settings"]["tolerance"] == IkSettings{}.tolerance);
+  CHECK(hinted["elbow"] == "out");
+  CHECK(hinted["ik_settings"]["elbow_weight"] == 4.0);
 }
 
 TEST_CASE("retarget --ik --orientation-weight brings the hand to the demos' orientation",

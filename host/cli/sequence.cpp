@@ -54,8 +54,9 @@ int run_sequence(const SequenceArgs& args) {
   const std::unique_ptr<Backend> backend =
       make_backend(args.backend.backend, args.backend.device, args.backend.threads);
   const SequenceResult result = play_sequence(demos, spec, chain, options, *backend, args.objects);
-  write_sequence(result, demos, spec, human.skeleton, chain, human.body_pose, options,
-                 {args.out, demos_name, args.objects, backend->name(), backend->device_name()});
+  write_sequence(
+      result, demos, spec, human.skeleton, chain, human.body_pose, options,
+      {args.out, demos_name, args.objects, backend->name(), backend->device_name(), args.elbow});
 
   std::uint64_t counts[4] = {0, 0, 0, 0};
   for (const FrameSolve& s : result.solves) ++counts[static_cast<int>(s.status)];

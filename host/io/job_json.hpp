@@ -15,6 +15,10 @@ namespace massreach {
 // given), limits file, IK on or off and its settings.
 void record_job_spec(const JobSpec& spec, const std::string& chain_names, nlohmann::json& job);
 
+// The IK settings as clips.json records them (`job.ik_settings`, for retarget and sequence
+// results): the orientation fields only for an orientation-aware solve.
+nlohmann::json ik_settings_record(const IkSettings& settings);
+
 // The spec recorded in `job` (from `file`); a field missing or wrong throws InputError naming it.
 JobSpec read_job_spec(const nlohmann::json& job, const std::string& file);
 

@@ -61,18 +61,23 @@ void record_job_spec(const JobSpec& spec, const std::string& chain_names, json& 
   job["body_frame"] = spec.body_frame ? json(*spec.body_frame) : json(nullptr);
   job["ik"] = spec.ik;
   if (spec.ik) {
-    job["ik_settings"] = {{"max_iterations", spec.settings.max_iterations},
-                          {"tolerance", spec.settings.tolerance},
-                          {"null_space_gain", spec.settings.null_space_gain},
-                          {"max_step", spec.settings.max_step},
-                          {"elbow_weight", spec.settings.elbow_weight}};
+    job["ik_settings"] = ik_settings_record(spec.settings);
     job["elbow"] = spec.elbow.empty() ? json(nullptr) : json(spec.elbow);
-    // Only orientation-aware jobs: a position-only job's record stays as it was.
-    if (spec.settings.orientation_weight > 0.0) {
-      job["ik_settings"]["orientation_weight"] = spec.settings.orientation_weight;
-      job["ik_settings"]["orientation_tolerance"] = spec.settings.orientation_tolerance;
-    }
   }
+}
+
+json ik_settings_record(const IkSettings& settings) {
+  json record = {{"max_iterations", settings.max_iterations},
+                 {"tolerance", settings.tolerance},
+                 {"null_space_gain", settings.null_space_gain},
+                 {"max_step", settings.max_step},
+                 {"elbow_weight", settings.elbow_weight}};
+  // Only orientation-aware jobs: a position-only job's record stays as it was.
+  if (settings.orientation_weight > 0.0) {
+    record["orientation_weight"] = settings.orientation_weight;
+    record["orientation_tolerance"] = settings.orientation_tolerance;
+  }
+  return record;
 }
 
 JobSpec read_job_spec(const json& job, const std::string& file) {

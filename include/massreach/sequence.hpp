@@ -90,6 +90,7 @@ struct SequenceOutput {
   std::string objects_file;
   std::string backend;
   std::string device;
+  std::string elbow;  // the --elbow value as given, recorded beside the IK settings (empty: none)
 };
 
 // Writes the result directory as `retarget --ik` does (clips.json with one clip per reach and the
