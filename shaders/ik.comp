@@ -106,9 +106,11 @@ void end_start(IkPoseResidual residual, float q[DOFS], uint max_iterations, bool
 
 // Position-only: the clip's frames in order, each solved by solve_frame, warm-started from the
 // previous frame's solution. The lanes of a subgroup go frame by frame together (each frame costs
-// the subgroup its slowest lane's iterations): measured on lavapipe, the friendly job's lanes
-// need about the same iterations per frame (bench_ik: lane efficiency 0.89), and stepping each
-// lane's own frames as solve_clip_pose does cost it about 10% more than it gained.
+// the subgroup its slowest lane's iterations): the friendly job's lanes need about the same
+// iterations per frame (bench_ik: lane efficiency 0.91). Stepping each lane's own frames as
+// solve_clip_pose does measured 0.88-1.00x the frame loop's frame-solves per CPU second there on
+// lavapipe (1.08-1.23x on the hard job), before the loop tests of ik_descend and solve_frame
+// moved to the end of their bodies, which gained the frame loop another 1.2x there.
 void solve_clip_position(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n) {
   float q[DOFS];
   for (uint k = 0u; k < DOFS; ++k) q[k] = ik_chain.dofs[k].limits_rest.z;
