@@ -7,6 +7,8 @@
 #include <cstring>
 #include <functional>
 #include <iostream>
+#include <memory>
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -368,4 +370,48 @@ TEST_CASE("retarget --ik --orientation-weight --backend vulkan --verify passes",
   CHECK(run.output.find("backend:  vulkan") != std::string::npos);
   CHECK(run.output.find("orient ") != std::string::npos);
   CHECK(run.output.find("verify:   ok") != std::string::npos);
+}
+
+TEST_CASE(
+    "orientation-aware GPU IK writes the same bytes with work-groups of several subgroups "
+    "and of part of one",
+    "[gpu][ik][orientation]") {
+  // ik.comp steps each lane's own frame and runs the output stores in phases that a subgroup
+  // ballot calls (once a quarter of the subgroup's lanes wait): each lane's values must not
+  // depend on its neighbours. 24 lanes: three subgroups of 8 on lavapipe; 4: part of one; 8: one.
+  // 36 clips per job (3 demos x 12 targets): the last work-group of 8 or 24 lanes is partly empty.
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  std::vector<JobPlan> plans;
+  plans.push_back(with_rest_orientation(random_reach_plan(12, 60, 7), 0.3));
+  plans.push_back(
+      with_rest_orientation(spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 35), 0.3));
+  VulkanOptions one_subgroup;
+  one_subgroup.work_group_size = 8;
+  VulkanBackend reference_backend(one_subgroup);
+  std::vector<std::unique_ptr<VulkanBackend>> backends;
+  for (const std::uint32_t lanes : {24u, 4u}) {
+    VulkanOptions options;
+    options.work_group_size = lanes;
+    backends.push_back(std::make_unique<VulkanBackend>(options));
+    REQUIRE(backends.back()->work_group_size() == lanes);
+  }
+  std::array<std::uint64_t, 4> seen{};
+  for (const JobPlan& plan : plans) {
+    REQUIRE(plan.retarget.clip_count() % 8 != 0);
+    const IkOutputs expected = run_all(reference_backend, plan);
+    REQUIRE(expected.status.size() == plan.retarget.point_count());
+    for (const std::uint8_t s : expected.status) ++seen.at(s);
+    for (const std::unique_ptr<VulkanBackend>& backend : backends) {
+      INFO("work-group size " << backend->work_group_size());
+      const IkOutputs got = run_all(*backend, plan);
+      CHECK(got.joints == expected.joints);
+      CHECK(got.error == expected.error);
+      CHECK(got.status == expected.status);
+      CHECK(got.orientation_error == expected.orientation_error);
+    }
+  }
+  INFO("statuses converged/cap/unreachable/limit " << seen[0] << "/" << seen[1] << "/" << seen[2]
+                                                   << "/" << seen[3]);
+  for (const std::uint64_t count : seen) CHECK(count > 0);
+  CHECK(vulkan_validation_messages() - validation_start == 0);
 }
