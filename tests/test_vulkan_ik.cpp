@@ -8,7 +8,6 @@
 #include <functional>
 #include <iostream>
 #include <memory>
-#include <memory>
 #include <span>
 #include <string>
 #include <vector>
