@@ -79,8 +79,8 @@ const uint DESCEND = 0u;  // the start's descent goes on
 const uint RESTART = 1u;  // the next step evaluates start `start`
 const uint RESTORE = 2u;  // the next step evaluates best (no restart found a better posture)
 const uint FINISH = 3u;   // the frame is solved: the next phase writes it and sets up the next one
-const uint SETUP = 4u;
-const uint DONE = 5u;
+const uint SETUP = 4u;    // the phase sets up frame f (the clip's first, or after a FINISH)
+const uint DONE = 5u;     // the clip's frames are all written
 
 // The end of a start whose descent is over: keep it if best, then the next start (the rest
 // posture, then the seeds: only within the aim radius, while the clip's restart budget lasts, and
