@@ -230,6 +230,38 @@ void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
   }
 }
 
+// The objective's projected gradient over the box at q (stationary_in_box in C++): whether every
+// component of `gradient` is within `threshold`, a DOF on a bound counting only its inward part.
+bool ik_stationary_in_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float q[IK_MAX_DOFS],
+                          float gradient[IK_MAX_DOFS], float threshold) {
+  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
+    float projected = gradient[k];
+    if (q[k] <= lower[k]) projected = min(projected, 0.0);
+    if (q[k] >= upper[k]) projected = max(projected, 0.0);
+    if (abs(projected) > threshold) return false;
+  }
+  return true;
+}
+
+// held_by_box: stationary, and some DOF on a bound pushed outward by more than `threshold`.
+bool ik_held_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float q[IK_MAX_DOFS],
+                    float gradient[IK_MAX_DOFS], float threshold) {
+  if (!ik_stationary_in_box(lower, upper, q, gradient, threshold)) return false;
+  bool held = false;
+  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
+    held = held || (q[k] <= lower[k] && gradient[k] > threshold) ||
+           (q[k] >= upper[k] && gradient[k] < -threshold);
+  }
+  return held;
+}
+
+// position_gradient: the gradient of |residual|^2 / 2, returning the stationarity threshold.
+float ik_position_gradient(vec3 columns[IK_MAX_DOFS], vec3 residual,
+                           out float gradient[IK_MAX_DOFS]) {
+  for (uint k = 0u; k < IK_DOF_COUNT; ++k) gradient[k] = -dot(columns[k], residual);
+  return IK_STATIONARITY * IK_CHAIN.reach * length(residual);
+}
+
 // Damped least squares from q inside the box [lower, upper], with effector and columns at q;
 // on return they are at the best posture found. Returns |aim - effector|; adds to iterations.
 float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
@@ -316,6 +348,10 @@ float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
       lambda *= IK_LAMBDA_GROW;
       // No step reduces the error even this short: a stationary point (or rounding's floor).
       if (lambda > lambda_max) break;
+      // At a stationary point of the box no damping finds a better posture: the walk ends here.
+      float gradient[IK_MAX_DOFS];
+      float threshold = ik_position_gradient(columns, aim - effector, gradient);
+      if (ik_stationary_in_box(lower, upper, q, gradient, threshold)) break;
     }
   }
   return err;
@@ -326,19 +362,9 @@ float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
 // multiplier.
 bool ik_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float q[IK_MAX_DOFS],
                        vec3 columns[IK_MAX_DOFS], vec3 residual) {
-  float threshold = IK_STATIONARITY * IK_CHAIN.reach * length(residual);
-  bool held = false;
-  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
-    float gradient = -dot(columns[k], residual);
-    bool at_lower = q[k] <= lower[k];
-    bool at_upper = q[k] >= upper[k];
-    float projected = gradient;
-    if (at_lower) projected = min(projected, 0.0);
-    if (at_upper) projected = max(projected, 0.0);
-    if (abs(projected) > threshold) return false;
-    held = held || (at_lower && gradient > threshold) || (at_upper && gradient < -threshold);
-  }
-  return held;
+  float gradient[IK_MAX_DOFS];
+  float threshold = ik_position_gradient(columns, residual, gradient);
+  return ik_held_by_box(lower, upper, q, gradient, threshold);
 }
 
 // ---- Orientation-aware IK: the mirrors of solve_spd6, rotation_vector, pose_residual,
@@ -431,6 +457,16 @@ IkPoseResidual ik_pose_residual(vec3 aim, mat3 goal, vec3 effector, mat3 rotatio
   r.weighted = sqrt(position * position + w * w * angle * angle);
   r.converged = position <= IK_CHAIN.tolerance && angle <= IK_CHAIN.orientation_tolerance;
   return r;
+}
+
+// pose_gradient: the weighted residual's gradient, -(column_k . e_p + w^2 axis_k . e_o).
+float ik_pose_gradient(vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS], IkPoseResidual residual,
+                       out float gradient[IK_MAX_DOFS]) {
+  float w2 = IK_CHAIN.orientation_weight * IK_CHAIN.orientation_weight;
+  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
+    gradient[k] = -(dot(columns[k], residual.position) + w2 * dot(axes[k], residual.orientation));
+  }
+  return IK_STATIONARITY * IK_CHAIN.reach * residual.weighted;
 }
 
 // descend_pose: ik_descend with 6 rows, the orientation rows w axis_k against w e_o.
@@ -539,21 +575,9 @@ float ik_descend_pose(vec3 aim, mat3 goal, float lower[IK_MAX_DOFS], float upper
 bool ik_pose_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
                             float q[IK_MAX_DOFS], vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS],
                             IkPoseResidual residual) {
-  float threshold = IK_STATIONARITY * IK_CHAIN.reach * residual.weighted;
-  float w2 = IK_CHAIN.orientation_weight * IK_CHAIN.orientation_weight;
-  bool held = false;
-  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
-    float gradient =
-        -(dot(columns[k], residual.position) + w2 * dot(axes[k], residual.orientation));
-    bool at_lower = q[k] <= lower[k];
-    bool at_upper = q[k] >= upper[k];
-    float projected = gradient;
-    if (at_lower) projected = min(projected, 0.0);
-    if (at_upper) projected = max(projected, 0.0);
-    if (abs(projected) > threshold) return false;
-    held = held || (at_lower && gradient > threshold) || (at_upper && gradient < -threshold);
-  }
-  return held;
+  float gradient[IK_MAX_DOFS];
+  float threshold = ik_pose_gradient(columns, axes, residual, gradient);
+  return ik_held_by_box(lower, upper, q, gradient, threshold);
 }
 
 uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,

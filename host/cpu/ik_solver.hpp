@@ -33,7 +33,10 @@
 //     trial = clamp(q + dq) into the box; FK at the trial. If its error is smaller: accept (its
 //     FK is the next iteration's), lambda = max(lambda kLambdaShrink, lambda_min). Else reject,
 //     recompute the FK at q, lambda *= kLambdaGrow, and end this start once lambda > lambda_max
-//     (no step reduces the error: a stationary point).
+//     (no step reduces the error: a stationary point) or once q is a stationary point of the
+//     box (stationary_in_box: the projected gradient within kIkStationarity reach err, the test
+//     of blocked_by_box without the hold), where no damping would find a better posture and the
+//     walk to lambda_max cost about six iterations per stuck start.
 //   lambda starts each start at lambda_min = kLambdaMin reach; lambda_max = kLambdaMax reach.
 // Statuses: see IkStatus in massreach/ik.hpp (blocked_by_box decides limit-bound).
 #include <algorithm>
@@ -241,6 +244,75 @@ void elbow_gradient(const ChainModel& chain, const ElbowHint& hint, T weight, co
   }
 }
 
+// The objective's projected gradient over the box at q (`gradient` its gradient): whether every
+// component is within `threshold`, a DOF on a bound counting only the part that points inward.
+template <class T>
+bool stationary_in_box(std::size_t n, const Box<T>& box, const T* q, const T* gradient,
+                       T threshold) {
+  for (std::size_t k = 0; k < n; ++k) {
+    T projected = gradient[k];
+    if (q[k] <= box.lower[k]) projected = std::min(projected, T(0));
+    if (q[k] >= box.upper[k]) projected = std::max(projected, T(0));
+    if (std::abs(projected) > threshold) return false;
+  }
+  return true;
+}
+
+// Whether the box holds q at a stationary point: stationary_in_box, and some DOF on a bound with
+// the gradient pushing it outward by more than `threshold`.
+template <class T>
+bool held_by_box(std::size_t n, const Box<T>& box, const T* q, const T* gradient, T threshold) {
+  if (!stationary_in_box(n, box, q, gradient, threshold)) return false;
+  for (std::size_t k = 0; k < n; ++k) {
+    if ((q[k] <= box.lower[k] && gradient[k] > threshold) ||
+        (q[k] >= box.upper[k] && gradient[k] < -threshold)) {
+      return true;
+    }
+  }
+  return false;
+}
+
+// The gradient of |residual|^2 / 2 (residual = aim - effector, columns at q) into `gradient`;
+// returns the stationarity threshold, kIkStationarity reach |residual|.
+template <class T>
+T position_gradient(std::size_t n, const Vec3<T>* columns, const Vec3<T>& residual, T reach,
+                    T* gradient) {
+  for (std::size_t k = 0; k < n; ++k) gradient[k] = -glm::dot(columns[k], residual);
+  return T(kIkStationarity) * reach * glm::length(residual);
+}
+
+// The same on the weighted residual of an orientation-aware frame: the gradient of
+// (|e_p|^2 + w^2 |e_o|^2) / 2 is -(column_k . e_p + w^2 axis_k . e_o).
+template <class T>
+T pose_gradient(std::size_t n, const Vec3<T>* columns, const Vec3<T>* axes,
+                const PoseResidual<T>& residual, T weight, T reach, T* gradient) {
+  for (std::size_t k = 0; k < n; ++k) {
+    gradient[k] = -(glm::dot(columns[k], residual.position) +
+                    weight * weight * glm::dot(axes[k], residual.orientation));
+  }
+  return T(kIkStationarity) * reach * residual.weighted;
+}
+
+// IkStatus::LimitBound's test at q (effector and columns at q): the projected gradient of
+// |aim - effector|^2 / 2 over the box is ~0 and some DOF is held on a bound by a positive
+// multiplier.
+template <class T>
+bool blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec3<T>* columns,
+                    const Vec3<T>& residual, T reach) {
+  std::array<T, kMaxChainDofs> gradient{};
+  const T threshold = position_gradient(n, columns, residual, reach, gradient.data());
+  return held_by_box(n, box, q, gradient.data(), threshold);
+}
+
+// The same on the weighted residual of an orientation-aware frame.
+template <class T>
+bool pose_blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec3<T>* columns,
+                         const Vec3<T>* axes, const PoseResidual<T>& residual, T weight, T reach) {
+  std::array<T, kMaxChainDofs> gradient{};
+  const T threshold = pose_gradient(n, columns, axes, residual, weight, reach, gradient.data());
+  return held_by_box(n, box, q, gradient.data(), threshold);
+}
+
 // Damped least squares from q, inside the box, with effector and columns at q; on return they are
 // at the best posture found. Returns the error |aim - effector| and counts the iterations.
 template <class T>
@@ -322,6 +394,10 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
       lambda *= T(kLambdaGrow);
       // No step reduces the error even this short: a stationary point (or rounding's floor).
       if (lambda > lambda_max) break;
+      // At a stationary point of the box no damping finds a better posture: the walk ends here.
+      std::array<T, kMaxChainDofs> gradient{};
+      const T threshold = position_gradient(n, columns, aim - effector, reach, gradient.data());
+      if (stationary_in_box(n, box, q, gradient.data(), threshold)) break;
     }
   }
   return error;
@@ -427,50 +503,6 @@ T descend_pose(const ChainModel& chain, const IkSettings& settings, const Vec3<T
   }
   converged = residual.converged;
   return residual.weighted;
-}
-
-// Whether the box holds q at a stationary point of the objective whose gradient is `gradient`:
-// every projected component within `threshold`, and some DOF on a bound with the gradient pushing
-// it outward by more.
-template <class T>
-bool held_by_box(std::size_t n, const Box<T>& box, const T* q, const T* gradient, T threshold) {
-  bool held = false;
-  for (std::size_t k = 0; k < n; ++k) {
-    const bool at_lower = q[k] <= box.lower[k];
-    const bool at_upper = q[k] >= box.upper[k];
-    T projected = gradient[k];
-    if (at_lower) projected = std::min(projected, T(0));
-    if (at_upper) projected = std::max(projected, T(0));
-    if (std::abs(projected) > threshold) return false;
-    held = held || (at_lower && gradient[k] > threshold) || (at_upper && gradient[k] < -threshold);
-  }
-  return held;
-}
-
-// IkStatus::LimitBound's test at q (effector and columns at q): the projected gradient of
-// |aim - effector|^2 / 2 over the box is ~0 and some DOF is held on a bound by a positive
-// multiplier.
-template <class T>
-bool blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec3<T>* columns,
-                    const Vec3<T>& residual, T reach) {
-  const T threshold = T(kIkStationarity) * reach * glm::length(residual);
-  std::array<T, kMaxChainDofs> gradient{};
-  for (std::size_t k = 0; k < n; ++k) gradient[k] = -glm::dot(columns[k], residual);
-  return held_by_box(n, box, q, gradient.data(), threshold);
-}
-
-// The same on the weighted residual of an orientation-aware frame: the gradient of
-// (|e_p|^2 + w^2 |e_o|^2) / 2 is -(column_k . e_p + w^2 axis_k . e_o).
-template <class T>
-bool pose_blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec3<T>* columns,
-                         const Vec3<T>* axes, const PoseResidual<T>& residual, T weight, T reach) {
-  const T threshold = T(kIkStationarity) * reach * residual.weighted;
-  std::array<T, kMaxChainDofs> gradient{};
-  for (std::size_t k = 0; k < n; ++k) {
-    gradient[k] = -(glm::dot(columns[k], residual.position) +
-                    weight * weight * glm::dot(axes[k], residual.orientation));
-  }
-  return held_by_box(n, box, q, gradient.data(), threshold);
 }
 
 // The local solve search() runs from each start, at() putting the FK state at q: the
