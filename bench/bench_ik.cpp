@@ -18,11 +18,13 @@
 #include <cstring>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
 
 #include "bench_common.hpp"
+#include "massreach/clip_order.hpp"
 #include "massreach/defaults.hpp"
 
 using namespace massreach;
@@ -32,7 +34,9 @@ namespace {
 // Iterations per frame of the reference solver on a sample of the job's clips, and the lane
 // efficiency a SIMT device would get on them: clips run one per lane, `width` consecutive clips
 // per subgroup, frames in lockstep (the frame loop is around the iteration loop), so each frame
-// costs the subgroup its slowest lane's iterations; useful lane-iterations / executed ones.
+// costs the subgroup its slowest lane's iterations; useful lane-iterations / executed ones. Once in
+// chunk order and once ("_ordered") in the Vulkan backend's IK order (difficulty_order over the
+// sample, which lies within one chunk at bench sizes).
 nlohmann::json iteration_profile(const JobPlan& plan) {
   IkWorkspace ws;
   ClipReference clip;
@@ -47,22 +51,31 @@ nlohmann::json iteration_profile(const JobPlan& plan) {
   }
   nlohmann::json out = {{"sampled_clips", sample},
                         {"reference_iterations_per_frame", double(iterations) / double(frames)}};
-  for (const std::uint64_t width : {8u, 32u}) {
-    std::uint64_t executed = 0;
-    for (std::uint64_t first = 0; first < per_clip.size(); first += width) {
-      const std::uint64_t last = std::min<std::uint64_t>(first + width, per_clip.size());
-      std::size_t longest = 0;
-      for (std::uint64_t c = first; c < last; ++c) longest = std::max(longest, per_clip[c].size());
-      for (std::size_t f = 0; f < longest; ++f) {
-        std::uint32_t slowest = 0;
-        for (std::uint64_t c = first; c < last; ++c) {
-          if (f < per_clip[c].size()) slowest = std::max(slowest, per_clip[c][f]);
+  std::vector<std::uint32_t> ik_order;
+  difficulty_order(plan, {0, sample}, ik_order);
+  std::vector<std::vector<std::uint32_t>> ordered;
+  for (std::uint32_t position : ik_order) ordered.push_back(per_clip[position]);
+  for (const auto& [suffix, lanes] : {std::pair{"", &per_clip}, std::pair{"_ordered", &ordered}}) {
+    for (const std::uint64_t width : {8u, 32u}) {
+      std::uint64_t executed = 0;
+      for (std::uint64_t first = 0; first < lanes->size(); first += width) {
+        const std::uint64_t last = std::min<std::uint64_t>(first + width, lanes->size());
+        std::size_t longest = 0;
+        for (std::uint64_t c = first; c < last; ++c)
+          longest = std::max(longest, (*lanes)[c].size());
+        for (std::size_t f = 0; f < longest; ++f) {
+          std::uint32_t slowest = 0;
+          for (std::uint64_t c = first; c < last; ++c) {
+            if (f < (*lanes)[c].size()) slowest = std::max(slowest, (*lanes)[c][f]);
+          }
+          executed += std::uint64_t{slowest} * width;
         }
-        executed += std::uint64_t{slowest} * width;
       }
+      std::string name = "lane_efficiency_subgroup_";
+      name += std::to_string(width);
+      name += suffix;
+      out[name] = executed == 0 ? 1.0 : double(iterations) / double(executed);
     }
-    out["lane_efficiency_subgroup_" + std::to_string(width)] =
-        executed == 0 ? 1.0 : double(iterations) / double(executed);
   }
   return out;
 }

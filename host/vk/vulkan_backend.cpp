@@ -7,6 +7,7 @@
 
 #include "ik.spv.h"
 #include "layout.h"
+#include "massreach/clip_order.hpp"
 #include "retarget.spv.h"
 #include "vk/context.hpp"
 #include "vk/resources.hpp"
@@ -54,6 +55,7 @@ enum InputBuffer : std::size_t {
   kInputRotations,
   kInputCount
 };
+enum ClipTable : std::size_t { kChunkOrder, kIkOrder, kClipTables };
 enum OutputBuffer : std::size_t {
   kOutHand,
   kOutJoints,
@@ -169,19 +171,26 @@ struct VulkanBackend::Impl {
     bool oriented = false;
     vkx::BufferArena arena;
   };
-  // Per-slot clip tables and outputs, grown on demand up to the chunk limit.
+  // Per-slot clip tables and outputs, grown on demand up to the chunk limit. Each slot has two
+  // clip tables: the chunk's clips in chunk order for retarget.comp (which reads only the first
+  // entry of each run of consecutive clips) and, with IK, the same entries in difficulty_order()
+  // for ik.comp (one clip per invocation, each entry carrying its output offset, so the outputs
+  // are the same in any order).
   struct Chunks {
     std::uint64_t clip_capacity = 0;
     std::uint64_t point_capacity = 0;
     std::uint64_t dofs = 0;
     bool oriented = false;
-    vkx::BufferArena clips;    // kSlots buffers of ClipGpu
+    vkx::BufferArena clips;    // kClipTables buffers of ClipGpu per slot, slot-major
     vkx::BufferArena outputs;  // kOutputCount buffers per slot, slot-major
     std::array<std::vector<std::uint8_t>, kSlots> statuses;  // narrowed for the ChunkResult
   };
 
   vk::Buffer output(std::uint32_t in_slot, OutputBuffer which) const {
     return chunks->outputs.buffer(in_slot * kOutputCount + which);
+  }
+  vk::Buffer clip_table(std::uint32_t in_slot, ClipTable which) const {
+    return chunks->clips.buffer(in_slot * kClipTables + which);
   }
   const std::byte* mapped(OutputBuffer which) const {
     return chunks->outputs.mapped(slot * kOutputCount + which);
@@ -296,7 +305,11 @@ struct VulkanBackend::Impl {
         chunk_limit(job));
     const vk::DeviceSize limit = context.properties().limits.maxStorageBufferRange;
     const vk::DeviceSize clip_bytes = std::min(clip_cap * sizeof(gpu::ClipGpu), limit);
-    const std::array<vk::DeviceSize, kSlots> clip_sizes{clip_bytes, clip_bytes};
+    std::array<vk::DeviceSize, kSlots * kClipTables> clip_sizes{};
+    for (std::uint32_t s = 0; s < kSlots; ++s) {
+      clip_sizes[s * kClipTables + kChunkOrder] = clip_bytes;
+      clip_sizes[s * kClipTables + kIkOrder] = dofs > 0 ? clip_bytes : 0;
+    }
     const vk::DeviceSize ik_points = dofs > 0 ? point_cap : 0;
     std::array<vk::DeviceSize, kSlots * kOutputCount> output_sizes{};
     for (std::uint32_t s = 0; s < kSlots; ++s) {
@@ -401,7 +414,8 @@ struct VulkanBackend::Impl {
     reserve(job, range.count, points);
     slot = (slot + 1) % kSlots;
 
-    auto* table = reinterpret_cast<gpu::ClipGpu*>(chunks->clips.mapped(slot));
+    auto* table =
+        reinterpret_cast<gpu::ClipGpu*>(chunks->clips.mapped(slot * kClipTables + kChunkOrder));
     for (std::uint64_t k = 0; k < range.count; ++k) {
       const std::uint64_t clip = range.first + k;
       table[k] = {static_cast<std::uint32_t>(plan.demo_first_point[plan.demo_of(clip)]),
@@ -412,6 +426,12 @@ struct VulkanBackend::Impl {
                   0,
                   0,
                   0};
+    }
+    if (job.ik) {
+      difficulty_order(job, range, ik_order);
+      auto* ik_table =
+          reinterpret_cast<gpu::ClipGpu*>(chunks->clips.mapped(slot * kClipTables + kIkOrder));
+      for (std::uint64_t k = 0; k < range.count; ++k) ik_table[k] = table[ik_order[k]];
     }
     chunks->clips.flush();
     if (sets_stale) write_descriptor_sets(job);
@@ -471,13 +491,13 @@ struct VulkanBackend::Impl {
     for (std::uint32_t s = 0; s < kSlots; ++s) {
       const std::array<vk::Buffer, kBindingCount> buffers{
           inputs->arena.buffer(kInputPoints), inputs->arena.buffer(kInputFrames),
-          chunks->clips.buffer(s), output(s, kOutHand)};
+          clip_table(s, kChunkOrder), output(s, kOutHand)};
       retarget_sets.write(s, buffers);
       if (!job.ik) continue;
       const std::array<vk::Buffer, kIkBindingCount> ik_buffers{
           inputs->arena.buffer(kInputPoints),
           inputs->arena.buffer(kInputBases),
-          chunks->clips.buffer(s),
+          clip_table(s, kIkOrder),
           inputs->arena.buffer(kInputChain),
           output(s, kOutJoints),
           output(s, kOutErrors),
@@ -519,6 +539,7 @@ struct VulkanBackend::Impl {
   std::optional<Chunks> chunks;
   std::optional<Chunks> retired;  // replaced by reserve(), kept one call for the previous result
   std::uint32_t slot = 0;
+  std::vector<std::uint32_t> ik_order;  // difficulty_order() of the chunk run last
   std::optional<double> gpu_seconds;
   std::uint64_t fitted_for = 0;  // PlanIdentity of the job fit_chunk_limit() sized buffers for
   std::uint64_t fitted_points = 0;
