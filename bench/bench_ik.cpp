@@ -106,6 +106,8 @@ void run_job_bench(const std::string& name, const std::string& description, cons
     job["results"][e.name] = {{"device", e.backend->device_name()},
                               {"wall_seconds", t.wall},
                               {"frame_solves_per_s", rate},
+                              {"cpu_seconds", t.cpu},
+                              {"frame_solves_per_cpu_s", frames / t.cpu},
                               {"fraction_within_1mm", double(within) / frames},
                               {"fraction_converged", double(converged) / frames}};
     if (plan.ik->settings.orientation_weight > 0.0) {

@@ -1,10 +1,13 @@
 #include "massreach/clip_order.hpp"
 
 #include <algorithm>
+#include <cstdint>
 #include <numeric>
-#include <utility>
+#include <tuple>
 
 #include <glm/geometric.hpp>
+
+#include "massreach/error.hpp"
 
 namespace massreach {
 
@@ -13,6 +16,7 @@ void difficulty_order(const JobPlan& plan, ClipRange range, std::vector<std::uin
   order.resize(range.count);
   std::iota(order.begin(), order.end(), 0u);
   if (!plan.ik || range.count < 2) return;
+  if (range.count > UINT32_MAX) throw Error("difficulty_order: a chunk of 2^32 clips or more");
   const ChainModel& chain = plan.ik->chain;
   std::vector<double> middle;
   for (const ChainDof& dof : chain.dofs) middle.push_back(0.5 * (dof.lower + dof.upper));
@@ -20,16 +24,25 @@ void difficulty_order(const JobPlan& plan, ClipRange range, std::vector<std::uin
   const glm::dvec3 centre = effector_position(chain, glm::dmat4(1.0), middle) - pivot;
   if (glm::length(centre) == 0.0) return;
   const glm::dvec3 centre_direction = glm::normalize(centre);
-  // Per position (frames, -cos angle): ascending is from short to long, and from the centre out.
-  std::vector<std::pair<std::uint32_t, double>> keys(range.count);
-  for (std::uint64_t k = 0; k < range.count; ++k) {
-    const std::uint64_t clip = range.first + k;
-    const std::uint32_t frames = retarget.clip_frames(clip);
+  // Sorted by (frames, -cos angle, position): ascending is from short to long, and from the centre
+  // direction out; the position makes every key distinct, so the order is deterministic.
+  struct Entry {
+    std::uint32_t frames;
+    double key;
+    std::uint32_t position;
+  };
+  std::vector<Entry> entries(range.count);
+  // Clip = demo * target_count + target: walked without a division per clip.
+  std::uint64_t demo = retarget.demo_of(range.first);
+  std::uint64_t target = retarget.target_of(range.first);
+  for (std::uint32_t k = 0; k < range.count; ++k) {
+    const std::uint64_t first_point = retarget.demo_first_point[demo];
+    const auto frames =
+        static_cast<std::uint32_t>(retarget.demo_first_point[demo + 1] - first_point);
     double key = 0.0;
     if (frames > 0) {
-      const std::uint64_t target = retarget.target_of(clip);
-      const std::uint64_t last = retarget.demo_first_point[retarget.demo_of(clip)] + frames - 1;
-      const glm::dvec3 world = decode(retarget.target_frames[target], retarget.local_points[last]);
+      const glm::dvec3 world =
+          decode(retarget.target_frames[target], retarget.local_points[first_point + frames - 1]);
       // The base is rigid (IkPlan): its inverse is the transposed rotation.
       const glm::dmat4& base = plan.ik->target_base[target];
       const glm::dvec3 local = glm::transpose(glm::dmat3(base)) * (world - glm::dvec3(base[3]));
@@ -37,10 +50,16 @@ void difficulty_order(const JobPlan& plan, ClipRange range, std::vector<std::uin
       const double distance = glm::length(from_pivot);
       if (distance > 0.0) key = -glm::dot(from_pivot, centre_direction) / distance;
     }
-    keys[k] = {frames, key};
+    entries[k] = {frames, key, k};
+    if (++target == retarget.target_count) {
+      target = 0;
+      ++demo;
+    }
   }
-  std::stable_sort(order.begin(), order.end(),
-                   [&](std::uint32_t a, std::uint32_t b) { return keys[a] < keys[b]; });
+  std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) {
+    return std::tie(a.frames, a.key, a.position) < std::tie(b.frames, b.key, b.position);
+  });
+  for (std::uint32_t k = 0; k < range.count; ++k) order[k] = entries[k].position;
 }
 
 }  // namespace massreach

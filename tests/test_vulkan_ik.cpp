@@ -7,6 +7,7 @@
 #include <cstring>
 #include <functional>
 #include <iostream>
+#include <numeric>
 #include <span>
 #include <string>
 #include <vector>
@@ -14,6 +15,7 @@
 #include <catch2/catch.hpp>
 
 #include "massreach/backend.hpp"
+#include "massreach/clip_order.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
 #include "massreach/vulkan.hpp"
@@ -212,6 +214,31 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
   CHECK(seen[std::size_t(IkStatus::Converged)] > 0);
   CHECK(seen[std::size_t(IkStatus::Unreachable)] > 0);
   CHECK(seen[std::size_t(IkStatus::LimitBound)] > 0);
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
+TEST_CASE("GPU IK writes the same bytes whatever order its clips are dispatched in", "[gpu][ik]") {
+  // The IK dispatch runs each chunk's clips in difficulty_order(), which differs with the chunk
+  // boundaries: one chunk and chunks of at most 1001 points must still give the same outputs.
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  const JobPlan plan = spread_reach_plan(40, FrameKind::ObjectShoulder, 0.6, 13);
+  std::vector<std::uint32_t> order;
+  difficulty_order(plan, {0, plan.retarget.clip_count()}, order);
+  std::vector<std::uint32_t> positions(order.size());
+  std::iota(positions.begin(), positions.end(), 0u);
+  REQUIRE(order != positions);
+  VulkanBackend whole{VulkanOptions{}};
+  VulkanOptions small;
+  small.max_chunk_points = 1001;
+  VulkanBackend chunked(small);
+  const IkOutputs one = run_all(whole, plan);
+  const IkOutputs many = run_all(chunked, plan);
+  CHECK(one.chunks == 1);
+  CHECK(many.chunks > 10);
+  REQUIRE(one.joints.size() == many.joints.size());
+  CHECK(std::memcmp(one.joints.data(), many.joints.data(), one.joints.size() * sizeof(float)) == 0);
+  CHECK(std::memcmp(one.error.data(), many.error.data(), one.error.size() * sizeof(float)) == 0);
+  CHECK(one.status == many.status);
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
