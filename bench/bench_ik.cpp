@@ -35,8 +35,8 @@ namespace {
 // efficiency a SIMT device would get on them: clips run one per lane, `width` consecutive clips
 // per subgroup, frames in lockstep (the frame loop is around the iteration loop), so each frame
 // costs the subgroup its slowest lane's iterations; useful lane-iterations / executed ones. Once in
-// chunk order and once ("_ordered") in the Vulkan backend's IK order (difficulty_order over the
-// sample, which lies within one chunk at bench sizes).
+// chunk order and once ("_ordered") in the Vulkan backend's IK order for that subgroup width
+// (difficulty_order over the sample, which lies within one chunk at bench sizes).
 nlohmann::json iteration_profile(const JobPlan& plan) {
   IkWorkspace ws;
   ClipReference clip;
@@ -51,12 +51,13 @@ nlohmann::json iteration_profile(const JobPlan& plan) {
   }
   nlohmann::json out = {{"sampled_clips", sample},
                         {"reference_iterations_per_frame", double(iterations) / double(frames)}};
-  std::vector<std::uint32_t> ik_order;
-  difficulty_order(plan, {0, sample}, ik_order);
-  std::vector<std::vector<std::uint32_t>> ordered;
-  for (std::uint32_t position : ik_order) ordered.push_back(per_clip[position]);
-  for (const auto& [suffix, lanes] : {std::pair{"", &per_clip}, std::pair{"_ordered", &ordered}}) {
-    for (const std::uint64_t width : {8u, 32u}) {
+  for (const std::uint32_t width : {8u, 32u}) {
+    std::vector<std::uint32_t> ik_order;
+    difficulty_order(plan, {0, sample}, width, ik_order);
+    std::vector<std::vector<std::uint32_t>> ordered;
+    for (std::uint32_t position : ik_order) ordered.push_back(per_clip[position]);
+    for (const auto& [suffix, lanes] :
+         {std::pair{"", &per_clip}, std::pair{"_ordered", &ordered}}) {
       std::uint64_t executed = 0;
       for (std::uint64_t first = 0; first < lanes->size(); first += width) {
         const std::uint64_t last = std::min<std::uint64_t>(first + width, lanes->size());

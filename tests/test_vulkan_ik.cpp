@@ -246,7 +246,7 @@ TEST_CASE("GPU IK writes the same bytes whatever order its clips are dispatched 
   const std::uint64_t validation_start = vulkan_validation_messages();
   const JobPlan plan = spread_reach_plan(40, FrameKind::ObjectShoulder, 0.6, 13);
   std::vector<std::uint32_t> order;
-  difficulty_order(plan, {0, plan.retarget.clip_count()}, order);
+  difficulty_order(plan, {0, plan.retarget.clip_count()}, 8, order);
   std::vector<std::uint32_t> positions(order.size());
   std::iota(positions.begin(), positions.end(), 0u);
   REQUIRE(order != positions);

@@ -428,7 +428,7 @@ struct VulkanBackend::Impl {
                   0};
     }
     if (job.ik) {
-      difficulty_order(job, range, ik_order);
+      difficulty_order(job, range, std::max(context.info().subgroup_size, 1u), ik_order);
       auto* ik_table =
           reinterpret_cast<gpu::ClipGpu*>(chunks->clips.mapped(slot * kClipTables + kIkOrder));
       for (std::uint64_t k = 0; k < range.count; ++k) ik_table[k] = table[ik_order[k]];
