@@ -513,7 +513,7 @@ struct VulkanBackend::Impl {
 
   // IK beside the retarget pass: it decodes the same hand targets itself (no barrier between the
   // two), one clip per invocation, the clips in the slot's IK table (difficulty_order): on
-  // lavapipe, bench_ik's hard job ran about 1.2x faster per CPU second than in chunk order.
+  // lavapipe, bench_ik's hard job ran about 1.1-1.2x faster per CPU second than in chunk order.
   void record_ik(const vk::raii::CommandBuffer& cmd, std::uint32_t clip_count) {
     const std::uint32_t local = ik->local_size_x();
     const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
