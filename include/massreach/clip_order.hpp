@@ -18,7 +18,7 @@ namespace massreach {
 // Difficulty is the angle, seen from the chain's first joint in the base frame, between the clip's
 // last hand target and the effector of the posture at the middle of every DOF's limits: targets
 // far from that direction need DOFs near their limits, where frames end LimitBound after long
-// descents and restarts (bench_ik's hard job: 78% of its iterations). One decoded point per clip,
+// descents and restarts (bench_ik's hard job: 67% of its iterations). One decoded point per clip,
 // no IK. Without IK in the plan, the chunk order. `order` is overwritten (its storage reused).
 void difficulty_order(const JobPlan& plan, ClipRange range, std::uint32_t lanes,
                       std::vector<std::uint32_t>& order);
