@@ -21,11 +21,13 @@
 #include <cstring>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
 
 #include "bench_common.hpp"
+#include "massreach/clip_order.hpp"
 #include "massreach/defaults.hpp"
 
 using namespace massreach;
@@ -38,9 +40,10 @@ namespace {
 // around the iteration loop: each frame costs the subgroup its slowest lane's iterations) and
 // "step_at_a_time" (shaders/ik.comp's orientation-aware solve: one loop in which each lane steps
 // its own frames, so the subgroup runs as many trips as its slowest lane's iterations over the
-// whole clip). Neither
-// counts the FK of a restart's start or of the best restored (the reference does not report
-// restarts).
+// whole clip). Neither counts the FK of a restart's start or of the best restored (the reference
+// does not report restarts). Each once in chunk order and once ("_ordered") in the Vulkan
+// backend's IK order for that subgroup width (difficulty_order over the sample, which lies within
+// one chunk at bench sizes).
 nlohmann::json iteration_profile(const JobPlan& plan) {
   IkWorkspace ws;
   ClipReference clip;
@@ -55,34 +58,41 @@ nlohmann::json iteration_profile(const JobPlan& plan) {
   }
   nlohmann::json out = {{"sampled_clips", sample},
                         {"reference_iterations_per_frame", double(iterations) / double(frames)}};
-  for (const std::uint64_t width : {8u, 16u, 32u}) {
-    std::uint64_t lockstep = 0, stepped = 0;
-    for (std::uint64_t first = 0; first < per_clip.size(); first += width) {
-      const std::uint64_t last = std::min<std::uint64_t>(first + width, per_clip.size());
-      std::size_t longest = 0;
-      std::uint64_t slowest_clip = 0;
-      for (std::uint64_t c = first; c < last; ++c) {
-        longest = std::max(longest, per_clip[c].size());
-        std::uint64_t clip_iterations = 0;
-        for (std::uint32_t n : per_clip[c]) clip_iterations += n;
-        slowest_clip = std::max(slowest_clip, clip_iterations);
-      }
-      stepped += slowest_clip * width;
-      for (std::size_t f = 0; f < longest; ++f) {
-        std::uint32_t slowest = 0;
+  for (const std::uint32_t width : {8u, 16u, 32u}) {
+    std::vector<std::uint32_t> ik_order;
+    difficulty_order(plan, {0, sample}, width, ik_order);
+    std::vector<std::vector<std::uint32_t>> ordered;
+    for (std::uint32_t position : ik_order) ordered.push_back(per_clip[position]);
+    for (const auto& [order, lanes] : {std::pair{"", &per_clip}, std::pair{"_ordered", &ordered}}) {
+      std::uint64_t lockstep = 0, stepped = 0;
+      for (std::uint64_t first = 0; first < lanes->size(); first += width) {
+        const std::uint64_t last = std::min<std::uint64_t>(first + width, lanes->size());
+        std::size_t longest = 0;
+        std::uint64_t slowest_clip = 0;
         for (std::uint64_t c = first; c < last; ++c) {
-          if (f < per_clip[c].size()) slowest = std::max(slowest, per_clip[c][f]);
+          longest = std::max(longest, (*lanes)[c].size());
+          std::uint64_t clip_iterations = 0;
+          for (std::uint32_t n : (*lanes)[c]) clip_iterations += n;
+          slowest_clip = std::max(slowest_clip, clip_iterations);
         }
-        lockstep += std::uint64_t{slowest} * width;
+        stepped += slowest_clip * width;
+        for (std::size_t f = 0; f < longest; ++f) {
+          std::uint32_t slowest = 0;
+          for (std::uint64_t c = first; c < last; ++c) {
+            if (f < (*lanes)[c].size()) slowest = std::max(slowest, (*lanes)[c][f]);
+          }
+          lockstep += std::uint64_t{slowest} * width;
+        }
       }
+      const auto efficiency = [&](std::uint64_t executed) {
+        return executed == 0 ? 1.0 : double(iterations) / double(executed);
+      };
+      std::string suffix = "_subgroup_";
+      suffix += std::to_string(width);
+      suffix += order;
+      out["lane_efficiency_frame_lockstep" + suffix] = efficiency(lockstep);
+      out["lane_efficiency_step_at_a_time" + suffix] = efficiency(stepped);
     }
-    const auto efficiency = [&](std::uint64_t executed) {
-      return executed == 0 ? 1.0 : double(iterations) / double(executed);
-    };
-    std::string suffix = "_subgroup_";
-    suffix += std::to_string(width);
-    out["lane_efficiency_frame_lockstep" + suffix] = efficiency(lockstep);
-    out["lane_efficiency_step_at_a_time" + suffix] = efficiency(stepped);
   }
   return out;
 }
