@@ -116,19 +116,29 @@ inline constexpr double kDecodeFlopsPerPoint = 18.0;
 // reads stay in cache.
 inline constexpr double kDecodeBytesPerPoint = 12.0;
 
-// Per IK iteration of shaders/ik_solve.glsl's solve_frame for a chain of `dofs` DOFs, on its
-// common path (error within the clamp, no DOF frozen, step within max_step):
+// Per IK iteration of shaders/ik_solve.glsl's ik_descend (position only, no elbow hint) for a
+// chain of `dofs` DOFs, on its common path (error within the clamp, the freeze loop's one pass
+// with no DOF frozen, step within max_step):
 //   error vector 3, damping 1, null-space pull 4, lambda^2 1; per DOF: J J^T terms 12, the pull's
 //   dq 2, rhs update 6;  ik_solve_spd3: cofactors 18, determinant 5, adj(A) b 15, divide 3 = 41;
-//   per DOF: limit check dot + dq 6, final dq 6, trial q 2;  ik_forward at the trial: per DOF
-//   offset r*o + t 15, cos and sin 2, two rotated columns 18, Jacobian column (difference and
-//   cross) 12 = 47, effector 18;  trial error length 9;  lambda update 1.
-// Total: 81 per DOF + 78, i.e. 645 for the 7-DOF arm. Per frame outside the iterations (decode the
-// target 18, goal into the base frame 18, aim 11, starting error 9, final error 9): 65.
+//   per DOF: freeze check dot + dq 6, final dq 6, trial q 2;  ik_forward at the trial: per DOF
+//   offset t + r o 18, cos and sin 2, two rotated columns 18, Jacobian column (difference and
+//   cross) 12 = 50, effector 18;  trial error length 9;  lambda update 1.
+// Total: 84 per DOF + 78, i.e. 666 for the 7-DOF arm. Each further pass of the freeze loop (a DOF
+// pushing out of the box) costs 26 per DOF left free + 42, not counted: the benchmarks do not
+// measure how often it runs.
 inline constexpr double ik_flops_per_iteration(std::uint64_t dofs) {
-  return 81.0 * static_cast<double>(dofs) + 78.0;
+  return 84.0 * static_cast<double>(dofs) + 78.0;
 }
-inline constexpr double kIkFlopsPerFrame = 65.0;
+// Per frame outside the iterations (ik.comp and solve_frame; the warm start converges, so no
+// restart and no failed target to compare with): decode the target 18, goal into the base frame
+// 18, aim 17 (distance to the pivot 9, aim radius 1, the clamped aim 7), ik_descend's constants 4,
+// starting error 9, final error 9 = 75; the velocity box 3 per DOF (frames after a clip's first).
+// A restart adds its start (FK 50 per DOF + 18, a seed's levels 5 per DOF more), ik_descend's
+// constants and starting error 13, and its iterations, which the iteration count includes.
+inline constexpr double ik_flops_per_frame(std::uint64_t dofs) {
+  return 75.0 + 3.0 * static_cast<double>(dofs);
+}
 
 // This machine's FP32 peak: cores x clock x SIMD lanes x 2 (FMA), each read, not assumed.
 struct MachinePeak {
@@ -228,7 +238,8 @@ inline nlohmann::json to_json(const Limits& l) {
 inline nlohmann::json ik_limit(const Limits& l, double frame_solves_per_s,
                                double frame_solves_per_cpu_s, double iterations_per_frame,
                                std::uint64_t dofs) {
-  const double per_frame = iterations_per_frame * ik_flops_per_iteration(dofs) + kIkFlopsPerFrame;
+  const double per_frame =
+      iterations_per_frame * ik_flops_per_iteration(dofs) + ik_flops_per_frame(dofs);
   const double core_peak = l.peak.fp32_flops() / l.peak.cores;
   return {{"flops_per_frame", per_frame},
           {"gflops", frame_solves_per_s * per_frame / 1e9},

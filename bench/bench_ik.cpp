@@ -1,7 +1,9 @@
 // IK frame-solves per second on Vulkan and on the CPU reference (1 thread and all), for the
 // built-in human's 7-DOF right arm with the full solver (limits, null-space pull, statuses).
 // Prints JSON with the devices and, per job, the fraction of frames within 1 mm and converged, the
-// CPU reference's iterations per frame and the lane efficiency they imply on a SIMT device.
+// CPU reference's iterations per frame and the lane efficiency they imply on a SIMT device, and
+// the limits (bench_common.hpp): the FP32 peak and, for the position-only jobs, the achieved
+// GFLOP/s by the kernel's FLOP count at the reference's iterations per frame.
 //
 //   bench_ik [--clips N] [--repeats R]
 //
@@ -69,8 +71,8 @@ nlohmann::json iteration_profile(const JobPlan& plan) {
 
 // Times one job on every backend and reports it under report["jobs"][name].
 void run_job_bench(const std::string& name, const std::string& description, const JobPlan& plan,
-                   const std::vector<bench::NamedBackend>& backends, int repeats,
-                   nlohmann::json& report) {
+                   const std::vector<bench::NamedBackend>& backends, const bench::Limits& limits,
+                   int repeats, nlohmann::json& report) {
   nlohmann::json job = {{"description", description},
                         {"clips", plan.retarget.clip_count()},
                         {"frames", plan.retarget.point_count()},
@@ -93,10 +95,17 @@ void run_job_bench(const std::string& name, const std::string& description, cons
     job["results"][e.name] = {{"device", e.backend->device_name()},
                               {"wall_seconds", t.wall},
                               {"frame_solves_per_s", rate},
+                              {"cpu_seconds", t.cpu},
+                              {"frame_solves_per_cpu_s", frames / t.cpu},
                               {"fraction_within_1mm", double(within) / frames},
                               {"fraction_converged", double(converged) / frames}};
     if (plan.ik->settings.orientation_weight > 0.0) {
       job["results"][e.name]["fraction_orientation_within_1deg"] = double(within_degree) / frames;
+    } else {  // bench_common's FLOP count is the position-only solve's: no limit for the 6-row one
+      job["results"][e.name].update(
+          bench::ik_limit(limits, rate, frames / t.cpu,
+                          job["iterations"]["reference_iterations_per_frame"].get<double>(),
+                          plan.ik->chain.dofs.size()));
     }
     if (t.gpu > 0.0) {
       job["results"][e.name]["gpu_seconds"] = t.gpu;
@@ -123,7 +132,9 @@ int main(int argc, char** argv) {
   const JobPlan friendly = random_reach_plan(targets, 0, 11);
   const JobPlan hard = spread_reach_plan(targets, FrameKind::ObjectShoulder, 0.6, 11);
   const unsigned threads = resolve_thread_count(0);
+  const bench::Limits limits = bench::measure_limits();
   nlohmann::json report = {{"benchmark", "ik frame-solves"},
+                           {"limits", bench::to_json(limits)},
                            {"chain", "built-in human RightArm:RightHand_end"},
                            {"dofs", friendly.ik->chain.dofs.size()},
                            {"max_iterations", friendly.ik->settings.max_iterations},
@@ -134,16 +145,16 @@ int main(int argc, char** argv) {
   run_job_bench(
       "friendly",
       "object-hand, objects within reach in front of the right shoulder (random_reach_plan)",
-      friendly, backends, repeats, report);
+      friendly, backends, limits, repeats, report);
   run_job_bench("hard",
                 "object-shoulder, objects spread within 0.6 m of the right shoulder "
                 "(spread_reach_plan)",
-                hard, backends, repeats, report);
+                hard, backends, limits, repeats, report);
   const JobPlan friendly_orientation = with_rest_orientation(friendly, 0.3);
   run_job_bench("friendly-orientation",
                 "the friendly job solving for orientation too (--orientation-weight 0.3), "
                 "orientations synthesised: the rest posture's, in target 0's frame",
-                friendly_orientation, backends, repeats, report);
+                friendly_orientation, backends, limits, repeats, report);
   std::printf("%s\n", report.dump(2).c_str());
   return 0;
 }

@@ -1,27 +1,32 @@
 // massreach against the IK library people use in a loop today, Orocos KDL, on the same arm and the
 // same targets. Prints JSON.
 //
-//   bench_peers [--clips N,N,...] [--repeats R]
+//   bench_peers [--clips N,N,...] [--repeats R] [--jobs friendly,hard]
 //
-// The job is bench_ik's: the built-in human's 7-DOF right arm (RightArm -> RightHand_end, default
-// limits) following the built-in demonstrations (smooth minimum-jerk reaches, 120 Hz) replayed
-// object-hand against random objects near the arm, each clip's frames solved in order, each
-// warm-started from the previous frame's solution and the first from the rest posture. Solvers:
-//   vulkan, cpu-1-thread, cpu-all-threads: massreach's full solver (limits, null-space pull,
-//     statuses), on its Vulkan device and on the double-precision CPU reference;
+// The arm is the built-in human's 7-DOF right arm (RightArm -> RightHand_end, default limits);
+// the jobs are bench_ik's, N clips each: the built-in demonstrations (smooth minimum-jerk reaches,
+// 120 Hz) replayed object-hand against N/3 random objects within the arm's reach ("friendly"), and
+// object-shoulder against N/3 objects spread within 0.6 m of the shoulder ("hard": many frames out
+// of reach or blocked by the limits). Each clip's frames are solved in order, each warm-started
+// from the previous frame's solution and the first from the rest posture. Solvers:
+//   vulkan, cpu-1-thread, cpu-all-threads: massreach's full solver (limits, velocity bound,
+//     null-space pull, restarts, statuses), on its Vulkan device and on the double-precision CPU
+//     reference;
 //   kdl-lma-*: KDL's ChainIkSolverPos_LMA, position only (task weights 1,1,1,0,0,0); KDL's LMA
 //     has no joint limits;
 //   kdl-nr-jl-*: KDL's ChainIkSolverPos_NR_JL with massreach's joint limits, position only: its
 //     FK reports the orientation as identity, as the goal's, so the twist it drives to zero is the
 //     position error (NR_JL checks each component against eps), and its velocity step is the
 //     pseudo-inverse of the Jacobian's position rows (PositionOnlyPinv).
-// Every solver gets the same tolerance and iteration cap as massreach's settings, KDL runs on one
-// thread and on all (one solver per thread, clips split evenly). The KDL chain is built from
-// massreach's ChainModel (offsets, axes) and its FK is checked against massreach's before timing.
+// Neither KDL solver has a velocity bound or restarts. Every solver gets the same targets,
+// tolerance and iteration cap (massreach's settings); KDL runs on one thread and on all (one
+// solver per thread, clips split evenly). The KDL chain is built from massreach's ChainModel
+// (offsets, axes) and its FK is checked against massreach's before timing.
 //
 // Accuracy is measured the same way for all: |FK(q) - target| in double with massreach's FK, q the
 // solver's joint values (float for Vulkan). "Reachable" frames have the target within the chain's
-// aim radius (0.9999 x reach from the first joint, as IkStatus defines it).
+// aim radius (0.9999 x reach from the first joint, as IkStatus defines it). A frame converged when
+// the solver says so: massreach's IkStatus::Converged, KDL's E_NOERROR.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -164,21 +169,23 @@ Targets make_targets(const JobPlan& plan) {
 // Accuracy of one solver's joints over the whole job.
 struct Accuracy {
   std::uint64_t frames = 0, reachable = 0;
-  std::uint64_t within_1mm = 0, within_01mm = 0;                      // all frames
-  std::uint64_t reachable_within_1mm = 0, reachable_within_01mm = 0;  // reachable frames
+  std::uint64_t within_1mm = 0, within_01mm = 0, converged = 0;  // all frames
+  std::uint64_t reachable_within_1mm = 0, reachable_within_01mm = 0, reachable_converged = 0;
   double max_error = 0.0, max_reachable_error = 0.0;
 
   // A non-finite error (NaN joints) counts as infinitely far.
-  void add(double error, bool is_reachable) {
+  void add(double error, bool is_reachable, bool is_converged) {
     if (!std::isfinite(error)) error = HUGE_VAL;
     ++frames;
     within_1mm += error <= 1e-3;
     within_01mm += error <= 1e-4;
+    converged += is_converged;
     max_error = std::max(max_error, error);
     if (!is_reachable) return;
     ++reachable;
     reachable_within_1mm += error <= 1e-3;
     reachable_within_01mm += error <= 1e-4;
+    reachable_converged += is_converged;
     max_reachable_error = std::max(max_reachable_error, error);
   }
   nlohmann::json json() const {
@@ -187,10 +194,12 @@ struct Accuracy {
     };
     return {{"fraction_within_1mm", frac(within_1mm, frames)},
             {"fraction_within_0.1mm", frac(within_01mm, frames)},
+            {"fraction_converged", frac(converged, frames)},
             {"max_error_m", max_error},
             {"reachable_frames", reachable},
             {"reachable_fraction_within_1mm", frac(reachable_within_1mm, reachable)},
             {"reachable_fraction_within_0.1mm", frac(reachable_within_01mm, reachable)},
+            {"reachable_fraction_converged", frac(reachable_converged, reachable)},
             {"reachable_max_error_m", max_reachable_error}};
   }
 };
@@ -216,7 +225,8 @@ SolverRun run_massreach(Backend& backend, const JobPlan& plan, const Targets& t,
   const bench::Timing timing = bench::time_job(backend, plan, repeats, [&](const ChunkResult& r) {
     for (std::size_t i = 0; i < r.ik_error.size(); ++i, ++point) {
       for (std::size_t k = 0; k < dofs; ++k) q[k] = r.joints[i * dofs + k];
-      run.accuracy.add(frame_error(plan, t, point, q), t.reachable[point] != 0);
+      run.accuracy.add(frame_error(plan, t, point, q), t.reachable[point] != 0,
+                       r.ik_status[i] == static_cast<std::uint8_t>(IkStatus::Converged));
     }
   });
   run.seconds = timing.wall;
@@ -235,6 +245,7 @@ SolverRun run_kdl(KdlSolver which, const JobPlan& plan, const Targets& t, unsign
   const KDL::Chain k = kdl_chain(chain);
   const unsigned n = static_cast<unsigned>(chain.dofs.size());
   std::vector<double> joints(rp.point_count() * n);
+  std::vector<std::uint8_t> converged(rp.point_count());
   const std::vector<double> rest = rest_posture(chain);
   const auto start = Clock::now();
   const double cpu_start = bench::process_cpu_seconds();
@@ -260,7 +271,8 @@ SolverRun run_kdl(KdlSolver which, const JobPlan& plan, const Targets& t, unsign
       for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f) {
         const glm::dvec3& goal = t.local[first + f];
         // A failure code (iteration cap, small gradient) still leaves its best q in `out`.
-        solver.CartToJnt(q, KDL::Frame(KDL::Vector(goal.x, goal.y, goal.z)), out);
+        const int code = solver.CartToJnt(q, KDL::Frame(KDL::Vector(goal.x, goal.y, goal.z)), out);
+        converged[first + f] = code == KDL::SolverI::E_NOERROR ? 1 : 0;
         q = out;
         for (unsigned i = 0; i < n; ++i) joints[(first + f) * n + i] = q(i);
       }
@@ -271,26 +283,138 @@ SolverRun run_kdl(KdlSolver which, const JobPlan& plan, const Targets& t, unsign
   run.cpu_seconds = bench::process_cpu_seconds() - cpu_start;
   for (std::uint64_t p = 0; p < rp.point_count(); ++p) {
     run.accuracy.add(frame_error(plan, t, p, std::span<const double>(&joints[p * n], n)),
-                     t.reachable[p] != 0);
+                     t.reachable[p] != 0, converged[p] != 0);
   }
   return run;
 }
 
-std::vector<std::uint64_t> parse_list(const char* text) {
-  std::vector<std::uint64_t> values;
+// A job of bench_ik's, planned for a number of targets (each replayed by every built-in demo).
+struct PeerJob {
+  std::string name;
+  std::string description;
+  JobPlan (*plan)(std::uint64_t targets);
+};
+
+const std::vector<PeerJob>& peer_jobs() {
+  static const std::vector<PeerJob> jobs = {
+      {"friendly",
+       "object-hand, objects within reach in front of the right shoulder (random_reach_plan)",
+       [](std::uint64_t targets) { return random_reach_plan(targets, 0, 11); }},
+      {"hard",
+       "object-shoulder, objects spread within 0.6 m of the right shoulder (spread_reach_plan)",
+       [](std::uint64_t targets) {
+         return spread_reach_plan(targets, FrameKind::ObjectShoulder, 0.6, 11);
+       }}};
+  return jobs;
+}
+
+// Every solver on one plan: the row of one batch size, or an error when KDL's arm is not
+// massreach's.
+nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBackend>& backends,
+                       const bench::Limits& limits, int repeats, unsigned threads) {
+  const std::uint64_t frames = plan.retarget.point_count();
+  const double disagreement = fk_disagreement(plan.ik->chain, kdl_chain(plan.ik->chain));
+  if (disagreement > 1e-12) {
+    std::string message = "KDL's FK differs from massreach's by ";
+    message += std::to_string(disagreement);
+    message += " m: not the same arm";
+    throw Error(message);
+  }
+  const Targets targets = make_targets(plan);
+  const double iterations = bench::reference_iterations_per_frame(plan);
+  nlohmann::json row = {
+      {"clips", plan.retarget.clip_count()},
+      {"frames", frames},
+      {"reachable_frames", std::count(targets.reachable.begin(), targets.reachable.end(), 1)},
+      {"dofs", plan.ik->chain.dofs.size()},
+      {"tolerance_m", plan.ik->settings.tolerance},
+      {"max_iterations", plan.ik->settings.max_iterations},
+      {"kdl_fk_max_difference_m", disagreement},
+      {"reference_iterations_per_frame", iterations}};
+  const auto record = [&](const std::string& name, const SolverRun& run) {
+    const double rate = double(frames) / run.seconds;
+    row["solvers"][name] = {{"seconds", run.seconds},
+                            {"frame_solves_per_s", rate},
+                            {"cpu_seconds", run.cpu_seconds},
+                            {"frame_solves_per_cpu_s", double(frames) / run.cpu_seconds}};
+    row["solvers"][name].update(run.accuracy.json());
+  };
+  for (const bench::NamedBackend& e : backends) {
+    record(e.name, run_massreach(*e.backend, plan, targets, repeats));
+    // The FLOP count is massreach's kernel's, with the reference's iterations per frame.
+    nlohmann::json& solver = row["solvers"][e.name];
+    solver.update(bench::ik_limit(limits, solver["frame_solves_per_s"].get<double>(),
+                                  solver["frame_solves_per_cpu_s"].get<double>(), iterations,
+                                  plan.ik->chain.dofs.size()));
+  }
+  record("kdl-lma-1-thread", run_kdl(KdlSolver::Lma, plan, targets, 1));
+  record("kdl-lma-all-threads", run_kdl(KdlSolver::Lma, plan, targets, threads));
+  record("kdl-nr-jl-1-thread", run_kdl(KdlSolver::NrJl, plan, targets, 1));
+  record("kdl-nr-jl-all-threads", run_kdl(KdlSolver::NrJl, plan, targets, threads));
+  const nlohmann::json& kdl_one = row["solvers"]["kdl-lma-1-thread"];
+  const double kdl_wall = kdl_one["frame_solves_per_s"].get<double>();
+  const double kdl_cpu = kdl_one["frame_solves_per_cpu_s"].get<double>();
+  for (auto& [name, solver] : row["solvers"].items()) {
+    solver["ratio_to_kdl_lma_1_thread"] = solver["frame_solves_per_s"].get<double>() / kdl_wall;
+    solver["cpu_time_ratio_to_kdl_lma_1_thread"] =
+        solver["frame_solves_per_cpu_s"].get<double>() / kdl_cpu;
+  }
+  return row;
+}
+
+std::vector<std::string> split(const std::string& text) {
+  std::vector<std::string> items;
   std::stringstream in(text);
-  for (std::string item; std::getline(in, item, ',');) values.push_back(std::stoull(item));
-  return values;
+  for (std::string item; std::getline(in, item, ',');) items.push_back(item);
+  return items;
+}
+
+// A positive whole number given for `option`.
+std::uint64_t positive_count(const std::string& option, const std::string& text) {
+  char* end = nullptr;
+  const unsigned long long value = std::strtoull(text.c_str(), &end, 10);
+  if (text.empty() || *end != '\0' || value == 0 || text[0] == '-') {
+    throw InputError(option, text, "expected a positive whole number");
+  }
+  return value;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
   std::vector<std::uint64_t> sizes{30, 300, 3000};
+  std::vector<const PeerJob*> jobs;
   int repeats = 3;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    if (std::strcmp(argv[i], "--clips") == 0) sizes = parse_list(argv[i + 1]);
-    if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
+  try {
+    for (int i = 1; i < argc; i += 2) {
+      const std::string option = argv[i];
+      if (i + 1 >= argc) throw InputError("bench_peers", option, "needs a value");
+      const std::string value = argv[i + 1];
+      if (option == "--clips") {
+        sizes.clear();
+        for (const std::string& n : split(value)) sizes.push_back(positive_count(option, n));
+      } else if (option == "--repeats") {
+        repeats = static_cast<int>(std::min<std::uint64_t>(positive_count(option, value), 1000));
+      } else if (option == "--jobs") {
+        for (const std::string& name : split(value)) {
+          const auto found = std::find_if(peer_jobs().begin(), peer_jobs().end(),
+                                          [&](const PeerJob& j) { return j.name == name; });
+          if (found == peer_jobs().end()) {
+            throw InputError(option, name, "unknown job (friendly, hard)");
+          }
+          jobs.push_back(&*found);
+        }
+      } else {
+        throw InputError("bench_peers", option, "unknown option (--clips, --repeats, --jobs)");
+      }
+    }
+    if (sizes.empty()) throw InputError("bench_peers", "--clips", "no batch size given");
+  } catch (const InputError& e) {
+    std::fprintf(stderr, "%s\n", e.what());
+    return 2;
+  }
+  if (jobs.empty()) {
+    for (const PeerJob& j : peer_jobs()) jobs.push_back(&j);
   }
   const unsigned threads = resolve_thread_count(0);
   const bench::Limits limits = bench::measure_limits();
@@ -300,58 +424,21 @@ int main(int argc, char** argv) {
                            {"threads", threads},
                            {"repeats", repeats}};
   const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
-
-  for (const std::uint64_t wanted : sizes) {
-    const JobPlan plan =
-        random_reach_plan(std::max<std::uint64_t>(1, wanted / default_demos().demos.size()), 0, 11);
-    const std::uint64_t frames = plan.retarget.point_count();
-    const KDL::Chain k = kdl_chain(plan.ik->chain);
-    const double disagreement = fk_disagreement(plan.ik->chain, k);
-    if (disagreement > 1e-12) {
-      std::fprintf(stderr, "KDL's FK differs from massreach's by %g m: not the same arm\n",
-                   disagreement);
-      return 1;
+  for (const PeerJob* job : jobs) {
+    nlohmann::json& out = report["jobs"][job->name];
+    out["description"] = job->description;
+    for (const std::uint64_t wanted : sizes) {
+      const JobPlan plan =
+          job->plan(std::max<std::uint64_t>(1, wanted / default_demos().demos.size()));
+      try {
+        out["sizes"].push_back(run_job(plan, backends, limits, repeats, threads));
+      } catch (const Error& e) {
+        std::fprintf(stderr, "bench_peers: %s\n", e.what());
+        return 1;
+      }
+      std::fprintf(stderr, "%s: %llu clips done\n", job->name.c_str(),
+                   static_cast<unsigned long long>(plan.retarget.clip_count()));
     }
-    const Targets targets = make_targets(plan);
-    const double iterations = bench::reference_iterations_per_frame(plan);
-    nlohmann::json row = {{"clips", plan.retarget.clip_count()},
-                          {"frames", frames},
-                          {"dofs", plan.ik->chain.dofs.size()},
-                          {"tolerance_m", plan.ik->settings.tolerance},
-                          {"max_iterations", plan.ik->settings.max_iterations},
-                          {"kdl_fk_max_difference_m", disagreement},
-                          {"reference_iterations_per_frame", iterations}};
-    const auto record = [&](const std::string& name, const SolverRun& run) {
-      const double rate = double(frames) / run.seconds;
-      row["solvers"][name] = {{"seconds", run.seconds},
-                              {"frame_solves_per_s", rate},
-                              {"cpu_seconds", run.cpu_seconds},
-                              {"frame_solves_per_cpu_s", double(frames) / run.cpu_seconds}};
-      row["solvers"][name].update(run.accuracy.json());
-    };
-    for (const bench::NamedBackend& e : backends) {
-      record(e.name, run_massreach(*e.backend, plan, targets, repeats));
-      // The FLOP count is massreach's kernel's, with the reference's iterations per frame.
-      nlohmann::json& solver = row["solvers"][e.name];
-      solver.update(bench::ik_limit(limits, solver["frame_solves_per_s"].get<double>(),
-                                    solver["frame_solves_per_cpu_s"].get<double>(), iterations,
-                                    plan.ik->chain.dofs.size()));
-    }
-    record("kdl-lma-1-thread", run_kdl(KdlSolver::Lma, plan, targets, 1));
-    record("kdl-lma-all-threads", run_kdl(KdlSolver::Lma, plan, targets, threads));
-    record("kdl-nr-jl-1-thread", run_kdl(KdlSolver::NrJl, plan, targets, 1));
-    record("kdl-nr-jl-all-threads", run_kdl(KdlSolver::NrJl, plan, targets, threads));
-    const double kdl_one = row["solvers"]["kdl-lma-1-thread"]["frame_solves_per_s"].get<double>();
-    const double kdl_one_cpu =
-        row["solvers"]["kdl-lma-1-thread"]["frame_solves_per_cpu_s"].get<double>();
-    for (auto& [name, solver] : row["solvers"].items()) {
-      solver["ratio_to_kdl_lma_1_thread"] = solver["frame_solves_per_s"].get<double>() / kdl_one;
-      solver["cpu_time_ratio_to_kdl_lma_1_thread"] =
-          solver["frame_solves_per_cpu_s"].get<double>() / kdl_one_cpu;
-    }
-    report["sizes"].push_back(row);
-    std::fprintf(stderr, "%llu clips done\n",
-                 static_cast<unsigned long long>(plan.retarget.clip_count()));
   }
   std::printf("%s\n", report.dump(2).c_str());
   return 0;
