@@ -5,7 +5,7 @@
         --out docs/bench.png
 
 --peers takes bench_peers' output (IK frame-solves/s of massreach and KDL against frames per
-batch), --retarget bench_retarget's (decode points/s against points per batch, with the memcpy
+batch, one panel per job: friendly, hard), --retarget bench_retarget's (decode points/s against points per batch, with the memcpy
 bound: memcpy bytes/s over the 12 bytes a point writes). Either may be left out. --rate cpu plots
 work per CPU second of the whole process instead of per wall second (what stays meaningful on a
 loaded machine; the memcpy bound is then one thread's bytes per CPU second). Uses Debian's python3-matplotlib and
@@ -29,8 +29,8 @@ def device_label(report, name):
     return f"{name} ({device})" if device and not name.startswith("kdl") else name
 
 
-def plot_peers(ax, report, rate):
-    sizes = report["sizes"]
+def plot_peers_job(ax, report, job, rate):
+    sizes = report["jobs"][job]["sizes"]
     names = list(sizes[0]["solvers"].keys())
     for name in names:
         x = np.array([s["frames"] for s in sizes if name in s["solvers"]], dtype=float)
@@ -41,9 +41,19 @@ def plot_peers(ax, report, rate):
         ax.loglog(x, y, style, marker="o", label=device_label(report, name))
     ax.set_xlabel("frames per batch")
     ax.set_ylabel("IK frame-solves / CPU s" if rate == "cpu" else "IK frame-solves / s")
-    ax.set_title("IK, 7-DOF arm, warm-started reaches")
+    ax.set_title(f"IK, 7-DOF arm, warm-started reaches: {job} job")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
+
+
+def peers_panels(report):
+    """One drawing function per job in bench_peers' report."""
+    return [lambda ax, rate, job=job: plot_peers_job(ax, report, job, rate)
+            for job in report["jobs"]]
+
+
+def retarget_panels(report):
+    return [lambda ax, rate: plot_retarget(ax, report, rate)]
 
 
 def plot_retarget(ax, report, rate):
@@ -77,17 +87,22 @@ def main():
     parser.add_argument("--rate", choices=("wall", "cpu"), default="wall",
                         help="work per wall second (default) or per CPU second")
     args = parser.parse_args()
-    panels = [(path, draw) for path, draw in ((args.peers, plot_peers),
-                                              (args.retarget, plot_retarget)) if path]
-    if not panels:
+    inputs = [(path, panels) for path, panels in ((args.peers, peers_panels),
+                                                   (args.retarget, retarget_panels)) if path]
+    if not inputs:
         sys.exit("plot_bench.py: give --peers and/or --retarget")
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 4.8), squeeze=False)
-    for ax, (path, draw) in zip(axes[0], panels):
+    draws = []
+    for path, panels in inputs:
         try:
             with open(path) as f:
-                report = json.load(f)
-            draw(ax, report, args.rate)
-        except (OSError, ValueError, KeyError, IndexError) as e:
+                draws += [(path, draw) for draw in panels(json.load(f))]
+        except (OSError, ValueError, KeyError) as e:
+            sys.exit(f"plot_bench.py: {path}: {e}")
+    fig, axes = plt.subplots(1, len(draws), figsize=(6.5 * len(draws), 4.8), squeeze=False)
+    for ax, (path, draw) in zip(axes[0], draws):
+        try:
+            draw(ax, args.rate)
+        except (ValueError, KeyError, IndexError) as e:
             sys.exit(f"plot_bench.py: {path}: {e}")
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
