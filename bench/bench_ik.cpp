@@ -5,7 +5,10 @@
 // the limits (bench_common.hpp): the FP32 peak and, for the position-only jobs, the achieved
 // GFLOP/s by the kernel's FLOP count at the reference's iterations per frame.
 //
-//   bench_ik [--clips N] [--repeats R]
+//   bench_ik [--clips N] [--repeats R] [--backends a,b,...]
+//
+// --backends keeps only the named ones (vulkan, cpu-1-thread, cpu-all-threads); the ratio to the
+// one-thread CPU reference needs cpu-1-thread among them.
 //
 // Two jobs, N clips each: the built-in demonstrations (120 Hz, 121-145 frames) replayed
 // object-hand against N/3 random objects within the arm's reach ("friendly"), and object-shoulder
@@ -34,11 +37,15 @@ using namespace massreach;
 namespace {
 
 // Iterations per frame of the reference solver on a sample of the job's clips, and the lane
-// efficiency a SIMT device would get on them: clips run one per lane, `width` consecutive clips
-// per subgroup, frames in lockstep (the frame loop is around the iteration loop), so each frame
-// costs the subgroup its slowest lane's iterations; useful lane-iterations / executed ones. Once in
-// chunk order and once ("_ordered") in the Vulkan backend's IK order for that subgroup width
-// (difficulty_order over the sample, which lies within one chunk at bench sizes).
+// efficiency (useful lane-iterations / executed ones) a SIMT device would get on them, clips one
+// per lane, `width` consecutive clips per subgroup, in two models: "frame_lockstep" (a frame loop
+// around the iteration loop: each frame costs the subgroup its slowest lane's iterations) and
+// "step_at_a_time" (shaders/ik.comp's orientation-aware solve: one loop in which each lane steps
+// its own frames, so the subgroup runs as many trips as its slowest lane's iterations over the
+// whole clip). Neither counts the FK of a restart's start or of the best restored (the reference
+// does not report restarts). Each once in chunk order and once ("_ordered") in the Vulkan
+// backend's IK order for that subgroup width (difficulty_order over the sample, which lies within
+// one chunk at bench sizes).
 nlohmann::json iteration_profile(const JobPlan& plan) {
   IkWorkspace ws;
   ClipReference clip;
@@ -53,31 +60,40 @@ nlohmann::json iteration_profile(const JobPlan& plan) {
   }
   nlohmann::json out = {{"sampled_clips", sample},
                         {"reference_iterations_per_frame", double(iterations) / double(frames)}};
-  for (const std::uint32_t width : {8u, 32u}) {
+  for (const std::uint32_t width : {8u, 16u, 32u}) {
     std::vector<std::uint32_t> ik_order;
     difficulty_order(plan, {0, sample}, width, ik_order);
     std::vector<std::vector<std::uint32_t>> ordered;
     for (std::uint32_t position : ik_order) ordered.push_back(per_clip[position]);
-    for (const auto& [suffix, lanes] :
-         {std::pair{"", &per_clip}, std::pair{"_ordered", &ordered}}) {
-      std::uint64_t executed = 0;
+    for (const auto& [order, lanes] : {std::pair{"", &per_clip}, std::pair{"_ordered", &ordered}}) {
+      std::uint64_t lockstep = 0, stepped = 0;
       for (std::uint64_t first = 0; first < lanes->size(); first += width) {
         const std::uint64_t last = std::min<std::uint64_t>(first + width, lanes->size());
         std::size_t longest = 0;
-        for (std::uint64_t c = first; c < last; ++c)
+        std::uint64_t slowest_clip = 0;
+        for (std::uint64_t c = first; c < last; ++c) {
           longest = std::max(longest, (*lanes)[c].size());
+          std::uint64_t clip_iterations = 0;
+          for (std::uint32_t n : (*lanes)[c]) clip_iterations += n;
+          slowest_clip = std::max(slowest_clip, clip_iterations);
+        }
+        stepped += slowest_clip * width;
         for (std::size_t f = 0; f < longest; ++f) {
           std::uint32_t slowest = 0;
           for (std::uint64_t c = first; c < last; ++c) {
             if (f < (*lanes)[c].size()) slowest = std::max(slowest, (*lanes)[c][f]);
           }
-          executed += std::uint64_t{slowest} * width;
+          lockstep += std::uint64_t{slowest} * width;
         }
       }
-      std::string name = "lane_efficiency_subgroup_";
-      name += std::to_string(width);
-      name += suffix;
-      out[name] = executed == 0 ? 1.0 : double(iterations) / double(executed);
+      const auto efficiency = [&](std::uint64_t executed) {
+        return executed == 0 ? 1.0 : double(iterations) / double(executed);
+      };
+      std::string suffix = "_subgroup_";
+      suffix += std::to_string(width);
+      suffix += order;
+      out["lane_efficiency_frame_lockstep" + suffix] = efficiency(lockstep);
+      out["lane_efficiency_step_at_a_time" + suffix] = efficiency(stepped);
     }
   }
   return out;
@@ -127,8 +143,10 @@ void run_job_bench(const std::string& name, const std::string& description, cons
     }
   }
   for (const bench::NamedBackend& e : backends) {
-    job["results"][e.name]["ratio_to_cpu_1_thread"] =
-        job["results"][e.name]["frame_solves_per_s"].get<double>() / cpu_one;
+    if (cpu_one > 0.0) {
+      job["results"][e.name]["ratio_to_cpu_1_thread"] =
+          job["results"][e.name]["frame_solves_per_s"].get<double>() / cpu_one;
+    }
   }
   report["jobs"][name] = job;
 }
@@ -138,9 +156,11 @@ void run_job_bench(const std::string& name, const std::string& description, cons
 int main(int argc, char** argv) {
   std::uint64_t clips = 12'000;
   int repeats = 3;
+  std::string only;
   for (int i = 1; i + 1 < argc; i += 2) {
     if (std::strcmp(argv[i], "--clips") == 0) clips = std::strtoull(argv[i + 1], nullptr, 10);
     if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
+    if (std::strcmp(argv[i], "--backends") == 0) only = argv[i + 1];
   }
   const std::uint64_t targets = std::max<std::uint64_t>(1, clips / default_demos().demos.size());
   const JobPlan friendly = random_reach_plan(targets, 0, 11);
@@ -155,7 +175,14 @@ int main(int argc, char** argv) {
                            {"tolerance_m", friendly.ik->settings.tolerance},
                            {"threads", threads},
                            {"repeats", repeats}};
-  const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+  std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+  if (!bench::keep_backends(backends, only)) {
+    std::fprintf(stderr,
+                 "bench_ik: --backends %s names none of vulkan, cpu-1-thread, cpu-all-threads (or "
+                 "Vulkan is unavailable)\n",
+                 only.c_str());
+    return 2;
+  }
   run_job_bench(
       "friendly",
       "object-hand, objects within reach in front of the right shoulder (random_reach_plan)",

@@ -22,9 +22,12 @@
 //   Optionally #define IK_ORIENTED to a constant or specialization constant bool: true solves the
 //   effector's orientation too (IK_CHAIN.orientation_weight > 0; the mirror of the orientation
 //   branch of massreach::detail::solve), false (the default) compiles the position-only solve.
-//   Orientation-aware, the caller sets the private global ik_target_orientation (the effector's
-//   world rotation target, a quaternion x, y, z, w) before each solve_frame, which leaves the
-//   frame's orientation error (radians) in ik_orientation_error.
+//   solve_frame below is the position-only solve (IK_ORIENTED false). Orientation-aware, the
+//   caller runs the loops itself from the pieces: per iteration of a start's descent,
+//   ik_pose_descending (whether to take another) and ik_pose_trial (the step to a trial posture),
+//   then ik_forward_pose and ik_pose_residual at the trial and the acceptance; the starts as in
+//   solve_frame (ik_start_value), the status by ik_pose_blocked_by_box (ik.comp, which steps each
+//   lane's own frame: the 6-row solve takes many more iterations per frame, and varies more).
 //
 //   uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS],
 //                    inout vec3 effector, vec3 target, mat4 base, float step_time,
@@ -179,6 +182,13 @@ float ik_seed_start(uint seed, uint k, float lower, float upper) {
   return lower + level * 0.125 * (upper - lower);
 }
 
+// DOF k of start `start` (1: the rest posture, 2..: the seeds), clamped into [lower, upper].
+float ik_start_value(uint start, uint k, float lower, float upper) {
+  float value =
+      start == 1u ? IK_CHAIN.dofs[k].limits_rest.z : ik_seed_start(start - 2u, k, lower, upper);
+  return clamp(value, lower, upper);
+}
+
 // The elbow hint's term at q (elbow_gradient in C++): swivel[k] = weight d . (axis_k x
 // (elbow - joint_k)) / reach before the elbow DOF, 0 from it on; d the hint's direction, or the
 // unit vector from the elbow toward its point. FK up to the elbow, as in ik_forward.
@@ -282,76 +292,83 @@ float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
   bool hinted = IK_HINTED;
   float err = length(aim - effector);
   float lambda = lambda_min;
-  for (uint step = 0u; err > tolerance && step < IK_CHAIN.max_iterations; ++step) {
-    ++iterations;
-    vec3 e = aim - effector;
-    if (err > error_clamp) e *= error_clamp / err;
-    float damping = lambda_min / lambda;
-    float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
-    if (hinted) ik_elbow_gradient(q, swivel);
+  // The loop's test closes its body: lavapipe tests a loop's mask at the end of each pass, so a
+  // test at the top cost every descent one more pass under an empty mask. Lanes that need no
+  // iteration sit out under the if.
+  if (err > tolerance && IK_CHAIN.max_iterations > 0u) {
+    for (uint step = 0u;;) {
+      ++iterations;
+      vec3 e = aim - effector;
+      if (err > error_clamp) e *= error_clamp / err;
+      float damping = lambda_min / lambda;
+      float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
+      if (hinted) ik_elbow_gradient(q, swivel);
 
-    uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
-    vec3 y;
-    for (;;) {
-      float l2 = lambda * lambda;
-      float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
-      vec3 rhs = e;
-      for (uint k = 0u; k < n; ++k) {
-        if (((frozen >> k) & 1u) != 0u) continue;
-        vec3 jk = columns[k];
-        a00 += jk.x * jk.x;
-        a01 += jk.x * jk.y;
-        a02 += jk.x * jk.z;
-        a11 += jk.y * jk.y;
-        a12 += jk.y * jk.z;
-        a22 += jk.z * jk.z;
-        float free_motion = anchor[k] - q[k];
-        dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
-        rhs -= jk * dq[k];
-      }
-      y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
-      uint newly_frozen = 0u;
-      for (uint k = 0u; k < n; ++k) {
-        if (((frozen >> k) & 1u) != 0u) continue;
-        float step_k = dot(columns[k], y) + dq[k];
-        if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
-          newly_frozen |= 1u << k;
+      uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
+      vec3 y;
+      for (;;) {
+        float l2 = lambda * lambda;
+        float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
+        vec3 rhs = e;
+        for (uint k = 0u; k < n; ++k) {
+          if (((frozen >> k) & 1u) != 0u) continue;
+          vec3 jk = columns[k];
+          a00 += jk.x * jk.x;
+          a01 += jk.x * jk.y;
+          a02 += jk.x * jk.z;
+          a11 += jk.y * jk.y;
+          a12 += jk.y * jk.z;
+          a22 += jk.z * jk.z;
+          float free_motion = anchor[k] - q[k];
+          dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
+          rhs -= jk * dq[k];
         }
+        y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
+        uint newly_frozen = 0u;
+        for (uint k = 0u; k < n; ++k) {
+          if (((frozen >> k) & 1u) != 0u) continue;
+          float step_k = dot(columns[k], y) + dq[k];
+          if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
+            newly_frozen |= 1u << k;
+          }
+        }
+        if (newly_frozen == 0u) break;
+        frozen |= newly_frozen;
       }
-      if (newly_frozen == 0u) break;
-      frozen |= newly_frozen;
-    }
 
-    float largest = 0.0;
-    for (uint k = 0u; k < n; ++k) {
-      dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], y) + dq[k];
-      largest = max(largest, abs(dq[k]));
-    }
-    float scale = largest > max_step ? max_step / largest : 1.0;
-    for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
-
-    // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
-    // the FK at q (the reference's way; same values): with SIMD lanes in lockstep, as on lavapipe,
-    // the redo cost every iteration where any lane rejects.
-    vec3 trial_columns[IK_MAX_DOFS];
-    vec3 trial_effector = ik_forward(trial, trial_columns);
-    float trial_err = length(aim - trial_effector);
-    if (trial_err < err) {
+      float largest = 0.0;
       for (uint k = 0u; k < n; ++k) {
-        q[k] = trial[k];
-        columns[k] = trial_columns[k];
+        dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], y) + dq[k];
+        largest = max(largest, abs(dq[k]));
       }
-      effector = trial_effector;
-      err = trial_err;
-      lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
-    } else {
-      lambda *= IK_LAMBDA_GROW;
-      // No step reduces the error even this short: a stationary point (or rounding's floor).
-      if (lambda > lambda_max) break;
-      // At a stationary point of the box no damping finds a better posture: the walk ends here.
-      float gradient[IK_MAX_DOFS];
-      float threshold = ik_position_gradient(columns, aim - effector, gradient);
-      if (ik_stationary_in_box(lower, upper, q, gradient, threshold)) break;
+      float scale = largest > max_step ? max_step / largest : 1.0;
+      for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
+
+      // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
+      // the FK at q (the reference's way; same values): with SIMD lanes in lockstep, as on
+      // lavapipe, the redo cost every iteration where any lane rejects.
+      vec3 trial_columns[IK_MAX_DOFS];
+      vec3 trial_effector = ik_forward(trial, trial_columns);
+      float trial_err = length(aim - trial_effector);
+      if (trial_err < err) {
+        for (uint k = 0u; k < n; ++k) {
+          q[k] = trial[k];
+          columns[k] = trial_columns[k];
+        }
+        effector = trial_effector;
+        err = trial_err;
+        lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
+      } else {
+        lambda *= IK_LAMBDA_GROW;
+        // No step reduces the error even this short: a stationary point (or rounding's floor).
+        if (lambda > lambda_max) break;
+        // At a stationary point of the box no damping finds a better posture: the walk ends here.
+        float gradient[IK_MAX_DOFS];
+        float threshold = ik_position_gradient(columns, aim - effector, gradient);
+        if (ik_stationary_in_box(lower, upper, q, gradient, threshold)) break;
+      }
+      ++step;
+      if (!(err > tolerance && step < IK_CHAIN.max_iterations)) break;
     }
   }
   return err;
@@ -368,10 +385,8 @@ bool ik_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float
 }
 
 // ---- Orientation-aware IK: the mirrors of solve_spd6, rotation_vector, pose_residual,
-// descend_pose and pose_blocked_by_box in ik_solver.hpp. ----
-
-vec4 ik_target_orientation = vec4(0.0, 0.0, 0.0, 1.0);
-float ik_orientation_error = 0.0;
+// descend_pose (ik_pose_descending and ik_pose_trial, below) and pose_blocked_by_box in
+// ik_solver.hpp. ----
 
 // Quaternions as vec4(x, y, z, w): the product a b, and the rotation matrix (glm's mat3_cast).
 vec4 ik_quat_mul(vec4 a, vec4 b) {
@@ -469,108 +484,6 @@ float ik_pose_gradient(vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS], IkPose
   return IK_STATIONARITY * IK_CHAIN.reach * residual.weighted;
 }
 
-// descend_pose: ik_descend with 6 rows, the orientation rows w axis_k against w e_o.
-float ik_descend_pose(vec3 aim, mat3 goal, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
-                      float anchor[IK_MAX_DOFS], inout float q[IK_MAX_DOFS],
-                      inout vec3 columns[IK_MAX_DOFS], inout vec3 axes[IK_MAX_DOFS],
-                      inout vec3 effector, inout mat3 rotation, inout uint iterations,
-                      out bool converged) {
-  uint n = IK_DOF_COUNT;
-  float reach = IK_CHAIN.reach;
-  float max_step = IK_CHAIN.max_step;
-  float lambda_min = IK_LAMBDA_MIN * reach;
-  float lambda_max = IK_LAMBDA_MAX * reach;
-  float error_clamp = IK_ERROR_CLAMP * reach;
-  float null_scale = IK_NULL_ERROR_SCALE * reach;
-  float w = IK_CHAIN.orientation_weight;
-
-  float dq[IK_MAX_DOFS];
-  float trial[IK_MAX_DOFS];
-  float swivel[IK_MAX_DOFS];
-  bool hinted = IK_HINTED;
-  IkPoseResidual residual = ik_pose_residual(aim, goal, effector, rotation);
-  float lambda = lambda_min;
-  for (uint step = 0u; !residual.converged && step < IK_CHAIN.max_iterations; ++step) {
-    ++iterations;
-    vec3 ep = residual.position;
-    float position_error = length(ep);
-    if (position_error > error_clamp) ep *= error_clamp / position_error;
-    vec3 eo = residual.orientation;
-    float angle = length(eo);
-    if (angle > IK_ORIENTATION_CLAMP) eo *= IK_ORIENTATION_CLAMP / angle;
-    eo *= w;
-    float damping = lambda_min / lambda;
-    float pull =
-        IK_CHAIN.null_space_gain * min(1.0, residual.weighted / null_scale) * damping * damping;
-    if (hinted) ik_elbow_gradient(q, swivel);
-
-    uint frozen = 0u;
-    vec3 yp;
-    vec3 yo;
-    for (;;) {
-      // J J^T + lambda^2 I by blocks: position rows P, their cross terms Q, orientation rows R.
-      mat3 p_block = mat3(lambda * lambda);
-      mat3 q_block = mat3(0.0);
-      mat3 r_block = mat3(lambda * lambda);
-      vec3 bp = ep;
-      vec3 bo = eo;
-      for (uint k = 0u; k < n; ++k) {
-        if (((frozen >> k) & 1u) != 0u) continue;
-        vec3 wa = w * axes[k];
-        p_block += outerProduct(columns[k], columns[k]);
-        q_block += outerProduct(columns[k], wa);
-        r_block += outerProduct(wa, wa);
-        float free_motion = anchor[k] - q[k];
-        dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
-        bp -= columns[k] * dq[k];
-        bo -= wa * dq[k];
-      }
-      ik_solve_spd6(p_block, q_block, r_block, bp, bo, yp, yo);
-      uint newly_frozen = 0u;
-      for (uint k = 0u; k < n; ++k) {
-        if (((frozen >> k) & 1u) != 0u) continue;
-        float step_k = dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
-        if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
-          newly_frozen |= 1u << k;
-        }
-      }
-      if (newly_frozen == 0u) break;
-      frozen |= newly_frozen;
-    }
-
-    float largest = 0.0;
-    for (uint k = 0u; k < n; ++k) {
-      dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
-      largest = max(largest, abs(dq[k]));
-    }
-    float scale = largest > max_step ? max_step / largest : 1.0;
-    for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
-
-    // As in ik_descend, the trial's FK goes to its own arrays: a rejection keeps q's.
-    vec3 trial_columns[IK_MAX_DOFS];
-    vec3 trial_axes[IK_MAX_DOFS];
-    mat3 trial_rotation;
-    vec3 trial_effector = ik_forward_pose(trial, trial_columns, trial_axes, trial_rotation);
-    IkPoseResidual trial_residual = ik_pose_residual(aim, goal, trial_effector, trial_rotation);
-    if (trial_residual.weighted < residual.weighted) {
-      for (uint k = 0u; k < n; ++k) {
-        q[k] = trial[k];
-        columns[k] = trial_columns[k];
-        axes[k] = trial_axes[k];
-      }
-      effector = trial_effector;
-      rotation = trial_rotation;
-      residual = trial_residual;
-      lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
-    } else {
-      lambda *= IK_LAMBDA_GROW;
-      if (lambda > lambda_max) break;
-    }
-  }
-  converged = residual.converged;
-  return residual.weighted;
-}
-
 // pose_blocked_by_box: the LIMIT_BOUND test on the weighted residual.
 bool ik_pose_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
                             float q[IK_MAX_DOFS], vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS],
@@ -578,6 +491,93 @@ bool ik_pose_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
   float gradient[IK_MAX_DOFS];
   float threshold = ik_pose_gradient(columns, axes, residual, gradient);
   return ik_held_by_box(lower, upper, q, gradient, threshold);
+}
+
+// ---- The orientation-aware descent one iteration at a time, for a caller that steps each lane's
+// own frame (ik.comp): descend_pose's loop test and body. ----
+
+// Whether descend_pose takes another iteration at this residual: not converged, under the
+// iteration cap, and the damping not yet past IK_LAMBDA_MAX x reach (stalled).
+bool ik_pose_descending(IkPoseResidual residual, uint step, bool stalled) {
+  return !residual.converged && step < IK_CHAIN.max_iterations && !stalled;
+}
+
+// One iteration of descend_pose up to its trial posture: ik_descend's damped least-squares step
+// with 6 rows (the orientation rows w axis_k against w e_o) and damping lambda from q (columns,
+// axes and residual at q), the null-space pull toward anchor (and the elbow hint's swivel), DOFs
+// that sit on a bound of [lower, upper] and push out frozen, the step scaled to max_step and
+// clamped into the box. The caller evaluates the trial (ik_forward_pose, ik_pose_residual) and
+// accepts it if its weighted residual is smaller (lambda halves, down to IK_LAMBDA_MIN x reach)
+// or rejects it (lambda x IK_LAMBDA_GROW). descending false: the freeze loop ends after one pass
+// (the caller ignores trial).
+void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float lower[IK_MAX_DOFS],
+                   float upper[IK_MAX_DOFS], float anchor[IK_MAX_DOFS], float q[IK_MAX_DOFS],
+                   vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS],
+                   out float trial[IK_MAX_DOFS]) {
+  uint n = IK_DOF_COUNT;
+  float reach = IK_CHAIN.reach;
+  float max_step = IK_CHAIN.max_step;
+  float lambda_min = IK_LAMBDA_MIN * reach;
+  float error_clamp = IK_ERROR_CLAMP * reach;
+  float null_scale = IK_NULL_ERROR_SCALE * reach;
+  float w = IK_CHAIN.orientation_weight;
+  bool hinted = IK_HINTED;
+
+  float dq[IK_MAX_DOFS];
+  float swivel[IK_MAX_DOFS];
+  vec3 ep = residual.position;
+  float position_error = length(ep);
+  if (position_error > error_clamp) ep *= error_clamp / position_error;
+  vec3 eo = residual.orientation;
+  float angle = length(eo);
+  if (angle > IK_ORIENTATION_CLAMP) eo *= IK_ORIENTATION_CLAMP / angle;
+  eo *= w;
+  float damping = lambda_min / lambda;
+  float pull =
+      IK_CHAIN.null_space_gain * min(1.0, residual.weighted / null_scale) * damping * damping;
+  if (hinted) ik_elbow_gradient(q, swivel);
+
+  uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
+  vec3 yp;
+  vec3 yo;
+  for (;;) {
+    // J J^T + lambda^2 I by blocks: position rows P, their cross terms Q, orientation rows R.
+    mat3 p_block = mat3(lambda * lambda);
+    mat3 q_block = mat3(0.0);
+    mat3 r_block = mat3(lambda * lambda);
+    vec3 bp = ep;
+    vec3 bo = eo;
+    for (uint k = 0u; k < n; ++k) {
+      if (((frozen >> k) & 1u) != 0u) continue;
+      vec3 wa = w * axes[k];
+      p_block += outerProduct(columns[k], columns[k]);
+      q_block += outerProduct(columns[k], wa);
+      r_block += outerProduct(wa, wa);
+      float free_motion = anchor[k] - q[k];
+      dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
+      bp -= columns[k] * dq[k];
+      bo -= wa * dq[k];
+    }
+    ik_solve_spd6(p_block, q_block, r_block, bp, bo, yp, yo);
+    uint newly_frozen = 0u;
+    for (uint k = 0u; k < n; ++k) {
+      if (((frozen >> k) & 1u) != 0u) continue;
+      float step_k = dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
+      if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
+        newly_frozen |= 1u << k;
+      }
+    }
+    if (!descending || newly_frozen == 0u) break;
+    frozen |= newly_frozen;
+  }
+
+  float largest = 0.0;
+  for (uint k = 0u; k < n; ++k) {
+    dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
+    largest = max(largest, abs(dq[k]));
+  }
+  float scale = largest > max_step ? max_step / largest : 1.0;
+  for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
 }
 
 uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
@@ -612,16 +612,6 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
     anchor[k] = q[k];
   }
 
-  // Orientation-aware: the goal of the last frame's rotation in the base frame, and the warm
-  // start's FK with the axes and the rotation.
-  vec3 axes[IK_MAX_DOFS];
-  mat3 rotation = mat3(1.0);
-  mat3 goal_rotation = mat3(1.0);
-  if (IK_ORIENTED) {
-    goal_rotation = transpose(mat3(base)) * ik_quat_to_mat3(ik_target_orientation);
-    effector = ik_forward_pose(q, columns, axes, rotation);
-  }
-
   // Starts in order: the warm start, the rest posture, the seeds; each clamped into the box.
   // Restarts only within the aim radius, while the clip's restart budget lasts, and not near the
   // target of the last frame whose restarts all failed.
@@ -631,29 +621,13 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
   bool best_converged = false;
   bool last_is_best = true;
   iterations = 0u;
-  for (uint start = 0u; start < 2u + IK_SEED_STARTS; ++start) {
-    if (start > 0u && (!retry || restart_budget == 0u)) break;
+  for (uint start = 0u;; ++start) {
     if (start > 0u) {
-      for (uint k = 0u; k < n; ++k) {
-        float value = start == 1u ? IK_CHAIN.dofs[k].limits_rest.z
-                                  : ik_seed_start(start - 2u, k, lower[k], upper[k]);
-        q[k] = clamp(value, lower[k], upper[k]);
-      }
-      if (IK_ORIENTED) {
-        effector = ik_forward_pose(q, columns, axes, rotation);
-      } else {
-        effector = ik_forward(q, columns);
-      }
+      for (uint k = 0u; k < n; ++k) q[k] = ik_start_value(start, k, lower[k], upper[k]);
+      effector = ik_forward(q, columns);
     }
-    float err;
-    bool start_converged;
-    if (IK_ORIENTED) {
-      err = ik_descend_pose(aim, goal_rotation, lower, upper, anchor, q, columns, axes, effector,
-                            rotation, iterations, start_converged);
-    } else {
-      err = ik_descend(aim, lower, upper, anchor, q, columns, effector, iterations);
-      start_converged = err <= tolerance;
-    }
+    float err = ik_descend(aim, lower, upper, anchor, q, columns, effector, iterations);
+    bool start_converged = err <= tolerance;
     if (start > 0u) restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
     last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
     if (last_is_best) {
@@ -661,28 +635,20 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
       best_converged = start_converged;
       for (uint k = 0u; k < n; ++k) best[k] = q[k];
     }
-    if (best_converged) break;
+    // The next start's test closes the body, as ik_descend's.
+    if (best_converged || start + 1u >= 2u + IK_SEED_STARTS || !retry || restart_budget == 0u) {
+      break;
+    }
   }
   if (!last_is_best) {
     for (uint k = 0u; k < n; ++k) q[k] = best[k];
-    if (IK_ORIENTED) {
-      effector = ik_forward_pose(q, columns, axes, rotation);
-    } else {
-      effector = ik_forward(q, columns);
-    }
+    effector = ik_forward(q, columns);
   }
 
   if (retry && !best_converged) failed_target = vec4(target, 1.0);
   error = length(goal - effector);
-  bool held;
-  if (IK_ORIENTED) {
-    IkPoseResidual residual = ik_pose_residual(aim, goal_rotation, effector, rotation);
-    ik_orientation_error = length(residual.orientation);
-    held = ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual);
-  } else {
-    held =
-        !beyond && !best_converged && ik_blocked_by_box(lower, upper, q, columns, aim - effector);
-  }
+  bool held =
+      !beyond && !best_converged && ik_blocked_by_box(lower, upper, q, columns, aim - effector);
   if (beyond) return IK_UNREACHABLE;
   if (best_converged) return IK_CONVERGED;
   if (held) return IK_LIMIT_BOUND;
