@@ -98,6 +98,38 @@ const uint IK_RESTART_BUDGET = 2048u;
 const float IK_TIE_RELATIVE = 1e-3;
 const float IK_RETRY_TRAVEL = 0.05;
 
+// DOF k's rotation axis, 0 to 2 (local x, y, z).
+uint ik_axis(uint k) {
+#ifdef IK_AXES
+  return (IK_AXES >> (2u * k)) & 3u;
+#else
+  return uint(IK_CHAIN.dofs[k].offset_axis.w);
+#endif
+}
+
+// turn in C++: turns the frame r by `angle` about its own axis `axis` (right-handed: only the
+// other two columns change) and returns that axis. Branches on the axis are uniform (one chain per
+// dispatch) and keep the column indices constant.
+vec3 ik_turn(inout mat3 r, uint axis, float angle) {
+  float c = cos(angle);
+  float s = sin(angle);
+  if (axis == 0u) {
+    vec3 ri = r[1];
+    r[1] = c * ri + s * r[2];
+    r[2] = c * r[2] - s * ri;
+    return r[0];
+  } else if (axis == 1u) {
+    vec3 ri = r[2];
+    r[2] = c * ri + s * r[0];
+    r[0] = c * r[0] - s * ri;
+    return r[1];
+  }
+  vec3 ri = r[0];
+  r[0] = c * ri + s * r[1];
+  r[1] = c * r[1] - s * ri;
+  return r[2];
+}
+
 // Forward kinematics and the Jacobian in one pass, in the base frame. Returns the effector;
 // columns[k] = axis_k x (effector - joint_k), axes[k] = axis_k (the angular Jacobian's columns),
 // rotation = the last frame's rotation.
@@ -108,33 +140,8 @@ vec3 ik_forward_pose(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS],
   vec3 t = vec3(0.0);
   uint n = IK_DOF_COUNT;
   for (uint k = 0u; k < n; ++k) {
-    vec4 offset_axis = IK_CHAIN.dofs[k].offset_axis;
-    t += r * offset_axis.xyz;
-    float c = cos(q[k]);
-    float s = sin(q[k]);
-    // Right-handed rotation about local axis a: only the other two columns change. Branches on the
-    // axis are uniform (one chain per dispatch) and keep the column indices constant.
-#ifdef IK_AXES
-    uint axis = (IK_AXES >> (2u * k)) & 3u;
-#else
-    uint axis = uint(offset_axis.w);
-#endif
-    if (axis == 0u) {
-      vec3 ri = r[1];
-      r[1] = c * ri + s * r[2];
-      r[2] = c * r[2] - s * ri;
-      columns[k] = r[0];
-    } else if (axis == 1u) {
-      vec3 ri = r[2];
-      r[2] = c * ri + s * r[0];
-      r[0] = c * r[0] - s * ri;
-      columns[k] = r[1];
-    } else {
-      vec3 ri = r[0];
-      r[0] = c * ri + s * r[1];
-      r[1] = c * r[1] - s * ri;
-      columns[k] = r[2];
-    }
+    t += r * IK_CHAIN.dofs[k].offset_axis.xyz;
+    columns[k] = ik_turn(r, ik_axis(k), q[k]);
     joints[k] = t;
     axes[k] = columns[k];
   }
@@ -191,7 +198,7 @@ float ik_start_value(uint start, uint k, float lower, float upper) {
 
 // The elbow hint's term at q (elbow_gradient in C++): swivel[k] = weight d . (axis_k x
 // (elbow - joint_k)) / reach before the elbow DOF, 0 from it on; d the hint's direction, or the
-// unit vector from the elbow toward its point. FK up to the elbow, as in ik_forward.
+// unit vector from the elbow toward its point. FK up to the elbow, by ik_forward's turns.
 void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
   uint n = IK_DOF_COUNT;
   uint elbow = IK_CHAIN.elbow_dof;
@@ -201,32 +208,9 @@ void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
   mat3 r = mat3(1.0);
   vec3 t = vec3(0.0);
   for (uint k = 0u; k < n; ++k) {
-    vec4 offset_axis = IK_CHAIN.dofs[k].offset_axis;
-    t += r * offset_axis.xyz;
+    t += r * IK_CHAIN.dofs[k].offset_axis.xyz;
     if (k == elbow) break;
-    float c = cos(q[k]);
-    float s = sin(q[k]);
-#ifdef IK_AXES
-    uint axis = (IK_AXES >> (2u * k)) & 3u;
-#else
-    uint axis = uint(offset_axis.w);
-#endif
-    if (axis == 0u) {
-      vec3 ri = r[1];
-      r[1] = c * ri + s * r[2];
-      r[2] = c * r[2] - s * ri;
-      axes[k] = r[0];
-    } else if (axis == 1u) {
-      vec3 ri = r[2];
-      r[2] = c * ri + s * r[0];
-      r[0] = c * r[0] - s * ri;
-      axes[k] = r[1];
-    } else {
-      vec3 ri = r[0];
-      r[0] = c * ri + s * r[1];
-      r[1] = c * r[1] - s * ri;
-      axes[k] = r[2];
-    }
+    axes[k] = ik_turn(r, ik_axis(k), q[k]);
     joints[k] = t;
   }
   vec3 d = IK_CHAIN.elbow_hint.xyz;

@@ -74,6 +74,20 @@ using Vec3 = glm::vec<3, T, glm::defaultp>;
 template <class T>
 using Mat3 = glm::mat<3, 3, T, glm::defaultp>;
 
+// Turns the frame r by `angle` about its own axis `axis` (right-handed: only the other two columns
+// change) and returns that axis, a column of the turned frame.
+template <class T>
+Vec3<T> turn(Mat3<T>& r, int axis, T angle) {
+  const T c = std::cos(angle);
+  const T s = std::sin(angle);
+  const int i = (axis + 1) % 3;
+  const int j = (axis + 2) % 3;
+  const Vec3<T> ri = r[i];
+  r[i] = c * ri + s * r[j];
+  r[j] = c * r[j] - s * ri;
+  return r[axis];
+}
+
 // Forward kinematics and the Jacobian in one pass, in the base frame (the first DOF's offset is
 // from the base origin). Fills columns[k] = axis_k x (effector - joint_k) when columns is not
 // empty; joints is scratch. With `axes` (and columns) also the rotation axes axis_k, the angular
@@ -81,24 +95,17 @@ using Mat3 = glm::mat<3, 3, T, glm::defaultp>;
 template <class T>
 Vec3<T> forward(const ChainModel& chain, const T* q, Vec3<T>* columns, Vec3<T>* joints,
                 Vec3<T>* axes = nullptr, Mat3<T>* rotation = nullptr) {
-  glm::mat<3, 3, T, glm::defaultp> r(T(1));
+  Mat3<T> r(T(1));
   Vec3<T> t(T(0));
   const std::size_t n = chain.dofs.size();
   for (std::size_t k = 0; k < n; ++k) {
     const ChainDof& dof = chain.dofs[k];
     t += r * Vec3<T>(dof.offset);
-    const T c = std::cos(q[k]);
-    const T s = std::sin(q[k]);
-    // Right-handed rotation about local axis a: only the other two columns change.
-    const int i = (dof.axis + 1) % 3;
-    const int j = (dof.axis + 2) % 3;
-    const Vec3<T> ri = r[i];
-    r[i] = c * ri + s * r[j];
-    r[j] = c * r[j] - s * ri;
+    const Vec3<T> axis = turn(r, dof.axis, q[k]);
     if (columns != nullptr) {
-      columns[k] = r[dof.axis];
+      columns[k] = axis;
       joints[k] = t;
-      if (axes != nullptr) axes[k] = r[dof.axis];
+      if (axes != nullptr) axes[k] = axis;
     }
   }
   if (rotation != nullptr) *rotation = r;
@@ -211,25 +218,18 @@ T seed_start(std::uint32_t seed, std::size_t k, T lower, T upper) {
 // The elbow hint's term at q: swivel_k = weight d . (axis_k x (elbow - joint_k)) / reach for
 // the DOFs before the elbow, 0 from it on, with d the hint's direction or the unit vector from the
 // elbow toward its point: the gradient of d . elbow, the elbow's motion along d. FK up to the
-// elbow, the rotations as in forward().
+// elbow, by forward()'s turns.
 template <class T>
 void elbow_gradient(const ChainModel& chain, const ElbowHint& hint, T weight, const T* q, T reach,
                     std::array<T, kMaxChainDofs>& swivel) {
   std::array<Vec3<T>, kMaxChainDofs> axes, joints;
-  glm::mat<3, 3, T, glm::defaultp> r(T(1));
+  Mat3<T> r(T(1));
   Vec3<T> t(T(0));
   for (std::uint32_t k = 0; k <= hint.dof; ++k) {
     const ChainDof& dof = chain.dofs[k];
     t += r * Vec3<T>(dof.offset);
     if (k == hint.dof) break;
-    const T c = std::cos(q[k]);
-    const T s = std::sin(q[k]);
-    const int i = (dof.axis + 1) % 3;
-    const int j = (dof.axis + 2) % 3;
-    const Vec3<T> ri = r[i];
-    r[i] = c * ri + s * r[j];
-    r[j] = c * r[j] - s * ri;
-    axes[k] = r[dof.axis];
+    axes[k] = turn(r, dof.axis, q[k]);
     joints[k] = t;
   }
   Vec3<T> d(hint.value);
