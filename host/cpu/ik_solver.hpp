@@ -407,7 +407,9 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
 // and the orientation error's rotation vector e_o (clamped to kOrientationClamp) times the weight
 // w, whose Jacobian rows are w axis_k (a world-frame turn about axis_k turns the last frame by as
 // much). J J^T + lambda^2 I is 6 x 6 (solve_spd6). Errors, acceptance and the pull use the weighted
-// residual; the loop ends when the pose converges (PoseResidual::converged). effector, rotation,
+// residual; the loop ends when the pose converges (PoseResidual::converged), or at lambda_max: it
+// keeps the damping walk (with descend's stationary cut, the float solve's agreement with this
+// one fell to 47 of 5019 residuals worse on a hard job, near verify's 1%). effector, rotation,
 // columns and axes are at q on entry and at the best posture on return. Returns the weighted
 // residual; `converged` says whether it converged.
 template <class T>
