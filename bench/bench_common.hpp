@@ -126,9 +126,9 @@ inline constexpr double kDecodeFlopsPerPoint = 18.0;
 // reads stay in cache.
 inline constexpr double kDecodeBytesPerPoint = 12.0;
 
-// Per IK iteration of shaders/ik_solve.glsl's ik_descend (position only, no elbow hint) for a
-// chain of `dofs` DOFs, on its common path (error within the clamp, the freeze loop's one pass
-// with no DOF frozen, step within max_step):
+// Per IK iteration of shaders/ik_solve.glsl's solve_frame (position only, no elbow hint: the step
+// of ik_position_trial, the trial's FK and error) for a chain of `dofs` DOFs, on its common path
+// (error within the clamp, the freeze loop's one pass with no DOF frozen, step within max_step):
 //   error vector 3, damping 1, null-space pull 4, lambda^2 1; per DOF: J J^T terms 12, the pull's
 //   dq 2, rhs update 6;  ik_solve_spd3: cofactors 18, determinant 5, adj(A) b 15, divide 3 = 41;
 //   per DOF: freeze check dot + dq 6, final dq 6, trial q 2;  ik_forward at the trial: per DOF
@@ -143,9 +143,9 @@ inline constexpr double ik_flops_per_iteration(std::uint64_t dofs) {
 }
 // Per frame outside the iterations (ik.comp and solve_frame; the warm start converges, so no
 // restart and no failed target to compare with): decode the target 18, goal into the base frame
-// 18, aim 17 (distance to the pivot 9, aim radius 1, the clamped aim 7), ik_descend's constants 4,
+// 18, aim 17 (distance to the pivot 9, aim radius 1, the clamped aim 7), the descent's constants 4,
 // starting error 9, final error 9 = 75; the velocity box 3 per DOF (frames after a clip's first).
-// A restart adds its start (FK 50 per DOF + 18, a seed's levels 5 per DOF more), ik_descend's
+// A restart adds its start (FK 50 per DOF + 18, a seed's levels 5 per DOF more), the descent's
 // constants and starting error 13, and its iterations, which the iteration count includes.
 inline constexpr double ik_flops_per_frame(std::uint64_t dofs) {
   return 75.0 + 3.0 * static_cast<double>(dofs);

@@ -74,43 +74,18 @@ IkChainGpu ik_chain;
 // the hand output took three per-lane loads from memory on lavapipe.
 #include "decode.glsl"
 
-// A lane's mode between steps.
-const uint DESCEND = 0u;  // the start's descent goes on
-const uint RESTART = 1u;  // the next step evaluates start `start`
-const uint RESTORE = 2u;  // the next step evaluates best (no restart found a better posture)
-const uint FINISH = 3u;   // the frame is solved: the next phase writes it and sets up the next one
-const uint SETUP = 4u;    // the phase sets up frame f (the clip's first, or after a FINISH)
-const uint DONE = 5u;     // the clip's frames are all written
-
-// The end of a start whose descent is over: keep it if best, then the next start (the rest
-// posture, then the seeds: only within the aim radius, while the clip's restart budget lasts, and
-// not near the target of the last frame whose restarts all failed: retry), or the frame's end,
-// restoring the best posture if a later start left q elsewhere.
-void end_start(IkPoseResidual residual, float q[DOFS], uint max_iterations, bool retry,
-               inout uint start, inout uint restart_budget, inout float best[DOFS],
-               inout float best_err, inout bool best_converged, inout bool last_is_best,
-               out uint mode) {
-  const float err = residual.weighted;
-  if (start > 0u) restart_budget -= min(restart_budget, max_iterations);
-  last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
-  if (last_is_best) {
-    best_err = err;
-    best_converged = residual.converged;
-    for (uint k = 0u; k < DOFS; ++k) best[k] = q[k];
-  }
-  ++start;
-  const bool again =
-      !best_converged && start < 2u + IK_SEED_STARTS && retry && restart_budget != 0u;
-  mode = again ? RESTART : (last_is_best ? FINISH : RESTORE);
-}
+// A lane's modes beside ik_solve.glsl's (IK_DESCEND .. IK_FINISH) in the stepped pose solve.
+const uint SETUP = 4u;  // the phase sets up frame f (the clip's first, or after an IK_FINISH)
+const uint DONE = 5u;   // the clip's frames are all written
 
 // Position-only: the clip's frames in order, each solved by solve_frame, warm-started from the
 // previous frame's solution. The lanes of a subgroup go frame by frame together (each frame costs
 // the subgroup its slowest lane's iterations): the friendly job's lanes need about the same
 // iterations per frame (bench_ik: lane efficiency 0.91). Stepping each lane's own frames as
 // solve_clip_pose does measured 0.88-1.00x the frame loop's frame-solves per CPU second there on
-// lavapipe (1.08-1.23x on the hard job), before the loop tests of ik_descend and solve_frame
-// moved to the end of their bodies, which gained the frame loop another 1.2x there.
+// lavapipe (1.08-1.23x on the hard job), before solve_frame's loop tests moved to the end of
+// their bodies (the frame loop another 1.2x there) and its restarts and restore shared the
+// descent's FK (1.12x per wall second, 1.18x per CPU second there; the hard job unchanged).
 void solve_clip_position(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n) {
   float q[DOFS];
   for (uint k = 0u; k < DOFS; ++k) q[k] = ik_chain.dofs[k].limits_rest.z;
@@ -189,7 +164,7 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
     // Transitions, no FK: finish and set up frames (a frame whose warm start converges at once
     // is finished in the same phase).
     for (;;) {
-      if (mode == FINISH) {
+      if (mode == IK_FINISH) {
         if (retry && !best_converged) failed_target = vec4(target, 1.0);
         const bool held = ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual);
         const uint status = beyond           ? IK_UNREACHABLE
@@ -241,13 +216,13 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
         lambda = lambda_min;
         step = 0u;
         stalled = false;
-        mode = DESCEND;
+        mode = IK_DESCEND;
         if (!ik_pose_descending(residual, step, stalled)) {
-          end_start(residual, q, ik_chain.max_iterations, retry, start, restart_budget, best,
-                    best_err, best_converged, last_is_best, mode);
+          ik_end_start(residual.weighted, residual.converged, q, retry, start, restart_budget, best,
+                       best_err, best_converged, last_is_best, mode);
         }
       }
-      if (mode != FINISH) break;
+      if (mode != IK_FINISH) break;
     }
     if (mode == DONE) break;
 
@@ -265,13 +240,13 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
     const uint enough = max(1u, lanes / 4u);
     for (;;) {
       float trial[DOFS];
-      ik_pose_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
+      ik_pose_trial(mode == IK_DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
                     trial);
       float candidate[DOFS];
       for (uint k = 0u; k < DOFS; ++k) {
-        candidate[k] = mode == DESCEND   ? trial[k]
-                       : mode == RESTART ? ik_start_value(start, k, lower[k], upper[k])
-                                         : best[k];
+        candidate[k] = mode == IK_DESCEND   ? trial[k]
+                       : mode == IK_RESTART ? ik_start_value(start, k, lower[k], upper[k])
+                                            : best[k];
       }
       // The trial's FK goes to its own arrays, so a rejection keeps q's instead of redoing the FK
       // at q (the reference's way; same values).
@@ -282,7 +257,7 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
           ik_forward_pose(candidate, candidate_columns, candidate_axes, candidate_rotation);
       const IkPoseResidual candidate_residual =
           ik_pose_residual(aim, goal_rotation, candidate_effector, candidate_rotation);
-      const bool take = mode != DESCEND || candidate_residual.weighted < residual.weighted;
+      const bool take = mode != IK_DESCEND || candidate_residual.weighted < residual.weighted;
       if (take) {
         for (uint k = 0u; k < DOFS; ++k) {
           q[k] = candidate[k];
@@ -293,7 +268,7 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
         rotation = candidate_rotation;
         residual = candidate_residual;
       }
-      if (mode == DESCEND) {
+      if (mode == IK_DESCEND) {
         ++step;
         if (take) {
           lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
@@ -302,21 +277,21 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
           // No step reduces the error even this short: a stationary point (or rounding's floor).
           stalled = lambda > lambda_max;
         }
-      } else if (mode == RESTART) {
+      } else if (mode == IK_RESTART) {
         lambda = lambda_min;
         step = 0u;
         stalled = false;
-        mode = DESCEND;
+        mode = IK_DESCEND;
       } else {
-        mode = FINISH;
+        mode = IK_FINISH;
       }
-      if (mode == DESCEND && !ik_pose_descending(residual, step, stalled)) {
-        end_start(residual, q, ik_chain.max_iterations, retry, start, restart_budget, best,
-                  best_err, best_converged, last_is_best, mode);
+      if (mode == IK_DESCEND && !ik_pose_descending(residual, step, stalled)) {
+        ik_end_start(residual.weighted, residual.converged, q, retry, start, restart_budget, best,
+                     best_err, best_converged, last_is_best, mode);
       }
       // The exits close the body: every lane has a step to take on entry, and lavapipe runs a
       // loop's body once more under an empty mask when every lane leaves it at the top.
-      if (mode == FINISH) break;
+      if (mode == IK_FINISH) break;
       if (lanes - subgroupBallotBitCount(subgroupBallot(true)) >= enough) break;
     }
   }

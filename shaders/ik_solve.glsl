@@ -26,8 +26,9 @@
 //   caller runs the loops itself from the pieces: per iteration of a start's descent,
 //   ik_pose_descending (whether to take another) and ik_pose_trial (the step to a trial posture),
 //   then ik_forward_pose and ik_pose_residual at the trial and the acceptance; the starts as in
-//   solve_frame (ik_start_value), the status by ik_pose_blocked_by_box (ik.comp, which steps each
-//   lane's own frame: the 6-row solve takes many more iterations per frame, and varies more).
+//   solve_frame (ik_start_value, ik_end_start), the status by ik_pose_blocked_by_box (ik.comp,
+//   which steps each lane's own frame: the 6-row solve takes many more iterations per frame, and
+//   varies more).
 //
 //   uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS],
 //                    inout vec3 effector, vec3 target, mat4 base, float step_time,
@@ -256,106 +257,75 @@ float ik_position_gradient(vec3 columns[IK_MAX_DOFS], vec3 residual,
   return IK_STATIONARITY * IK_CHAIN.reach * length(residual);
 }
 
-// Damped least squares from q inside the box [lower, upper], with effector and columns at q;
-// on return they are at the best posture found. Returns |aim - effector|; adds to iterations.
-float ik_descend(vec3 aim, float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
-                 float anchor[IK_MAX_DOFS], inout float q[IK_MAX_DOFS],
-                 inout vec3 columns[IK_MAX_DOFS], inout vec3 effector, inout uint iterations) {
+// Whether a DOF at value q on a bound of [lower, upper] is pushed out by a step of `step`: the
+// freeze test of the descents.
+bool ik_pushes_out(float q, float lower, float upper, float step) {
+  return (q <= lower && step < 0.0) || (q >= upper && step > 0.0);
+}
+
+// One iteration of descend (ik_solver.hpp) up to its trial posture: the damped-least-squares
+// step with damping lambda from q (columns and effector at q, err = |aim - effector|), the
+// null-space pull toward anchor (and the elbow hint's swivel), DOFs that sit on a bound of
+// [lower, upper] and push out frozen, the step scaled to max_step and clamped into the box. The
+// caller evaluates the trial and accepts it if its error is smaller (solve_frame). descending
+// false: the freeze loop ends after one pass (the caller ignores trial).
+void ik_position_trial(bool descending, vec3 aim, float err, float lambda, float lower[IK_MAX_DOFS],
+                       float upper[IK_MAX_DOFS], float anchor[IK_MAX_DOFS], float q[IK_MAX_DOFS],
+                       vec3 columns[IK_MAX_DOFS], vec3 effector, out float trial[IK_MAX_DOFS]) {
   uint n = IK_DOF_COUNT;
   float reach = IK_CHAIN.reach;
-  float tolerance = IK_CHAIN.tolerance;
   float max_step = IK_CHAIN.max_step;
   float lambda_min = IK_LAMBDA_MIN * reach;
-  float lambda_max = IK_LAMBDA_MAX * reach;
   float error_clamp = IK_ERROR_CLAMP * reach;
   float null_scale = IK_NULL_ERROR_SCALE * reach;
+  bool hinted = IK_HINTED;
 
   float dq[IK_MAX_DOFS];
-  float trial[IK_MAX_DOFS];
   float swivel[IK_MAX_DOFS];
-  bool hinted = IK_HINTED;
-  float err = length(aim - effector);
-  float lambda = lambda_min;
-  // The loop's test closes its body: lavapipe tests a loop's mask at the end of each pass, so a
-  // test at the top cost every descent one more pass under an empty mask. Lanes that need no
-  // iteration sit out under the if.
-  if (err > tolerance && IK_CHAIN.max_iterations > 0u) {
-    for (uint step = 0u;;) {
-      ++iterations;
-      vec3 e = aim - effector;
-      if (err > error_clamp) e *= error_clamp / err;
-      float damping = lambda_min / lambda;
-      float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
-      if (hinted) ik_elbow_gradient(q, swivel);
+  vec3 e = aim - effector;
+  if (err > error_clamp) e *= error_clamp / err;
+  float damping = lambda_min / lambda;
+  float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
+  if (hinted) ik_elbow_gradient(q, swivel);
 
-      uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
-      vec3 y;
-      for (;;) {
-        float l2 = lambda * lambda;
-        float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
-        vec3 rhs = e;
-        for (uint k = 0u; k < n; ++k) {
-          if (((frozen >> k) & 1u) != 0u) continue;
-          vec3 jk = columns[k];
-          a00 += jk.x * jk.x;
-          a01 += jk.x * jk.y;
-          a02 += jk.x * jk.z;
-          a11 += jk.y * jk.y;
-          a12 += jk.y * jk.z;
-          a22 += jk.z * jk.z;
-          float free_motion = anchor[k] - q[k];
-          dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
-          rhs -= jk * dq[k];
-        }
-        y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
-        uint newly_frozen = 0u;
-        for (uint k = 0u; k < n; ++k) {
-          if (((frozen >> k) & 1u) != 0u) continue;
-          float step_k = dot(columns[k], y) + dq[k];
-          if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
-            newly_frozen |= 1u << k;
-          }
-        }
-        if (newly_frozen == 0u) break;
-        frozen |= newly_frozen;
-      }
-
-      float largest = 0.0;
-      for (uint k = 0u; k < n; ++k) {
-        dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], y) + dq[k];
-        largest = max(largest, abs(dq[k]));
-      }
-      float scale = largest > max_step ? max_step / largest : 1.0;
-      for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
-
-      // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
-      // the FK at q (the reference's way; same values): with SIMD lanes in lockstep, as on
-      // lavapipe, the redo cost every iteration where any lane rejects.
-      vec3 trial_columns[IK_MAX_DOFS];
-      vec3 trial_effector = ik_forward(trial, trial_columns);
-      float trial_err = length(aim - trial_effector);
-      if (trial_err < err) {
-        for (uint k = 0u; k < n; ++k) {
-          q[k] = trial[k];
-          columns[k] = trial_columns[k];
-        }
-        effector = trial_effector;
-        err = trial_err;
-        lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
-      } else {
-        lambda *= IK_LAMBDA_GROW;
-        // No step reduces the error even this short: a stationary point (or rounding's floor).
-        if (lambda > lambda_max) break;
-        // At a stationary point of the box no damping finds a better posture: the walk ends here.
-        float gradient[IK_MAX_DOFS];
-        float threshold = ik_position_gradient(columns, aim - effector, gradient);
-        if (ik_stationary_in_box(lower, upper, q, gradient, threshold)) break;
-      }
-      ++step;
-      if (!(err > tolerance && step < IK_CHAIN.max_iterations)) break;
+  uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
+  vec3 y;
+  for (;;) {
+    float l2 = lambda * lambda;
+    float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
+    vec3 rhs = e;
+    for (uint k = 0u; k < n; ++k) {
+      if (((frozen >> k) & 1u) != 0u) continue;
+      vec3 jk = columns[k];
+      a00 += jk.x * jk.x;
+      a01 += jk.x * jk.y;
+      a02 += jk.x * jk.z;
+      a11 += jk.y * jk.y;
+      a12 += jk.y * jk.z;
+      a22 += jk.z * jk.z;
+      float free_motion = anchor[k] - q[k];
+      dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
+      rhs -= jk * dq[k];
     }
+    y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
+    uint newly_frozen = 0u;
+    for (uint k = 0u; k < n; ++k) {
+      if (((frozen >> k) & 1u) != 0u) continue;
+      if (ik_pushes_out(q[k], lower[k], upper[k], dot(columns[k], y) + dq[k])) {
+        newly_frozen |= 1u << k;
+      }
+    }
+    if (!descending || newly_frozen == 0u) break;
+    frozen |= newly_frozen;
   }
-  return err;
+
+  float largest = 0.0;
+  for (uint k = 0u; k < n; ++k) {
+    dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], y) + dq[k];
+    largest = max(largest, abs(dq[k]));
+  }
+  float scale = largest > max_step ? max_step / largest : 1.0;
+  for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
 }
 
 // IK_LIMIT_BOUND's test at q (blocked_by_box in C++): the projected gradient of
@@ -486,9 +456,9 @@ bool ik_pose_descending(IkPoseResidual residual, uint step, bool stalled) {
   return !residual.converged && step < IK_CHAIN.max_iterations && !stalled;
 }
 
-// One iteration of descend_pose up to its trial posture: ik_descend's damped least-squares step
-// with 6 rows (the orientation rows w axis_k against w e_o) and damping lambda from q (columns,
-// axes and residual at q), the null-space pull toward anchor (and the elbow hint's swivel), DOFs
+// One iteration of descend_pose up to its trial posture: ik_position_trial's step with 6 rows
+// (the orientation rows w axis_k against w e_o) and damping lambda from q (columns, axes and
+// residual at q), the null-space pull toward anchor (and the elbow hint's swivel), DOFs
 // that sit on a bound of [lower, upper] and push out frozen, the step scaled to max_step and
 // clamped into the box. The caller evaluates the trial (ik_forward_pose, ik_pose_residual) and
 // accepts it if its weighted residual is smaller (lambda halves, down to IK_LAMBDA_MIN x reach)
@@ -546,8 +516,8 @@ void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float
     uint newly_frozen = 0u;
     for (uint k = 0u; k < n; ++k) {
       if (((frozen >> k) & 1u) != 0u) continue;
-      float step_k = dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
-      if ((q[k] <= lower[k] && step_k < 0.0) || (q[k] >= upper[k] && step_k > 0.0)) {
+      if (ik_pushes_out(q[k], lower[k], upper[k],
+                        dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k])) {
         newly_frozen |= 1u << k;
       }
     }
@@ -562,6 +532,33 @@ void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float
   }
   float scale = largest > max_step ? max_step / largest : 1.0;
   for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
+}
+
+// A lane's mode between the steps of a frame's solve (solve_frame, and ik.comp's stepped pose
+// solve): each step does one FK, of the posture the mode asks for.
+const uint IK_DESCEND = 0u;  // the start's descent goes on: the step evaluates its trial
+const uint IK_RESTART = 1u;  // the step evaluates start `start`
+const uint IK_RESTORE = 2u;  // the step evaluates best (no later start found a better posture)
+const uint IK_FINISH = 3u;   // the frame is solved
+
+// The end of a start whose descent is over, at error err (converged: within the tolerances):
+// keep it if best, then the next start (the rest posture, then the seeds: only while retry,
+// the clip's restart budget lasts and no start converged), or the frame's end, restoring the
+// best posture if a later start left q elsewhere. Each restart takes max_iterations from the
+// budget, whatever it used.
+void ik_end_start(float err, bool converged, float q[IK_MAX_DOFS], bool retry, inout uint start,
+                  inout uint restart_budget, inout float best[IK_MAX_DOFS], inout float best_err,
+                  inout bool best_converged, inout bool last_is_best, out uint mode) {
+  if (start > 0u) restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
+  last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
+  if (last_is_best) {
+    best_err = err;
+    best_converged = converged;
+    for (uint k = 0u; k < IK_DOF_COUNT; ++k) best[k] = q[k];
+  }
+  ++start;
+  bool again = !best_converged && start < 2u + IK_SEED_STARTS && retry && restart_budget != 0u;
+  mode = again ? IK_RESTART : (last_is_best ? IK_FINISH : IK_RESTORE);
 }
 
 uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
@@ -601,32 +598,97 @@ uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], in
   // target of the last frame whose restarts all failed.
   bool retry = !beyond && (failed_target.w == 0.0 ||
                            length(target - failed_target.xyz) > IK_RETRY_TRAVEL * reach);
+  float lambda_min = IK_LAMBDA_MIN * reach;
+  float lambda_max = IK_LAMBDA_MAX * reach;
+  uint max_iterations = IK_CHAIN.max_iterations;
   float best_err = 0.0;
   bool best_converged = false;
   bool last_is_best = true;
+  uint start = 0u;
   iterations = 0u;
-  for (uint start = 0u;; ++start) {
-    if (start > 0u) {
-      for (uint k = 0u; k < n; ++k) q[k] = ik_start_value(start, k, lower[k], upper[k]);
-      effector = ik_forward(q, columns);
-    }
-    float err = ik_descend(aim, lower, upper, anchor, q, columns, effector, iterations);
-    bool start_converged = err <= tolerance;
-    if (start > 0u) restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
-    last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
-    if (last_is_best) {
-      best_err = err;
-      best_converged = start_converged;
-      for (uint k = 0u; k < n; ++k) best[k] = q[k];
-    }
-    // The next start's test closes the body, as ik_descend's.
-    if (best_converged || start + 1u >= 2u + IK_SEED_STARTS || !retry || restart_budget == 0u) {
-      break;
-    }
+  // The current start's descent (descend in C++).
+  float err = length(aim - effector);
+  float lambda = lambda_min;
+  uint step = 0u;
+  uint mode = IK_DESCEND;
+  if (!(err > tolerance && max_iterations > 0u)) {
+    ik_end_start(err, err <= tolerance, q, retry, start, restart_budget, best, best_err,
+                 best_converged, last_is_best, mode);
   }
-  if (!last_is_best) {
-    for (uint k = 0u; k < n; ++k) q[k] = best[k];
-    effector = ik_forward(q, columns);
+  // A pass per start; in it, one FK per trip, of the posture the lane's mode asks for: a
+  // restart's start or the best restored on the first trip, a descent's trial on the others. On
+  // lavapipe the code under an if runs whether a lane needs it or not, so a restart's FK and the
+  // restore's beside the descent's had cost every frame two more FKs.
+  // Each loop sits in an if (the inner one's always holds): lavapipe (llvmpipe 22.3) read some
+  // values set in a loop's body after the loop from the subgroup's last trip instead of the one
+  // in which the lane left, unless the exit merged them with another path; without the ifs, the
+  // limit-bound test saw Jacobian columns of another posture, and statuses changed with the
+  // clips that shared a subgroup.
+  if (mode != IK_FINISH) {
+    for (;;) {
+      float pending[IK_MAX_DOFS];
+      for (uint k = 0u; k < n; ++k) {
+        pending[k] = mode == IK_RESTART ? ik_start_value(start, k, lower[k], upper[k]) : best[k];
+      }
+      if (mode != IK_FINISH) {
+        for (;;) {
+          float trial[IK_MAX_DOFS];
+          ik_position_trial(mode == IK_DESCEND, aim, err, lambda, lower, upper, anchor, q, columns,
+                            effector, trial);
+          float candidate[IK_MAX_DOFS];
+          for (uint k = 0u; k < n; ++k) candidate[k] = mode == IK_DESCEND ? trial[k] : pending[k];
+          // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
+          // the FK at q (the reference's way; same values).
+          vec3 candidate_columns[IK_MAX_DOFS];
+          vec3 candidate_effector = ik_forward(candidate, candidate_columns);
+          float candidate_err = length(aim - candidate_effector);
+          bool take = mode == IK_RESTART || mode == IK_RESTORE ||
+                      (mode == IK_DESCEND && candidate_err < err);
+          if (take) {
+            for (uint k = 0u; k < n; ++k) {
+              q[k] = candidate[k];
+              columns[k] = candidate_columns[k];
+            }
+            effector = candidate_effector;
+            err = candidate_err;
+          }
+          bool descending = false;
+          if (mode == IK_DESCEND) {
+            ++iterations;
+            ++step;
+            if (take) {
+              lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
+              descending = true;
+            } else {
+              lambda *= IK_LAMBDA_GROW;
+              // No step reduces the error even this short (a stationary point, or rounding's
+              // floor), or q is a stationary point of the box, where no damping finds a better
+              // posture.
+              float gradient[IK_MAX_DOFS];
+              float threshold = ik_position_gradient(columns, aim - effector, gradient);
+              descending = lambda <= lambda_max &&
+                           !ik_stationary_in_box(lower, upper, q, gradient, threshold);
+            }
+            descending = descending && err > tolerance && step < max_iterations;
+          } else if (mode == IK_RESTART) {
+            lambda = lambda_min;
+            step = 0u;
+            mode = IK_DESCEND;
+            descending = err > tolerance && max_iterations > 0u;
+          } else if (mode == IK_RESTORE) {
+            mode = IK_FINISH;
+          }
+          // The exit closes the body: lavapipe tests a loop's mask at the end of each pass, so a
+          // test at the top cost every descent one more pass under an empty mask.
+          if (!descending) break;
+        }
+      }
+      if (mode == IK_DESCEND) {
+        ik_end_start(err, err <= tolerance, q, retry, start, restart_budget, best, best_err,
+                     best_converged, last_is_best, mode);
+      }
+      if (mode == IK_FINISH) break;
+    }
   }
 
   if (retry && !best_converged) failed_target = vec4(target, 1.0);
