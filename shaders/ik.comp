@@ -85,7 +85,7 @@ const uint DONE = 5u;   // the clip's frames are all written
 // solve_clip_pose does measured 0.88-1.00x the frame loop's frame-solves per CPU second there on
 // lavapipe (1.08-1.23x on the hard job), before solve_frame's loop tests moved to the end of
 // their bodies (the frame loop another 1.2x there) and its restarts and restore shared the
-// descent's FK (1.12x per wall second, 1.18x per CPU second there; the hard job unchanged).
+// descent's FK (1.16x there, the hard job unchanged; README, Benchmarks).
 void solve_clip_position(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n) {
   float q[DOFS];
   for (uint k = 0u; k < DOFS; ++k) q[k] = ik_chain.dofs[k].limits_rest.z;
