@@ -126,12 +126,12 @@ inline constexpr double kDecodeFlopsPerPoint = 18.0;
 // reads stay in cache.
 inline constexpr double kDecodeBytesPerPoint = 12.0;
 
-// Per IK iteration of shaders/ik_solve.glsl's solve_frame (position only, no elbow hint: the step
-// of ik_position_trial, the trial's FK and error) for a chain of `dofs` DOFs, on its common path
+// Per IK iteration of shaders/ik.comp's stepped solve (position only, no elbow hint: the step of
+// ik_position_trial, the trial's FK and error) for a chain of `dofs` DOFs, on its common path
 // (error within the clamp, the freeze loop's one pass with no DOF frozen, step within max_step):
 //   error vector 3, damping 1, null-space pull 4, lambda^2 1; per DOF: J J^T terms 12, the pull's
 //   dq 2, rhs update 6;  ik_solve_spd3: cofactors 18, determinant 5, adj(A) b 15, divide 3 = 41;
-//   per DOF: freeze check dot + dq 6, final dq 6, trial q 2;  ik_forward at the trial: per DOF
+//   per DOF: freeze check dot + dq 6, final dq 6, trial q 2;  ik_forward_pose at the trial: per DOF
 //   offset t + r o 18, cos and sin 2, two rotated columns 18, Jacobian column (difference and
 //   cross) 12 = 50, effector 18;  trial error length 9;  lambda update 1.
 // Total: 84 per DOF + 78, i.e. 666 for the 7-DOF arm, for an accepted step. Not counted, as the
@@ -141,8 +141,8 @@ inline constexpr double kDecodeBytesPerPoint = 12.0;
 inline constexpr double ik_flops_per_iteration(std::uint64_t dofs) {
   return 84.0 * static_cast<double>(dofs) + 78.0;
 }
-// Per frame outside the iterations (ik.comp and solve_frame; the warm start converges, so no
-// restart and no failed target to compare with): decode the target 18, goal into the base frame
+// Per frame outside the iterations (ik.comp's frame setup and finish; the warm start converges, so
+// no restart and no failed target to compare with): decode the target 18, goal into the base frame
 // 18, aim 17 (distance to the pivot 9, aim radius 1, the clamped aim 7), the descent's constants 4,
 // starting error 9, final error 9 = 75; the velocity box 3 per DOF (frames after a clip's first).
 // A restart adds its start (FK 50 per DOF + 18, a seed's levels 5 per DOF more), the descent's

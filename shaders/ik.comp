@@ -1,9 +1,9 @@
 #version 450
 // Solves the IK of a chunk's clips: one clip per invocation, its frames in order, each
 // warm-started from the previous frame's solution (and held within the velocity bound of it) and
-// the first from the rest posture; position-only frame by frame (solve_clip_position),
-// orientation-aware one step at a time per lane (solve_clip_pose). Decodes the hand targets from
-// the demo points; writes joints [points, dofs], error and status per point.
+// the first from the rest posture, one step at a time per lane (solve_clip), position-only or
+// orientation-aware (ORIENTED). Decodes the hand targets from the demo points; writes joints
+// [points, dofs], error and status per point.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_ballot : require
 #include "layout.h"
@@ -74,46 +74,20 @@ IkChainGpu ik_chain;
 // the hand output took three per-lane loads from memory on lavapipe.
 #include "decode.glsl"
 
-// A lane's modes beside ik_solve.glsl's (IK_DESCEND .. IK_FINISH) in the stepped pose solve.
+// A lane's modes beside ik_solve.glsl's (IK_DESCEND .. IK_FINISH) in the stepped solve.
 const uint SETUP = 4u;  // the phase sets up frame f (the clip's first, or after an IK_FINISH)
 const uint DONE = 5u;   // the clip's frames are all written
 
-// Position-only: the clip's frames in order, each solved by solve_frame, warm-started from the
-// previous frame's solution. The lanes of a subgroup go frame by frame together (each frame costs
-// the subgroup its slowest lane's iterations): the friendly job's lanes need about the same
-// iterations per frame (bench_ik: lane efficiency 0.91). Stepping each lane's own frames as
-// solve_clip_pose does measured 0.88-1.00x the frame loop's frame-solves per CPU second there on
-// lavapipe (1.08-1.23x on the hard job), before solve_frame's loop tests moved to the end of
-// their bodies (the frame loop another 1.2x there) and its restarts and restore shared the
-// descent's FK (1.16x there, the hard job unchanged; README, Benchmarks).
-void solve_clip_position(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n) {
-  float q[DOFS];
-  for (uint k = 0u; k < DOFS; ++k) q[k] = ik_chain.dofs[k].limits_rest.z;
-  vec3 columns[DOFS];
-  vec3 effector = ik_start(q, columns);
-  uint restart_budget = IK_RESTART_BUDGET;
-  vec4 failed_target = vec4(0.0);
-  for (uint f = 0u; f < n; ++f) {
-    const uint p = first + f;
-    const vec3 target = decode(frame, demo_points[c.demo_first_point + f].xyz);
-    float error;
-    uint iterations;
-    const float step_time = f > 0u ? c.frame_time : 0.0;
-    const uint status = solve_frame(q, columns, effector, target, base, step_time, restart_budget,
-                                    failed_target, error, iterations);
-    for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
-    errors[p] = error;
-    statuses[p] = status;
-  }
-}
-
-// Orientation-aware: the same frames, starts and operations as solve_frame with descend_pose
-// (same float results), but stepped one FK at a time per lane, each lane on its own frame (see
-// the steps loop). The 6-row solve takes ~20 iterations per frame on bench_ik's friendly job, and
-// they vary far more between the lanes (lane efficiency 0.30 frame by frame, 0.64 step at a
-// time): measured, about 1.9x the frame-by-frame kernel's frame-solves/s.
-void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
-                     vec4 target_rotation) {
+// The frames, starts and operations of massreach::detail::solve (same float results), stepped one
+// FK at a time per lane, each lane on its own frame (see the steps loop). A frame loop around the
+// descent made every frame cost a subgroup its slowest lane's iterations. Measured with bench_ik
+// against that frame loop (frame-solves/s, lavapipe): orientation-aware, where the 6-row solve
+// takes ~20 iterations per frame and they vary far more between the lanes (lane efficiency 0.30
+// frame by frame, 0.64 step at a time), about 1.9x; position-only, the hard job 1.44x and the
+// friendly one 0.89x per CPU second (its frames take ~1.5 iterations and its lanes as many: a
+// trip's bookkeeping costs more than the stepping gains there).
+void solve_clip(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
+                vec4 target_rotation) {
   const float lambda_min = IK_LAMBDA_MIN * ik_chain.reach;
   const float lambda_max = IK_LAMBDA_MAX * ik_chain.reach;
   const mat3 base_rotation_t = transpose(mat3(base));
@@ -166,7 +140,9 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
     for (;;) {
       if (mode == IK_FINISH) {
         if (retry && !best_converged) failed_target = vec4(target, 1.0);
-        const bool held = ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual);
+        const bool held = ORIENTED
+                              ? ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual)
+                              : ik_blocked_by_box(lower, upper, q, columns, residual.position);
         const uint status = beyond           ? IK_UNREACHABLE
                             : best_converged ? IK_CONVERGED
                             : held           ? IK_LIMIT_BOUND
@@ -175,16 +151,18 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
         for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
         errors[p] = length(goal - effector);
         statuses[p] = status;
-        orientation_errors[p] = length(residual.orientation);
+        if (ORIENTED) orientation_errors[p] = length(residual.orientation);
         ++f;
         mode = f < n ? SETUP : DONE;
       }
       if (mode == SETUP) {
         target = decode(frame, demo_points[c.demo_first_point + f].xyz);
         // The effector's world rotation target, in the base frame.
-        const vec4 target_orientation =
-            normalize(ik_quat_mul(target_rotation, demo_orientations[c.demo_first_point + f]));
-        goal_rotation = base_rotation_t * ik_quat_to_mat3(target_orientation);
+        if (ORIENTED) {
+          const vec4 target_orientation =
+              normalize(ik_quat_mul(target_rotation, demo_orientations[c.demo_first_point + f]));
+          goal_rotation = base_rotation_t * ik_quat_to_mat3(target_orientation);
+        }
         goal = base_rotation_t * (target - base[3].xyz);
         const vec3 pivot = ik_chain.dofs[0].offset_axis.xyz;
         const vec3 to_goal = goal - pivot;
@@ -212,7 +190,8 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
         best_converged = false;
         last_is_best = true;
         // The warm start's FK is the previous frame's (the same q, so the same values).
-        residual = ik_pose_residual(aim, goal_rotation, effector, rotation);
+        residual = ORIENTED ? ik_pose_residual(aim, goal_rotation, effector, rotation)
+                            : ik_position_residual(aim, effector);
         lambda = lambda_min;
         step = 0u;
         stalled = false;
@@ -240,8 +219,13 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
     const uint enough = max(1u, lanes / 4u);
     for (;;) {
       float trial[DOFS];
-      ik_pose_trial(mode == IK_DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
-                    trial);
+      if (ORIENTED) {
+        ik_pose_trial(mode == IK_DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
+                      trial);
+      } else {
+        ik_position_trial(mode == IK_DESCEND, residual.position, residual.weighted, lambda, lower,
+                          upper, anchor, q, columns, trial);
+      }
       float candidate[DOFS];
       for (uint k = 0u; k < DOFS; ++k) {
         candidate[k] = mode == IK_DESCEND   ? trial[k]
@@ -256,7 +240,8 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
       const vec3 candidate_effector =
           ik_forward_pose(candidate, candidate_columns, candidate_axes, candidate_rotation);
       const IkPoseResidual candidate_residual =
-          ik_pose_residual(aim, goal_rotation, candidate_effector, candidate_rotation);
+          ORIENTED ? ik_pose_residual(aim, goal_rotation, candidate_effector, candidate_rotation)
+                   : ik_position_residual(aim, candidate_effector);
       const bool take = mode != IK_DESCEND || candidate_residual.weighted < residual.weighted;
       if (take) {
         for (uint k = 0u; k < DOFS; ++k) {
@@ -276,6 +261,11 @@ void solve_clip_pose(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uin
           lambda *= IK_LAMBDA_GROW;
           // No step reduces the error even this short: a stationary point (or rounding's floor).
           stalled = lambda > lambda_max;
+          if (!ORIENTED && !stalled) {
+            float gradient[DOFS];
+            const float threshold = ik_position_gradient(columns, residual.position, gradient);
+            stalled = ik_stationary_in_box(lower, upper, q, gradient, threshold);
+          }
         }
       } else if (mode == IK_RESTART) {
         lambda = lambda_min;
@@ -324,9 +314,5 @@ void main() {
   }
 
   ik_chain = chain;
-  if (ORIENTED) {
-    solve_clip_pose(c, base, frame, first, n, target_rotation);
-  } else {
-    solve_clip_position(c, base, frame, first, n);
-  }
+  solve_clip(c, base, frame, first, n, target_rotation);
 }

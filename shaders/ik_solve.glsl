@@ -11,53 +11,23 @@
 //   IK_CHAIN.dof_count. Optionally #define IK_AXES to the chain's axes as a constant, 2 bits per
 //   DOF from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w.
 //
-//   vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS])
-//     Clamps q into the limits and returns its effector, with its Jacobian in columns: the pose
-//     a run of warm-started frames starts from.
-//
 //   Optionally #define IK_HINTED to a constant or specialization constant bool, whether the chain
 //   has an elbow hint (IK_CHAIN.elbow_kind != 0, read per iteration without it): false compiles
 //   the solve without the hint's code, which lavapipe would otherwise run under an empty mask.
 //
 //   Optionally #define IK_ORIENTED to a constant or specialization constant bool: true solves the
 //   effector's orientation too (IK_CHAIN.orientation_weight > 0; the mirror of the orientation
-//   branch of massreach::detail::solve), false (the default) compiles the position-only solve.
-//   solve_frame below is the position-only solve (IK_ORIENTED false). Orientation-aware, the
-//   caller runs the loops itself from the pieces: per iteration of a start's descent,
-//   ik_pose_descending (whether to take another) and ik_pose_trial (the step to a trial posture),
-//   then ik_forward_pose and ik_pose_residual at the trial and the acceptance; the starts as in
-//   solve_frame (ik_start_value, ik_end_start), the status by ik_pose_blocked_by_box (ik.comp,
-//   which steps each lane's own frame: the 6-row solve takes many more iterations per frame, and
-//   varies more).
+//   branch of massreach::detail::solve), false (the default) the position only.
 //
-//   uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS],
-//                    inout vec3 effector, vec3 target, mat4 base, float step_time,
-//                    inout uint restart_budget, inout vec4 failed_target,
-//                    out float error, out uint iterations)
-//     q:          joint values, radians, the first IK_CHAIN.dof_count used: the warm start
-//                 (the previous frame's solution, or ik_start's) on entry, the solution on
-//                 return, always within the limits.
-//     columns, effector: q's Jacobian and effector (base frame), kept in step with q. The
-//                 reference clamps q and redoes its FK every frame; for a q within the limits
-//                 that gives these same values, so a warm start skips both.
-//     target:     the effector target, world space, metres.
-//     base:       world transform of the chain's parent frame; rigid (rotation and translation).
-//     step_time:  seconds since the arm held q: each DOF stays within max_velocity x step_time
-//                 of it (IK_CHAIN.dofs[k].limits_rest.w, radians per second); 0 on a clip's
-//                 first frame (the joint limits only).
-//     restart_budget: iterations the clip's restarts may still take (IK_RESTART_BUDGET at its
-//                 start); each restart takes max_iterations from it, whatever it used, and
-//                 restarts stop when it is used up. It also keeps a
-//                 clip's loop iterations far below the 65535 per invocation after which lavapipe
-//                 ends every loop.
-//     failed_target: xyz the target (world) of the clip's last frame whose restarts all failed,
-//                 w 1 once there is one (vec4(0) at the clip's start): restarts pause while the
-//                 target is within IK_RETRY_TRAVEL reach of it (RestartState in ik_solver.hpp).
-//     error:      |effector - target| after the solve, metres (the real target, even when out of
-//                 reach).
-//     iterations: steps taken over all starts, accepted or rejected (0 when the warm start is
-//                 within tolerance).
-//     returns:    the status, IK_CONVERGED .. IK_LIMIT_BOUND, the values of massreach::IkStatus.
+//   The caller runs the loops itself from the pieces (ik.comp steps each lane's own frame): per
+//   iteration of a start's descent, ik_pose_descending (whether to take another) and
+//   ik_pose_trial (the step to a trial posture), then ik_forward_pose and ik_pose_residual at the
+//   trial and the acceptance; the starts by ik_start_value and ik_end_start; the status by
+//   ik_pose_blocked_by_box. Position-only: ik_position_trial, ik_position_residual and
+//   ik_blocked_by_box in their places, and a rejection at a stationary point of the box ends the
+//   start (ik_position_gradient, ik_stationary_in_box). The caller picks by a specialization
+//   constant at each call: a branch on it inside the pose pieces (an early return) cost the
+//   orientation-aware kernel about 8% on lavapipe.
 #ifndef MASSREACH_IK_SOLVE_GLSL
 #define MASSREACH_IK_SOLVE_GLSL
 
@@ -152,13 +122,6 @@ vec3 ik_forward_pose(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS],
   return effector;
 }
 
-// The same without the axes and the rotation (position-only: the compiler drops them).
-vec3 ik_forward(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
-  vec3 axes[IK_MAX_DOFS];
-  mat3 rotation;
-  return ik_forward_pose(q, columns, axes, rotation);
-}
-
 // Solves A y = b for symmetric positive definite A (upper triangle a00 a01 a02 a11 a12 a22) by
 // the adjugate: y = adj(A) b / det(A). One division and short dependency chains, where a Cholesky
 // factorisation chained 3 square roots and 9 divisions through every step (on lavapipe the
@@ -174,14 +137,6 @@ vec3 ik_solve_spd3(float a00, float a01, float a02, float a11, float a12, float 
   return vec3(c00 * b.x + c01 * b.y + c02 * b.z, c01 * b.x + c11 * b.y + c12 * b.z,
               c02 * b.x + c12 * b.y + c22 * b.z) /
          det;
-}
-
-vec3 ik_start(inout float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS]) {
-  for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
-    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
-    q[k] = clamp(q[k], lr.x, lr.y);
-  }
-  return ik_forward(q, columns);
 }
 
 // Fixed start `seed` of DOF k, spread over the box by integer arithmetic (seed_start in C++).
@@ -267,11 +222,12 @@ bool ik_pushes_out(float q, float lower, float upper, float step) {
 // step with damping lambda from q (columns and effector at q, err = |aim - effector|), the
 // null-space pull toward anchor (and the elbow hint's swivel), DOFs that sit on a bound of
 // [lower, upper] and push out frozen, the step scaled to max_step and clamped into the box. The
-// caller evaluates the trial and accepts it if its error is smaller (solve_frame). descending
-// false: the freeze loop ends after one pass (the caller ignores trial).
-void ik_position_trial(bool descending, vec3 aim, float err, float lambda, float lower[IK_MAX_DOFS],
-                       float upper[IK_MAX_DOFS], float anchor[IK_MAX_DOFS], float q[IK_MAX_DOFS],
-                       vec3 columns[IK_MAX_DOFS], vec3 effector, out float trial[IK_MAX_DOFS]) {
+// caller evaluates the trial and accepts it if its error is smaller (ik_pose_trial's position-only
+// case). descending false: the freeze loop ends after one pass (the caller ignores trial).
+void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
+                       float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
+                       float anchor[IK_MAX_DOFS], float q[IK_MAX_DOFS], vec3 columns[IK_MAX_DOFS],
+                       out float trial[IK_MAX_DOFS]) {
   uint n = IK_DOF_COUNT;
   float reach = IK_CHAIN.reach;
   float max_step = IK_CHAIN.max_step;
@@ -282,7 +238,7 @@ void ik_position_trial(bool descending, vec3 aim, float err, float lambda, float
 
   float dq[IK_MAX_DOFS];
   float swivel[IK_MAX_DOFS];
-  vec3 e = aim - effector;
+  vec3 e = residual;
   if (err > error_clamp) e *= error_clamp / err;
   float damping = lambda_min / lambda;
   float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
@@ -428,6 +384,16 @@ IkPoseResidual ik_pose_residual(vec3 aim, mat3 goal, vec3 effector, mat3 rotatio
   return r;
 }
 
+// The position-only residual in the same form: no orientation, weighted = |aim - effector|.
+IkPoseResidual ik_position_residual(vec3 aim, vec3 effector) {
+  IkPoseResidual r;
+  r.position = aim - effector;
+  r.orientation = vec3(0.0);
+  r.weighted = length(r.position);
+  r.converged = r.weighted <= IK_CHAIN.tolerance;
+  return r;
+}
+
 // pose_gradient: the weighted residual's gradient, -(column_k . e_p + w^2 axis_k . e_o).
 float ik_pose_gradient(vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS], IkPoseResidual residual,
                        out float gradient[IK_MAX_DOFS]) {
@@ -534,8 +500,8 @@ void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float
   for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
 }
 
-// A lane's mode between the steps of a frame's solve (solve_frame, and ik.comp's stepped pose
-// solve): each step does one FK, of the posture the mode asks for.
+// A lane's mode between the steps of a frame's solve (ik.comp's stepped solve): each step does one
+// FK, of the posture the mode asks for.
 const uint IK_DESCEND = 0u;  // the start's descent goes on: the step evaluates its trial
 const uint IK_RESTART = 1u;  // the step evaluates start `start`
 const uint IK_RESTORE = 2u;  // the step evaluates best (no later start found a better posture)
@@ -559,146 +525,6 @@ void ik_end_start(float err, bool converged, float q[IK_MAX_DOFS], bool retry, i
   ++start;
   bool again = !best_converged && start < 2u + IK_SEED_STARTS && retry && restart_budget != 0u;
   mode = again ? IK_RESTART : (last_is_best ? IK_FINISH : IK_RESTORE);
-}
-
-uint solve_frame(inout float q[IK_MAX_DOFS], inout vec3 columns[IK_MAX_DOFS], inout vec3 effector,
-                 vec3 target, mat4 base, float step_time, inout uint restart_budget,
-                 inout vec4 failed_target, out float error, out uint iterations) {
-  uint n = IK_DOF_COUNT;
-  vec3 goal = transpose(mat3(base)) * (target - base[3].xyz);
-  float reach = IK_CHAIN.reach;
-  float tolerance = IK_CHAIN.tolerance;
-
-  vec3 pivot = IK_CHAIN.dofs[0].offset_axis.xyz;
-  vec3 to_goal = goal - pivot;
-  float goal_distance = length(to_goal);
-  float aim_radius = (1.0 - IK_REACH_MARGIN) * reach;
-  bool beyond = goal_distance > aim_radius;
-  vec3 aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
-
-  // q is within the limits (ik_start's clamp, or a previous solve), so the box holds it.
-  float lower[IK_MAX_DOFS];
-  float upper[IK_MAX_DOFS];
-  float anchor[IK_MAX_DOFS];
-  float best[IK_MAX_DOFS];
-  for (uint k = 0u; k < n; ++k) {
-    vec4 lr = IK_CHAIN.dofs[k].limits_rest;
-    lower[k] = lr.x;
-    upper[k] = lr.y;
-    if (step_time > 0.0) {
-      float travel = lr.w * step_time;
-      lower[k] = max(lower[k], q[k] - travel);
-      upper[k] = min(upper[k], q[k] + travel);
-    }
-    anchor[k] = q[k];
-  }
-
-  // Starts in order: the warm start, the rest posture, the seeds; each clamped into the box.
-  // Restarts only within the aim radius, while the clip's restart budget lasts, and not near the
-  // target of the last frame whose restarts all failed.
-  bool retry = !beyond && (failed_target.w == 0.0 ||
-                           length(target - failed_target.xyz) > IK_RETRY_TRAVEL * reach);
-  float lambda_min = IK_LAMBDA_MIN * reach;
-  float lambda_max = IK_LAMBDA_MAX * reach;
-  uint max_iterations = IK_CHAIN.max_iterations;
-  float best_err = 0.0;
-  bool best_converged = false;
-  bool last_is_best = true;
-  uint start = 0u;
-  iterations = 0u;
-  // The current start's descent (descend in C++).
-  float err = length(aim - effector);
-  float lambda = lambda_min;
-  uint step = 0u;
-  uint mode = IK_DESCEND;
-  if (!(err > tolerance && max_iterations > 0u)) {
-    ik_end_start(err, err <= tolerance, q, retry, start, restart_budget, best, best_err,
-                 best_converged, last_is_best, mode);
-  }
-  // A pass per start; in it, one FK per trip, of the posture the lane's mode asks for: a
-  // restart's start or the best restored on the first trip, a descent's trial on the others. On
-  // lavapipe the code under an if runs whether a lane needs it or not, so a restart's FK and the
-  // restore's beside the descent's had cost every frame two more FKs.
-  // Each loop sits in an if (the inner one's always holds): lavapipe (llvmpipe 22.3) read some
-  // values set in a loop's body after the loop from the subgroup's last trip instead of the one
-  // in which the lane left, unless the exit merged them with another path; without the ifs, the
-  // limit-bound test saw Jacobian columns of another posture, and statuses changed with the
-  // clips that shared a subgroup.
-  if (mode != IK_FINISH) {
-    for (;;) {
-      float pending[IK_MAX_DOFS];
-      for (uint k = 0u; k < n; ++k) {
-        pending[k] = mode == IK_RESTART ? ik_start_value(start, k, lower[k], upper[k]) : best[k];
-      }
-      if (mode != IK_FINISH) {
-        for (;;) {
-          float trial[IK_MAX_DOFS];
-          ik_position_trial(mode == IK_DESCEND, aim, err, lambda, lower, upper, anchor, q, columns,
-                            effector, trial);
-          float candidate[IK_MAX_DOFS];
-          for (uint k = 0u; k < n; ++k) candidate[k] = mode == IK_DESCEND ? trial[k] : pending[k];
-          // The trial's Jacobian goes to its own array, so a rejection keeps q's instead of redoing
-          // the FK at q (the reference's way; same values).
-          vec3 candidate_columns[IK_MAX_DOFS];
-          vec3 candidate_effector = ik_forward(candidate, candidate_columns);
-          float candidate_err = length(aim - candidate_effector);
-          bool take = mode == IK_RESTART || mode == IK_RESTORE ||
-                      (mode == IK_DESCEND && candidate_err < err);
-          if (take) {
-            for (uint k = 0u; k < n; ++k) {
-              q[k] = candidate[k];
-              columns[k] = candidate_columns[k];
-            }
-            effector = candidate_effector;
-            err = candidate_err;
-          }
-          bool descending = false;
-          if (mode == IK_DESCEND) {
-            ++iterations;
-            ++step;
-            if (take) {
-              lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
-              descending = true;
-            } else {
-              lambda *= IK_LAMBDA_GROW;
-              // No step reduces the error even this short (a stationary point, or rounding's
-              // floor), or q is a stationary point of the box, where no damping finds a better
-              // posture.
-              float gradient[IK_MAX_DOFS];
-              float threshold = ik_position_gradient(columns, aim - effector, gradient);
-              descending = lambda <= lambda_max &&
-                           !ik_stationary_in_box(lower, upper, q, gradient, threshold);
-            }
-            descending = descending && err > tolerance && step < max_iterations;
-          } else if (mode == IK_RESTART) {
-            lambda = lambda_min;
-            step = 0u;
-            mode = IK_DESCEND;
-            descending = err > tolerance && max_iterations > 0u;
-          } else if (mode == IK_RESTORE) {
-            mode = IK_FINISH;
-          }
-          // The exit closes the body: lavapipe tests a loop's mask at the end of each pass, so a
-          // test at the top cost every descent one more pass under an empty mask.
-          if (!descending) break;
-        }
-      }
-      if (mode == IK_DESCEND) {
-        ik_end_start(err, err <= tolerance, q, retry, start, restart_budget, best, best_err,
-                     best_converged, last_is_best, mode);
-      }
-      if (mode == IK_FINISH) break;
-    }
-  }
-
-  if (retry && !best_converged) failed_target = vec4(target, 1.0);
-  error = length(goal - effector);
-  bool held =
-      !beyond && !best_converged && ik_blocked_by_box(lower, upper, q, columns, aim - effector);
-  if (beyond) return IK_UNREACHABLE;
-  if (best_converged) return IK_CONVERGED;
-  if (held) return IK_LIMIT_BOUND;
-  return IK_ITERATION_CAP;
 }
 
 #endif
