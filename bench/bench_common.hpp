@@ -4,6 +4,7 @@
 // so every run states how far it is from them.
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <ctime>
 #include <fstream>
@@ -49,13 +50,20 @@ inline std::vector<NamedBackend> benchmark_backends(nlohmann::json& report) {
 }
 
 // Keeps the backends that `only` names (comma-separated, e.g. "vulkan,cpu-1-thread"; empty keeps
-// all). False when none is left: `only` names none of them, or Vulkan is unavailable.
-inline bool keep_backends(std::vector<NamedBackend>& backends, const std::string& only) {
+// all). False, with the reason on stderr under `program`'s name, when none is left: `only` names
+// none of them, or Vulkan is unavailable.
+inline bool keep_backends(std::vector<NamedBackend>& backends, const std::string& only,
+                          const char* program) {
   if (only.empty()) return true;
   std::erase_if(backends, [&](const NamedBackend& b) {
     return ("," + only + ",").find("," + b.name + ",") == std::string::npos;
   });
-  return !backends.empty();
+  if (!backends.empty()) return true;
+  std::fprintf(stderr,
+               "%s: --backends %s names none of vulkan, cpu-1-thread, cpu-all-threads (or Vulkan "
+               "is unavailable)\n",
+               program, only.c_str());
+  return false;
 }
 
 struct Timing {

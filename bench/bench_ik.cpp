@@ -176,13 +176,7 @@ int main(int argc, char** argv) {
                            {"threads", threads},
                            {"repeats", repeats}};
   std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
-  if (!bench::keep_backends(backends, only)) {
-    std::fprintf(stderr,
-                 "bench_ik: --backends %s names none of vulkan, cpu-1-thread, cpu-all-threads (or "
-                 "Vulkan is unavailable)\n",
-                 only.c_str());
-    return 2;
-  }
+  if (!bench::keep_backends(backends, only, "bench_ik")) return 2;
   run_job_bench(
       "friendly",
       "object-hand, objects within reach in front of the right shoulder (random_reach_plan)",

@@ -81,13 +81,7 @@ int main(int argc, char** argv) {
                            {"threads", threads},
                            {"repeats", repeats}};
   std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
-  if (!bench::keep_backends(backends, only)) {
-    std::fprintf(stderr,
-                 "bench_retarget: --backends %s names none of vulkan, cpu-1-thread, "
-                 "cpu-all-threads (or Vulkan is unavailable)\n",
-                 only.c_str());
-    return 2;
-  }
+  if (!bench::keep_backends(backends, only, "bench_retarget")) return 2;
 
   for (std::uint64_t points = std::max<std::uint64_t>(min_points, 1); points <= max_points;
        points *= 10) {

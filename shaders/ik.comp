@@ -65,7 +65,6 @@ IkChainGpu ik_chain;
 #define IK_CHAIN ik_chain
 #define IK_DOFS DOFS
 #define IK_AXES AXES
-#define IK_ORIENTED ORIENTED
 #define IK_HINTED HINTED
 #include "ik_solve.glsl"
 
@@ -74,9 +73,34 @@ IkChainGpu ik_chain;
 // the hand output took three per-lane loads from memory on lavapipe.
 #include "decode.glsl"
 
-// A lane's modes beside ik_solve.glsl's (IK_DESCEND .. IK_FINISH) in the stepped solve.
-const uint SETUP = 4u;  // the phase sets up frame f (the clip's first, or after an IK_FINISH)
-const uint DONE = 5u;   // the clip's frames are all written
+// A lane's mode between the steps of solve_clip: each step does one FK, of the posture the mode
+// asks for; the phase between the steps finishes and sets up frames.
+const uint DESCEND = 0u;  // the start's descent goes on: the step evaluates its trial
+const uint RESTART = 1u;  // the step evaluates start `start`
+const uint RESTORE = 2u;  // the step evaluates best (no later start found a better posture)
+const uint FINISH = 3u;   // the frame is solved: the next phase writes it and sets up the next
+const uint SETUP = 4u;    // the phase sets up frame f (the clip's first, or after an FINISH)
+const uint DONE = 5u;     // the clip's frames are all written
+
+// The end of a start whose descent is over, at error err (converged: within the tolerances):
+// keep it if best, then the next start (the rest posture, then the seeds: only while retry,
+// the clip's restart budget lasts and no start converged), or the frame's end, restoring the
+// best posture if a later start left q elsewhere. Each restart takes max_iterations from the
+// budget, whatever it used.
+void end_start(float err, bool converged, float q[DOFS], bool retry, inout uint start,
+               inout uint restart_budget, inout float best[DOFS], inout float best_err,
+               inout bool best_converged, inout bool last_is_best, out uint mode) {
+  if (start > 0u) restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
+  last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
+  if (last_is_best) {
+    best_err = err;
+    best_converged = converged;
+    for (uint k = 0u; k < DOFS; ++k) best[k] = q[k];
+  }
+  ++start;
+  bool again = !best_converged && start < 2u + IK_SEED_STARTS && retry && restart_budget != 0u;
+  mode = again ? RESTART : (last_is_best ? FINISH : RESTORE);
+}
 
 // The frames, starts and operations of massreach::detail::solve (same float results), stepped one
 // FK at a time per lane, each lane on its own frame (see the steps loop). A frame loop around the
@@ -138,7 +162,7 @@ void solve_clip(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
     // Transitions, no FK: finish and set up frames (a frame whose warm start converges at once
     // is finished in the same phase).
     for (;;) {
-      if (mode == IK_FINISH) {
+      if (mode == FINISH) {
         if (retry && !best_converged) failed_target = vec4(target, 1.0);
         const bool held = ORIENTED
                               ? ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual)
@@ -195,13 +219,13 @@ void solve_clip(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
         lambda = lambda_min;
         step = 0u;
         stalled = false;
-        mode = IK_DESCEND;
+        mode = DESCEND;
         if (!ik_pose_descending(residual, step, stalled)) {
-          ik_end_start(residual.weighted, residual.converged, q, retry, start, restart_budget, best,
-                       best_err, best_converged, last_is_best, mode);
+          end_start(residual.weighted, residual.converged, q, retry, start, restart_budget, best,
+                    best_err, best_converged, last_is_best, mode);
         }
       }
-      if (mode != IK_FINISH) break;
+      if (mode != FINISH) break;
     }
     if (mode == DONE) break;
 
@@ -220,17 +244,17 @@ void solve_clip(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
     for (;;) {
       float trial[DOFS];
       if (ORIENTED) {
-        ik_pose_trial(mode == IK_DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
+        ik_pose_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
                       trial);
       } else {
-        ik_position_trial(mode == IK_DESCEND, residual.position, residual.weighted, lambda, lower,
+        ik_position_trial(mode == DESCEND, residual.position, residual.weighted, lambda, lower,
                           upper, anchor, q, columns, trial);
       }
       float candidate[DOFS];
       for (uint k = 0u; k < DOFS; ++k) {
-        candidate[k] = mode == IK_DESCEND   ? trial[k]
-                       : mode == IK_RESTART ? ik_start_value(start, k, lower[k], upper[k])
-                                            : best[k];
+        candidate[k] = mode == DESCEND   ? trial[k]
+                       : mode == RESTART ? ik_start_value(start, k, lower[k], upper[k])
+                                         : best[k];
       }
       // The trial's FK goes to its own arrays, so a rejection keeps q's instead of redoing the FK
       // at q (the reference's way; same values).
@@ -242,7 +266,7 @@ void solve_clip(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
       const IkPoseResidual candidate_residual =
           ORIENTED ? ik_pose_residual(aim, goal_rotation, candidate_effector, candidate_rotation)
                    : ik_position_residual(aim, candidate_effector);
-      const bool take = mode != IK_DESCEND || candidate_residual.weighted < residual.weighted;
+      const bool take = mode != DESCEND || candidate_residual.weighted < residual.weighted;
       if (take) {
         for (uint k = 0u; k < DOFS; ++k) {
           q[k] = candidate[k];
@@ -253,7 +277,7 @@ void solve_clip(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
         rotation = candidate_rotation;
         residual = candidate_residual;
       }
-      if (mode == IK_DESCEND) {
+      if (mode == DESCEND) {
         ++step;
         if (take) {
           lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
@@ -267,21 +291,21 @@ void solve_clip(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
             stalled = ik_stationary_in_box(lower, upper, q, gradient, threshold);
           }
         }
-      } else if (mode == IK_RESTART) {
+      } else if (mode == RESTART) {
         lambda = lambda_min;
         step = 0u;
         stalled = false;
-        mode = IK_DESCEND;
+        mode = DESCEND;
       } else {
-        mode = IK_FINISH;
+        mode = FINISH;
       }
-      if (mode == IK_DESCEND && !ik_pose_descending(residual, step, stalled)) {
-        ik_end_start(residual.weighted, residual.converged, q, retry, start, restart_budget, best,
-                     best_err, best_converged, last_is_best, mode);
+      if (mode == DESCEND && !ik_pose_descending(residual, step, stalled)) {
+        end_start(residual.weighted, residual.converged, q, retry, start, restart_budget, best,
+                  best_err, best_converged, last_is_best, mode);
       }
       // The exits close the body: every lane has a step to take on entry, and lavapipe runs a
       // loop's body once more under an empty mask when every lane leaves it at the top.
-      if (mode == IK_FINISH) break;
+      if (mode == FINISH) break;
       if (lanes - subgroupBallotBitCount(subgroupBallot(true)) >= enough) break;
     }
   }

@@ -15,19 +15,16 @@
 //   has an elbow hint (IK_CHAIN.elbow_kind != 0, read per iteration without it): false compiles
 //   the solve without the hint's code, which lavapipe would otherwise run under an empty mask.
 //
-//   Optionally #define IK_ORIENTED to a constant or specialization constant bool: true solves the
-//   effector's orientation too (IK_CHAIN.orientation_weight > 0; the mirror of the orientation
-//   branch of massreach::detail::solve), false (the default) the position only.
-//
 //   The caller runs the loops itself from the pieces (ik.comp steps each lane's own frame): per
-//   iteration of a start's descent, ik_pose_descending (whether to take another) and
-//   ik_pose_trial (the step to a trial posture), then ik_forward_pose and ik_pose_residual at the
-//   trial and the acceptance; the starts by ik_start_value and ik_end_start; the status by
-//   ik_pose_blocked_by_box. Position-only: ik_position_trial, ik_position_residual and
-//   ik_blocked_by_box in their places, and a rejection at a stationary point of the box ends the
-//   start (ik_position_gradient, ik_stationary_in_box). The caller picks by a specialization
-//   constant at each call: a branch on it inside the pose pieces (an early return) cost the
-//   orientation-aware kernel about 8% on lavapipe.
+//   iteration of a start's descent, ik_pose_descending (whether to take another) and a trial
+//   step, then ik_forward_pose and a residual at the trial and the acceptance; the starts by
+//   ik_start_value (ik.comp keeps the starts' bookkeeping); the status by a box test.
+//   Position-only: ik_position_trial, ik_position_residual and ik_blocked_by_box, and a rejection
+//   at a stationary point of the box ends the start (ik_position_gradient, ik_stationary_in_box).
+//   Orientation-aware (IK_CHAIN.orientation_weight > 0; the orientation branch of
+//   massreach::detail::solve): ik_pose_trial, ik_pose_residual and ik_pose_blocked_by_box. The
+//   caller picks by a specialization constant at each call: a branch on it inside the pose pieces
+//   (an early return) cost the orientation-aware kernel about 8% on lavapipe.
 #ifndef MASSREACH_IK_SOLVE_GLSL
 #define MASSREACH_IK_SOLVE_GLSL
 
@@ -40,9 +37,6 @@
 #else
 #define IK_MAX_DOFS MASSREACH_MAX_CHAIN_DOFS
 #define IK_DOF_COUNT IK_CHAIN.dof_count
-#endif
-#ifndef IK_ORIENTED
-#define IK_ORIENTED false
 #endif
 #ifndef IK_HINTED
 #define IK_HINTED (IK_CHAIN.elbow_kind != 0u)
@@ -219,11 +213,11 @@ bool ik_pushes_out(float q, float lower, float upper, float step) {
 }
 
 // One iteration of descend (ik_solver.hpp) up to its trial posture: the damped-least-squares
-// step with damping lambda from q (columns and effector at q, err = |aim - effector|), the
-// null-space pull toward anchor (and the elbow hint's swivel), DOFs that sit on a bound of
-// [lower, upper] and push out frozen, the step scaled to max_step and clamped into the box. The
-// caller evaluates the trial and accepts it if its error is smaller (ik_pose_trial's position-only
-// case). descending false: the freeze loop ends after one pass (the caller ignores trial).
+// step with damping lambda from q (columns at q, residual = aim - effector there, err its
+// length), the null-space pull toward anchor (and the elbow hint's swivel), DOFs that sit on a
+// bound of [lower, upper] and push out frozen, the step scaled to max_step and clamped into the
+// box. The caller evaluates the trial and accepts it if its error is smaller. descending false:
+// the freeze loop ends after one pass (the caller ignores trial).
 void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
                        float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
                        float anchor[IK_MAX_DOFS], float q[IK_MAX_DOFS], vec3 columns[IK_MAX_DOFS],
@@ -413,11 +407,12 @@ bool ik_pose_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
   return ik_held_by_box(lower, upper, q, gradient, threshold);
 }
 
-// ---- The orientation-aware descent one iteration at a time, for a caller that steps each lane's
-// own frame (ik.comp): descend_pose's loop test and body. ----
+// ---- A descent one iteration at a time, for a caller that steps each lane's own frame (ik.comp):
+// its loop test, and descend_pose's body. ----
 
-// Whether descend_pose takes another iteration at this residual: not converged, under the
-// iteration cap, and the damping not yet past IK_LAMBDA_MAX x reach (stalled).
+// Whether a start's descent takes another iteration at this residual: not converged, under the
+// iteration cap, and not stalled (the damping past IK_LAMBDA_MAX x reach; position-only, also a
+// stationary point of the box).
 bool ik_pose_descending(IkPoseResidual residual, uint step, bool stalled) {
   return !residual.converged && step < IK_CHAIN.max_iterations && !stalled;
 }
@@ -498,33 +493,6 @@ void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float
   }
   float scale = largest > max_step ? max_step / largest : 1.0;
   for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
-}
-
-// A lane's mode between the steps of a frame's solve (ik.comp's stepped solve): each step does one
-// FK, of the posture the mode asks for.
-const uint IK_DESCEND = 0u;  // the start's descent goes on: the step evaluates its trial
-const uint IK_RESTART = 1u;  // the step evaluates start `start`
-const uint IK_RESTORE = 2u;  // the step evaluates best (no later start found a better posture)
-const uint IK_FINISH = 3u;   // the frame is solved
-
-// The end of a start whose descent is over, at error err (converged: within the tolerances):
-// keep it if best, then the next start (the rest posture, then the seeds: only while retry,
-// the clip's restart budget lasts and no start converged), or the frame's end, restoring the
-// best posture if a later start left q elsewhere. Each restart takes max_iterations from the
-// budget, whatever it used.
-void ik_end_start(float err, bool converged, float q[IK_MAX_DOFS], bool retry, inout uint start,
-                  inout uint restart_budget, inout float best[IK_MAX_DOFS], inout float best_err,
-                  inout bool best_converged, inout bool last_is_best, out uint mode) {
-  if (start > 0u) restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
-  last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
-  if (last_is_best) {
-    best_err = err;
-    best_converged = converged;
-    for (uint k = 0u; k < IK_DOF_COUNT; ++k) best[k] = q[k];
-  }
-  ++start;
-  bool again = !best_converged && start < 2u + IK_SEED_STARTS && retry && restart_budget != 0u;
-  mode = again ? IK_RESTART : (last_is_best ? IK_FINISH : IK_RESTORE);
 }
 
 #endif
