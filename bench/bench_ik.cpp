@@ -38,14 +38,15 @@ namespace {
 
 // Iterations per frame of the reference solver on a sample of the job's clips, and the lane
 // efficiency (useful lane-iterations / executed ones) a SIMT device would get on them, clips one
-// per lane, `width` consecutive clips per subgroup, in two models: "frame_lockstep" (a frame loop
-// around the iteration loop: each frame costs the subgroup its slowest lane's iterations) and
-// "step_at_a_time" (shaders/ik.comp's orientation-aware solve: one loop in which each lane steps
-// its own frames, so the subgroup runs as many trips as its slowest lane's iterations over the
-// whole clip). Neither counts the FK of a restart's start or of the best restored (the reference
-// does not report restarts). Each once in chunk order and once ("_ordered") in the Vulkan
-// backend's IK order for that subgroup width (difficulty_order over the sample, which lies within
-// one chunk at bench sizes).
+// per lane, `width` consecutive clips per subgroup, in three models: "frame_lockstep" (a frame loop
+// around the iteration loop: each frame costs the subgroup its slowest lane's iterations),
+// "step_at_a_time" (one loop in which each lane steps its own frames, so the subgroup runs as
+// many trips as its slowest lane's iterations over the whole clip) and "queue" (shaders/ik.comp:
+// stepped, and a lane whose clip is done takes the next one from the chunk's queue, so one
+// subgroup runs the sample until its busiest lane is done). None counts the FK of a restart's
+// start or of the best restored (the reference does not report restarts) or the passes between
+// the steps. Each once in chunk order and once ("_ordered") in the Vulkan backend's IK order
+// (difficulty_order over the sample, which lies within one chunk at bench sizes).
 nlohmann::json iteration_profile(const JobPlan& plan) {
   IkWorkspace ws;
   ClipReference clip;
@@ -60,11 +61,11 @@ nlohmann::json iteration_profile(const JobPlan& plan) {
   }
   nlohmann::json out = {{"sampled_clips", sample},
                         {"reference_iterations_per_frame", double(iterations) / double(frames)}};
+  std::vector<std::uint32_t> ik_order;
+  difficulty_order(plan, {0, sample}, ik_order);
+  std::vector<std::vector<std::uint32_t>> ordered;
+  for (std::uint32_t position : ik_order) ordered.push_back(per_clip[position]);
   for (const std::uint32_t width : {8u, 16u, 32u}) {
-    std::vector<std::uint32_t> ik_order;
-    difficulty_order(plan, {0, sample}, width, ik_order);
-    std::vector<std::vector<std::uint32_t>> ordered;
-    for (std::uint32_t position : ik_order) ordered.push_back(per_clip[position]);
     for (const auto& [order, lanes] : {std::pair{"", &per_clip}, std::pair{"_ordered", &ordered}}) {
       std::uint64_t lockstep = 0, stepped = 0;
       for (std::uint64_t first = 0; first < lanes->size(); first += width) {
@@ -86,6 +87,14 @@ nlohmann::json iteration_profile(const JobPlan& plan) {
           lockstep += std::uint64_t{slowest} * width;
         }
       }
+      // Each lane takes the queue's next clip once its own is done.
+      std::vector<std::uint64_t> lane_busy_until(width, 0);
+      for (const std::vector<std::uint32_t>& clip_iterations : *lanes) {
+        auto lane = std::min_element(lane_busy_until.begin(), lane_busy_until.end());
+        for (std::uint32_t n : clip_iterations) *lane += n;
+      }
+      const std::uint64_t queued =
+          *std::max_element(lane_busy_until.begin(), lane_busy_until.end()) * width;
       const auto efficiency = [&](std::uint64_t executed) {
         return executed == 0 ? 1.0 : double(iterations) / double(executed);
       };
@@ -94,6 +103,7 @@ nlohmann::json iteration_profile(const JobPlan& plan) {
       suffix += order;
       out["lane_efficiency_frame_lockstep" + suffix] = efficiency(lockstep);
       out["lane_efficiency_step_at_a_time" + suffix] = efficiency(stepped);
+      out["lane_efficiency_queue" + suffix] = efficiency(queued);
     }
   }
   return out;

@@ -11,19 +11,7 @@
 
 namespace massreach {
 
-namespace {
-
-// v's lowest `bits` bits in reverse order.
-std::uint64_t reverse_bits(std::uint64_t v, unsigned bits) {
-  std::uint64_t r = 0;
-  for (unsigned b = 0; b < bits; ++b) r |= ((v >> b) & 1u) << (bits - 1 - b);
-  return r;
-}
-
-}  // namespace
-
-void difficulty_order(const JobPlan& plan, ClipRange range, std::uint32_t lanes,
-                      std::vector<std::uint32_t>& order) {
+void difficulty_order(const JobPlan& plan, ClipRange range, std::vector<std::uint32_t>& order) {
   const RetargetPlan& retarget = plan.retarget;
   order.resize(range.count);
   std::iota(order.begin(), order.end(), 0u);
@@ -36,8 +24,8 @@ void difficulty_order(const JobPlan& plan, ClipRange range, std::uint32_t lanes,
   const glm::dvec3 centre = effector_position(chain, glm::dmat4(1.0), middle) - pivot;
   if (glm::length(centre) == 0.0) return;
   const glm::dvec3 centre_direction = glm::normalize(centre);
-  // Sorted by (frames, -cos angle, position): ascending is from short to long, and from the centre
-  // direction out; the position makes every key distinct, so the order is deterministic.
+  // Sorted by (frames, -cos angle, position), descending: from long to short, and from far off the
+  // centre direction in; the position makes every key distinct, so the order is deterministic.
   struct Entry {
     std::uint32_t frames;
     double key;
@@ -69,23 +57,9 @@ void difficulty_order(const JobPlan& plan, ClipRange range, std::uint32_t lanes,
     }
   }
   std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) {
-    return std::tie(a.frames, a.key, a.position) < std::tie(b.frames, b.key, b.position);
+    return std::tie(a.frames, a.key, a.position) > std::tie(b.frames, b.key, b.position);
   });
-  // Runs of `lanes` sorted entries, dealt in bit-reversed order of their rank: the first half of
-  // the dispatch holds the even ranks, each quarter every fourth, and so on; the partial run last.
-  const std::uint64_t width = std::max<std::uint32_t>(lanes, 1);
-  const std::uint64_t runs = range.count / width;
-  unsigned bits = 0;
-  while ((std::uint64_t{1} << bits) < runs) ++bits;
-  std::uint64_t next = 0;
-  for (std::uint64_t v = 0; v < (std::uint64_t{1} << bits); ++v) {
-    const std::uint64_t run = reverse_bits(v, bits);
-    if (run >= runs) continue;
-    for (std::uint64_t i = run * width; i < (run + 1) * width; ++i) {
-      order[next++] = entries[i].position;
-    }
-  }
-  for (std::uint64_t i = runs * width; i < range.count; ++i) order[next++] = entries[i].position;
+  for (std::uint64_t i = 0; i < range.count; ++i) order[i] = entries[i].position;
 }
 
 }  // namespace massreach

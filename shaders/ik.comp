@@ -1,11 +1,13 @@
 #version 450
-// Solves the IK of a chunk's clips: one clip per invocation, its frames in order, each
-// warm-started from the previous frame's solution (and held within the velocity bound of it) and
-// the first from the rest posture, one step at a time per lane (solve_clip), position-only or
-// orientation-aware (ORIENTED). Decodes the hand targets from the demo points; writes joints
-// [points, dofs], error and status per point.
+// Solves the IK of a chunk's clips: each lane takes clips from the chunk's queue, one at a time,
+// and solves its frames in order, each warm-started from the previous frame's solution (and held
+// within the velocity bound of it) and the first from the rest posture, one step at a time per
+// lane (solve_queue), position-only or orientation-aware (ORIENTED). Decodes the hand targets
+// from the demo points; writes joints [points, dofs], error and status per point.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_ballot : require
+#extension GL_KHR_shader_subgroup_vote : require
 #include "layout.h"
 
 layout(local_size_x_id = 0) in;
@@ -55,6 +57,12 @@ layout(std430, set = 0, binding = 10) writeonly buffer OrientationErrors {
   float orientation_errors[];
 };
 
+// The chunk's queue of clips (positions in the clip table, taken in order) and the count of
+// clips solved, which the host checks.
+layout(std430, set = 0, binding = 11) coherent buffer Queue {
+  IkQueueGpu queue;
+};
+
 layout(push_constant) uniform Push {
   IkPush push;
 };
@@ -73,14 +81,14 @@ IkChainGpu ik_chain;
 // the hand output took three per-lane loads from memory on lavapipe.
 #include "decode.glsl"
 
-// A lane's mode between the steps of solve_clip: each step does one FK, of the posture the mode
+// A lane's mode between the steps of solve_queue: each step does one FK, of the posture the mode
 // asks for; the phase between the steps finishes and sets up frames.
 const uint DESCEND = 0u;  // the start's descent goes on: the step evaluates its trial
 const uint RESTART = 1u;  // the step evaluates start `start`
 const uint RESTORE = 2u;  // the step evaluates best (no later start found a better posture)
 const uint FINISH = 3u;   // the frame is solved: the next phase writes it and sets up the next
 const uint SETUP = 4u;    // the phase sets up frame f (the clip's first, or after an FINISH)
-const uint DONE = 5u;     // the clip's frames are all written
+const uint DONE = 5u;     // the clip's frames are all written (or the lane holds none yet)
 
 // The end of a start whose descent is over, at error err (converged: within the tolerances):
 // keep it if best, then the next start (the rest posture, then the seeds: only while retry,
@@ -102,31 +110,82 @@ void end_start(float err, bool converged, float q[DOFS], bool retry, inout uint 
   mode = again ? RESTART : (last_is_best ? FINISH : RESTORE);
 }
 
-// The frames, starts and operations of massreach::detail::solve (same float results), stepped one
-// FK at a time per lane, each lane on its own frame (see the steps loop). A frame loop around the
-// descent made every frame cost a subgroup its slowest lane's iterations. Measured with bench_ik
-// against that frame loop (frame-solves/s, lavapipe): orientation-aware, where the 6-row solve
-// takes ~20 iterations per frame and they vary far more between the lanes (lane efficiency 0.30
-// frame by frame, 0.64 step at a time), about 1.9x; position-only, the hard job 1.44x and the
-// friendly one 0.89x per CPU second (its frames take ~1.5 iterations and its lanes as many: a
-// trip's bookkeeping costs more than the stepping gains there).
-void solve_clip(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
-                vec4 target_rotation) {
+// A lane's clip, as the clip table gives it, with the frame count clamped to what every buffer
+// holds (0: nothing to solve or write).
+struct LaneClip {
+  ClipGpu c;
+  mat4 base;
+  TargetFrameGpu frame;
+  vec4 target_rotation;
+  uint first;
+  uint n;
+};
+
+LaneClip load_clip(uint index) {
+  LaneClip lane;
+  lane.c = clips[min(index, uint(clips.length()) - 1u)];
+  lane.n = 0u;
+  lane.first = lane.c.output_first_point;
+  lane.base = mat4(1.0);
+  lane.target_rotation = vec4(0.0, 0.0, 0.0, 1.0);
+  const bool known = index < uint(clips.length()) && lane.c.target < bases.length() &&
+                     lane.c.target < frames.length() &&
+                     (!ORIENTED || lane.c.target < target_rotations.length());
+  const uint target = known ? lane.c.target : 0u;
+  lane.base = bases[target];
+  lane.frame = frames[target];
+  if (ORIENTED) lane.target_rotation = target_rotations[target];
+  // Bounds checks hoisted out of the loops: clamp the frame count to what every buffer holds.
+  const uint points =
+      min(uint(joints.length()) / DOFS, min(uint(errors.length()), uint(statuses.length())));
+  const uint demo_len = uint(demo_points.length());
+  uint n = lane.first < points ? min(lane.c.frame_count, points - lane.first) : 0u;
+  n = lane.c.demo_first_point < demo_len ? min(n, demo_len - lane.c.demo_first_point) : 0u;
+  if (ORIENTED) {
+    const uint orientation_len = uint(demo_orientations.length());
+    n = lane.c.demo_first_point < orientation_len
+            ? min(n, orientation_len - lane.c.demo_first_point)
+            : 0u;
+    n = lane.first < uint(orientation_errors.length())
+            ? min(n, uint(orientation_errors.length()) - lane.first)
+            : 0u;
+  }
+  lane.n = known ? n : 0u;
+  return lane;
+}
+
+// The next `count` positions of the chunk's queue for the subgroup's lanes that ask (one atomic
+// per subgroup); each lane's own is first + its rank among them.
+uint take_from_queue(uint count) {
+  uint first = 0u;
+  if (count > 0u && subgroupElect()) first = atomicAdd(queue.next_clip, count);
+  return subgroupBroadcastFirst(first);
+}
+
+// The frames, starts and operations of massreach::detail::solve per clip (same float results),
+// stepped one FK at a time per lane, each lane on its own frame of its own clip (see the steps
+// loop). A frame loop around the descent made every frame cost a subgroup its slowest lane's
+// iterations. Measured with bench_ik against that frame loop (frame-solves/s, lavapipe):
+// orientation-aware, where the 6-row solve takes ~20 iterations per frame and they vary far more
+// between the lanes (lane efficiency 0.30 frame by frame, 0.64 step at a time), about 1.9x;
+// position-only, the hard job 1.44x and the friendly one 0.89x per CPU second (its frames take
+// ~1.5 iterations and its lanes as many: a trip's bookkeeping costs more than the stepping gains
+// there). A lane whose clip is done takes the chunk's next one from the queue, so a subgroup no
+// longer runs as long as its slowest clip with the other lanes idle.
+void solve_queue() {
   const float lambda_min = IK_LAMBDA_MIN * ik_chain.reach;
   const float lambda_max = IK_LAMBDA_MAX * ik_chain.reach;
-  const mat3 base_rotation_t = transpose(mat3(base));
 
+  // The lane's clip.
+  LaneClip lane;
+  mat3 base_rotation_t = mat3(1.0);
   // The lane's posture: q (always within the limits), its FK (columns, axes, rotation, effector)
-  // and its residual for the current frame. The clip starts at the rest posture.
+  // and its residual for the current frame.
   float q[DOFS];
-  for (uint k = 0u; k < DOFS; ++k) {
-    const vec4 lr = ik_chain.dofs[k].limits_rest;
-    q[k] = clamp(lr.z, lr.x, lr.y);
-  }
   vec3 columns[DOFS];
   vec3 axes[DOFS];
   mat3 rotation;
-  vec3 effector = ik_forward_pose(q, columns, axes, rotation);
+  vec3 effector;
   IkPoseResidual residual;
   // The clip's restart state (RestartState in ik_solver.hpp).
   uint restart_budget = IK_RESTART_BUDGET;
@@ -152,191 +211,221 @@ void solve_clip(ClipGpu c, mat4 base, TargetFrameGpu frame, uint first, uint n,
   uint step = 0u;
   bool stalled = false;
 
-  uint mode = n > 0u ? SETUP : DONE;
-  // Loop trips (lavapipe ends every loop of an invocation after 65535 in all): per frame, one
-  // descent of at most max_iterations steps from the warm start, restarts of at most
-  // max_iterations + 1 steps each only while the clip's restart budget (IK_RESTART_BUDGET) lasts,
-  // one step for the restore; the phase and transition loops at most one pass per step plus one
-  // per frame; the freeze loop one pass per step plus one per frozen DOF.
+  // Loop passes so far, all loops counted (lavapipe ends every loop of an invocation after 65535
+  // in all), the freeze loop at its bound (DOFS + 1 per trial). Lanes take clips only while this
+  // is below push.take_below: the clips they hold then have the rest of the 65535 (host side: at
+  // least half of it) for their frames. Per frame a clip takes at most max_iterations descent
+  // steps, restarts of max_iterations + 1 steps only while its restart budget lasts, one step for
+  // the restore, one phase and transition pass per step plus one per frame.
+  uint passes = 0u;
+  bool holds_clip = false;
+  uint mode = DONE;
+  bool queue_open = true;
   for (;;) {
-    // Transitions, no FK: finish and set up frames (a frame whose warm start converges at once
-    // is finished in the same phase).
-    for (;;) {
-      if (mode == FINISH) {
-        if (retry && !best_converged) failed_target = vec4(target, 1.0);
-        const bool held = ORIENTED
-                              ? ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual)
-                              : ik_blocked_by_box(lower, upper, q, columns, residual.position);
-        const uint status = beyond           ? IK_UNREACHABLE
-                            : best_converged ? IK_CONVERGED
-                            : held           ? IK_LIMIT_BOUND
-                                             : IK_ITERATION_CAP;
-        const uint p = first + f;
-        for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
-        errors[p] = length(goal - effector);
-        statuses[p] = status;
-        if (ORIENTED) orientation_errors[p] = length(residual.orientation);
-        ++f;
-        mode = f < n ? SETUP : DONE;
-      }
-      if (mode == SETUP) {
-        target = decode(frame, demo_points[c.demo_first_point + f].xyz);
-        // The effector's world rotation target, in the base frame.
-        if (ORIENTED) {
-          const vec4 target_orientation =
-              normalize(ik_quat_mul(target_rotation, demo_orientations[c.demo_first_point + f]));
-          goal_rotation = base_rotation_t * ik_quat_to_mat3(target_orientation);
-        }
-        goal = base_rotation_t * (target - base[3].xyz);
-        const vec3 pivot = ik_chain.dofs[0].offset_axis.xyz;
-        const vec3 to_goal = goal - pivot;
-        const float goal_distance = length(to_goal);
-        const float aim_radius = (1.0 - IK_REACH_MARGIN) * ik_chain.reach;
-        beyond = goal_distance > aim_radius;
-        aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
-        // Each DOF stays within max_velocity x frame_time of the previous frame's solution (the
-        // joint limits only on the clip's first frame); the warm start q is within that box.
+    ++passes;
+    // Lanes whose clip is done (or that hold none yet) take the queue's next clips.
+    if (mode == DONE && holds_clip) holds_clip = false;
+    queue_open = queue_open && passes < push.take_below;
+    const bool wants = mode == DONE && queue_open;
+    const uvec4 asking = subgroupBallot(wants);
+    const uint first_taken = take_from_queue(subgroupBallotBitCount(asking));
+    if (wants) {
+      const uint position = first_taken + subgroupBallotExclusiveBitCount(asking);
+      holds_clip = position < push.clip_count;
+      if (holds_clip) {
+        lane = load_clip(position);
+        base_rotation_t = transpose(mat3(lane.base));
+        // The clip starts at the rest posture. (Its FK kept from the start costs the kernel more
+        // in the registers it holds than one FK per clip.)
         for (uint k = 0u; k < DOFS; ++k) {
           const vec4 lr = ik_chain.dofs[k].limits_rest;
-          lower[k] = lr.x;
-          upper[k] = lr.y;
-          if (f > 0u && c.frame_time > 0.0) {
-            const float travel = lr.w * c.frame_time;
-            lower[k] = max(lower[k], q[k] - travel);
-            upper[k] = min(upper[k], q[k] + travel);
-          }
-          anchor[k] = q[k];
+          q[k] = clamp(lr.z, lr.x, lr.y);
         }
-        retry = !beyond && (failed_target.w == 0.0 ||
-                            length(target - failed_target.xyz) > IK_RETRY_TRAVEL * ik_chain.reach);
-        start = 0u;
-        best_err = 0.0;
-        best_converged = false;
-        last_is_best = true;
-        // The warm start's FK is the previous frame's (the same q, so the same values).
-        residual = ORIENTED ? ik_pose_residual(aim, goal_rotation, effector, rotation)
-                            : ik_position_residual(aim, effector);
-        lambda = lambda_min;
-        step = 0u;
-        stalled = false;
-        mode = DESCEND;
-        if (!ik_pose_descending(residual, step, stalled)) {
-          end_start(residual.weighted, residual.converged, q, retry, start, restart_budget, best,
-                    best_err, best_converged, last_is_best, mode);
-        }
+        effector = ik_forward_pose(q, columns, axes, rotation);
+        restart_budget = IK_RESTART_BUDGET;
+        failed_target = vec4(0.0);
+        f = 0u;
+        mode = lane.n > 0u ? SETUP : DONE;
+        if (mode == DONE) atomicAdd(queue.finished_clips, 1u);
       }
-      if (mode != FINISH) break;
     }
-    if (mode == DONE) break;
+    // The queue's end passes no clip to any lane that asks: once one has none, none comes later.
+    queue_open = queue_open && subgroupAll(!wants || holds_clip);
+    if (!holds_clip) break;
 
-    // Steps: each trip does one FK per lane, of the posture its own state asks for (a descent's
-    // trial, a restart's start, or the frame's best restored). A lane whose frame is solved waits
-    // for the next phase, which comes once a quarter of the subgroup's lanes (at least one)
-    // wait: the transitions (the output stores, the next target's load) run once per phase
-    // instead of on every trip (lavapipe runs them under a mask whether a lane needs them or not),
-    // while the other lanes go on with their own frames and starts (a frame loop around the
-    // descent made every frame cost a subgroup its slowest lane's iterations). Measured with
-    // bench_ik (friendly-orientation, lavapipe), frame-solves per CPU second over the frame
-    // loop's with a phase once an eighth, a quarter or half of the lanes wait: 1.96x, 1.94x,
-    // 1.89x with 8 lanes; 2.06x, 2.19x, 2.10x with 16; all 8 lanes of 8 was slower than 4.
-    const uint lanes = subgroupBallotBitCount(subgroupBallot(true));
-    const uint enough = max(1u, lanes / 4u);
-    for (;;) {
-      float trial[DOFS];
-      if (ORIENTED) {
-        ik_pose_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
-                      trial);
-      } else {
-        ik_position_trial(mode == DESCEND, residual.position, residual.weighted, lambda, lower,
-                          upper, anchor, q, columns, trial);
-      }
-      float candidate[DOFS];
-      for (uint k = 0u; k < DOFS; ++k) {
-        candidate[k] = mode == DESCEND   ? trial[k]
-                       : mode == RESTART ? ik_start_value(start, k, lower[k], upper[k])
-                                         : best[k];
-      }
-      // The trial's FK goes to its own arrays, so a rejection keeps q's instead of redoing the FK
-      // at q (the reference's way; same values).
-      vec3 candidate_columns[DOFS];
-      vec3 candidate_axes[DOFS];
-      mat3 candidate_rotation;
-      const vec3 candidate_effector =
-          ik_forward_pose(candidate, candidate_columns, candidate_axes, candidate_rotation);
-      const IkPoseResidual candidate_residual =
-          ORIENTED ? ik_pose_residual(aim, goal_rotation, candidate_effector, candidate_rotation)
-                   : ik_position_residual(aim, candidate_effector);
-      const bool take = mode != DESCEND || candidate_residual.weighted < residual.weighted;
-      if (take) {
-        for (uint k = 0u; k < DOFS; ++k) {
-          q[k] = candidate[k];
-          columns[k] = candidate_columns[k];
-          axes[k] = candidate_axes[k];
-        }
-        effector = candidate_effector;
-        rotation = candidate_rotation;
-        residual = candidate_residual;
-      }
-      if (mode == DESCEND) {
-        ++step;
-        if (take) {
-          lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
-        } else {
-          lambda *= IK_LAMBDA_GROW;
-          // No step reduces the error even this short: a stationary point (or rounding's floor).
-          stalled = lambda > lambda_max;
-          if (!ORIENTED && !stalled) {
-            float gradient[DOFS];
-            const float threshold = ik_position_gradient(columns, residual.position, gradient);
-            stalled = ik_stationary_in_box(lower, upper, q, gradient, threshold);
+    const uint clip_lanes = subgroupBallotBitCount(subgroupBallot(mode != DONE));
+    // Inside an `if`: lavapipe reads values a loop sets after the loop from the subgroup's last
+    // trip for lanes that left it earlier unless the loop's exit merges with another path.
+    if (mode != DONE) {
+      for (;;) {
+        ++passes;
+        // Transitions, no FK: finish and set up frames (a frame whose warm start converges at
+        // once is finished in the same phase).
+        for (;;) {
+          ++passes;
+          if (mode == FINISH) {
+            if (retry && !best_converged) failed_target = vec4(target, 1.0);
+            const bool held = ORIENTED
+                                  ? ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual)
+                                  : ik_blocked_by_box(lower, upper, q, columns, residual.position);
+            const uint status = beyond           ? IK_UNREACHABLE
+                                : best_converged ? IK_CONVERGED
+                                : held           ? IK_LIMIT_BOUND
+                                                 : IK_ITERATION_CAP;
+            const uint p = lane.first + f;
+            for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
+            errors[p] = length(goal - effector);
+            statuses[p] = status;
+            if (ORIENTED) orientation_errors[p] = length(residual.orientation);
+            ++f;
+            mode = f < lane.n ? SETUP : DONE;
           }
+          if (mode == SETUP) {
+            target = decode(lane.frame, demo_points[lane.c.demo_first_point + f].xyz);
+            // The effector's world rotation target, in the base frame.
+            if (ORIENTED) {
+              const vec4 target_orientation = normalize(ik_quat_mul(
+                  lane.target_rotation, demo_orientations[lane.c.demo_first_point + f]));
+              goal_rotation = base_rotation_t * ik_quat_to_mat3(target_orientation);
+            }
+            goal = base_rotation_t * (target - lane.base[3].xyz);
+            const vec3 pivot = ik_chain.dofs[0].offset_axis.xyz;
+            const vec3 to_goal = goal - pivot;
+            const float goal_distance = length(to_goal);
+            const float aim_radius = (1.0 - IK_REACH_MARGIN) * ik_chain.reach;
+            beyond = goal_distance > aim_radius;
+            aim = beyond ? pivot + to_goal * (aim_radius / goal_distance) : goal;
+            // Each DOF stays within max_velocity x frame_time of the previous frame's solution
+            // (the joint limits only on the clip's first frame); the warm start q is within it.
+            for (uint k = 0u; k < DOFS; ++k) {
+              const vec4 lr = ik_chain.dofs[k].limits_rest;
+              lower[k] = lr.x;
+              upper[k] = lr.y;
+              if (f > 0u && lane.c.frame_time > 0.0) {
+                const float travel = lr.w * lane.c.frame_time;
+                lower[k] = max(lower[k], q[k] - travel);
+                upper[k] = min(upper[k], q[k] + travel);
+              }
+              anchor[k] = q[k];
+            }
+            retry = !beyond && (failed_target.w == 0.0 || length(target - failed_target.xyz) >
+                                                              IK_RETRY_TRAVEL * ik_chain.reach);
+            start = 0u;
+            best_err = 0.0;
+            best_converged = false;
+            last_is_best = true;
+            // The warm start's FK is the previous frame's (the same q, so the same values).
+            residual = ORIENTED ? ik_pose_residual(aim, goal_rotation, effector, rotation)
+                                : ik_position_residual(aim, effector);
+            lambda = lambda_min;
+            step = 0u;
+            stalled = false;
+            mode = DESCEND;
+            if (!ik_pose_descending(residual, step, stalled)) {
+              end_start(residual.weighted, residual.converged, q, retry, start, restart_budget,
+                        best, best_err, best_converged, last_is_best, mode);
+            }
+          }
+          if (mode != FINISH) break;
         }
-      } else if (mode == RESTART) {
-        lambda = lambda_min;
-        step = 0u;
-        stalled = false;
-        mode = DESCEND;
-      } else {
-        mode = FINISH;
+        if (mode == DONE) {
+          atomicAdd(queue.finished_clips, 1u);
+          break;
+        }
+        // While the queue has clips, the others stop for the lane whose clip is done to take one.
+        if (queue_open && clip_lanes != subgroupBallotBitCount(subgroupBallot(true))) break;
+
+        // Steps: each trip does one FK per lane, of the posture its own state asks for (a
+        // descent's trial, a restart's start, or the frame's best restored). A lane whose frame
+        // is solved waits for the next phase, which comes once a quarter of the subgroup's lanes
+        // (at least one) wait: the transitions (the output stores, the next target's load) run
+        // once per phase instead of on every trip (lavapipe runs them under a mask whether a lane
+        // needs them or not), while the other lanes go on with their own frames and starts.
+        // Measured with bench_ik (friendly-orientation, lavapipe), frame-solves per CPU second
+        // over the frame loop's with a phase once an eighth, a quarter or half of the lanes wait:
+        // 1.96x, 1.94x, 1.89x with 8 lanes; 2.06x, 2.19x, 2.10x with 16; all 8 lanes of 8 was
+        // slower than 4.
+        const uint lanes = subgroupBallotBitCount(subgroupBallot(true));
+        const uint enough = max(1u, lanes / 4u);
+        for (;;) {
+          passes += DOFS + 2u;
+          float trial[DOFS];
+          if (ORIENTED) {
+            ik_pose_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
+                          trial);
+          } else {
+            ik_position_trial(mode == DESCEND, residual.position, residual.weighted, lambda, lower,
+                              upper, anchor, q, columns, trial);
+          }
+          float candidate[DOFS];
+          for (uint k = 0u; k < DOFS; ++k) {
+            candidate[k] = mode == DESCEND   ? trial[k]
+                           : mode == RESTART ? ik_start_value(start, k, lower[k], upper[k])
+                                             : best[k];
+          }
+          // The trial's FK goes to its own arrays, so a rejection keeps q's instead of redoing
+          // the FK at q (the reference's way; same values).
+          vec3 candidate_columns[DOFS];
+          vec3 candidate_axes[DOFS];
+          mat3 candidate_rotation;
+          const vec3 candidate_effector =
+              ik_forward_pose(candidate, candidate_columns, candidate_axes, candidate_rotation);
+          const IkPoseResidual candidate_residual =
+              ORIENTED
+                  ? ik_pose_residual(aim, goal_rotation, candidate_effector, candidate_rotation)
+                  : ik_position_residual(aim, candidate_effector);
+          const bool take = mode != DESCEND || candidate_residual.weighted < residual.weighted;
+          if (take) {
+            for (uint k = 0u; k < DOFS; ++k) {
+              q[k] = candidate[k];
+              columns[k] = candidate_columns[k];
+              axes[k] = candidate_axes[k];
+            }
+            effector = candidate_effector;
+            rotation = candidate_rotation;
+            residual = candidate_residual;
+          }
+          if (mode == DESCEND) {
+            ++step;
+            if (take) {
+              lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
+            } else {
+              lambda *= IK_LAMBDA_GROW;
+              // No step reduces the error even this short: a stationary point (or rounding's
+              // floor).
+              stalled = lambda > lambda_max;
+              if (!ORIENTED && !stalled) {
+                float gradient[DOFS];
+                const float threshold = ik_position_gradient(columns, residual.position, gradient);
+                stalled = ik_stationary_in_box(lower, upper, q, gradient, threshold);
+              }
+            }
+          } else if (mode == RESTART) {
+            lambda = lambda_min;
+            step = 0u;
+            stalled = false;
+            mode = DESCEND;
+          } else {
+            mode = FINISH;
+          }
+          if (mode == DESCEND && !ik_pose_descending(residual, step, stalled)) {
+            end_start(residual.weighted, residual.converged, q, retry, start, restart_budget, best,
+                      best_err, best_converged, last_is_best, mode);
+          }
+          // The exits close the body: every lane has a step to take on entry, and lavapipe runs
+          // a loop's body once more under an empty mask when every lane leaves it at the top.
+          if (mode == FINISH) break;
+          if (lanes - subgroupBallotBitCount(subgroupBallot(true)) >= enough) break;
+        }
       }
-      if (mode == DESCEND && !ik_pose_descending(residual, step, stalled)) {
-        end_start(residual.weighted, residual.converged, q, retry, start, restart_budget, best,
-                  best_err, best_converged, last_is_best, mode);
-      }
-      // The exits close the body: every lane has a step to take on entry, and lavapipe runs a
-      // loop's body once more under an empty mask when every lane leaves it at the top.
-      if (mode == FINISH) break;
-      if (lanes - subgroupBallotBitCount(subgroupBallot(true)) >= enough) break;
     }
+    passes = subgroupMax(passes);
   }
 }
 
 void main() {
-  const uint group = gl_WorkGroupID.y * push.groups_x + gl_WorkGroupID.x;
-  const uint clip = group * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
-  if (clip >= push.clip_count || clip >= clips.length()) return;
-  const ClipGpu c = clips[clip];
-  if (c.target >= bases.length() || c.target >= frames.length()) return;
-  const mat4 base = bases[c.target];
-  const TargetFrameGpu frame = frames[c.target];
-  // Bounds checks hoisted out of the loop: clamp the frame count to what every buffer holds.
-  const uint points =
-      min(uint(joints.length()) / DOFS, min(uint(errors.length()), uint(statuses.length())));
-  const uint first = c.output_first_point;
-  const uint demo_len = uint(demo_points.length());
-  uint n = first < points ? min(c.frame_count, points - first) : 0u;
-  n = c.demo_first_point < demo_len ? min(n, demo_len - c.demo_first_point) : 0u;
-  vec4 target_rotation = vec4(0.0, 0.0, 0.0, 1.0);
-  if (ORIENTED) {
-    if (c.target >= target_rotations.length()) return;
-    target_rotation = target_rotations[c.target];
-    const uint orientation_len = uint(demo_orientations.length());
-    n = c.demo_first_point < orientation_len ? min(n, orientation_len - c.demo_first_point) : 0u;
-    n = first < uint(orientation_errors.length())
-            ? min(n, uint(orientation_errors.length()) - first)
-            : 0u;
-  }
-
+  // Most of a chunk's subgroups find the queue empty: leave before the chain's copy.
+  if (queue.next_clip >= push.clip_count) return;
   ik_chain = chain;
-  solve_clip(c, base, frame, first, n, target_rotation);
+  solve_queue();
 }

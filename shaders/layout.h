@@ -46,11 +46,19 @@ struct RetargetPush {
   uint pad2;
 };
 
-// ik.comp: one clip per invocation, clip = group * local_size_x + gl_LocalInvocationID.x with
-// group = gl_WorkGroupID.y * groups_x + gl_WorkGroupID.x.
+// ik.comp: the lanes take the chunk's clips from a queue (IkQueueGpu), so the dispatch's size
+// only has to be at least clip_count invocations.
 struct IkPush {
   uint clip_count;
-  uint groups_x;
+  uint take_below;  // lanes take clips while their subgroup's loop passes are below this
+  uint pad0;
+  uint pad1;
+};
+
+// ik.comp's queue of the chunk's clips; zero before each dispatch.
+struct IkQueueGpu {
+  uint next_clip;       // the next position in the clip table to take
+  uint finished_clips;  // clips whose frames are all written
   uint pad0;
   uint pad1;
 };
@@ -90,7 +98,7 @@ static_assert(sizeof(IkChainGpu) == 592 && offsetof(IkChainGpu, effector_offset)
               offsetof(IkChainGpu, orientation_tolerance) == 580);
 static_assert(sizeof(TargetFrameGpu) == 64 && offsetof(TargetFrameGpu, axis_z) == 48);
 static_assert(sizeof(ClipGpu) == 32 && offsetof(ClipGpu, frame_time) == 16);
-static_assert(sizeof(RetargetPush) == 32 && sizeof(IkPush) == 16);
+static_assert(sizeof(RetargetPush) == 32 && sizeof(IkPush) == 16 && sizeof(IkQueueGpu) == 16);
 }  // namespace massreach::gpu
 #endif
 

@@ -36,15 +36,14 @@ double world_angle(const JobPlan& plan, std::uint64_t clip) {
 
 TEST_CASE(
     "difficulty_order sorts a chunk by frame count, then by the target's angle from the "
-    "limit box's centre",
+    "limit box's centre, both descending",
     "[cpu][ik]") {
   const JobPlan plan = spread_reach_plan(40, FrameKind::ObjectShoulder, 0.6, 7);
-  // A range across a demo boundary, so it holds clips of two frame counts; one subgroup of 64
-  // lanes takes it all.
+  // A range across a demo boundary, so it holds clips of two frame counts.
   const ClipRange range{25, 50};
   REQUIRE(plan.retarget.clip_frames(25) != plan.retarget.clip_frames(74));
   std::vector<std::uint32_t> order{99, 98};  // overwritten
-  difficulty_order(plan, range, 64, order);
+  difficulty_order(plan, range, order);
   REQUIRE(order.size() == range.count);
   std::vector<std::uint32_t> sorted = order;
   std::sort(sorted.begin(), sorted.end());
@@ -56,23 +55,24 @@ TEST_CASE(
   for (std::size_t k = 1; k < order.size(); ++k) {
     const std::uint64_t a = range.first + order[k - 1], b = range.first + order[k];
     INFO("positions " << order[k - 1] << ", " << order[k]);
-    REQUIRE(plan.retarget.clip_frames(a) <= plan.retarget.clip_frames(b));
-    if (plan.retarget.clip_frames(a) < plan.retarget.clip_frames(b)) {
+    REQUIRE(plan.retarget.clip_frames(a) >= plan.retarget.clip_frames(b));
+    if (plan.retarget.clip_frames(a) > plan.retarget.clip_frames(b)) {
       ++frame_steps;
       continue;
     }
-    CHECK(world_angle(plan, a) <= world_angle(plan, b) + 1e-9);
+    CHECK(world_angle(plan, a) + 1e-9 >= world_angle(plan, b));
   }
   CHECK(frame_steps == 1);
 }
 
 TEST_CASE("difficulty_order puts the costly clips of a hard job together", "[cpu][ik]") {
   // One demo's clips against objects within 0.6 m of the shoulder: the third of them it ranks
-  // least difficult takes far fewer reference iterations per frame than the third it ranks most.
+  // most difficult (first) takes far more reference iterations per frame than the third it ranks
+  // least (last).
   const JobPlan plan = spread_reach_plan(60, FrameKind::ObjectShoulder, 0.6, 31);
   const ClipRange range{0, 60};
   std::vector<std::uint32_t> order;
-  difficulty_order(plan, range, 64, order);
+  difficulty_order(plan, range, order);
   IkWorkspace ws;
   ClipReference clip;
   const auto iterations_per_frame = [&](std::size_t from, std::size_t to) {
@@ -84,41 +84,21 @@ TEST_CASE("difficulty_order puts the costly clips of a hard job together", "[cpu
     }
     return double(iterations) / double(frames);
   };
-  const double easy = iterations_per_frame(0, 20);
-  const double hard = iterations_per_frame(40, 60);
+  const double hard = iterations_per_frame(0, 20);
+  const double easy = iterations_per_frame(40, 60);
   INFO("reference iterations per frame: least difficult third " << easy << ", most " << hard);
   CHECK(hard > 3.0 * easy);
-}
-
-TEST_CASE("difficulty_order deals subgroup runs of the sorted clips in bit-reversed rank order",
-          "[cpu][ik]") {
-  // 100 clips, subgroups of 8: 12 full runs of the sorted order and 4 clips left. The dispatch
-  // must hold the runs whole (each a subgroup), the even ranks first (lavapipe's first thread
-  // takes the first half of the work-groups), then the odd ones, and the partial run last.
-  const JobPlan plan = spread_reach_plan(40, FrameKind::ObjectShoulder, 0.6, 7);
-  const ClipRange range{5, 100};
-  std::vector<std::uint32_t> sorted, dealt;
-  difficulty_order(plan, range, 100, sorted);
-  difficulty_order(plan, range, 8, dealt);
-  REQUIRE(dealt.size() == 100);
-  const std::vector<std::uint32_t> ranks{0, 8, 4, 2, 10, 6, 1, 9, 5, 3, 11, 7};
-  for (std::size_t r = 0; r < ranks.size(); ++r) {
-    INFO("run " << r << " should be sorted run " << ranks[r]);
-    CHECK(std::equal(dealt.begin() + 8 * r, dealt.begin() + 8 * (r + 1),
-                     sorted.begin() + 8 * ranks[r]));
-  }
-  CHECK(std::equal(dealt.begin() + 96, dealt.end(), sorted.begin() + 96));
 }
 
 TEST_CASE("difficulty_order keeps the chunk order without IK and for a single clip", "[cpu]") {
   JobPlan plan = spread_reach_plan(10, FrameKind::ObjectShoulder, 0.6, 7);
   std::vector<std::uint32_t> order;
-  difficulty_order(plan, {3, 1}, 8, order);
+  difficulty_order(plan, {3, 1}, order);
   CHECK(order == std::vector<std::uint32_t>{0});
-  difficulty_order(plan, {3, 0}, 8, order);
+  difficulty_order(plan, {3, 0}, order);
   CHECK(order.empty());
   plan.ik.reset();
-  difficulty_order(plan, {2, 20}, 8, order);
+  difficulty_order(plan, {2, 20}, order);
   std::vector<std::uint32_t> positions(20);
   std::iota(positions.begin(), positions.end(), 0u);
   CHECK(order == positions);

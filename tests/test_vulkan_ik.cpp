@@ -247,7 +247,7 @@ TEST_CASE("GPU IK writes the same bytes whatever order its clips are dispatched 
   const std::uint64_t validation_start = vulkan_validation_messages();
   const JobPlan plan = spread_reach_plan(40, FrameKind::ObjectShoulder, 0.6, 13);
   std::vector<std::uint32_t> order;
-  difficulty_order(plan, {0, plan.retarget.clip_count()}, 8, order);
+  difficulty_order(plan, {0, plan.retarget.clip_count()}, order);
   std::vector<std::uint32_t> positions(order.size());
   std::iota(positions.begin(), positions.end(), 0u);
   REQUIRE(order != positions);
@@ -255,15 +255,56 @@ TEST_CASE("GPU IK writes the same bytes whatever order its clips are dispatched 
   VulkanOptions small;
   small.max_chunk_points = 1001;
   VulkanBackend chunked(small);
+  // Lanes take one clip each (the queue's end then comes with the first take of most subgroups)
+  // instead of one after another from the chunk's queue.
+  VulkanOptions one_each;
+  one_each.ik_take_below = 2;
+  VulkanBackend single(one_each);
   const IkOutputs one = run_all(whole, plan);
   const IkOutputs many = run_all(chunked, plan);
+  const IkOutputs singly = run_all(single, plan);
   CHECK(one.chunks == 1);
   CHECK(many.chunks > 10);
-  REQUIRE(one.joints.size() == many.joints.size());
-  CHECK(std::memcmp(one.joints.data(), many.joints.data(), one.joints.size() * sizeof(float)) == 0);
-  CHECK(std::memcmp(one.error.data(), many.error.data(), one.error.size() * sizeof(float)) == 0);
-  CHECK(one.status == many.status);
+  for (const IkOutputs* other : {&many, &singly}) {
+    REQUIRE(one.joints.size() == other->joints.size());
+    CHECK(std::memcmp(one.joints.data(), other->joints.data(), one.joints.size() * sizeof(float)) ==
+          0);
+    CHECK(std::memcmp(one.error.data(), other->error.data(), one.error.size() * sizeof(float)) ==
+          0);
+    CHECK(one.status == other->status);
+  }
   CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
+TEST_CASE("GPU IK stops with an error where lavapipe's loop limit cuts a long clip short",
+          "[gpu][ik]") {
+  // One clip of about 20,000 frames (a demo walked back and forth): each frame takes at least two
+  // loop passes, so on lavapipe, which ends every loop of an invocation after 65535 passes, the
+  // clip cannot finish; a device without that limit solves it. Either way no unfinished clip may
+  // come back as a result.
+  JobPlan plan = random_reach_plan(1, 0, 5);
+  RetargetPlan& rp = plan.retarget;
+  const std::vector<glm::dvec3> path(rp.local_points.begin() + rp.demo_first_point[0],
+                                     rp.local_points.begin() + rp.demo_first_point[1]);
+  rp.local_points.clear();
+  while (rp.local_points.size() < 20000) {
+    rp.local_points.insert(rp.local_points.end(), path.begin(), path.end());
+    rp.local_points.insert(rp.local_points.end(), path.rbegin(), path.rend());
+  }
+  rp.demo_first_point = {0, rp.local_points.size()};
+  rp.demo_flags.resize(1);
+  rp.demo_frame_time.resize(1);
+  rp.demo_names.resize(1);
+  VulkanBackend backend{VulkanOptions{}};
+  INFO(backend.device_name());
+  const bool lavapipe = backend.device_name().find("llvmpipe") != std::string::npos;
+  if (lavapipe) {
+    CHECK_THROWS_WITH(backend.run(plan, {0, 1}),
+                      Catch::Contains("finished 0 of 1 clips") && Catch::Contains("65535"));
+  } else {
+    const ChunkResult result = backend.run(plan, {0, 1});
+    CHECK(result.ik_status.size() == rp.local_points.size());
+  }
 }
 
 TEST_CASE("massreach retarget --ik --backend vulkan --verify passes", "[gpu][ik]") {

@@ -325,6 +325,7 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
     if (props.apiVersion < VK_API_VERSION_1_1) {
       why_not = "Vulkan 1.0 only";
     } else {
+      vk::PhysicalDeviceSubgroupProperties subgroups;
       // Only 1.1 devices may be asked for properties2 chains.
       const auto device_extensions =
           guarded([&] { return pd.enumerateDeviceExtensionProperties(); });
@@ -333,17 +334,26 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
         const auto chain =
             pd.getProperties2<vk::PhysicalDeviceProperties2, vk::PhysicalDeviceSubgroupProperties,
                               vk::PhysicalDeviceDriverProperties>();
-        info.subgroup_size = chain.get<vk::PhysicalDeviceSubgroupProperties>().subgroupSize;
+        subgroups = chain.get<vk::PhysicalDeviceSubgroupProperties>();
         info.driver_name = chain.get<vk::PhysicalDeviceDriverProperties>().driverName.data();
         info.driver_info = chain.get<vk::PhysicalDeviceDriverProperties>().driverInfo.data();
       } else {
         const auto chain = pd.getProperties2<vk::PhysicalDeviceProperties2,
                                              vk::PhysicalDeviceSubgroupProperties>();
-        info.subgroup_size = chain.get<vk::PhysicalDeviceSubgroupProperties>().subgroupSize;
+        subgroups = chain.get<vk::PhysicalDeviceSubgroupProperties>();
       }
+      info.subgroup_size = subgroups.subgroupSize;
       if (!compute_family(pd.getQueueFamilyProperties())) why_not = "no compute queue";
       // retarget.comp stores 64-bit words.
       if (pd.getFeatures().shaderInt64 != VK_TRUE) why_not = "no shaderInt64";
+      // ik.comp's queue and phases.
+      const vk::SubgroupFeatureFlags needed =
+          vk::SubgroupFeatureFlagBits::eBasic | vk::SubgroupFeatureFlagBits::eVote |
+          vk::SubgroupFeatureFlagBits::eArithmetic | vk::SubgroupFeatureFlagBits::eBallot;
+      if (!(subgroups.supportedStages & vk::ShaderStageFlagBits::eCompute) ||
+          (subgroups.supportedOperations & needed) != needed) {
+        why_not = "no subgroup vote, arithmetic and ballot operations in compute shaders";
+      }
     }
     devices_.push_back(std::move(info));
     unusable.push_back(std::move(why_not));

@@ -41,6 +41,7 @@ enum IkBinding : std::uint32_t {
   kIkDemoOrientations,
   kIkTargetRotations,
   kIkOrientationErrors,
+  kIkQueue,
   kIkBindingCount
 };
 // The buffers of the per-plan input arena, and of each slot in the output arena. Position-only
@@ -62,6 +63,7 @@ enum OutputBuffer : std::size_t {
   kOutErrors,
   kOutStatuses,
   kOutOrientationErrors,
+  kOutIkQueue,
   kOutputCount
 };
 
@@ -174,7 +176,7 @@ struct VulkanBackend::Impl {
   // Per-slot clip tables and outputs, grown on demand up to the chunk limit. Each slot has two
   // clip tables: the chunk's clips in chunk order for retarget.comp (which reads only the first
   // entry of each run of consecutive clips) and, with IK, the same entries in difficulty_order()
-  // for ik.comp (one clip per invocation, each entry carrying its output offset, so the outputs
+  // for ik.comp's queue (each entry carrying its output offset, so the outputs
   // are the same in any order).
   struct Chunks {
     std::uint64_t clip_capacity = 0;
@@ -319,6 +321,7 @@ struct VulkanBackend::Impl {
       output_sizes[s * kOutputCount + kOutStatuses] = ik_points * sizeof(std::uint32_t);
       output_sizes[s * kOutputCount + kOutOrientationErrors] =
           oriented(job) ? ik_points * sizeof(float) : 0;
+      output_sizes[s * kOutputCount + kOutIkQueue] = dofs > 0 ? sizeof(gpu::IkQueueGpu) : 0;
     }
     // The other slot may hold the previous call's result, which stays valid through this call.
     retired = std::move(chunks);
@@ -428,7 +431,7 @@ struct VulkanBackend::Impl {
                   0};
     }
     if (job.ik) {
-      difficulty_order(job, range, std::max(context.info().subgroup_size, 1u), ik_order);
+      difficulty_order(job, range, ik_order);
       auto* ik_table =
           reinterpret_cast<gpu::ClipGpu*>(chunks->clips.mapped(slot * kClipTables + kIkOrder));
       for (std::uint64_t k = 0; k < range.count; ++k) ik_table[k] = table[ik_order[k]];
@@ -469,6 +472,13 @@ struct VulkanBackend::Impl {
     ChunkResult result;
     result.hand = {reinterpret_cast<const float*>(mapped(kOutHand)), points * 3};
     if (job.ik) {
+      const auto& queue = *reinterpret_cast<const gpu::IkQueueGpu*>(mapped(kOutIkQueue));
+      if (queue.finished_clips != clip_count) {
+        throw Error("the IK kernel finished " + std::to_string(queue.finished_clips) + " of " +
+                    std::to_string(clip_count) +
+                    " clips: its loops were cut short (lavapipe ends every loop of an invocation "
+                    "after 65535 passes); shorter clips or fewer IK iterations would fit");
+      }
       result.joints = {reinterpret_cast<const float*>(mapped(kOutJoints)), points * chunks->dofs};
       result.ik_error = {reinterpret_cast<const float*>(mapped(kOutErrors)), points};
       const auto* wide = reinterpret_cast<const std::uint32_t*>(mapped(kOutStatuses));
@@ -505,19 +515,25 @@ struct VulkanBackend::Impl {
           inputs->arena.buffer(kInputFrames),
           inputs->arena.buffer(kInputOrientations),
           inputs->arena.buffer(kInputRotations),
-          output(s, kOutOrientationErrors)};
+          output(s, kOutOrientationErrors),
+          output(s, kOutIkQueue)};
       ik_sets->write(s, ik_buffers);
     }
     sets_stale = false;
   }
 
   // IK beside the retarget pass: it decodes the same hand targets itself (no barrier between the
-  // two), one clip per invocation, the clips in the slot's IK table (difficulty_order): on
-  // lavapipe, bench_ik's hard job ran about 1.1-1.2x faster per CPU second than in chunk order.
+  // two). Lanes take the clips from a queue in the order of the slot's IK table
+  // (difficulty_order); at least one invocation per clip, so that every clip is taken even where
+  // each lane takes only one.
   void record_ik(const vk::raii::CommandBuffer& cmd, std::uint32_t clip_count) {
+    *reinterpret_cast<gpu::IkQueueGpu*>(
+        chunks->outputs.mapped(slot * kOutputCount + kOutIkQueue)) = {};
+    chunks->outputs.flush();
     const std::uint32_t local = ik->local_size_x();
     const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
-    const gpu::IkPush push{clip_count, groups_x, 0, 0};
+    const gpu::IkPush push{clip_count, options.ik_take_below > 0 ? options.ik_take_below : 32768u,
+                           0, 0};
     cmd.bindPipeline(vk::PipelineBindPoint::eCompute, ik->pipeline());
     cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, ik->layout(), 0, ik_sets->set(slot),
                            nullptr);

@@ -57,6 +57,10 @@ struct VulkanOptions {
   // The most bytes of Vulkan memory the backend may allocate (0: no cap beyond the device's own).
   // Chunks shrink until the outputs fit beside the inputs.
   std::uint64_t memory_limit = 0;
+  // The IK kernel's lanes take further clips from the chunk's queue while their subgroup's loop
+  // passes stay below this (0: 32768, half of lavapipe's limit of 65535 loop passes per
+  // invocation, the other half left to the clips in hand). Tests use 2: every lane takes one.
+  std::uint32_t ik_take_below = 0;
 };
 
 // One physical device as `massreach devices` shows it.
