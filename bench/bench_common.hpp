@@ -34,12 +34,15 @@ struct NamedBackend {
   std::unique_ptr<Backend> backend;
 };
 
-// Vulkan on the device massreach would choose (when there is one), and the CPU reference on one
-// thread and on all. Why Vulkan is missing goes into `report`.
-inline std::vector<NamedBackend> benchmark_backends(nlohmann::json& report) {
+// Vulkan on the device massreach would choose (when there is one), set up as `massreach retarget`
+// sets it up for jobs with or without IK, and the CPU reference on one thread and on all. Why
+// Vulkan is missing goes into `report`.
+inline std::vector<NamedBackend> benchmark_backends(nlohmann::json& report, bool ik) {
   std::vector<NamedBackend> backends;
   try {
-    backends.push_back({"vulkan", make_vulkan_backend()});
+    VulkanOptions options;
+    options.wide_lavapipe_vectors = ik;
+    backends.push_back({"vulkan", make_vulkan_backend(options)});
   } catch (const std::exception& e) {
     report["vulkan_unavailable"] = e.what();
   }

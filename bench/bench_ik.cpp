@@ -185,7 +185,7 @@ int main(int argc, char** argv) {
                            {"tolerance_m", friendly.ik->settings.tolerance},
                            {"threads", threads},
                            {"repeats", repeats}};
-  std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+  std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report, /*ik=*/true);
   if (!bench::keep_backends(backends, only, "bench_ik")) return 2;
   run_job_bench(
       "friendly",

@@ -162,8 +162,10 @@ int main(int argc, char** argv) {
   plan.ik = IkPlan{chain, IkSettings{},
                    std::vector<glm::dmat4>(targets.targets.size(), chain_base(chain, standing))};
 
+  VulkanOptions vulkan_options;
+  vulkan_options.wide_lavapipe_vectors = true;
   std::unique_ptr<Backend> backend =
-      backend_name == "cpu" ? make_cpu_backend() : make_vulkan_backend();
+      backend_name == "cpu" ? make_cpu_backend() : make_vulkan_backend(vulkan_options);
   RunOptions run;
   run.out_dir = dir / "whole";
   const std::vector<ClipRange> chunks = job_chunks(plan, *backend, run);

@@ -423,7 +423,7 @@ int main(int argc, char** argv) {
                            {"limits", bench::to_json(limits)},
                            {"threads", threads},
                            {"repeats", repeats}};
-  const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+  const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report, /*ik=*/true);
   for (const PeerJob* job : jobs) {
     nlohmann::json& out = report["jobs"][job->name];
     out["description"] = job->description;

@@ -80,7 +80,7 @@ int main(int argc, char** argv) {
                            {"limits", bench::to_json(limits)},
                            {"threads", threads},
                            {"repeats", repeats}};
-  std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report);
+  std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report, /*ik=*/false);
   if (!bench::keep_backends(backends, only, "bench_retarget")) return 2;
 
   for (std::uint64_t points = std::max<std::uint64_t>(min_points, 1); points <= max_points;

@@ -317,6 +317,46 @@ TEST_CASE("massreach retarget --ik --backend vulkan --verify passes", "[gpu][ik]
   CHECK(run.output.find("verify:   ok") != std::string::npos);
 }
 
+TEST_CASE("retarget --ik asks lavapipe for 512-bit vectors on AVX-512, unless the environment says",
+          "[gpu][ik]") {
+  // What the summary's backend line says of lavapipe's vector width, e.g. "256 bits" (empty on
+  // another device).
+  const auto width = [](const std::vector<std::string>& args) {
+    const test::CliRun run = test::run_cli(args);
+    INFO(run.output);
+    REQUIRE(run.exit_code == 0);
+    const std::size_t end = run.output.find(" bits)");
+    if (run.output.find("on llvmpipe") == std::string::npos || end == std::string::npos) {
+      return std::string();
+    }
+    const std::size_t start = run.output.rfind(' ', end - 1) + 1;
+    return run.output.substr(start, end + 5 - start);
+  };
+  const test::TempDir dir;
+  const std::vector<std::string> plain{"retarget", "--backend", "vulkan", "--out",
+                                       (dir / "plain").string()};
+  const std::vector<std::string> ik{"retarget", "--ik",  "--backend",
+                                    "vulkan",   "--out", (dir / "ik").string()};
+  const std::string own = width(plain);
+  if (own.empty()) {
+    WARN("not on lavapipe: the vector width is the device's own");
+    return;
+  }
+  const char* set = std::getenv("LP_NATIVE_VECTOR_WIDTH");
+#if defined(__x86_64__) || defined(__i386__)
+  const bool avx512 = __builtin_cpu_supports("avx512f");
+#else
+  const bool avx512 = false;
+#endif
+  CHECK(width(ik) == (avx512 && set == nullptr ? std::string("512 bits") : own));
+  if (set == nullptr) {
+    setenv("LP_NATIVE_VECTOR_WIDTH", "256", 1);
+    const std::string told = width(ik);
+    unsetenv("LP_NATIVE_VECTOR_WIDTH");
+    CHECK(told == "256 bits");
+  }
+}
+
 TEST_CASE("GPU IK with an elbow hint matches the CPU reference and follows the hint", "[gpu][ik]") {
   const std::uint64_t validation_start = vulkan_validation_messages();
   VulkanBackend backend{VulkanOptions{}};

@@ -9,9 +9,10 @@
 namespace massreach::cli {
 
 std::unique_ptr<Backend> make_backend(const std::string& backend, const std::string& device,
-                                      unsigned threads, std::uint64_t memory_limit) {
+                                      unsigned threads, std::uint64_t memory_limit, bool ik) {
   if (backend == "cpu") return make_cpu_backend(threads);
-  return make_vulkan_backend(VulkanOptions{.device = device, .memory_limit = memory_limit});
+  return make_vulkan_backend(
+      VulkanOptions{.device = device, .memory_limit = memory_limit, .wide_lavapipe_vectors = ik});
 }
 
 void add_backend_options(CLI::App* cmd, BackendArgs& args) {

@@ -18,9 +18,11 @@ namespace massreach::cli {
 
 // "cpu": the CPU reference on `threads` threads (0: all cores); otherwise Vulkan on `device` (a
 // name substring or index; empty: MASSREACH_DEVICE, else the best ranked), allocating at most
-// `memory_limit` bytes (0: no cap).
+// `memory_limit` bytes (0: no cap), for a job that solves IK on it or not
+// (VulkanOptions::wide_lavapipe_vectors).
 std::unique_ptr<Backend> make_backend(const std::string& backend, const std::string& device,
-                                      unsigned threads, std::uint64_t memory_limit = 0);
+                                      unsigned threads, std::uint64_t memory_limit = 0,
+                                      bool ik = false);
 
 // The skeleton, chain and body pose come from the library: load_skeleton(), load_chain(),
 // load_body_pose() (massreach/plan.hpp).

@@ -92,8 +92,9 @@ int run_retarget(const RetargetArgs& args) {
   std::optional<ReferenceCheck> check;
   if (args.verify) run.verify = &check.emplace(job, args.verify_clips, args.verify_rules);
 
-  std::unique_ptr<Backend> backend = make_backend(args.backend.backend, args.backend.device,
-                                                  args.backend.threads, args.memory_limit);
+  std::unique_ptr<Backend> backend =
+      make_backend(args.backend.backend, args.backend.device, args.backend.threads,
+                   args.memory_limit, plan.ik.has_value());
   run.out_dir = args.out;
   run.max_chunk_points = args.chunk_points;
   if (args.outputs) run.outputs = parse_outputs(*args.outputs, plan.ik.has_value());

@@ -203,6 +203,11 @@ LoaderLibrary::~LoaderLibrary() {
 }
 
 Instance::Instance(const VulkanOptions& options) : context_(library_.get_instance_proc_addr()) {
+#if defined(__x86_64__) || defined(__i386__)
+  if (options.wide_lavapipe_vectors && __builtin_cpu_supports("avx512f")) {
+    setenv("LP_NATIVE_VECTOR_WIDTH", "512", /*overwrite=*/0);
+  }
+#endif
   const bool want_validation = options.validation || env("MASSREACH_VALIDATION") == "1";
   const auto layers = guarded([&] { return context_.enumerateInstanceLayerProperties(); });
   const bool have_layer =

@@ -61,6 +61,13 @@ struct VulkanOptions {
   // passes stay below this (0: 32768, half of lavapipe's limit of 65535 loop passes per
   // invocation, the other half left to the clips in hand). Tests use 2: every lane takes one.
   std::uint32_t ik_take_below = 0;
+  // For IK jobs: on a CPU with AVX-512, lavapipe is asked to compile for 512-bit vectors
+  // (LP_NATIVE_VECTOR_WIDTH=512; 16-lane subgroups) instead of its default 256, unless the
+  // environment sets LP_NATIVE_VECTOR_WIDTH. lavapipe reads it once per process, so it takes
+  // effect only if this process made no Vulkan instance before. Measured (bench_ik,
+  // bench_retarget; README): the IK kernel 1.1-1.4x faster, the retarget kernel 0.8x; the same
+  // bytes either way. Other drivers ignore it.
+  bool wide_lavapipe_vectors = false;
 };
 
 // One physical device as `massreach devices` shows it.
