@@ -337,16 +337,17 @@ void solve_queue() {
 
         // Steps: each trip does one FK per lane, of the posture its own state asks for (a
         // descent's trial, a restart's start, or the frame's best restored). A lane whose frame
-        // is solved waits for the next phase, which comes once a quarter of the subgroup's lanes
-        // (at least one) wait: the transitions (the output stores, the next target's load) run
-        // once per phase instead of on every trip (lavapipe runs them under a mask whether a lane
-        // needs them or not), while the other lanes go on with their own frames and starts.
-        // Measured with bench_ik (friendly-orientation, lavapipe), frame-solves per CPU second
-        // over the frame loop's with a phase once an eighth, a quarter or half of the lanes wait:
-        // 1.96x, 1.94x, 1.89x with 8 lanes; 2.06x, 2.19x, 2.10x with 16; all 8 lanes of 8 was
-        // slower than 4.
+        // is solved waits for the next phase, which comes once a quarter (orientation-aware) or
+        // half (position-only) of the subgroup's lanes (at least one) wait: the transitions (the
+        // output stores, the next target's load) run once per phase instead of on every trip
+        // (lavapipe runs them under a mask whether a lane needs them or not), while the other
+        // lanes go on with their own frames and starts. Measured with bench_ik (lavapipe),
+        // frame-solves per CPU second: friendly-orientation over the frame loop's with a phase
+        // once an eighth, a quarter or half of the lanes wait, 1.96x, 1.94x, 1.89x with 8 lanes;
+        // 2.06x, 2.19x, 2.10x with 16; all 8 lanes of 8 was slower than 4. Position-only, with
+        // the queue and 16 lanes, half against a quarter: friendly 1.10x, hard 1.02x.
         const uint lanes = subgroupBallotBitCount(subgroupBallot(true));
-        const uint enough = max(1u, lanes / 4u);
+        const uint enough = max(1u, ORIENTED ? lanes / 4u : lanes / 2u);
         for (;;) {
           passes += DOFS + 2u;
           float trial[DOFS];
