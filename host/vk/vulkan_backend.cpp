@@ -27,6 +27,9 @@ constexpr vk::DeviceSize ik_bytes_per_point(std::uint64_t dofs, bool oriented) {
 // Two chunk slots used alternately, so a caller may write chunk k out while k+1 is computed.
 constexpr std::uint32_t kSlots = 2;
 constexpr std::uint32_t kPreferredGpuWorkGroupSize = 64;
+// ik.comp's lanes take clips while their subgroup's loop passes stay below this: half of
+// lavapipe's 65535 per invocation, the other half left to the clips in hand.
+constexpr std::uint32_t kIkTakeBelow = 32768;
 
 enum RetargetBinding : std::uint32_t { kDemoPoints, kTargetFrames, kClips, kHand, kBindingCount };
 enum IkBinding : std::uint32_t {
@@ -477,7 +480,8 @@ struct VulkanBackend::Impl {
         throw Error("the IK kernel finished " + std::to_string(queue.finished_clips) + " of " +
                     std::to_string(clip_count) +
                     " clips: its loops were cut short (lavapipe ends every loop of an invocation "
-                    "after 65535 passes); shorter clips or fewer IK iterations would fit");
+                    "after 65535 passes); shorter clips fit, and the CPU reference has no such "
+                    "limit");
       }
       result.joints = {reinterpret_cast<const float*>(mapped(kOutJoints)), points * chunks->dofs};
       result.ik_error = {reinterpret_cast<const float*>(mapped(kOutErrors)), points};
@@ -532,8 +536,8 @@ struct VulkanBackend::Impl {
     chunks->outputs.flush();
     const std::uint32_t local = ik->local_size_x();
     const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
-    const gpu::IkPush push{clip_count, options.ik_take_below > 0 ? options.ik_take_below : 32768u,
-                           0, 0};
+    const gpu::IkPush push{clip_count,
+                           options.ik_take_below > 0 ? options.ik_take_below : kIkTakeBelow, 0, 0};
     cmd.bindPipeline(vk::PipelineBindPoint::eCompute, ik->pipeline());
     cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, ik->layout(), 0, ik_sets->set(slot),
                            nullptr);
