@@ -63,7 +63,7 @@ int run_experiment(const ExperimentArgs& args) {
   const Figure2Setup setup =
       figure2_setup({args.take, parse_units(args.take_units, "--take-units"), args.take_given});
   const std::unique_ptr<Backend> backend =
-      make_backend(args.backend.backend, args.backend.device, args.backend.threads);
+      make_backend(args.backend.backend, args.backend.device, args.backend.threads, 0, /*ik=*/true);
   bool drawn = false;
   const Figure2Result r = run_figure2(setup, *backend, args.out, [&](const fs::path& staging) {
     drawn = draw_figure(staging, args.out);
