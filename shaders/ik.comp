@@ -124,9 +124,7 @@ struct LaneClip {
 LaneClip load_clip(uint index) {
   LaneClip lane;
   lane.c = clips[min(index, uint(clips.length()) - 1u)];
-  lane.n = 0u;
   lane.first = lane.c.output_first_point;
-  lane.base = mat4(1.0);
   lane.target_rotation = vec4(0.0, 0.0, 0.0, 1.0);
   const bool known = index < uint(clips.length()) && lane.c.target < bases.length() &&
                      lane.c.target < frames.length() &&
@@ -235,11 +233,11 @@ void solve_queue() {
       if (holds_clip) {
         lane = load_clip(position);
         base_rotation_t = transpose(mat3(lane.base));
-        // The clip starts at the rest posture. (Its FK kept from the start costs the kernel more
-        // in the registers it holds than one FK per clip.)
+        // The clip starts at the rest posture (start 1, within the joint limits). (Its FK kept from
+        // the start costs the kernel more in the registers it holds than one FK per clip.)
         for (uint k = 0u; k < DOFS; ++k) {
           const vec4 lr = ik_chain.dofs[k].limits_rest;
-          q[k] = clamp(lr.z, lr.x, lr.y);
+          q[k] = ik_start_value(1u, k, lr.x, lr.y);
         }
         effector = ik_forward_pose(q, columns, axes, rotation);
         restart_budget = IK_RESTART_BUDGET;

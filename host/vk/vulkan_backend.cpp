@@ -531,9 +531,13 @@ struct VulkanBackend::Impl {
   // (difficulty_order); at least one invocation per clip, so that every clip is taken even where
   // each lane takes only one.
   void record_ik(const vk::raii::CommandBuffer& cmd, std::uint32_t clip_count) {
-    *reinterpret_cast<gpu::IkQueueGpu*>(
-        chunks->outputs.mapped(slot * kOutputCount + kOutIkQueue)) = {};
-    chunks->outputs.flush();
+    // The queue starts empty: zeroed on the device, before the kernel reads and writes it.
+    cmd.fillBuffer(output(slot, kOutIkQueue), 0, VK_WHOLE_SIZE, 0);
+    const vk::MemoryBarrier zeroed{
+        .srcAccessMask = vk::AccessFlagBits::eTransferWrite,
+        .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer,
+                        vk::PipelineStageFlagBits::eComputeShader, {}, zeroed, nullptr, nullptr);
     const std::uint32_t local = ik->local_size_x();
     const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
     const gpu::IkPush push{clip_count,
