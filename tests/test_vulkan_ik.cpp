@@ -5,8 +5,10 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <functional>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <numeric>
 #include <span>
@@ -317,14 +319,17 @@ TEST_CASE("massreach retarget --ik --backend vulkan --verify passes", "[gpu][ik]
   CHECK(run.output.find("verify:   ok") != std::string::npos);
 }
 
-TEST_CASE("retarget --ik asks lavapipe for 512-bit vectors on AVX-512, unless the environment says",
-          "[gpu][ik]") {
+TEST_CASE(
+    "retarget --ik asks lavapipe for 512-bit vectors on AVX-512, unless the environment says, and "
+    "writes the same arrays at either width",
+    "[gpu][ik]") {
   // What the summary's backend line says of lavapipe's vector width, e.g. "256 bits" (empty on
-  // another device).
-  const auto width = [](const std::vector<std::string>& args) {
+  // another device), and the summary.
+  const auto width = [](const std::vector<std::string>& args, std::string* summary = nullptr) {
     const test::CliRun run = test::run_cli(args);
     INFO(run.output);
     REQUIRE(run.exit_code == 0);
+    if (summary != nullptr) *summary = run.output;
     const std::size_t end = run.output.find(" bits)");
     if (run.output.find("on llvmpipe") == std::string::npos || end == std::string::npos) {
       return std::string();
@@ -332,28 +337,49 @@ TEST_CASE("retarget --ik asks lavapipe for 512-bit vectors on AVX-512, unless th
     const std::size_t start = run.output.rfind(' ', end - 1) + 1;
     return run.output.substr(start, end + 5 - start);
   };
+  // Every .npy file of a result: the arrays, which do not name the device as clips.json does.
+  const auto arrays = [](const std::filesystem::path& dir) {
+    std::map<std::string, std::string> npy = test::directory_files(dir);
+    std::erase_if(npy, [](const auto& file) { return !file.first.ends_with(".npy"); });
+    return npy;
+  };
   const test::TempDir dir;
   const std::vector<std::string> plain{"retarget", "--backend", "vulkan", "--out",
                                        (dir / "plain").string()};
-  const std::vector<std::string> ik{"retarget", "--ik",  "--backend",
-                                    "vulkan",   "--out", (dir / "ik").string()};
   const std::string own = width(plain);
   if (own.empty()) {
     WARN("not on lavapipe: the vector width is the device's own");
     return;
   }
+  // A hard job: objects all around the shoulder, some out of reach, many held by the limits.
+  const std::string targets = (dir / "targets.json").string();
+  REQUIRE(test::run_cli({"targets", "--samples", "97", "--reach", "0.05:1.0", "--sector", "360",
+                         "--elevation", "-90:90", "--seed", "5", "--out", targets})
+              .exit_code == 0);
+  const auto hard_job = [&](const std::string& out) {
+    return std::vector<std::string>{
+        "retarget",        "--ik",      "--targets", targets, "--frame",
+        "object-shoulder", "--backend", "vulkan",    "--out", (dir / out).string()};
+  };
   const char* set = std::getenv("LP_NATIVE_VECTOR_WIDTH");
 #if defined(__x86_64__) || defined(__i386__)
   const bool avx512 = __builtin_cpu_supports("avx512f");
 #else
   const bool avx512 = false;
 #endif
-  CHECK(width(ik) == (avx512 && set == nullptr ? std::string("512 bits") : own));
+  std::string summary;
+  CHECK(width(hard_job("ik"), &summary) ==
+        (avx512 && set == nullptr ? std::string("512 bits") : own));
+  CHECK(summary.find("limit-bound 0 frames") == std::string::npos);
+  CHECK(summary.find("unreachable 0,") == std::string::npos);
   if (set == nullptr) {
     setenv("LP_NATIVE_VECTOR_WIDTH", "256", 1);
-    const std::string told = width(ik);
+    const std::string told = width(hard_job("ik256"));
     unsetenv("LP_NATIVE_VECTOR_WIDTH");
     CHECK(told == "256 bits");
+    const auto wide = arrays(dir / "ik");
+    CHECK(wide.size() >= 8);
+    CHECK((wide == arrays(dir / "ik256")));
   }
 }
 
