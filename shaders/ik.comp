@@ -3,7 +3,9 @@
 // and solves its frames in order, each warm-started from the previous frame's solution (and held
 // within the velocity bound of it) and the first from the rest posture, one step at a time per
 // lane (solve_queue), position-only or orientation-aware (ORIENTED). Decodes the hand targets
-// from the demo points; writes joints [points, dofs], error and status per point.
+// from the demo points; writes joints [points, dofs], error and status per point. In the
+// SUSPENDABLE variant a clip whose subgroup nears lavapipe's loop limit is suspended between two
+// frames and resumed by a later dispatch (RESUMING), with the same results (IkPush).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_ballot : require
@@ -20,6 +22,13 @@ layout(constant_id = 2) const uint AXES = 0u;
 layout(constant_id = 3) const bool ORIENTED = false;
 // With an elbow hint (chain.elbow_kind != 0): false compiles the solve without the hint's code.
 layout(constant_id = 4) const bool HINTED = false;
+// Clips may be suspended (IkPush::suspend_after), and the dispatch resumes suspended ones
+// (IkPush::resumed_first). false compiles the kernel without that code, which lavapipe would run
+// on every pass whether a lane needs it or not (and counts loop passes only roughly); the host
+// checks that every clip finished and, where lavapipe's loop limit cut one short, solves the
+// chunk again with suspension.
+layout(constant_id = 5) const bool SUSPENDABLE = false;
+layout(constant_id = 6) const bool RESUMING = false;
 
 layout(std430, set = 0, binding = 0) readonly buffer DemoPoints {
   vec4 demo_points[];
@@ -35,6 +44,10 @@ layout(std430, set = 0, binding = 3) readonly buffer Chain {
 };
 layout(std430, set = 0, binding = 4) writeonly buffer Joints {
   float joints[];
+};
+// A resumed clip's posture: the joints of its last written frame.
+layout(std430, set = 0, binding = 4) readonly buffer WrittenJoints {
+  float written_joints[];
 };
 layout(std430, set = 0, binding = 5) writeonly buffer Errors {
   float errors[];
@@ -63,6 +76,15 @@ layout(std430, set = 0, binding = 11) coherent buffer Queue {
   IkQueueGpu queue;
 };
 
+// Suspended clips: their state by clip table position, and the lists of their positions (the
+// dispatch resuming them reads one, and writes the clips it suspends in turn to another).
+layout(std430, set = 0, binding = 12) buffer Resumes {
+  IkResumeGpu resumes[];
+};
+layout(std430, set = 0, binding = 13) buffer SuspendedLists {
+  uint suspended_positions[];
+};
+
 layout(push_constant) uniform Push {
   IkPush push;
 };
@@ -83,12 +105,13 @@ IkChainGpu ik_chain;
 
 // A lane's mode between the steps of solve_queue: each step does one FK, of the posture the mode
 // asks for; the phase between the steps finishes and sets up frames.
-const uint DESCEND = 0u;  // the start's descent goes on: the step evaluates its trial
-const uint RESTART = 1u;  // the step evaluates start `start`
-const uint RESTORE = 2u;  // the step evaluates best (no later start found a better posture)
-const uint FINISH = 3u;   // the frame is solved: the next phase writes it and sets up the next
-const uint SETUP = 4u;    // the phase sets up frame f (the clip's first, or after an FINISH)
-const uint DONE = 5u;     // the clip's frames are all written (or the lane holds none yet)
+const uint DESCEND = 0u;    // the start's descent goes on: the step evaluates its trial
+const uint RESTART = 1u;    // the step evaluates start `start`
+const uint RESTORE = 2u;    // the step evaluates best (no later start found a better posture)
+const uint FINISH = 3u;     // the frame is solved: the next phase writes it and sets up the next
+const uint SETUP = 4u;      // the phase sets up frame f (the clip's first, or after an FINISH)
+const uint DONE = 5u;       // the clip's frames are all written (or the lane holds none yet)
+const uint SUSPENDED = 6u;  // the clip stops before frame f, for a later dispatch to resume
 
 // The end of a start whose descent is over, at error err (converged: within the tolerances):
 // keep it if best, then the next start (the rest posture, then the seeds: only while retry,
@@ -113,6 +136,7 @@ void end_start(float err, bool converged, float q[DOFS], bool retry, inout uint 
 // A lane's clip, as the clip table gives it, with the frame count clamped to what every buffer
 // holds (0: nothing to solve or write).
 struct LaneClip {
+  uint position;  // in the clip table
   ClipGpu c;
   mat4 base;
   TargetFrameGpu frame;
@@ -123,6 +147,7 @@ struct LaneClip {
 
 LaneClip load_clip(uint index) {
   LaneClip lane;
+  lane.position = index;
   lane.c = clips[min(index, uint(clips.length()) - 1u)];
   lane.first = lane.c.output_first_point;
   lane.target_rotation = vec4(0.0, 0.0, 0.0, 1.0);
@@ -209,41 +234,53 @@ void solve_queue() {
   uint step = 0u;
   bool stalled = false;
 
-  // Loop passes so far, all loops counted (lavapipe ends every loop of an invocation after 65535
-  // in all), the freeze loop at its bound (DOFS + 1 per trial). Lanes take clips only while this
-  // is below push.take_below: the clips they hold then have the rest of the 65535 (host side: at
-  // least half of it) for their frames. Per frame a clip takes at most max_iterations descent
-  // steps, restarts of max_iterations + 1 steps only while its restart budget lasts, one step for
-  // the restore, one phase and transition pass per step plus one per frame.
+  // The subgroup's loop passes so far, all loops counted (lavapipe ends every loop of an
+  // invocation after 65535 in all): each lane counts the passes of the loops it is in, evened
+  // out by subgroupMax after the clip loop and, SUSPENDABLE, after each loop that lanes leave at
+  // different passes (the freeze loop in every step, the steps loop once per phase: an exact
+  // count); without, each step counts the freeze loop at its bound (DOFS + 1). Lanes take clips
+  // only while this is below push.take_below and, SUSPENDABLE, suspend their clips at the next
+  // frame from push.suspend_after on (host side: below 65535 by one frame's worst case).
   uint passes = 0u;
   bool holds_clip = false;
   uint mode = DONE;
   bool queue_open = true;
   for (;;) {
     ++passes;
-    // Lanes whose clip is done (or that hold none yet) take the queue's next clips.
-    if (mode == DONE && holds_clip) holds_clip = false;
+    // Lanes whose clip is done (or that hold none yet) take the queue's next clips; a lane whose
+    // clip is suspended takes none (the queue is closed by then) and stores its state at the end.
+    if (mode >= DONE && holds_clip) holds_clip = false;
     queue_open = queue_open && passes < push.take_below;
     const bool wants = mode == DONE && queue_open;
     const uvec4 asking = subgroupBallot(wants);
     const uint first_taken = take_from_queue(subgroupBallotBitCount(asking));
     if (wants) {
-      const uint position = first_taken + subgroupBallotExclusiveBitCount(asking);
-      holds_clip = position < push.clip_count;
+      const uint entry = first_taken + subgroupBallotExclusiveBitCount(asking);
+      holds_clip = entry < push.clip_count;
       if (holds_clip) {
-        lane = load_clip(position);
+        lane = load_clip(RESUMING ? suspended_positions[push.resumed_first + entry] : entry);
         base_rotation_t = transpose(mat3(lane.base));
-        // The clip starts at the rest posture (start 1, within the joint limits). (Its FK kept from
-        // the start costs the kernel more in the registers it holds than one FK per clip.)
-        for (uint k = 0u; k < DOFS; ++k) {
-          const vec4 lr = ik_chain.dofs[k].limits_rest;
-          q[k] = ik_start_value(1u, k, lr.x, lr.y);
+        if (RESUMING) {
+          // Where the clip was suspended: the state after its frame next_frame - 1.
+          const IkResumeGpu state = resumes[lane.position];
+          f = min(state.next_frame, lane.n);
+          restart_budget = state.restart_budget;
+          failed_target = state.failed_target;
+          const uint written = (lane.first + max(f, 1u) - 1u) * DOFS;
+          for (uint k = 0u; k < DOFS; ++k) q[k] = written_joints[written + k];
+        } else {
+          // The clip starts at the rest posture (start 1, within the joint limits). (Its FK kept
+          // from the start costs the kernel more in the registers it holds than one FK per clip.)
+          for (uint k = 0u; k < DOFS; ++k) {
+            const vec4 lr = ik_chain.dofs[k].limits_rest;
+            q[k] = ik_start_value(1u, k, lr.x, lr.y);
+          }
+          restart_budget = IK_RESTART_BUDGET;
+          failed_target = vec4(0.0);
+          f = 0u;
         }
         effector = ik_forward_pose(q, columns, axes, rotation);
-        restart_budget = IK_RESTART_BUDGET;
-        failed_target = vec4(0.0);
-        f = 0u;
-        mode = lane.n > 0u ? SETUP : DONE;
+        mode = f < lane.n ? SETUP : DONE;
         if (mode == DONE) atomicAdd(queue.finished_clips, 1u);
       }
     }
@@ -251,10 +288,10 @@ void solve_queue() {
     queue_open = queue_open && subgroupAll(!wants || holds_clip);
     if (!holds_clip) break;
 
-    const uint clip_lanes = subgroupBallotBitCount(subgroupBallot(mode != DONE));
+    const uint clip_lanes = subgroupBallotBitCount(subgroupBallot(mode < DONE));
     // Inside an `if`: lavapipe reads values a loop sets after the loop from the subgroup's last
     // trip for lanes that left it earlier unless the loop's exit merges with another path.
-    if (mode != DONE) {
+    if (mode < DONE) {
       for (;;) {
         ++passes;
         // Transitions, no FK: finish and set up frames (a frame whose warm start converges at
@@ -277,6 +314,8 @@ void solve_queue() {
             if (ORIENTED) orientation_errors[p] = length(residual.orientation);
             ++f;
             mode = f < lane.n ? SETUP : DONE;
+            // Near the loop limit: suspend the clip here, for the next dispatch to resume.
+            if (SUSPENDABLE && mode == SETUP && passes >= push.suspend_after) mode = SUSPENDED;
           }
           if (mode == SETUP) {
             target = decode(lane.frame, demo_points[lane.c.demo_first_point + f].xyz);
@@ -330,6 +369,7 @@ void solve_queue() {
           atomicAdd(queue.finished_clips, 1u);
           break;
         }
+        if (mode == SUSPENDED) break;
         // While the queue has clips, the others stop for the lane whose clip is done to take one.
         if (queue_open && clip_lanes != subgroupBallotBitCount(subgroupBallot(true))) break;
 
@@ -347,14 +387,19 @@ void solve_queue() {
         const uint lanes = subgroupBallotBitCount(subgroupBallot(true));
         const uint enough = max(1u, ORIENTED ? lanes / 4u : lanes / 2u);
         for (;;) {
-          passes += DOFS + 2u;
           float trial[DOFS];
+          uint freeze_passes;
           if (ORIENTED) {
             ik_pose_trial(mode == DESCEND, residual, lambda, lower, upper, anchor, q, columns, axes,
-                          trial);
+                          trial, freeze_passes);
           } else {
             ik_position_trial(mode == DESCEND, residual.position, residual.weighted, lambda, lower,
-                              upper, anchor, q, columns, trial);
+                              upper, anchor, q, columns, trial, freeze_passes);
+          }
+          if (SUSPENDABLE) {
+            passes += 1u + subgroupMax(freeze_passes);
+          } else {
+            passes += DOFS + 2u;
           }
           float candidate[DOFS];
           for (uint k = 0u; k < DOFS; ++k) {
@@ -416,9 +461,17 @@ void solve_queue() {
           if (mode == FINISH) break;
           if (lanes - subgroupBallotBitCount(subgroupBallot(true)) >= enough) break;
         }
+        if (SUSPENDABLE) passes = subgroupMax(passes);
       }
     }
     passes = subgroupMax(passes);
+  }
+  // Once per invocation, not in the loops: lavapipe runs the code under an `if` whether a lane
+  // needs it or not.
+  if (SUSPENDABLE && mode == SUSPENDED) {
+    resumes[lane.position] = IkResumeGpu(failed_target, f, restart_budget, 0u, 0u);
+    suspended_positions[push.suspended_first + atomicAdd(queue.suspended_clips, 1u)] =
+        lane.position;
   }
 }
 

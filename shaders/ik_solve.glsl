@@ -217,11 +217,12 @@ bool ik_pushes_out(float q, float lower, float upper, float step) {
 // length), the null-space pull toward anchor (and the elbow hint's swivel), DOFs that sit on a
 // bound of [lower, upper] and push out frozen, the step scaled to max_step and clamped into the
 // box. The caller evaluates the trial and accepts it if its error is smaller. descending false:
-// the freeze loop ends after one pass (the caller ignores trial).
+// the freeze loop ends after one pass (the caller ignores trial). freeze_passes: the freeze
+// loop's passes (1 to IK_DOF_COUNT + 1), for a caller that counts loop passes.
 void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
                        float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
                        float anchor[IK_MAX_DOFS], float q[IK_MAX_DOFS], vec3 columns[IK_MAX_DOFS],
-                       out float trial[IK_MAX_DOFS]) {
+                       out float trial[IK_MAX_DOFS], out uint freeze_passes) {
   uint n = IK_DOF_COUNT;
   float reach = IK_CHAIN.reach;
   float max_step = IK_CHAIN.max_step;
@@ -240,7 +241,9 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
 
   uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
   vec3 y;
+  freeze_passes = 0u;
   for (;;) {
+    ++freeze_passes;
     float l2 = lambda * lambda;
     float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
     vec3 rhs = e;
@@ -424,11 +427,11 @@ bool ik_pose_descending(IkPoseResidual residual, uint step, bool stalled) {
 // clamped into the box. The caller evaluates the trial (ik_forward_pose, ik_pose_residual) and
 // accepts it if its weighted residual is smaller (lambda halves, down to IK_LAMBDA_MIN x reach)
 // or rejects it (lambda x IK_LAMBDA_GROW). descending false: the freeze loop ends after one pass
-// (the caller ignores trial).
+// (the caller ignores trial; freeze_passes as in ik_position_trial).
 void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float lower[IK_MAX_DOFS],
                    float upper[IK_MAX_DOFS], float anchor[IK_MAX_DOFS], float q[IK_MAX_DOFS],
-                   vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS],
-                   out float trial[IK_MAX_DOFS]) {
+                   vec3 columns[IK_MAX_DOFS], vec3 axes[IK_MAX_DOFS], out float trial[IK_MAX_DOFS],
+                   out uint freeze_passes) {
   uint n = IK_DOF_COUNT;
   float reach = IK_CHAIN.reach;
   float max_step = IK_CHAIN.max_step;
@@ -455,7 +458,9 @@ void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float
   uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
   vec3 yp;
   vec3 yo;
+  freeze_passes = 0u;
   for (;;) {
+    ++freeze_passes;
     // J J^T + lambda^2 I by blocks: position rows P, their cross terms Q, orientation rows R.
     mat3 p_block = mat3(lambda * lambda);
     mat3 q_block = mat3(0.0);

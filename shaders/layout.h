@@ -47,18 +47,37 @@ struct RetargetPush {
 };
 
 // ik.comp: the lanes take the chunk's clips from a queue (IkQueueGpu), so the dispatch's size
-// only has to be at least clip_count invocations.
+// only has to be at least clip_count invocations. A clip still solving once its subgroup's loop
+// passes reach suspend_after is suspended at its next frame (its state in IkResumeGpu, its
+// position in the list at suspended_first) and a later dispatch of the chunk resumes it.
 struct IkPush {
-  uint clip_count;
-  uint take_below;  // lanes take clips while their subgroup's loop passes are below this
+  uint clip_count;       // the queue's length
+  uint take_below;       // lanes take clips while their subgroup's loop passes are below this
+  uint suspend_after;    // and suspend them at their next frame from this many on
+  uint resumed_first;    // MASSREACH_IK_FRESH_CLIPS: the queue is the clip table; else its
+                         // positions in the clip table are the list entries from here on
+  uint suspended_first;  // where the list of the clips suspended in this dispatch starts
   uint pad0;
   uint pad1;
+  uint pad2;
 };
+
+#define MASSREACH_IK_FRESH_CLIPS 0xffffffffu
 
 // ik.comp's queue of the chunk's clips; zero before each dispatch.
 struct IkQueueGpu {
-  uint next_clip;       // the next position in the clip table to take
-  uint finished_clips;  // clips whose frames are all written
+  uint next_clip;        // the next entry of the queue to take
+  uint finished_clips;   // clips whose frames are all written
+  uint suspended_clips;  // clips suspended, to be resumed by the next dispatch
+  uint pad0;
+};
+
+// A suspended clip's state (per position in the clip table): the frame to solve next, the
+// restart state (RestartState in ik_solver.hpp); its posture is its last written frame's joints.
+struct IkResumeGpu {
+  vec4 failed_target;  // xyz: the last frame whose restarts all failed; w: 1 if there is one
+  uint next_frame;
+  uint restart_budget;
   uint pad0;
   uint pad1;
 };
@@ -98,7 +117,8 @@ static_assert(sizeof(IkChainGpu) == 592 && offsetof(IkChainGpu, effector_offset)
               offsetof(IkChainGpu, orientation_tolerance) == 580);
 static_assert(sizeof(TargetFrameGpu) == 64 && offsetof(TargetFrameGpu, axis_z) == 48);
 static_assert(sizeof(ClipGpu) == 32 && offsetof(ClipGpu, frame_time) == 16);
-static_assert(sizeof(RetargetPush) == 32 && sizeof(IkPush) == 16 && sizeof(IkQueueGpu) == 16);
+static_assert(sizeof(RetargetPush) == 32 && sizeof(IkPush) == 32 && sizeof(IkQueueGpu) == 16 &&
+              sizeof(IkResumeGpu) == 32);
 }  // namespace massreach::gpu
 #endif
 

@@ -243,7 +243,10 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
-TEST_CASE("GPU IK writes the same bytes whatever order its clips are dispatched in", "[gpu][ik]") {
+TEST_CASE(
+    "GPU IK writes the same bytes whatever order its clips are dispatched in, and when it suspends "
+    "them and resumes them in further dispatches",
+    "[gpu][ik]") {
   // The IK dispatch runs each chunk's clips in difficulty_order(), which differs with the chunk
   // boundaries: one chunk and chunks of at most 1001 points must still give the same outputs.
   const std::uint64_t validation_start = vulkan_validation_messages();
@@ -262,12 +265,19 @@ TEST_CASE("GPU IK writes the same bytes whatever order its clips are dispatched 
   VulkanOptions one_each;
   one_each.ik_take_below = 2;
   VulkanBackend single(one_each);
+  // Clips suspended between frames every few hundred loop passes (a hard frame takes up to a few
+  // thousand: some frames each time), each resumed by a further dispatch from its last written
+  // frame and restart state.
+  VulkanOptions suspending;
+  suspending.ik_suspend_after = 300;
+  VulkanBackend resumed(suspending);
   const IkOutputs one = run_all(whole, plan);
   const IkOutputs many = run_all(chunked, plan);
   const IkOutputs singly = run_all(single, plan);
+  const IkOutputs again = run_all(resumed, plan);
   CHECK(one.chunks == 1);
   CHECK(many.chunks > 10);
-  for (const IkOutputs* other : {&many, &singly}) {
+  for (const IkOutputs* other : {&many, &singly, &again}) {
     REQUIRE(one.joints.size() == other->joints.size());
     CHECK(std::memcmp(one.joints.data(), other->joints.data(), one.joints.size() * sizeof(float)) ==
           0);
@@ -275,15 +285,26 @@ TEST_CASE("GPU IK writes the same bytes whatever order its clips are dispatched 
           0);
     CHECK(one.status == other->status);
   }
+  // The orientation-aware kernel suspends and resumes the same way (its 6-row solve takes about
+  // 20 iterations a frame on these synthesised orientations).
+  const JobPlan oriented =
+      with_rest_orientation(spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 14), 0.3);
+  const IkOutputs at_once = run_all(whole, oriented);
+  const IkOutputs in_parts = run_all(resumed, oriented);
+  REQUIRE(at_once.joints.size() == in_parts.joints.size());
+  CHECK(std::memcmp(at_once.joints.data(), in_parts.joints.data(),
+                    at_once.joints.size() * sizeof(float)) == 0);
+  CHECK(at_once.status == in_parts.status);
+  CHECK(std::memcmp(at_once.orientation_error.data(), in_parts.orientation_error.data(),
+                    at_once.orientation_error.size() * sizeof(float)) == 0);
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
-TEST_CASE("GPU IK stops with an error where lavapipe's loop limit cuts a long clip short",
-          "[gpu][ik]") {
+TEST_CASE("GPU IK solves a clip too long for lavapipe's loop limit in one dispatch", "[gpu][ik]") {
   // One clip of about 20,000 frames (a demo walked back and forth): each frame takes at least two
-  // loop passes, so on lavapipe, which ends every loop of an invocation after 65535 passes, the
-  // clip cannot finish; a device without that limit solves it. Either way no unfinished clip may
-  // come back as a result.
+  // loop passes, so on lavapipe, which ends every loop of an invocation after 65535 passes, one
+  // dispatch cannot finish it (before suspension, it stopped with an error: "finished 0 of 1
+  // clips"). Suspended and resumed, it matches the CPU reference as the other jobs do.
   JobPlan plan = random_reach_plan(1, 0, 5);
   RetargetPlan& rp = plan.retarget;
   const std::vector<glm::dvec3> path(rp.local_points.begin() + rp.demo_first_point[0],
@@ -297,16 +318,19 @@ TEST_CASE("GPU IK stops with an error where lavapipe's loop limit cuts a long cl
   rp.demo_flags.resize(1);
   rp.demo_frame_time.resize(1);
   rp.demo_names.resize(1);
+  const std::uint64_t validation_start = vulkan_validation_messages();
   VulkanBackend backend{VulkanOptions{}};
-  INFO(backend.device_name());
-  const bool lavapipe = backend.device_name().find("llvmpipe") != std::string::npos;
-  if (lavapipe) {
-    CHECK_THROWS_WITH(backend.run(plan, {0, 1}),
-                      Catch::Contains("finished 0 of 1 clips") && Catch::Contains("65535"));
-  } else {
-    const ChunkResult result = backend.run(plan, {0, 1});
-    CHECK(result.ik_status.size() == rp.local_points.size());
-  }
+  const IkOutputs gpu = run_all(backend, plan);
+  REQUIRE(gpu.status.size() == rp.local_points.size());
+  const Agreement a = compare_with_reference(plan, gpu);
+  print_agreement("one clip of " + std::to_string(rp.local_points.size()) + " frames",
+                  backend.device_name(), a);
+  CHECK(a.positions_apart == 0);
+  CHECK(a.residuals_worse == 0);
+  CHECK(a.status_rate() >= 0.999);
+  CHECK(a.outside_limits == 0);
+  CHECK(a.velocity_broken == 0);
+  CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
 TEST_CASE("massreach retarget --ik --backend vulkan --verify passes", "[gpu][ik]") {

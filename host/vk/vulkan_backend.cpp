@@ -30,6 +30,20 @@ constexpr std::uint32_t kPreferredGpuWorkGroupSize = 64;
 // ik.comp's lanes take clips while their subgroup's loop passes stay below this: half of
 // lavapipe's 65535 per invocation, the other half left to the clips in hand.
 constexpr std::uint32_t kIkTakeBelow = 32768;
+// lavapipe ends every loop of an invocation after this many passes in all.
+constexpr std::uint32_t kLavapipeLoopPasses = 65535;
+
+// The loop passes after which ik.comp suspends a clip at its next frame, so that no invocation
+// reaches lavapipe's limit: every frame in hand ends within one frame's worst case, 2 +
+// kIkSeedStarts starts of max_iterations + 1 steps and a restore, each step at most DOFS + 2
+// passes (its own and the freeze loop's), and a few transitions. 1 where even one frame may not
+// fit: the clip is then suspended after every frame, and a frame cut short is still an error.
+std::uint32_t ik_suspend_after(const JobPlan& job) {
+  const std::uint64_t step = job.ik->chain.dofs.size() + 2;
+  const std::uint64_t frame =
+      ((2 + kIkSeedStarts) * (std::uint64_t{job.ik->settings.max_iterations} + 1) + 1) * step + 64;
+  return frame < kLavapipeLoopPasses ? static_cast<std::uint32_t>(kLavapipeLoopPasses - frame) : 1;
+}
 
 enum RetargetBinding : std::uint32_t { kDemoPoints, kTargetFrames, kClips, kHand, kBindingCount };
 enum IkBinding : std::uint32_t {
@@ -45,6 +59,8 @@ enum IkBinding : std::uint32_t {
   kIkTargetRotations,
   kIkOrientationErrors,
   kIkQueue,
+  kIkResumes,
+  kIkSuspendedLists,
   kIkBindingCount
 };
 // The buffers of the per-plan input arena, and of each slot in the output arena. Position-only
@@ -67,8 +83,14 @@ enum OutputBuffer : std::size_t {
   kOutStatuses,
   kOutOrientationErrors,
   kOutIkQueue,
+  kOutIkResumes,
+  kOutIkSuspendedLists,
   kOutputCount
 };
+
+// ik.comp's variants: the plain kernel, one that may suspend clips near lavapipe's loop limit,
+// and one that resumes them (its SUSPENDABLE and RESUMING).
+enum class IkKernel { Plain, Suspending, Resuming };
 
 bool oriented(const JobPlan& job) {
   return job.ik && job.ik->settings.orientation_weight > 0.0;
@@ -208,18 +230,41 @@ struct VulkanBackend::Impl {
         ik_hinted == hinted) {
       return;
     }
-    ik_sets.reset();  // the sets go before the pipeline whose layout they use
+    ik_sets.reset();  // the sets go before the pipelines whose layout they use
+    for (std::optional<vkx::ComputePipeline>& kernel : ik_kernels) kernel.reset();
     ik.reset();
-    const std::array<std::uint32_t, 4> constants{dofs, axes, oriented_solve ? 1u : 0u,
-                                                 hinted ? 1u : 0u};
     ik.emplace(context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
-               constants);
+               ik_constants(dofs, axes, oriented_solve, hinted, IkKernel::Plain));
     ik_sets.emplace(context, *ik, kSlots);
     sets_stale = true;
     ik_dofs = dofs;
     ik_axes = axes;
     ik_oriented = oriented_solve;
     ik_hinted = hinted;
+  }
+
+  // ik.comp's specialization constants 1 to 6.
+  static std::array<std::uint32_t, 6> ik_constants(std::uint32_t dofs, std::uint32_t axes,
+                                                   bool oriented_solve, bool hinted,
+                                                   IkKernel kernel) {
+    return {dofs,
+            axes,
+            oriented_solve ? 1u : 0u,
+            hinted ? 1u : 0u,
+            kernel != IkKernel::Plain ? 1u : 0u,
+            kernel == IkKernel::Resuming ? 1u : 0u};
+  }
+
+  // The IK pipeline of `kernel`: ik, or one made when a job first needs it (the same layout as
+  // ik's, so the same descriptor sets serve all).
+  const vkx::ComputePipeline& ik_pipeline(IkKernel kernel) {
+    if (kernel == IkKernel::Plain) return *ik;
+    std::optional<vkx::ComputePipeline>& made = ik_kernels[kernel == IkKernel::Suspending ? 0 : 1];
+    if (!made) {
+      made.emplace(context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
+                   ik_constants(ik_dofs, ik_axes, ik_oriented, ik_hinted, kernel));
+    }
+    return *made;
   }
 
   void upload(const JobPlan& job) {
@@ -325,6 +370,11 @@ struct VulkanBackend::Impl {
       output_sizes[s * kOutputCount + kOutOrientationErrors] =
           oriented(job) ? ik_points * sizeof(float) : 0;
       output_sizes[s * kOutputCount + kOutIkQueue] = dofs > 0 ? sizeof(gpu::IkQueueGpu) : 0;
+      // Per clip its state if suspended, and two lists of suspended clips (ik.comp).
+      output_sizes[s * kOutputCount + kOutIkResumes] =
+          dofs > 0 ? clip_cap * sizeof(gpu::IkResumeGpu) : 0;
+      output_sizes[s * kOutputCount + kOutIkSuspendedLists] =
+          dofs > 0 ? 2 * clip_cap * sizeof(std::uint32_t) : 0;
     }
     // The other slot may hold the previous call's result, which stays valid through this call.
     retired = std::move(chunks);
@@ -466,23 +516,18 @@ struct VulkanBackend::Impl {
     cmd.pushConstants<gpu::RetargetPush>(retarget.layout(), vk::ShaderStageFlagBits::eCompute, 0,
                                          push);
     cmd.dispatch(groups_x, groups_y, 1);
-    if (job.ik) record_ik(cmd, clip_count);
+    const IkKernel first_kernel =
+        options.ik_suspend_after > 0 ? IkKernel::Suspending : IkKernel::Plain;
+    if (job.ik) record_ik(cmd, job, first_kernel, clip_count, MASSREACH_IK_FRESH_CLIPS, 0);
     vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eHost, vk::AccessFlagBits::eHostRead);
     submission.submit_and_wait();
     gpu_seconds = submission.gpu_seconds();
     chunks->outputs.invalidate();
+    if (job.ik) finish_ik(job, first_kernel, clip_count);
 
     ChunkResult result;
     result.hand = {reinterpret_cast<const float*>(mapped(kOutHand)), points * 3};
     if (job.ik) {
-      const auto& queue = *reinterpret_cast<const gpu::IkQueueGpu*>(mapped(kOutIkQueue));
-      if (queue.finished_clips != clip_count) {
-        throw Error("the IK kernel finished " + std::to_string(queue.finished_clips) + " of " +
-                    std::to_string(clip_count) +
-                    " clips: its loops were cut short (lavapipe ends every loop of an invocation "
-                    "after 65535 passes); shorter clips fit, and the CPU reference has no such "
-                    "limit");
-      }
       result.joints = {reinterpret_cast<const float*>(mapped(kOutJoints)), points * chunks->dofs};
       result.ik_error = {reinterpret_cast<const float*>(mapped(kOutErrors)), points};
       const auto* wide = reinterpret_cast<const std::uint32_t*>(mapped(kOutStatuses));
@@ -520,7 +565,9 @@ struct VulkanBackend::Impl {
           inputs->arena.buffer(kInputOrientations),
           inputs->arena.buffer(kInputRotations),
           output(s, kOutOrientationErrors),
-          output(s, kOutIkQueue)};
+          output(s, kOutIkQueue),
+          output(s, kOutIkResumes),
+          output(s, kOutIkSuspendedLists)};
       ik_sets->write(s, ik_buffers);
     }
     sets_stale = false;
@@ -530,7 +577,12 @@ struct VulkanBackend::Impl {
   // two). Lanes take the clips from a queue in the order of the slot's IK table
   // (difficulty_order); at least one invocation per clip, so that every clip is taken even where
   // each lane takes only one.
-  void record_ik(const vk::raii::CommandBuffer& cmd, std::uint32_t clip_count) {
+  // An IK dispatch of `kernel`: its queue of clip_count clips, the clip table itself
+  // (MASSREACH_IK_FRESH_CLIPS) or the suspended clips listed from resumed_first, and where the
+  // clips it suspends are listed (IkPush).
+  void record_ik(const vk::raii::CommandBuffer& cmd, const JobPlan& job, IkKernel kernel,
+                 std::uint32_t clip_count, std::uint32_t resumed_first,
+                 std::uint32_t suspended_first) {
     // The queue starts empty: zeroed on the device, before the kernel reads and writes it.
     cmd.fillBuffer(output(slot, kOutIkQueue), 0, VK_WHOLE_SIZE, 0);
     const vk::MemoryBarrier zeroed{
@@ -540,13 +592,60 @@ struct VulkanBackend::Impl {
                         vk::PipelineStageFlagBits::eComputeShader, {}, zeroed, nullptr, nullptr);
     const std::uint32_t local = ik->local_size_x();
     const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
-    const gpu::IkPush push{clip_count,
-                           options.ik_take_below > 0 ? options.ik_take_below : kIkTakeBelow, 0, 0};
-    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, ik->pipeline());
-    cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, ik->layout(), 0, ik_sets->set(slot),
-                           nullptr);
-    cmd.pushConstants<gpu::IkPush>(ik->layout(), vk::ShaderStageFlagBits::eCompute, 0, push);
+    const std::uint32_t suspend_after =
+        options.ik_suspend_after > 0 ? options.ik_suspend_after : ik_suspend_after(job);
+    const std::uint32_t take_below =
+        std::min(options.ik_take_below > 0 ? options.ik_take_below : kIkTakeBelow, suspend_after);
+    const gpu::IkPush push{clip_count, take_below, suspend_after, resumed_first, suspended_first, 0,
+                           0,          0};
+    const vkx::ComputePipeline& pipeline = ik_pipeline(kernel);
+    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline.pipeline());
+    cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline.layout(), 0,
+                           ik_sets->set(slot), nullptr);
+    cmd.pushConstants<gpu::IkPush>(pipeline.layout(), vk::ShaderStageFlagBits::eCompute, 0, push);
     cmd.dispatch(groups_x, groups_y, 1);
+  }
+
+  // Checks the chunk's IK dispatch, just run with `kernel`. Where lavapipe's loop limit cut a clip
+  // short (the plain kernel cannot suspend), the chunk's IK is solved again with suspension; then
+  // one more dispatch resumes the clips the last one suspended, until none is. Each dispatch is
+  // a submission of its own, waited for.
+  void finish_ik(const JobPlan& job, IkKernel kernel, std::uint32_t clip_count) {
+    const std::uint32_t list = static_cast<std::uint32_t>(chunks->clip_capacity);
+    std::uint32_t queued = clip_count;
+    std::uint32_t written_list = 0;  // where the dispatch just run listed the clips it suspended
+    for (;;) {
+      const auto& queue = *reinterpret_cast<const gpu::IkQueueGpu*>(mapped(kOutIkQueue));
+      std::uint32_t resumed_first = MASSREACH_IK_FRESH_CLIPS;
+      if (queue.finished_clips + queue.suspended_clips == queued) {
+        if (queue.suspended_clips == 0) return;
+        queued = queue.suspended_clips;
+        resumed_first = written_list;
+        written_list = written_list == 0 ? list : 0;
+        kernel = IkKernel::Resuming;
+      } else if (kernel == IkKernel::Plain) {
+        queued = clip_count;
+        kernel = IkKernel::Suspending;
+      } else {
+        throw Error("the IK kernel finished " + std::to_string(queue.finished_clips) + " of " +
+                    std::to_string(queued) +
+                    " clips: one frame's loops were cut short (lavapipe ends every loop of an "
+                    "invocation after 65535 passes; fewer than max_iterations " +
+                    std::to_string(job.ik->settings.max_iterations) +
+                    " fit), and the CPU reference has no such limit");
+      }
+      const vk::raii::CommandBuffer& cmd = submission.begin();
+      // The last dispatch's outputs and lists, before this one zeroes the queue and reads them.
+      vkx::compute_barrier(
+          cmd, vk::PipelineStageFlagBits::eTransfer | vk::PipelineStageFlagBits::eComputeShader,
+          vk::AccessFlagBits::eTransferWrite | vk::AccessFlagBits::eShaderRead |
+              vk::AccessFlagBits::eShaderWrite);
+      record_ik(cmd, job, kernel, queued, resumed_first, written_list);
+      vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eHost, vk::AccessFlagBits::eHostRead);
+      submission.submit_and_wait();
+      if (gpu_seconds && submission.gpu_seconds()) *gpu_seconds += *submission.gpu_seconds();
+      chunks->outputs.invalidate();
+    }
   }
 
   VulkanOptions options;
@@ -555,6 +654,7 @@ struct VulkanBackend::Impl {
   vkx::DescriptorSets retarget_sets;
   vkx::Submission submission;
   std::optional<vkx::ComputePipeline> ik;
+  std::array<std::optional<vkx::ComputePipeline>, 2> ik_kernels;  // suspending, resuming
   std::optional<vkx::DescriptorSets> ik_sets;
   std::uint32_t ik_dofs = 0;
   std::uint32_t ik_axes = 0;

@@ -61,6 +61,13 @@ struct VulkanOptions {
   // passes stay below this (0: 32768, half of lavapipe's limit of 65535 loop passes per
   // invocation, the other half left to the clips in hand). Tests use 2: every lane takes one.
   std::uint32_t ik_take_below = 0;
+  // Where lavapipe's loop limit cut a clip short, the chunk's IK is solved again by a kernel that
+  // suspends a clip between two frames once its subgroup's loop passes reach this, and further
+  // dispatches resume it where it stopped, with the same results (0: as many as leave room below
+  // lavapipe's 65535 for the frames in hand, from the chain's DOFs and max_iterations). So clips
+  // of any length solve on lavapipe. Set (tests use small values), every chunk starts with that
+  // kernel.
+  std::uint32_t ik_suspend_after = 0;
   // For IK jobs: on a CPU with AVX-512, lavapipe is asked to compile for 512-bit vectors
   // (LP_NATIVE_VECTOR_WIDTH=512; 16-lane subgroups) instead of its default 256, unless the
   // environment sets LP_NATIVE_VECTOR_WIDTH. lavapipe reads it once per process, so it takes
