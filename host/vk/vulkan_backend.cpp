@@ -355,6 +355,7 @@ struct VulkanBackend::Impl {
         chunk_limit(job));
     const vk::DeviceSize limit = context.properties().limits.maxStorageBufferRange;
     const vk::DeviceSize clip_bytes = std::min(clip_cap * sizeof(gpu::ClipGpu), limit);
+    const std::uint64_t clip_slots = clip_bytes / sizeof(gpu::ClipGpu);  // the clip capacity
     std::array<vk::DeviceSize, kSlots * kClipTables> clip_sizes{};
     for (std::uint32_t s = 0; s < kSlots; ++s) {
       clip_sizes[s * kClipTables + kChunkOrder] = clip_bytes;
@@ -372,15 +373,15 @@ struct VulkanBackend::Impl {
       output_sizes[s * kOutputCount + kOutIkQueue] = dofs > 0 ? sizeof(gpu::IkQueueGpu) : 0;
       // Per clip its state if suspended, and two lists of suspended clips (ik.comp).
       output_sizes[s * kOutputCount + kOutIkResumes] =
-          dofs > 0 ? clip_cap * sizeof(gpu::IkResumeGpu) : 0;
+          dofs > 0 ? clip_slots * sizeof(gpu::IkResumeGpu) : 0;
       output_sizes[s * kOutputCount + kOutIkSuspendedLists] =
-          dofs > 0 ? 2 * clip_cap * sizeof(std::uint32_t) : 0;
+          dofs > 0 ? 2 * clip_slots * sizeof(std::uint32_t) : 0;
     }
     // The other slot may hold the previous call's result, which stays valid through this call.
     retired = std::move(chunks);
     chunks.reset();
     sets_stale = true;
-    chunks = Chunks{clip_bytes / sizeof(gpu::ClipGpu),
+    chunks = Chunks{clip_slots,
                     point_cap,
                     dofs,
                     oriented(job),
