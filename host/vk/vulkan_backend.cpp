@@ -577,10 +577,9 @@ struct VulkanBackend::Impl {
   // IK beside the retarget pass: it decodes the same hand targets itself (no barrier between the
   // two). Lanes take the clips from a queue in the order of the slot's IK table
   // (difficulty_order); at least one invocation per clip, so that every clip is taken even where
-  // each lane takes only one.
-  // An IK dispatch of `kernel`: its queue of clip_count clips, the clip table itself
-  // (MASSREACH_IK_FRESH_CLIPS) or the suspended clips listed from resumed_first, and where the
-  // clips it suspends are listed (IkPush).
+  // each lane takes only one. The dispatch runs `kernel` on a queue of clip_count clips: the clip
+  // table itself (MASSREACH_IK_FRESH_CLIPS) or the suspended clips listed from resumed_first; it
+  // lists the clips it suspends from suspended_first (IkPush).
   void record_ik(const vk::raii::CommandBuffer& cmd, const JobPlan& job, IkKernel kernel,
                  std::uint32_t clip_count, std::uint32_t resumed_first,
                  std::uint32_t suspended_first) {
@@ -595,8 +594,10 @@ struct VulkanBackend::Impl {
     const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
     const std::uint32_t suspend_after =
         options.ik_suspend_after > 0 ? options.ik_suspend_after : ik_suspend_after(job);
-    const std::uint32_t take_below =
-        std::min(options.ik_take_below > 0 ? options.ik_take_below : kIkTakeBelow, suspend_after);
+    // At least 2: the first pass counts 1, and takes clips only below take_below.
+    const std::uint32_t take_below = std::max(
+        2u,
+        std::min(options.ik_take_below > 0 ? options.ik_take_below : kIkTakeBelow, suspend_after));
     const gpu::IkPush push{clip_count, take_below, suspend_after, resumed_first, suspended_first, 0,
                            0,          0};
     const vkx::ComputePipeline& pipeline = ik_pipeline(kernel);
