@@ -322,6 +322,16 @@ TEST_CASE("GPU IK solves a clip too long for lavapipe's loop limit in one dispat
   VulkanBackend backend{VulkanOptions{}};
   const IkOutputs gpu = run_all(backend, plan);
   REQUIRE(gpu.status.size() == rp.local_points.size());
+  // The same clip taken for a short one: the plain kernel first (on lavapipe, cut short), then
+  // the chunk solved again with suspension; the same bytes.
+  VulkanOptions short_clip;
+  short_clip.ik_long_clip_frames = 1'000'000;
+  VulkanBackend fallback(short_clip);
+  const IkOutputs again = run_all(fallback, plan);
+  REQUIRE(again.joints.size() == gpu.joints.size());
+  CHECK(std::memcmp(again.joints.data(), gpu.joints.data(), gpu.joints.size() * sizeof(float)) ==
+        0);
+  CHECK(again.status == gpu.status);
   const Agreement a = compare_with_reference(plan, gpu);
   print_agreement("one clip of " + std::to_string(rp.local_points.size()) + " frames",
                   backend.device_name(), a);

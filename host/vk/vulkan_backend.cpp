@@ -32,6 +32,10 @@ constexpr std::uint32_t kPreferredGpuWorkGroupSize = 64;
 constexpr std::uint32_t kIkTakeBelow = 32768;
 // lavapipe ends every loop of an invocation after this many passes in all.
 constexpr std::uint32_t kLavapipeLoopPasses = 65535;
+// On a CPU device (lavapipe), a chunk with a clip longer than this many frames starts on the
+// suspending IK kernel: the plain one would be cut short (the tests' friendly arm: 5,000 frames
+// fit, 20,000 do not) and the chunk's IK solved twice.
+constexpr std::uint32_t kIkLongClipFrames = 4096;
 
 // The loop passes after which ik.comp suspends a clip at its next frame, so that no invocation
 // reaches lavapipe's limit: every frame in hand ends within one frame's worst case, 2 +
@@ -473,8 +477,10 @@ struct VulkanBackend::Impl {
 
     auto* table =
         reinterpret_cast<gpu::ClipGpu*>(chunks->clips.mapped(slot * kClipTables + kChunkOrder));
+    std::uint32_t longest_clip = 0;
     for (std::uint64_t k = 0; k < range.count; ++k) {
       const std::uint64_t clip = range.first + k;
+      longest_clip = std::max(longest_clip, plan.clip_frames(clip));
       table[k] = {static_cast<std::uint32_t>(plan.demo_first_point[plan.demo_of(clip)]),
                   plan.clip_frames(clip),
                   static_cast<std::uint32_t>(plan.target_of(clip)),
@@ -517,8 +523,11 @@ struct VulkanBackend::Impl {
     cmd.pushConstants<gpu::RetargetPush>(retarget.layout(), vk::ShaderStageFlagBits::eCompute, 0,
                                          push);
     cmd.dispatch(groups_x, groups_y, 1);
-    const IkKernel first_kernel =
-        options.ik_suspend_after > 0 ? IkKernel::Suspending : IkKernel::Plain;
+    const std::uint32_t long_clip =
+        options.ik_long_clip_frames > 0 ? options.ik_long_clip_frames : kIkLongClipFrames;
+    const bool suspend_first =
+        options.ik_suspend_after > 0 || (context.info().type == "CPU" && longest_clip > long_clip);
+    const IkKernel first_kernel = suspend_first ? IkKernel::Suspending : IkKernel::Plain;
     if (job.ik) record_ik(cmd, job, first_kernel, clip_count, MASSREACH_IK_FRESH_CLIPS, 0);
     vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eHost, vk::AccessFlagBits::eHostRead);
     submission.submit_and_wait();

@@ -68,6 +68,9 @@ struct VulkanOptions {
   // of any length solve on lavapipe. Set (tests use small values), every chunk starts with that
   // kernel.
   std::uint32_t ik_suspend_after = 0;
+  // On a CPU device, a chunk with a clip longer than this many frames starts with the suspending
+  // kernel instead of being cut short first (0: 4096). Tests set it high to check the fallback.
+  std::uint32_t ik_long_clip_frames = 0;
   // For IK jobs: on a CPU with AVX-512, lavapipe is asked to compile for 512-bit vectors
   // (LP_NATIVE_VECTOR_WIDTH=512; 16-lane subgroups) instead of its default 256, unless the
   // environment sets LP_NATIVE_VECTOR_WIDTH. lavapipe reads it once per process, so it takes
