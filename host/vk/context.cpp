@@ -359,6 +359,11 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
           (subgroups.supportedOperations & needed) != needed) {
         why_not = "no subgroup vote, arithmetic and ballot operations in compute shaders";
       }
+      if (props.limits.maxPerStageDescriptorStorageBuffers < kIkStorageBuffers) {
+        why_not = "fewer than " + std::to_string(kIkStorageBuffers) +
+                  " storage buffers per shader stage (the IK kernel binds " +
+                  std::to_string(kIkStorageBuffers) + ")";
+      }
     }
     devices_.push_back(std::move(info));
     unusable.push_back(std::move(why_not));

@@ -24,6 +24,9 @@
 
 namespace massreach::vkx {
 
+// Storage buffers the IK kernel binds (shaders/ik.comp): a device must offer as many per stage.
+inline constexpr std::uint32_t kIkStorageBuffers = 14;
+
 // Throws VulkanError naming the call, the result and the caller's place unless `result` is success.
 void check(vk::Result result, const char* call,
            std::source_location where = std::source_location::current());

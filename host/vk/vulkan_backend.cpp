@@ -67,6 +67,7 @@ enum IkBinding : std::uint32_t {
   kIkSuspendedLists,
   kIkBindingCount
 };
+static_assert(kIkBindingCount == vkx::kIkStorageBuffers, "Context checks devices for these");
 // The buffers of the per-plan input arena, and of each slot in the output arena. Position-only
 // jobs leave the orientation buffers empty (the smallest valid buffer): their pipeline does not
 // read them.
