@@ -95,7 +95,7 @@ enum OutputBuffer : std::size_t {
 
 // ik.comp's variants: the plain kernel, one that may suspend clips near lavapipe's loop limit,
 // and one that resumes them (its SUSPENDABLE and RESUMING).
-enum class IkKernel { Plain, Suspending, Resuming };
+enum class IkKernel : std::size_t { Plain, Suspending, Resuming, Count };
 
 bool oriented(const JobPlan& job) {
   return job.ik && job.ik->settings.orientation_weight > 0.0;
@@ -231,43 +231,31 @@ struct VulkanBackend::Impl {
   // One pipeline per DOF count, axes, orientation mode and elbow hint (specialization constants),
   // made when a plan first needs it.
   void prepare_ik(std::uint32_t dofs, std::uint32_t axes, bool oriented_solve, bool hinted) {
-    if (ik && ik_dofs == dofs && ik_axes == axes && ik_oriented == oriented_solve &&
-        ik_hinted == hinted) {
+    if (ik_kernels[std::size_t(IkKernel::Plain)] && ik_dofs == dofs && ik_axes == axes &&
+        ik_oriented == oriented_solve && ik_hinted == hinted) {
       return;
     }
     ik_sets.reset();  // the sets go before the pipelines whose layout they use
     for (std::optional<vkx::ComputePipeline>& kernel : ik_kernels) kernel.reset();
-    ik.reset();
-    ik.emplace(context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
-               ik_constants(dofs, axes, oriented_solve, hinted, IkKernel::Plain));
-    ik_sets.emplace(context, *ik, kSlots);
-    sets_stale = true;
     ik_dofs = dofs;
     ik_axes = axes;
     ik_oriented = oriented_solve;
     ik_hinted = hinted;
+    ik_sets.emplace(context, ik_pipeline(IkKernel::Plain), kSlots);
+    sets_stale = true;
   }
 
-  // ik.comp's specialization constants 1 to 6.
-  static std::array<std::uint32_t, 6> ik_constants(std::uint32_t dofs, std::uint32_t axes,
-                                                   bool oriented_solve, bool hinted,
-                                                   IkKernel kernel) {
-    return {dofs,
-            axes,
-            oriented_solve ? 1u : 0u,
-            hinted ? 1u : 0u,
-            kernel != IkKernel::Plain ? 1u : 0u,
-            kernel == IkKernel::Resuming ? 1u : 0u};
-  }
-
-  // The IK pipeline of `kernel`: ik, or one made when a job first needs it (the same layout as
-  // ik's, so the same descriptor sets serve all).
+  // The IK pipeline of `kernel` for the prepared chain (ik.comp's specialization constants 1 to 6),
+  // made when first needed (the plain one by prepare_ik; all have the same layout, so the same
+  // descriptor sets serve all).
   const vkx::ComputePipeline& ik_pipeline(IkKernel kernel) {
-    if (kernel == IkKernel::Plain) return *ik;
-    std::optional<vkx::ComputePipeline>& made = ik_kernels[kernel == IkKernel::Suspending ? 0 : 1];
+    std::optional<vkx::ComputePipeline>& made = ik_kernels[static_cast<std::size_t>(kernel)];
     if (!made) {
-      made.emplace(context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
-                   ik_constants(ik_dofs, ik_axes, ik_oriented, ik_hinted, kernel));
+      made.emplace(
+          context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
+          std::array<std::uint32_t, 6>{ik_dofs, ik_axes, ik_oriented ? 1u : 0u, ik_hinted ? 1u : 0u,
+                                       kernel != IkKernel::Plain ? 1u : 0u,
+                                       kernel == IkKernel::Resuming ? 1u : 0u});
     }
     return *made;
   }
@@ -600,7 +588,7 @@ struct VulkanBackend::Impl {
         .dstAccessMask = vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite};
     cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer,
                         vk::PipelineStageFlagBits::eComputeShader, {}, zeroed, nullptr, nullptr);
-    const std::uint32_t local = ik->local_size_x();
+    const std::uint32_t local = ik_pipeline(kernel).local_size_x();
     const auto [groups_x, groups_y] = grid(context, (clip_count + local - 1) / local, clip_count);
     const std::uint32_t suspend_after =
         options.ik_suspend_after > 0 ? options.ik_suspend_after : ik_suspend_after(job);
@@ -665,8 +653,7 @@ struct VulkanBackend::Impl {
   vkx::ComputePipeline retarget;
   vkx::DescriptorSets retarget_sets;
   vkx::Submission submission;
-  std::optional<vkx::ComputePipeline> ik;
-  std::array<std::optional<vkx::ComputePipeline>, 2> ik_kernels;  // suspending, resuming
+  std::array<std::optional<vkx::ComputePipeline>, std::size_t(IkKernel::Count)> ik_kernels;
   std::optional<vkx::DescriptorSets> ik_sets;
   std::uint32_t ik_dofs = 0;
   std::uint32_t ik_axes = 0;

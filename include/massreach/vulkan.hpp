@@ -61,12 +61,12 @@ struct VulkanOptions {
   // passes stay below this (0: 32768, half of lavapipe's limit of 65535 loop passes per
   // invocation, the other half left to the clips in hand). Tests use 2: every lane takes one.
   std::uint32_t ik_take_below = 0;
-  // Where lavapipe's loop limit cut a clip short, the chunk's IK is solved again by a kernel that
-  // suspends a clip between two frames once its subgroup's loop passes reach this, and further
-  // dispatches resume it where it stopped, with the same results (0: as many as leave room below
-  // lavapipe's 65535 for the frames in hand, from the chain's DOFs and max_iterations). So clips
-  // of any length solve on lavapipe. Set (tests use small values), every chunk starts with that
-  // kernel.
+  // A chunk with a clip longer than ik_long_clip_frames on a CPU device, or whose clip lavapipe's
+  // loop limit cut short, is solved by a kernel that suspends a clip between two frames once its
+  // subgroup's loop passes reach this, and further dispatches resume it where it stopped, with the
+  // same results (0: as many as leave room below lavapipe's 65535 for the frames in hand, from
+  // the chain's DOFs and max_iterations). So clips of any length solve on lavapipe. Set (tests use
+  // small values), every chunk starts with that kernel.
   std::uint32_t ik_suspend_after = 0;
   // On a CPU device, a chunk with a clip longer than this many frames starts with the suspending
   // kernel instead of being cut short first (0: 4096). Tests set it high to check the fallback.
