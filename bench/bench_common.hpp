@@ -42,7 +42,10 @@ inline std::vector<NamedBackend> benchmark_backends(nlohmann::json& report, bool
   try {
     VulkanOptions options;
     options.wide_lavapipe_vectors = ik;
-    backends.push_back({"vulkan", make_vulkan_backend(options)});
+    auto vulkan = std::make_unique<VulkanBackend>(options);
+    report["vulkan_buffers"] = vulkan->device_local_buffers() ? "device-local, with staging copies"
+                                                              : "host-visible, used in place";
+    backends.push_back({"vulkan", std::move(vulkan)});
   } catch (const std::exception& e) {
     report["vulkan_unavailable"] = e.what();
   }

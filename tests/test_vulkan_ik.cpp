@@ -32,6 +32,7 @@ namespace {
 
 // The whole job's IK outputs, gathered from its chunks.
 struct IkOutputs {
+  std::vector<float> hand;
   std::vector<float> joints;
   std::vector<float> error;
   std::vector<std::uint8_t> status;
@@ -43,6 +44,7 @@ IkOutputs run_all(Backend& backend, const JobPlan& plan) {
   IkOutputs out;
   for (const ClipRange& range : plan_chunks(plan.retarget, backend.max_chunk_points(plan))) {
     const ChunkResult r = backend.run(plan, range);
+    out.hand.insert(out.hand.end(), r.hand.begin(), r.hand.end());
     out.joints.insert(out.joints.end(), r.joints.begin(), r.joints.end());
     out.error.insert(out.error.end(), r.ik_error.begin(), r.ik_error.end());
     out.status.insert(out.status.end(), r.ik_status.begin(), r.ik_status.end());
@@ -297,6 +299,53 @@ TEST_CASE(
   CHECK(at_once.status == in_parts.status);
   CHECK(std::memcmp(at_once.orientation_error.data(), in_parts.orientation_error.data(),
                     at_once.orientation_error.size() * sizeof(float)) == 0);
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
+// Every output array of two runs, byte for byte.
+void check_same_bytes(const IkOutputs& a, const IkOutputs& b) {
+  const auto same = [](const std::vector<float>& x, const std::vector<float>& y) {
+    return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0;
+  };
+  CHECK(same(a.hand, b.hand));
+  CHECK(same(a.joints, b.joints));
+  CHECK(same(a.error, b.error));
+  CHECK(a.status == b.status);
+  CHECK(same(a.orientation_error, b.orientation_error));
+}
+
+TEST_CASE(
+    "GPU results are the same bytes with the buffers in device-local memory and staging copies",
+    "[gpu][ik]") {
+  // As on a discrete GPU (VulkanOptions::Buffers::Auto there): inputs copied into device-local
+  // buffers once per plan, outputs copied back after each submission, here forced on lavapipe,
+  // whose Auto keeps them in host-visible memory. The copies and their barriers run under the
+  // validation layer's synchronization checks; the jobs take many chunks and, suspended every
+  // few hundred loop passes, several submissions per chunk.
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  VulkanBackend automatic{VulkanOptions{}};
+  CHECK_FALSE(automatic.device_local_buffers());  // lavapipe's memory is the host's
+  VulkanOptions mapped;
+  mapped.buffers = VulkanOptions::Buffers::HostVisible;
+  mapped.max_chunk_points = 1001;
+  mapped.ik_suspend_after = 300;
+  VulkanOptions staged = mapped;
+  staged.buffers = VulkanOptions::Buffers::DeviceLocal;
+  VulkanBackend in_place(mapped);
+  VulkanBackend copied(staged);
+  CHECK_FALSE(in_place.device_local_buffers());
+  CHECK(copied.device_local_buffers());
+  const JobPlan hard = spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 15);
+  const IkOutputs direct = run_all(in_place, hard);
+  CHECK(direct.chunks > 5);
+  check_same_bytes(direct, run_all(copied, hard));
+  const JobPlan oriented =
+      with_rest_orientation(spread_reach_plan(6, FrameKind::ObjectShoulder, 0.6, 16), 0.3);
+  check_same_bytes(run_all(in_place, oriented), run_all(copied, oriented));
+  // Decode only (no IK buffers).
+  JobPlan decode_only = random_reach_plan(30, 0, 17);
+  decode_only.ik.reset();
+  check_same_bytes(run_all(in_place, decode_only), run_all(copied, decode_only));
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 

@@ -58,9 +58,15 @@ BufferArena::BufferArena(const Context& context, std::span<const vk::DeviceSize>
   const auto type = use == MemoryUse::Readback
                         ? pick_memory_type(context.memory(), type_bits,
                                            {coherent | F::eHostCached, cached, coherent, visible})
-                        : pick_memory_type(context.memory(), type_bits, {coherent, visible});
+                    : use == MemoryUse::Upload
+                        ? pick_memory_type(context.memory(), type_bits, {coherent, visible})
+                        : pick_memory_type(context.memory(), type_bits,
+                                           {vk::MemoryPropertyFlags(F::eDeviceLocal)});
   if (!type) {
-    throw VulkanError("vkAllocateMemory", "no host-visible memory type fits the buffers",
+    throw VulkanError("vkAllocateMemory",
+                      use == MemoryUse::DeviceLocal
+                          ? "no device-local memory type fits the buffers"
+                          : "no host-visible memory type fits the buffers",
                       "BufferArena");
   }
   if (total > context.max_allocation_size()) {
@@ -86,11 +92,13 @@ BufferArena::BufferArena(const Context& context, std::span<const vk::DeviceSize>
   for (std::size_t i = 0; i < buffers_.size(); ++i) {
     guarded([&] { buffers_[i].bindMemory(*memory_, offsets_[i]); });
   }
-  base_ = static_cast<std::byte*>(guarded([&] { return memory_.mapMemory(0, VK_WHOLE_SIZE); }));
+  if (use != MemoryUse::DeviceLocal) {
+    base_ = static_cast<std::byte*>(guarded([&] { return memory_.mapMemory(0, VK_WHOLE_SIZE); }));
+  }
 }
 
 void BufferArena::flush() const {
-  if (coherent_) return;
+  if (coherent_ || base_ == nullptr) return;
   guarded([&] {
     device_->flushMappedMemoryRanges(
         vk::MappedMemoryRange{.memory = *memory_, .offset = 0, .size = VK_WHOLE_SIZE});
@@ -98,7 +106,7 @@ void BufferArena::flush() const {
 }
 
 void BufferArena::invalidate() const {
-  if (coherent_) return;
+  if (coherent_ || base_ == nullptr) return;
   guarded([&] {
     device_->invalidateMappedMemoryRanges(
         vk::MappedMemoryRange{.memory = *memory_, .offset = 0, .size = VK_WHOLE_SIZE});

@@ -16,8 +16,9 @@ namespace massreach::vkx {
 enum class MemoryUse {
   Upload,    // host writes, device reads: HOST_VISIBLE (+ COHERENT preferred)
   Readback,  // device writes, host reads: HOST_VISIBLE | HOST_COHERENT | HOST_CACHED preferred
-  // A device-local arena (filled through an Upload staging arena and a copy) is where a discrete
-  // GPU would gain; lavapipe's memory is host memory, so it is not needed yet.
+  // Only the device reads and writes it (the host fills and reads it through copies to and from
+  // Upload and Readback arenas): DEVICE_LOCAL, not mapped even where the host could map it.
+  DeviceLocal,
 };
 
 // Bytes charged to a context's memory bookkeeping, released when this goes.
@@ -54,6 +55,7 @@ class BufferArena {
   std::size_t count() const { return buffers_.size(); }
   vk::Buffer buffer(std::size_t i) const { return *buffers_[i]; }
   vk::DeviceSize size(std::size_t i) const { return sizes_[i]; }
+  // Host-visible arenas only (Upload, Readback).
   std::byte* mapped(std::size_t i) const { return base_ + offsets_[i]; }
   // Make host writes visible to the device / device writes visible to the host; no-ops on
   // coherent memory.

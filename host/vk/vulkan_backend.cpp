@@ -92,10 +92,27 @@ enum OutputBuffer : std::size_t {
   kOutIkSuspendedLists,
   kOutputCount
 };
+// The outputs the host reads (the others only the kernels).
+constexpr std::array<OutputBuffer, 6> kHostRead{
+    kOutHand, kOutJoints, kOutErrors, kOutStatuses, kOutOrientationErrors, kOutIkQueue};
 
 // ik.comp's variants: the plain kernel, one that may suspend clips near lavapipe's loop limit,
 // and one that resumes them (its SUSPENDABLE and RESUMING).
 enum class IkKernel : std::size_t { Plain, Suspending, Resuming, Count };
+
+// A memory type the host cannot map: a discrete GPU's own memory, where
+// VulkanOptions::Buffers::Auto puts the buffers.
+bool has_memory_host_cannot_map(const vkx::Context& context) {
+  const vk::PhysicalDeviceMemoryProperties& memory = context.memory();
+  for (std::uint32_t i = 0; i < memory.memoryTypeCount; ++i) {
+    const vk::MemoryPropertyFlags flags = memory.memoryTypes[i].propertyFlags;
+    if ((flags & vk::MemoryPropertyFlagBits::eDeviceLocal) &&
+        !(flags & vk::MemoryPropertyFlagBits::eHostVisible)) {
+      return true;
+    }
+  }
+  return false;
+}
 
 bool oriented(const JobPlan& job) {
   return job.ik && job.ik->settings.orientation_weight > 0.0;
@@ -191,7 +208,10 @@ struct VulkanBackend::Impl {
         retarget(context, retarget_spv, kBindingCount, sizeof(gpu::RetargetPush),
                  pick_work_group_size(context, o), retarget_constants(context)),
         retarget_sets(context, retarget, kSlots),
-        submission(context) {}
+        submission(context),
+        device_local(
+            o.buffers == VulkanOptions::Buffers::DeviceLocal ||
+            (o.buffers == VulkanOptions::Buffers::Auto && has_memory_host_cannot_map(context))) {}
 
   // The plan's demo points and target frames, and with IK its chain and per-target bases,
   // uploaded once per plan.
@@ -215,6 +235,9 @@ struct VulkanBackend::Impl {
     bool oriented = false;
     vkx::BufferArena clips;    // kClipTables buffers of ClipGpu per slot, slot-major
     vkx::BufferArena outputs;  // kOutputCount buffers per slot, slot-major
+    // With device-local buffers, the host's copy of the outputs it reads (kHostRead), slot-major
+    // as outputs.
+    std::optional<vkx::BufferArena> readback;
     std::array<std::vector<std::uint8_t>, kSlots> statuses;  // narrowed for the ChunkResult
   };
 
@@ -224,8 +247,35 @@ struct VulkanBackend::Impl {
   vk::Buffer clip_table(std::uint32_t in_slot, ClipTable which) const {
     return chunks->clips.buffer(in_slot * kClipTables + which);
   }
+  // The outputs as the host reads them: the buffers themselves, or their copies.
+  const vkx::BufferArena& host_outputs() const {
+    return chunks->readback ? *chunks->readback : chunks->outputs;
+  }
   const std::byte* mapped(OutputBuffer which) const {
-    return chunks->outputs.mapped(slot * kOutputCount + which);
+    return host_outputs().mapped(slot * kOutputCount + which);
+  }
+
+  // Makes the slot's outputs visible to the host once the kernels recorded before have run: with
+  // device-local buffers, copies of those the host reads.
+  void record_host_reads(const vk::raii::CommandBuffer& cmd) const {
+    if (!chunks->readback) {
+      vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eHost, vk::AccessFlagBits::eHostRead);
+      return;
+    }
+    vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eTransfer,
+                         vk::AccessFlagBits::eTransferRead);
+    for (const OutputBuffer which : kHostRead) {
+      const std::size_t i = slot * kOutputCount + which;
+      const vk::DeviceSize bytes = chunks->outputs.size(i);
+      if (bytes > 0) {
+        cmd.copyBuffer(chunks->outputs.buffer(i), chunks->readback->buffer(i),
+                       vk::BufferCopy{.srcOffset = 0, .dstOffset = 0, .size = bytes});
+      }
+    }
+    const vk::MemoryBarrier copied{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
+                                   .dstAccessMask = vk::AccessFlagBits::eHostRead};
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer, vk::PipelineStageFlagBits::eHost, {},
+                        copied, nullptr, nullptr);
   }
 
   // One pipeline per DOF count, axes, orientation mode and elbow hint (specialization constants),
@@ -295,16 +345,11 @@ struct VulkanBackend::Impl {
     }
     inputs.reset();  // free the old plan's memory before allocating the new one's
     sets_stale = true;
-    inputs = Inputs{job.identity.value(),
-                    plan.local_points.size(),
-                    plan.target_frames.size(),
-                    job.ik.has_value(),
-                    oriented(job),
-                    vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload)};
-    auto* points = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputPoints));
+    vkx::BufferArena filled(context, sizes, vkx::MemoryUse::Upload);
+    auto* points = reinterpret_cast<gpu::vec4*>(filled.mapped(kInputPoints));
     for (std::size_t i = 0; i < plan.local_points.size(); ++i)
       points[i] = to_vec4(plan.local_points[i]);
-    auto* frames = reinterpret_cast<gpu::TargetFrameGpu*>(inputs->arena.mapped(kInputFrames));
+    auto* frames = reinterpret_cast<gpu::TargetFrameGpu*>(filled.mapped(kInputFrames));
     for (std::size_t t = 0; t < plan.target_frames.size(); ++t) {
       const Frame& f = plan.target_frames[t];
       // The distance is folded into the axes in double, before the cast to float.
@@ -313,26 +358,54 @@ struct VulkanBackend::Impl {
     }
     if (chain) {
       // mat4 in std430: four column vec4s.
-      auto* bases = reinterpret_cast<float*>(inputs->arena.mapped(kInputBases));
+      auto* bases = reinterpret_cast<float*>(filled.mapped(kInputBases));
       for (std::size_t t = 0; t < job.ik->target_base.size(); ++t) {
         for (int c = 0; c < 4; ++c) {
           for (int r = 0; r < 4; ++r)
             bases[16 * t + 4 * c + r] = float(job.ik->target_base[t][c][r]);
         }
       }
-      std::memcpy(inputs->arena.mapped(kInputChain), &*chain, sizeof(*chain));
+      std::memcpy(filled.mapped(kInputChain), &*chain, sizeof(*chain));
     }
     if (oriented(job)) {
-      auto* turns = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputOrientations));
+      auto* turns = reinterpret_cast<gpu::vec4*>(filled.mapped(kInputOrientations));
       for (std::size_t i = 0; i < plan.local_orientations.size(); ++i) {
         turns[i] = to_vec4(plan.local_orientations[i]);
       }
-      auto* rotations = reinterpret_cast<gpu::vec4*>(inputs->arena.mapped(kInputRotations));
+      auto* rotations = reinterpret_cast<gpu::vec4*>(filled.mapped(kInputRotations));
       for (std::size_t t = 0; t < plan.target_frames.size(); ++t) {
         rotations[t] = to_vec4(frame_rotation(plan.target_frames[t]));
       }
     }
-    inputs->arena.flush();
+    filled.flush();
+    inputs = Inputs{job.identity.value(),
+                    plan.local_points.size(),
+                    plan.target_frames.size(),
+                    job.ik.has_value(),
+                    oriented(job),
+                    device_local ? copied_to_device(filled) : std::move(filled)};
+  }
+
+  // A device-local arena with the same buffers as `filled`, copied from it (one submission,
+  // waited for).
+  vkx::BufferArena copied_to_device(const vkx::BufferArena& filled) {
+    std::vector<vk::DeviceSize> sizes(filled.count());
+    for (std::size_t i = 0; i < sizes.size(); ++i) sizes[i] = filled.size(i);
+    vkx::BufferArena local(context, sizes, vkx::MemoryUse::DeviceLocal);
+    const vk::raii::CommandBuffer& cmd = submission.begin();
+    for (std::size_t i = 0; i < sizes.size(); ++i) {
+      if (sizes[i] > 0) {
+        cmd.copyBuffer(filled.buffer(i), local.buffer(i),
+                       vk::BufferCopy{.srcOffset = 0, .dstOffset = 0, .size = sizes[i]});
+      }
+    }
+    // For the kernels of later submissions.
+    const vk::MemoryBarrier copied{.srcAccessMask = vk::AccessFlagBits::eTransferWrite,
+                                   .dstAccessMask = vk::AccessFlagBits::eShaderRead};
+    cmd.pipelineBarrier(vk::PipelineStageFlagBits::eTransfer,
+                        vk::PipelineStageFlagBits::eComputeShader, {}, copied, nullptr, nullptr);
+    submission.submit_and_wait();
+    return local;
   }
 
   void reserve(const JobPlan& job, std::uint64_t clip_count, std::uint64_t point_count) {
@@ -374,13 +447,26 @@ struct VulkanBackend::Impl {
     retired = std::move(chunks);
     chunks.reset();
     sets_stale = true;
-    chunks = Chunks{clip_slots,
-                    point_cap,
-                    dofs,
-                    oriented(job),
-                    vkx::BufferArena(context, clip_sizes, vkx::MemoryUse::Upload),
-                    vkx::BufferArena(context, output_sizes, vkx::MemoryUse::Readback),
-                    {}};
+    std::optional<vkx::BufferArena> readback;
+    if (device_local) {
+      std::array<vk::DeviceSize, kSlots * kOutputCount> read_sizes{};
+      for (std::uint32_t s = 0; s < kSlots; ++s) {
+        for (const OutputBuffer which : kHostRead) {
+          read_sizes[s * kOutputCount + which] = output_sizes[s * kOutputCount + which];
+        }
+      }
+      readback.emplace(context, read_sizes, vkx::MemoryUse::Readback);
+    }
+    chunks = Chunks{
+        clip_slots,
+        point_cap,
+        dofs,
+        oriented(job),
+        vkx::BufferArena(context, clip_sizes, vkx::MemoryUse::Upload),
+        vkx::BufferArena(context, output_sizes,
+                         device_local ? vkx::MemoryUse::DeviceLocal : vkx::MemoryUse::Readback),
+        std::move(readback),
+        {}};
     if (chunks->clip_capacity < clip_count) {
       throw Error("a chunk of " + std::to_string(clip_count) +
                   " clips exceeds the device's maxStorageBufferRange for the clip table");
@@ -518,10 +604,10 @@ struct VulkanBackend::Impl {
         options.ik_suspend_after > 0 || (context.info().type == "CPU" && longest_clip > long_clip);
     const IkKernel first_kernel = suspend_first ? IkKernel::Suspending : IkKernel::Plain;
     if (job.ik) record_ik(cmd, job, first_kernel, clip_count, MASSREACH_IK_FRESH_CLIPS, 0);
-    vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eHost, vk::AccessFlagBits::eHostRead);
+    record_host_reads(cmd);
     submission.submit_and_wait();
     gpu_seconds = submission.gpu_seconds();
-    chunks->outputs.invalidate();
+    host_outputs().invalidate();
     if (job.ik) finish_ik(job, first_kernel, clip_count);
 
     ChunkResult result;
@@ -641,10 +727,10 @@ struct VulkanBackend::Impl {
           vk::AccessFlagBits::eTransferWrite | vk::AccessFlagBits::eShaderRead |
               vk::AccessFlagBits::eShaderWrite);
       record_ik(cmd, job, kernel, queued, resumed_first, written_list);
-      vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eHost, vk::AccessFlagBits::eHostRead);
+      record_host_reads(cmd);
       submission.submit_and_wait();
       if (gpu_seconds && submission.gpu_seconds()) *gpu_seconds += *submission.gpu_seconds();
-      chunks->outputs.invalidate();
+      host_outputs().invalidate();
     }
   }
 
@@ -653,6 +739,7 @@ struct VulkanBackend::Impl {
   vkx::ComputePipeline retarget;
   vkx::DescriptorSets retarget_sets;
   vkx::Submission submission;
+  bool device_local;  // VulkanOptions::buffers, resolved for the device
   std::array<std::optional<vkx::ComputePipeline>, std::size_t(IkKernel::Count)> ik_kernels;
   std::optional<vkx::DescriptorSets> ik_sets;
   std::uint32_t ik_dofs = 0;
@@ -701,6 +788,10 @@ bool VulkanBackend::validation_enabled() const {
 
 std::uint32_t VulkanBackend::work_group_size() const {
   return impl_->retarget.local_size_x();
+}
+
+bool VulkanBackend::device_local_buffers() const {
+  return impl_->device_local;
 }
 
 std::unique_ptr<Backend> make_vulkan_backend(const VulkanOptions& options) {

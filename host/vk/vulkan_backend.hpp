@@ -22,8 +22,9 @@ class VulkanBackend final : public Backend {
   std::string device_name() const override;
   std::uint64_t max_chunk_points(const JobPlan& plan) const override;
   // Synchronous: returns once the chunk is computed. With IK the retarget and IK passes run in
-  // one submission. The views point into mapped device memory (statuses into a host copy narrowed
-  // to uint8) and stay valid until the next run().
+  // one submission. The views point into mapped device memory, or into its host-visible copy
+  // with device-local buffers (statuses into a host copy narrowed to uint8), and stay valid until
+  // the next run().
   ChunkResult run(const JobPlan& plan, ClipRange clips) override;
 
   // GPU time of the last run() from timestamps, in seconds; nullopt when the queue has none or
@@ -32,6 +33,9 @@ class VulkanBackend final : public Backend {
   const DeviceInfo& device_info() const;
   bool validation_enabled() const;
   std::uint32_t work_group_size() const;
+  // Whether the inputs and outputs are in device-local memory, with staging copies
+  // (VulkanOptions::buffers).
+  bool device_local_buffers() const;
 
  private:
   struct Impl;

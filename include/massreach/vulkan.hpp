@@ -78,6 +78,13 @@ struct VulkanOptions {
   // bench_retarget; README): the IK kernel 1.1-1.4x faster, the retarget kernel 0.8x; the same
   // bytes either way. Other drivers ignore it.
   bool wide_lavapipe_vectors = false;
+  // Where the kernels' inputs and outputs live. Auto: on a device with memory the host cannot map
+  // (a discrete GPU's own), in that memory, the inputs filled once per plan and each chunk's
+  // outputs read back through copies to and from host-visible staging buffers; elsewhere
+  // (lavapipe, integrated GPUs) in host-visible memory, which the kernels read and write in
+  // place. The results are the same bytes either way; tests force each on lavapipe.
+  enum class Buffers { Auto, HostVisible, DeviceLocal };
+  Buffers buffers = Buffers::Auto;
 };
 
 // One physical device as `massreach devices` shows it.
