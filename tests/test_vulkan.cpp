@@ -221,6 +221,38 @@ TEST_CASE("a device override picks by name or index, from options or the environ
   CHECK(watch.messages() == 0);
 }
 
+TEST_CASE("MASSREACH_VULKAN_BUFFERS chooses where the buffers live; another value is an error",
+          "[gpu]") {
+  const ValidationWatch watch;
+  {
+    const ScopedEnv env("MASSREACH_VULKAN_BUFFERS", "device-local");
+    CHECK(VulkanBackend(VulkanOptions{}).device_local_buffers());
+    // An explicit choice in the options wins over the environment.
+    VulkanOptions in_place;
+    in_place.buffers = VulkanOptions::Buffers::HostVisible;
+    CHECK_FALSE(VulkanBackend(in_place).device_local_buffers());
+  }
+  {
+    const ScopedEnv env("MASSREACH_VULKAN_BUFFERS", "host-visible");
+    CHECK_FALSE(VulkanBackend(VulkanOptions{}).device_local_buffers());
+  }
+  {
+    const ScopedEnv env("MASSREACH_VULKAN_BUFFERS", "vram");
+    try {
+      VulkanBackend backend{VulkanOptions{}};
+      FAIL("MASSREACH_VULKAN_BUFFERS=vram was accepted");
+    } catch (const VulkanUnavailable& e) {
+      FAIL("a bad value must not read as \"Vulkan unavailable\": " << e.what());
+    } catch (const Error& e) {
+      const std::string what = e.what();
+      CHECK(contains(what, "MASSREACH_VULKAN_BUFFERS"));
+      CHECK(contains(what, "vram"));
+      CHECK(contains(what, "device-local or host-visible"));
+    }
+  }
+  CHECK(watch.messages() == 0);
+}
+
 TEST_CASE("a device override that matches nothing is an error listing the devices", "[gpu]") {
   const ValidationWatch watch;
   const std::vector<DeviceInfo> devices = list_vulkan_devices();

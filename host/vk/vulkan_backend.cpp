@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <array>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <string>
 
 #include "ik.spv.h"
 #include "layout.h"
@@ -114,6 +116,22 @@ bool has_memory_host_cannot_map(const vkx::Context& context) {
   return false;
 }
 
+// VulkanOptions::buffers for the device: Auto is MASSREACH_VULKAN_BUFFERS when set, else
+// device-local where the device has memory the host cannot map.
+bool use_device_local(const vkx::Context& context, VulkanOptions::Buffers buffers) {
+  if (buffers != VulkanOptions::Buffers::Auto)
+    return buffers == VulkanOptions::Buffers::DeviceLocal;
+  const char* forced = std::getenv("MASSREACH_VULKAN_BUFFERS");
+  const std::string value = forced != nullptr ? forced : "";
+  if (value == "device-local") return true;
+  if (value == "host-visible") return false;
+  if (!value.empty()) {
+    throw Error("MASSREACH_VULKAN_BUFFERS is \"" + value +
+                "\": it must be device-local or host-visible (unset: chosen for the device)");
+  }
+  return has_memory_host_cannot_map(context);
+}
+
 bool oriented(const JobPlan& job) {
   return job.ik && job.ik->settings.orientation_weight > 0.0;
 }
@@ -209,9 +227,7 @@ struct VulkanBackend::Impl {
                  pick_work_group_size(context, o), retarget_constants(context)),
         retarget_sets(context, retarget, kSlots),
         submission(context),
-        device_local(
-            o.buffers == VulkanOptions::Buffers::DeviceLocal ||
-            (o.buffers == VulkanOptions::Buffers::Auto && has_memory_host_cannot_map(context))) {}
+        device_local(use_device_local(context, o.buffers)) {}
 
   // The plan's demo points and target frames, and with IK its chain and per-target bases,
   // uploaded once per plan.

@@ -82,7 +82,9 @@ struct VulkanOptions {
   // (a discrete GPU's own), in that memory, the inputs filled once per plan and each chunk's
   // outputs read back through copies to and from host-visible staging buffers; elsewhere
   // (lavapipe, integrated GPUs) in host-visible memory, which the kernels read and write in
-  // place. The results are the same bytes either way; tests force each on lavapipe.
+  // place. Auto is overridden by the environment variable MASSREACH_VULKAN_BUFFERS
+  // (device-local or host-visible), to compare the two on a device. The results are the same
+  // bytes either way; tests force each on lavapipe.
   enum class Buffers { Auto, HostVisible, DeviceLocal };
   Buffers buffers = Buffers::Auto;
 };
