@@ -271,9 +271,9 @@ struct VulkanBackend::Impl {
     return host_outputs().mapped(slot * kOutputCount + which);
   }
 
-  // Makes the slot's outputs visible to the host once the kernels recorded before have run: with
-  // device-local buffers, copies of those the host reads.
-  void record_host_reads(const vk::raii::CommandBuffer& cmd) const {
+  // Makes the slot's outputs of a chunk of `chunk_points` visible to the host once the kernels
+  // recorded before have run: with device-local buffers, copies of those the host reads.
+  void record_host_reads(const vk::raii::CommandBuffer& cmd, std::uint64_t chunk_points) const {
     if (!chunks->readback) {
       vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eHost, vk::AccessFlagBits::eHostRead);
       return;
@@ -282,7 +282,13 @@ struct VulkanBackend::Impl {
                          vk::AccessFlagBits::eTransferRead);
     for (const OutputBuffer which : kHostRead) {
       const std::size_t i = slot * kOutputCount + which;
-      const vk::DeviceSize bytes = chunks->outputs.size(i);
+      // The chunk's points only (the queue whole).
+      const vk::DeviceSize per_point = which == kOutHand     ? kHandBytesPerPoint
+                                       : which == kOutJoints ? chunks->dofs * sizeof(float)
+                                                             : sizeof(float);
+      const vk::DeviceSize bytes =
+          which == kOutIkQueue ? chunks->outputs.size(i)
+                               : std::min(chunks->outputs.size(i), per_point * chunk_points);
       if (bytes > 0) {
         cmd.copyBuffer(chunks->outputs.buffer(i), chunks->readback->buffer(i),
                        vk::BufferCopy{.srcOffset = 0, .dstOffset = 0, .size = bytes});
@@ -620,11 +626,11 @@ struct VulkanBackend::Impl {
         options.ik_suspend_after > 0 || (context.info().type == "CPU" && longest_clip > long_clip);
     const IkKernel first_kernel = suspend_first ? IkKernel::Suspending : IkKernel::Plain;
     if (job.ik) record_ik(cmd, job, first_kernel, clip_count, MASSREACH_IK_FRESH_CLIPS, 0);
-    record_host_reads(cmd);
+    record_host_reads(cmd, points);
     submission.submit_and_wait();
     gpu_seconds = submission.gpu_seconds();
     host_outputs().invalidate();
-    if (job.ik) finish_ik(job, first_kernel, clip_count);
+    if (job.ik) finish_ik(job, first_kernel, clip_count, points);
 
     ChunkResult result;
     result.hand = {reinterpret_cast<const float*>(mapped(kOutHand)), points * 3};
@@ -711,8 +717,9 @@ struct VulkanBackend::Impl {
   // Checks the chunk's IK dispatch, just run with `kernel`. Where lavapipe's loop limit cut a clip
   // short (the plain kernel cannot suspend), the chunk's IK is solved again with suspension; then
   // one more dispatch resumes the clips the last one suspended, until none is. Each dispatch is
-  // a submission of its own, waited for.
-  void finish_ik(const JobPlan& job, IkKernel kernel, std::uint32_t clip_count) {
+  // a submission of its own, waited for, ending with the host's reads of the chunk's `points`.
+  void finish_ik(const JobPlan& job, IkKernel kernel, std::uint32_t clip_count,
+                 std::uint64_t points) {
     const std::uint32_t list = static_cast<std::uint32_t>(chunks->clip_capacity);
     std::uint32_t queued = clip_count;
     std::uint32_t written_list = 0;  // where the dispatch just run listed the clips it suspended
@@ -743,7 +750,7 @@ struct VulkanBackend::Impl {
           vk::AccessFlagBits::eTransferWrite | vk::AccessFlagBits::eShaderRead |
               vk::AccessFlagBits::eShaderWrite);
       record_ik(cmd, job, kernel, queued, resumed_first, written_list);
-      record_host_reads(cmd);
+      record_host_reads(cmd, points);
       submission.submit_and_wait();
       if (gpu_seconds && submission.gpu_seconds()) *gpu_seconds += *submission.gpu_seconds();
       host_outputs().invalidate();
