@@ -221,7 +221,7 @@ TEST_CASE("a device override picks by name or index, from options or the environ
   CHECK(watch.messages() == 0);
 }
 
-TEST_CASE("MASSREACH_VULKAN_BUFFERS chooses where the buffers live; another value is an error",
+TEST_CASE("MASSREACH_VULKAN_BUFFERS chooses where the buffers live and refuses other values",
           "[gpu]") {
   const ValidationWatch watch;
   {

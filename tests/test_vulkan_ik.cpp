@@ -305,7 +305,8 @@ TEST_CASE(
 // Every output array of two runs, byte for byte.
 void check_same_bytes(const IkOutputs& a, const IkOutputs& b) {
   const auto same = [](const std::vector<float>& x, const std::vector<float>& y) {
-    return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0;
+    return x.size() == y.size() &&
+           (x.empty() || std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0);
   };
   CHECK(same(a.hand, b.hand));
   CHECK(same(a.joints, b.joints));
