@@ -29,11 +29,6 @@ VKAPI_ATTR VkBool32 VKAPI_CALL on_validation_message(
   return VK_FALSE;  // the spec asks callbacks to let the call proceed
 }
 
-std::string env(const char* name) {
-  const char* value = std::getenv(name);
-  return value != nullptr ? value : "";
-}
-
 std::string place_of(const std::source_location& where) {
   return std::filesystem::path(where.file_name()).filename().string() + ":" +
          std::to_string(where.line()) + " (" + where.function_name() + ")";
@@ -104,6 +99,11 @@ int type_rank(const std::string& type) {
 }  // namespace
 
 namespace vkx {
+
+std::string env(const char* name) {
+  const char* value = std::getenv(name);
+  return value != nullptr ? value : "";
+}
 
 std::uint32_t choose_device(std::vector<DeviceInfo>& devices,
                             const std::vector<std::string>& unusable,

@@ -24,6 +24,9 @@
 
 namespace massreach::vkx {
 
+// The environment variable `name`, or empty when it is unset.
+std::string env(const char* name);
+
 // Storage buffers the IK kernel binds (shaders/ik.comp): a device must offer as many per stage.
 inline constexpr std::uint32_t kIkStorageBuffers = 14;
 

@@ -75,8 +75,9 @@ BufferArena::BufferArena(const Context& context, std::span<const vk::DeviceSize>
                           std::to_string(context.max_allocation_size()),
                       "BufferArena");
   }
-  coherent_ =
-      (context.memory().memoryTypes[*type].propertyFlags & F::eHostCoherent) == F::eHostCoherent;
+  // An unmapped (device-local) arena has no host writes to flush nor device writes to invalidate.
+  coherent_ = use == MemoryUse::DeviceLocal || (context.memory().memoryTypes[*type].propertyFlags &
+                                                F::eHostCoherent) == F::eHostCoherent;
   charge_ = MemoryCharge(context, total);
   try {
     memory_ = vk::raii::DeviceMemory(
@@ -98,7 +99,7 @@ BufferArena::BufferArena(const Context& context, std::span<const vk::DeviceSize>
 }
 
 void BufferArena::flush() const {
-  if (coherent_ || base_ == nullptr) return;
+  if (coherent_) return;
   guarded([&] {
     device_->flushMappedMemoryRanges(
         vk::MappedMemoryRange{.memory = *memory_, .offset = 0, .size = VK_WHOLE_SIZE});
@@ -106,7 +107,7 @@ void BufferArena::flush() const {
 }
 
 void BufferArena::invalidate() const {
-  if (coherent_ || base_ == nullptr) return;
+  if (coherent_) return;
   guarded([&] {
     device_->invalidateMappedMemoryRanges(
         vk::MappedMemoryRange{.memory = *memory_, .offset = 0, .size = VK_WHOLE_SIZE});

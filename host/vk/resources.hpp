@@ -58,7 +58,7 @@ class BufferArena {
   // Host-visible arenas only (Upload, Readback).
   std::byte* mapped(std::size_t i) const { return base_ + offsets_[i]; }
   // Make host writes visible to the device / device writes visible to the host; no-ops on
-  // coherent memory.
+  // coherent memory and on DeviceLocal arenas.
   void flush() const;
   void invalidate() const;
 

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <array>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
 #include <string>
 
@@ -121,8 +120,7 @@ bool has_memory_host_cannot_map(const vkx::Context& context) {
 bool use_device_local(const vkx::Context& context, VulkanOptions::Buffers buffers) {
   if (buffers != VulkanOptions::Buffers::Auto)
     return buffers == VulkanOptions::Buffers::DeviceLocal;
-  const char* forced = std::getenv("MASSREACH_VULKAN_BUFFERS");
-  const std::string value = forced != nullptr ? forced : "";
+  const std::string value = vkx::env("MASSREACH_VULKAN_BUFFERS");
   if (value == "device-local") return true;
   if (value == "host-visible") return false;
   if (!value.empty()) {
@@ -282,13 +280,11 @@ struct VulkanBackend::Impl {
                          vk::AccessFlagBits::eTransferRead);
     for (const OutputBuffer which : kHostRead) {
       const std::size_t i = slot * kOutputCount + which;
-      // The chunk's points only (the queue whole).
-      const vk::DeviceSize per_point = which == kOutHand     ? kHandBytesPerPoint
-                                       : which == kOutJoints ? chunks->dofs * sizeof(float)
-                                                             : sizeof(float);
+      // The chunk's points only (the per-point buffers hold point_capacity points; the queue
+      // whole).
+      const vk::DeviceSize size = chunks->outputs.size(i);
       const vk::DeviceSize bytes =
-          which == kOutIkQueue ? chunks->outputs.size(i)
-                               : std::min(chunks->outputs.size(i), per_point * chunk_points);
+          which == kOutIkQueue ? size : size / chunks->point_capacity * chunk_points;
       if (bytes > 0) {
         cmd.copyBuffer(chunks->outputs.buffer(i), chunks->readback->buffer(i),
                        vk::BufferCopy{.srcOffset = 0, .dstOffset = 0, .size = bytes});
