@@ -249,6 +249,14 @@ TEST_CASE("MASSREACH_VULKAN_BUFFERS chooses where the buffers live and refuses o
       CHECK(contains(what, "vram"));
       CHECK(contains(what, "device-local or host-visible"));
     }
+    // As README says of the CLI: exit 1 with that message, and no result.
+    const test::TempDir dir;
+    const test::CliRun run =
+        test::run_cli({"retarget", "--backend", "vulkan", "--out", (dir / "out").string()});
+    CHECK(run.exit_code == 1);
+    CHECK(contains(run.output, "MASSREACH_VULKAN_BUFFERS is \"vram\""));
+    CHECK_FALSE(std::filesystem::exists(dir / "out"));
+    CHECK_FALSE(std::filesystem::exists(dir / "out.partial"));
   }
   CHECK(watch.messages() == 0);
 }
