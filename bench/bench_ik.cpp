@@ -5,7 +5,9 @@
 // the limits (bench_common.hpp): the FP32 peak and, for the position-only jobs, the achieved
 // GFLOP/s by the kernel's FLOP count at the reference's iterations per frame.
 //
-//   bench_ik [--clips N] [--repeats R] [--backends a,b,...]
+//   bench_ik [--clips N] [--repeats R] [--backends a,b,...] [--ik-repairs N]
+//
+// --ik-repairs sets IkSettings::repairs for every job (default: the default, as retarget's).
 //
 // --backends keeps only the named ones (vulkan, cpu-1-thread, cpu-all-threads); the ratio to the
 // one-thread CPU reference needs cpu-1-thread among them.
@@ -167,14 +169,20 @@ int main(int argc, char** argv) {
   std::uint64_t clips = 12'000;
   int repeats = 3;
   std::string only;
+  std::uint32_t repairs = IkSettings{}.repairs;
   for (int i = 1; i + 1 < argc; i += 2) {
+    if (std::strcmp(argv[i], "--ik-repairs") == 0) {
+      repairs = static_cast<std::uint32_t>(std::strtoul(argv[i + 1], nullptr, 10));
+    }
     if (std::strcmp(argv[i], "--clips") == 0) clips = std::strtoull(argv[i + 1], nullptr, 10);
     if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
     if (std::strcmp(argv[i], "--backends") == 0) only = argv[i + 1];
   }
   const std::uint64_t targets = std::max<std::uint64_t>(1, clips / default_demos().demos.size());
-  const JobPlan friendly = random_reach_plan(targets, 0, 11);
-  const JobPlan hard = spread_reach_plan(targets, FrameKind::ObjectShoulder, 0.6, 11);
+  JobPlan friendly = random_reach_plan(targets, 0, 11);
+  JobPlan hard = spread_reach_plan(targets, FrameKind::ObjectShoulder, 0.6, 11);
+  friendly.ik->settings.repairs = repairs;
+  hard.ik->settings.repairs = repairs;
   const unsigned threads = resolve_thread_count(0);
   const bench::Limits limits = bench::measure_limits();
   nlohmann::json report = {{"benchmark", "ik frame-solves"},
@@ -183,6 +191,7 @@ int main(int argc, char** argv) {
                            {"dofs", friendly.ik->chain.dofs.size()},
                            {"max_iterations", friendly.ik->settings.max_iterations},
                            {"tolerance_m", friendly.ik->settings.tolerance},
+                           {"repairs", repairs},
                            {"threads", threads},
                            {"repeats", repeats}};
   std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report, /*ik=*/true);

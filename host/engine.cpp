@@ -205,6 +205,8 @@ std::string plan_fingerprint(const JobPlan& plan) {
     f.add(settings.tolerance);
     f.add(settings.null_space_gain);
     f.add(settings.max_step);
+    // Only jobs with repairs: the fingerprints of those without stay as they were.
+    if (settings.repairs > 0) f.add(settings.repairs);
     f.add_all(plan.ik->target_base);
     // Only orientation-aware jobs: position-only fingerprints stay as they were.
     if (settings.orientation_weight > 0.0) {

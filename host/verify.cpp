@@ -66,7 +66,7 @@ std::vector<std::uint64_t> clip_offsets(const DemoSet& demos, std::uint64_t targ
 
 void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReference& baseline,
                   const ClipReference& checked, VerifyReport& report,
-                  const ClipReference* followed) {
+                  std::span<const ClipReference> followed) {
   const std::size_t frames = baseline.hand.size();
   if (checked.hand.size() != frames) {
     throw Error("clip " + std::to_string(clip) + ": " + std::to_string(checked.hand.size()) +
@@ -140,8 +140,8 @@ void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReferenc
       // Residuals from the joints, against the baseline's target: a recorded error is not trusted.
       const glm::dvec3& target = baseline.hand[f];
       double allowed = glm::length(effector_b - target);
-      if (followed != nullptr) {
-        const std::span<const double> qf(followed->joints.data() + f * dofs, dofs);
+      for (const ClipReference& arbiter : followed) {
+        const std::span<const double> qf(arbiter.joints.data() + f * dofs, dofs);
         allowed = std::max(allowed, glm::length(effector_position(chain, base, qf) - target));
       }
       const double excess = glm::length(effector_c - target) - allowed;
@@ -149,8 +149,8 @@ void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReferenc
       bool within = excess <= report.rules.residual_epsilon;
       if (oriented) {
         double allowed_turn = rotation_angle(rotation_b, orientations[f]);
-        if (followed != nullptr) {
-          const std::span<const double> qf(followed->joints.data() + f * dofs, dofs);
+        for (const ClipReference& arbiter : followed) {
+          const std::span<const double> qf(arbiter.joints.data() + f * dofs, dofs);
           allowed_turn = std::max(
               allowed_turn, rotation_angle(effector_rotation(chain, base, qf), orientations[f]));
         }
@@ -162,7 +162,9 @@ void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReferenc
       if (within) ++report.residual_within;
     }
     if (baseline.ik_status[f] == checked.ik_status[f] ||
-        (followed != nullptr && followed->ik_status[f] == checked.ik_status[f])) {
+        std::any_of(followed.begin(), followed.end(), [&](const ClipReference& arbiter) {
+          return arbiter.ik_status[f] == checked.ik_status[f];
+        })) {
       ++report.status_matches;
     } else if (!report.first_status_mismatch) {
       report.first_status_mismatch = at;
@@ -222,6 +224,19 @@ void check_same_job(const PreparedJob& job, const ResultReader& result) {
   }
 }
 
+// The reference following `checked` from each frame's next one, for a clip where checked has a
+// frame that does not converge (else none is needed: a converged frame is judged by position).
+std::span<const ClipReference> followed_from_next(const PreparedJob& job, std::uint64_t clip,
+                                                  const ClipReference& checked, IkWorkspace& ws,
+                                                  ClipReference& out) {
+  if (!job.plan.ik || std::all_of(checked.ik_status.begin(), checked.ik_status.end(),
+                                  [](IkStatus s) { return s == IkStatus::Converged; })) {
+    return {};
+  }
+  independent_reference_clip(job, clip, ws, out, checked.joints, FollowFrom::Next);
+  return {&out, 1};
+}
+
 }  // namespace
 
 ReferenceCheck::ReferenceCheck(const PreparedJob& job, std::uint64_t clips,
@@ -238,7 +253,8 @@ void ReferenceCheck::check_chunk(ClipRange range, const ChunkResult& result) {
     chunk_clip(result, offsets_[c] - offsets_[range.first], offsets_[c + 1] - offsets_[c], dofs,
                checked_);
     independent_reference_clip(job_, c, ws_, reference_, checked_.joints);
-    compare_clip(job_, c, reference_, checked_, report_);
+    compare_clip(job_, c, reference_, checked_, report_,
+                 followed_from_next(job_, c, checked_, ws_, from_next_));
   }
 }
 
@@ -250,12 +266,13 @@ VerifyReport verify_result(const fs::path& dir, std::uint64_t clips, const Verif
   VerifyReport report;
   report.rules = rules;
   IkWorkspace ws;
-  ClipReference reference, recorded;
+  ClipReference reference, recorded, from_next;
   for (std::uint64_t c = 0; c + 1 < offsets.size(); ++c) {
     if (!in_spread_sample(c, offsets.size() - 1, clips)) continue;
     result.read(offsets[c], static_cast<std::uint32_t>(offsets[c + 1] - offsets[c]), recorded);
     independent_reference_clip(job, c, ws, reference, recorded.joints);
-    compare_clip(job, c, reference, recorded, report);
+    compare_clip(job, c, reference, recorded, report,
+                 followed_from_next(job, c, recorded, ws, from_next));
   }
   return report;
 }
@@ -286,14 +303,20 @@ VerifyReport compare_results(const fs::path& baseline, const fs::path& checked, 
   VerifyReport report;
   report.rules = rules;
   IkWorkspace ws;
-  ClipReference from_a, from_b, followed;
+  ClipReference from_a, from_b;
+  std::array<ClipReference, 2> followed;
   for (std::uint64_t c = 0; c + 1 < offsets.size(); ++c) {
     if (!in_spread_sample(c, offsets.size() - 1, clips)) continue;
     const auto frames = static_cast<std::uint32_t>(offsets[c + 1] - offsets[c]);
     a.read(offsets[c], frames, from_a);
     b.read(offsets[c], frames, from_b);
-    if (job.plan.ik) independent_reference_clip(job, c, ws, followed, from_b.joints);
-    compare_clip(job, c, from_a, from_b, report, job.plan.ik ? &followed : nullptr);
+    if (!job.plan.ik) {
+      compare_clip(job, c, from_a, from_b, report);
+      continue;
+    }
+    independent_reference_clip(job, c, ws, followed[0], from_b.joints);
+    independent_reference_clip(job, c, ws, followed[1], from_b.joints, FollowFrom::Next);
+    compare_clip(job, c, from_a, from_b, report, followed);
   }
   return report;
 }

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <cstring>
 #include <functional>
+#include <numeric>
 #include <random>
 #include <span>
 #include <string>
@@ -623,7 +624,8 @@ TEST_CASE("hard jobs: every status means what its definition says", "[cpu][ik]")
   // test's own FK and finite-difference gradients; the box is rebuilt from the previous frame.
   std::array<std::size_t, 4> seen{};
   for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
-    const JobPlan plan = spread_reach_plan(40, kind, 0.6, 21);
+    JobPlan plan = spread_reach_plan(40, kind, 0.6, 21);
+    plan.ik->settings.repairs = kIkSuggestedRepairs;  // repaired frames' boxes too
     const ChainModel& chain = plan.ik->chain;
     const std::size_t n = chain.dofs.size();
     const double reach = chain_reach(chain);
@@ -654,15 +656,19 @@ TEST_CASE("hard jobs: every status means what its definition says", "[cpu][ik]")
         if (status == IkStatus::Unreachable) ok = ok && beyond;
         if (status == IkStatus::LimitBound || status == IkStatus::IterationCap) {
           ok = ok && !beyond && error > tolerance;
-          // The box: the limits, and the velocity bound around the previous frame's posture.
+          // The box: the limits, and the velocity bound around the posture the frame was solved
+          // from (the previous frame's; the next one's in a repair's backward pass).
           const std::vector<double> g = error_gradient(chain, base, target, q);
           double projected = 0.0, held = 0.0;
+          const SolvedFrom from = ref.ik_solved_from[f];
+          CHECK((from == SolvedFrom::Previous ? f > 0 : f + 1 < ref.hand.size()));
           for (std::size_t k = 0; k < n; ++k) {
             double lower = chain.dofs[k].lower, upper = chain.dofs[k].upper;
-            if (f > 0) {
-              const double previous = ref.joints[(f - 1) * n + k];
-              lower = std::max(lower, previous - chain.dofs[k].max_velocity * frame_time);
-              upper = std::min(upper, previous + chain.dofs[k].max_velocity * frame_time);
+            if (from != SolvedFrom::LimitsOnly) {
+              const std::size_t around = from == SolvedFrom::Previous ? f - 1 : f + 1;
+              const double centre = ref.joints[around * n + k];
+              lower = std::max(lower, centre - chain.dofs[k].max_velocity * frame_time);
+              upper = std::min(upper, centre + chain.dofs[k].max_velocity * frame_time);
             }
             const bool at_lower = q[k] <= lower + 1e-12, at_upper = q[k] >= upper - 1e-12;
             double pg = g[k];
@@ -702,6 +708,81 @@ TEST_CASE("hard jobs: every status means what its definition says", "[cpu][ik]")
   CHECK(seen[std::size_t(IkStatus::Converged)] > 0);
 }
 
+TEST_CASE("repairs splice clips onto another branch and keep the velocity bound", "[cpu][ik]") {
+  // A hard job's clips solved forward alone (repairs 0), then repaired: the spliced clips must be
+  // what solve_clip gives with repairs on, converge more frames, hold the limits and the velocity
+  // bound at every frame (the splices' ends included), and mark how each frame was solved.
+  JobPlan plan = spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 23);
+  plan.ik->settings.repairs = kIkSuggestedRepairs;
+  const ChainModel& chain = plan.ik->chain;
+  const std::size_t n = chain.dofs.size();
+  IkSettings forward_only = plan.ik->settings;
+  forward_only.repairs = 0;
+  IkWorkspace ws;
+  std::size_t repaired_clips = 0;
+  for (const ClipStart from : {ClipStart::Rest, ClipStart::Held}) {
+    for (std::uint64_t c = 0; c < plan.retarget.clip_count(); ++c) {
+      ClipReference ref;
+      reference_clip(plan, c, ws, ref);
+      const glm::dmat4& base = plan.ik->target_base[plan.retarget.target_of(c)];
+      const double frame_time = plan.retarget.demo_frame_time[plan.retarget.demo_of(c)];
+      const std::size_t frames = ref.hand.size();
+      // Held: the clip starts from its own first target's forward posture, held one frame before.
+      std::vector<double> start = rest_posture(chain);
+      if (from == ClipStart::Held) start.assign(ref.joints.begin(), ref.joints.begin() + n);
+      std::vector<double> joints(frames * n), repaired(frames * n);
+      std::vector<FrameSolve> solves(frames), repaired_solves(frames);
+      solve_clip(chain, forward_only, base, ref.hand, frame_time, start, joints, solves, ws, {},
+                 from);
+      solve_clip(chain, plan.ik->settings, base, ref.hand, frame_time, start, repaired,
+                 repaired_solves, ws, {}, from);
+      const auto converged = [](const std::vector<FrameSolve>& v) {
+        return std::count_if(v.begin(), v.end(),
+                             [](const FrameSolve& s) { return s.status == IkStatus::Converged; });
+      };
+      const auto converged_forward = converged(solves);
+      const std::uint64_t work_before = std::accumulate(
+          solves.begin(), solves.end(), std::uint64_t{0},
+          [](std::uint64_t sum, const FrameSolve& s) { return sum + s.iterations; });
+      const std::uint32_t kept = repair_clip(chain, plan.ik->settings, base, ref.hand, frame_time,
+                                             start, from, joints, solves, ws);
+      CHECK(joints == repaired);
+      for (std::size_t f = 0; f < frames; ++f) {
+        CHECK(solves[f].status == repaired_solves[f].status);
+        CHECK(solves[f].from == repaired_solves[f].from);
+        CHECK(solves[f].iterations == repaired_solves[f].iterations);
+      }
+      const std::uint64_t work_after = std::accumulate(
+          solves.begin(), solves.end(), std::uint64_t{0},
+          [](std::uint64_t sum, const FrameSolve& s) { return sum + s.iterations; });
+      CHECK(work_after >= work_before);
+      if (kept == 0) {
+        CHECK(converged(solves) == converged_forward);
+        continue;
+      }
+      ++repaired_clips;
+      CHECK(converged(solves) > converged_forward);
+      std::vector<double> previous = start;
+      for (std::size_t f = 0; f < frames; ++f) {
+        const std::span<const double> q(joints.data() + f * n, n);
+        CHECK(within_limits(chain, std::vector<double>(q.begin(), q.end())));
+        // A repair's backward run ends at its anchor, solved within the limits alone.
+        if (solves[f].from == SolvedFrom::Next) {
+          REQUIRE(f + 1 < frames);
+          CHECK(solves[f + 1].from != SolvedFrom::Previous);
+        }
+        if (f > 0 || from == ClipStart::Held) {
+          for (std::size_t k = 0; k < n; ++k) {
+            CHECK(std::abs(q[k] - previous[k]) <= chain.dofs[k].max_velocity * frame_time + 1e-12);
+          }
+        }
+        previous.assign(q.begin(), q.end());
+      }
+    }
+  }
+  CHECK(repaired_clips > 0);
+}
+
 TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
 #ifdef MASSREACH_SANITIZED
   // Minutes of double-precision solves under ASan for a statistic the plain build's run checks;
@@ -713,13 +794,13 @@ TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
   // brings within 0.1 mm, at least 99% are converged. A sample of the frames (every 7th) of a
   // job against objects within 0.6 m of the shoulder, under both frames. The independent solve
   // looks at each frame alone; the clip solve also keeps the velocity bound from frame to frame,
-  // which holds the arm on its branch where the independent solve may jump to another one: the
-  // goal is checked with the bound lifted, and the cost of continuity is measured beside it (a
-  // regression floor: with the bound, every frame missed has no solution inside its own bounds,
-  // which the next test case checks).
+  // which holds the arm on its branch where the independent solve may jump to another one, and
+  // repairs (repair_clip, --ik-repairs 8) move the clip onto another branch ahead of such frames:
+  // the goal holds with the bound and with it lifted.
   for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
     for (const bool bounded : {false, true}) {
       JobPlan plan = spread_reach_plan(40, kind, 0.6, 23);
+      plan.ik->settings.repairs = kIkSuggestedRepairs;
       if (!bounded) {
         for (ChainDof& dof : plan.ik->chain.dofs) dof.max_velocity = 1e9;
       }
@@ -747,8 +828,7 @@ TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
           to_string(kind), bounded ? "velocity bound" : "no velocity bound", sampled, reachable,
           fraction);
       CHECK(reachable > sampled / 2);
-      // The goal without the bound; README's stated floor with it.
-      CHECK(fraction >= (bounded ? 0.90 : 0.99));
+      CHECK(fraction >= 0.99);
     }
   }
 }
@@ -812,10 +892,12 @@ TEST_CASE("hard jobs: under the velocity bound, the solutions inside each frame'
 
 TEST_CASE("hard jobs: the solver in float agrees with double frame by frame", "[cpu][ik]") {
   // As the GPU runs it (float, warm-started and velocity-bounded from the previous frame) and as
-  // --verify checks it: each float frame starts from double's previous posture, and is held to
-  // VerifyRules' defaults: 99% same status, and on 99% of the frames not both converged float's
-  // error at most 1e-4 m above double's.
-  const JobPlan plan = spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 31);
+  // --verify checks it: each float frame starts from double's posture at the frame double solved
+  // it from (the previous one; the next one in a repair's backward pass; rest for a repair's
+  // anchor), and is held to VerifyRules' defaults: 99% same status, and on 99% of the frames not
+  // both converged float's error at most 1e-4 m above double's.
+  JobPlan plan = spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 31);
+  plan.ik->settings.repairs = kIkSuggestedRepairs;
   const ChainModel& chain = plan.ik->chain;
   const std::size_t dofs = chain.dofs.size();
   std::array<glm::vec3, kMaxChainDofs> columns, joints;
@@ -827,16 +909,20 @@ TEST_CASE("hard jobs: the solver in float agrees with double frame by frame", "[
     const glm::dmat4& base = plan.ik->target_base[plan.retarget.target_of(c)];
     const float frame_time =
         static_cast<float>(plan.retarget.demo_frame_time[plan.retarget.demo_of(c)]);
-    std::vector<float> q;
-    for (const ChainDof& d : chain.dofs) q.push_back(static_cast<float>(d.rest));
+    std::vector<float> q(dofs);
     detail::RestartState restarts;
     for (std::size_t f = 0; f < ref.hand.size(); ++f, ++frames) {
-      for (std::size_t k = 0; f > 0 && k < dofs; ++k) {
-        q[k] = static_cast<float>(ref.joints[(f - 1) * dofs + k]);
+      const SolvedFrom from = ref.ik_solved_from[f];
+      for (std::size_t k = 0; k < dofs; ++k) {
+        q[k] = from == SolvedFrom::LimitsOnly
+                   ? static_cast<float>(chain.dofs[k].rest)
+                   : static_cast<float>(
+                         ref.joints[(from == SolvedFrom::Previous ? f - 1 : f + 1) * dofs + k]);
       }
       const FrameSolve s =
           detail::solve<float>(chain, plan.ik->settings, base, ref.hand[f], std::span(q),
-                               f > 0 ? frame_time : 0.0f, restarts, columns.data(), joints.data());
+                               from == SolvedFrom::LimitsOnly ? 0.0f : frame_time, restarts,
+                               columns.data(), joints.data());
       same += s.status == ref.ik_status[f];
       if (s.status != IkStatus::Converged || ref.ik_status[f] != IkStatus::Converged) {
         ++residual_frames;

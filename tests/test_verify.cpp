@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <random>
 #include <regex>
+#include <utility>
 
 #include <catch2/catch.hpp>
 #include <glm/geometric.hpp>
@@ -397,18 +398,24 @@ TEST_CASE("retarget --verify passes on hard jobs, objects within 0.6 m of the sh
           "[gpu][verify]") {
   const TempDir dir;
   const std::vector<std::string> files = job_files(dir, hard_targets(60, 0.6, 3));
-  for (const char* frame : {"object-shoulder", "object-hand"}) {
-    INFO(frame);
-    const fs::path gpu = dir / (std::string("gpu-") + frame);
-    const fs::path cpu = dir / (std::string("cpu-") + frame);
-    const CliRun run =
-        run_cli(concat(files, {"--frame", frame, "--ik", "--backend", "vulkan", "--verify",
-                               "--verify-clips", "60", "--bvh", "0", "--out", gpu.string()}));
+  // Without repairs and with them (a repair's backward frames are verified from the next frame).
+  for (const auto& [frame, repairs] : {std::pair{"object-shoulder", "0"},
+                                       {"object-hand", "0"},
+                                       {"object-shoulder", "8"},
+                                       {"object-hand", "8"}}) {
+    INFO(frame << ", repairs " << repairs);
+    const std::string name = std::string(frame) + "-" + repairs;
+    const fs::path gpu = dir / ("gpu-" + name);
+    const fs::path cpu = dir / ("cpu-" + name);
+    const CliRun run = run_cli(
+        concat(files, {"--frame", frame, "--ik", "--ik-repairs", repairs, "--backend", "vulkan",
+                       "--verify", "--verify-clips", "60", "--bvh", "0", "--out", gpu.string()}));
     INFO(run.output);
     CHECK(run.exit_code == 0);
     CHECK(run.output.find("verify:   ok") != std::string::npos);
-    const CliRun reference = run_cli(concat(files, {"--frame", frame, "--ik", "--backend", "cpu",
-                                                    "--bvh", "0", "--out", cpu.string()}));
+    const CliRun reference =
+        run_cli(concat(files, {"--frame", frame, "--ik", "--ik-repairs", repairs, "--backend",
+                               "cpu", "--bvh", "0", "--out", cpu.string()}));
     REQUIRE(reference.exit_code == 0);
 
     // A hard job: a good share of its frames do not converge.

@@ -77,7 +77,8 @@ struct Agreement {
 };
 
 // Frame by frame: the reference solves each frame from the GPU's previous one (solve_clip's
-// `follow`, as --verify does), so a float/double fork on one frame stays on that frame.
+// `follow`, as --verify does), so a float/double fork on one frame stays on that frame; and, as
+// --verify also does for a repair's backward pass, from the GPU's next one.
 Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
   const RetargetPlan& rp = plan.retarget;
   const ChainModel& chain = plan.ik->chain;
@@ -86,8 +87,8 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
   ClipReference ref;
   Agreement a;
   const bool oriented = plan.ik->settings.orientation_weight > 0.0;
-  std::vector<double> q(dofs), followed;
-  std::vector<FrameSolve> solves;
+  std::vector<double> q(dofs), followed, from_next;
+  std::vector<FrameSolve> solves, solves_from_next;
   std::vector<glm::dquat> orientations;
   for (std::uint64_t c = 0; c < rp.clip_count(); ++c) {
     reference_clip(plan, c, ws, ref);
@@ -104,6 +105,10 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
       ref.ik_status[f] = solves[f].status;
       ref.ik_error[f] = solves[f].error;
     }
+    from_next.resize(ref.joints.size());
+    solves_from_next.resize(ref.hand.size());
+    solve_clip_following_next(chain, plan.ik->settings, base, ref.hand, frame_time, from_next,
+                              solves_from_next, ws, followed, orientations);
     for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f, ++a.frames) {
       const std::uint64_t p = first + f;
       bool outside = false, too_fast = false;
@@ -125,7 +130,11 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
       double turn_gpu = 0.0, turn_ref = 0.0;
       if (oriented) {
         turn_gpu = rotation_angle(effector_rotation(chain, base, q), orientations[f]);
-        turn_ref = rotation_angle(effector_rotation(chain, base, ref_q), orientations[f]);
+        turn_ref = std::max(
+            rotation_angle(effector_rotation(chain, base, ref_q), orientations[f]),
+            rotation_angle(
+                effector_rotation(chain, base, std::span(from_next).subspan(f * dofs, dofs)),
+                orientations[f]));
         a.orientation_reported_wrong +=
             !(std::abs(double(gpu.orientation_error[p]) - turn_gpu) <= 1e-4);
       }
@@ -133,7 +142,8 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
       const std::uint8_t gpu_status = gpu.status[p];
       ++a.reference_statuses[std::size_t(ref_status)];
       ++a.gpu_statuses[gpu_status & 3u];
-      a.same_status += gpu_status == static_cast<std::uint8_t>(ref_status);
+      a.same_status += gpu_status == static_cast<std::uint8_t>(ref_status) ||
+                       gpu_status == static_cast<std::uint8_t>(solves_from_next[f].status);
       if (ref_status == IkStatus::Converged && gpu_status == 0) {
         const double d = glm::length(effector - effector_position(chain, base, ref_q));
         const double turn = oriented ? rotation_angle(effector_rotation(chain, base, q),
@@ -144,7 +154,8 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
         a.max_turn = std::isnan(turn) ? INFINITY : std::max(a.max_turn, turn);
         a.positions_apart += !(d <= kPositionTolerance && turn <= kOrientationTolerance);
       } else {
-        const double excess = glm::length(effector - ref.hand[f]) - ref.ik_error[f];
+        const double excess = glm::length(effector - ref.hand[f]) -
+                              std::max(ref.ik_error[f], solves_from_next[f].error);
         ++a.residual_frames;
         a.worst_residual_excess = std::max(a.worst_residual_excess, excess);
         a.residuals_worse +=
@@ -218,7 +229,7 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
   std::array<std::uint64_t, 4> seen{};
   // All plans stay alive: the backend keeps a job's inputs while the same plan object comes back.
   std::vector<JobPlan> plans;
-  plans.reserve(3);
+  plans.reserve(4);
   const auto check_against_reference = [&](const JobPlan& plan, const std::string& label) {
     const Agreement a = compare_with_reference(plan, run_all(backend, plan));
     print_agreement(label, backend.device_name(), a);
@@ -234,6 +245,10 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
     check_against_reference(plans.emplace_back(spread_reach_plan(60, kind, 0.6, 31)),
                             std::string(to_string(kind)) + ", 60 objects within 0.6 m");
   }
+  // With repairs, the Vulkan backend's on the host after the GPU's forward pass.
+  JobPlan& repaired = plans.emplace_back(spread_reach_plan(60, FrameKind::ObjectShoulder, 0.6, 31));
+  repaired.ik->settings.repairs = kIkSuggestedRepairs;
+  check_against_reference(repaired, "object-shoulder, 60 objects within 0.6 m, repairs 8");
   // Few iterations leave frames at the cap: the fourth status, compared by the same rules.
   JobPlan& capped = plans.emplace_back(spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 32));
   capped.ik->settings.max_iterations = 3;

@@ -212,6 +212,11 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
       ->capture_default_str()
       ->needs(ik);
+  cmd->add_option("--ik-repairs", args.settings.repairs,
+                  "Frames per clip the forward pass missed that may be solved afresh and the clip "
+                  "re-solved around them (0: none)")
+      ->capture_default_str()
+      ->needs(ik);
   add_elbow_options(cmd, args.elbow, args.settings.elbow_weight)->needs(ik);
   cmd->add_option("--orientation-weight", args.settings.orientation_weight,
                   "Solve the hand's orientation too (the demos' hand_orientation), its error "

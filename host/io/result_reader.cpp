@@ -67,11 +67,9 @@ void record_job_spec(const JobSpec& spec, const std::string& chain_names, json& 
 }
 
 json ik_settings_record(const IkSettings& settings) {
-  json record = {{"max_iterations", settings.max_iterations},
-                 {"tolerance", settings.tolerance},
-                 {"null_space_gain", settings.null_space_gain},
-                 {"max_step", settings.max_step},
-                 {"elbow_weight", settings.elbow_weight}};
+  json record = {{"max_iterations", settings.max_iterations},   {"tolerance", settings.tolerance},
+                 {"null_space_gain", settings.null_space_gain}, {"max_step", settings.max_step},
+                 {"elbow_weight", settings.elbow_weight},       {"repairs", settings.repairs}};
   // Only orientation-aware jobs: a position-only job's record stays as it was.
   if (settings.orientation_weight > 0.0) {
     record["orientation_weight"] = settings.orientation_weight;
@@ -125,6 +123,11 @@ JobSpec read_job_spec(const json& job, const std::string& file) {
         jf::number(jf::require(settings, "null_space_gain", sctx), sctx.field("null_space_gain"));
     spec.settings.max_step =
         jf::number(jf::require(settings, "max_step", sctx), sctx.field("max_step"));
+    // Absent in results written before repairs: they had none.
+    spec.settings.repairs = 0;
+    if (jf::optional(settings, "repairs", sctx) != nullptr) {
+      spec.settings.repairs = static_cast<std::uint32_t>(count(settings, "repairs", sctx));
+    }
     // Absent in results written before the elbow hint: none, and the default weight.
     if (const json* weight = jf::optional(settings, "elbow_weight", sctx)) {
       spec.settings.elbow_weight = jf::number(*weight, sctx.field("elbow_weight"));

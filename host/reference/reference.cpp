@@ -72,7 +72,8 @@ DefinitionFrame definition_frame(const ObjectPose& object, const glm::dvec3& anc
 }  // namespace
 
 void independent_reference_clip(const PreparedJob& job, std::uint64_t clip, IkWorkspace& ws,
-                                ClipReference& out, std::span<const double> follow) {
+                                ClipReference& out, std::span<const double> follow,
+                                FollowFrom direction) {
   const std::uint64_t targets = job.situations.size();
   const Demo& demo = job.demos.demos[clip / targets];
   const Situation& target = job.situations[clip % targets];
@@ -114,8 +115,14 @@ void independent_reference_clip(const PreparedJob& job, std::uint64_t clip, IkWo
     }
   }
   std::vector<FrameSolve> solves(frames);
-  solve_clip(ik.chain, ik.settings, ik.target_base[clip % targets], out.hand, frame_time,
-             rest_posture(ik.chain), out.joints, solves, ws, follow, ClipStart::Rest, orientations);
+  if (direction == FollowFrom::Previous || follow.empty()) {
+    solve_clip(ik.chain, ik.settings, ik.target_base[clip % targets], out.hand, frame_time,
+               rest_posture(ik.chain), out.joints, solves, ws, follow, ClipStart::Rest,
+               orientations);
+  } else {
+    solve_clip_following_next(ik.chain, ik.settings, ik.target_base[clip % targets], out.hand,
+                              frame_time, out.joints, solves, ws, follow, orientations);
+  }
   store_solves(solves, out);
 }
 

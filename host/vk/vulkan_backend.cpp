@@ -6,6 +6,7 @@
 #include <cstring>
 #include <string>
 
+#include "cpu/parallel.hpp"
 #include "ik.spv.h"
 #include "layout.h"
 #include "massreach/clip_order.hpp"
@@ -253,6 +254,13 @@ struct VulkanBackend::Impl {
     // as outputs.
     std::optional<vkx::BufferArena> readback;
     std::array<std::vector<std::uint8_t>, kSlots> statuses;  // narrowed for the ChunkResult
+    // The host's copies of the IK outputs of a chunk that repair_on_host() changed.
+    struct Repaired {
+      std::vector<float> joints;
+      std::vector<float> errors;
+      std::vector<float> orientation_errors;
+    };
+    std::array<Repaired, kSlots> repaired;
   };
 
   vk::Buffer output(std::uint32_t in_slot, OutputBuffer which) const {
@@ -484,6 +492,7 @@ struct VulkanBackend::Impl {
         vkx::BufferArena(context, output_sizes,
                          device_local ? vkx::MemoryUse::DeviceLocal : vkx::MemoryUse::Readback),
         std::move(readback),
+        {},
         {}};
     if (chunks->clip_capacity < clip_count) {
       throw Error("a chunk of " + std::to_string(clip_count) +
@@ -643,8 +652,84 @@ struct VulkanBackend::Impl {
         result.ik_orientation_error = {
             reinterpret_cast<const float*>(mapped(kOutOrientationErrors)), points};
       }
+      if (job.ik->settings.repairs > 0) repair_on_host(job, range, base, result);
     }
     return result;
+  }
+
+  // The repairs of solve_clip (repair_clip), in double on the host, for the chunk's clips with a
+  // frame the GPU's forward pass missed: rare on most jobs, and a search over whole clips that
+  // suits the CPU. The outputs of a chunk that has any are copied to the host first.
+  void repair_on_host(const JobPlan& job, ClipRange range, std::uint64_t base,
+                      ChunkResult& result) {
+    const RetargetPlan& plan = job.retarget;
+    const std::span<std::uint8_t> statuses = chunks->statuses[slot];
+    std::vector<std::uint64_t> missing;
+    for (std::uint64_t clip = range.first; clip < range.first + range.count; ++clip) {
+      const std::uint64_t at = plan.clip_first_point(clip) - base;
+      for (std::uint32_t f = 1; f < plan.clip_frames(clip); ++f) {
+        const auto status = static_cast<IkStatus>(statuses[at + f]);
+        if (status == IkStatus::IterationCap || status == IkStatus::LimitBound) {
+          missing.push_back(clip);
+          break;
+        }
+      }
+    }
+    if (missing.empty()) return;
+    Chunks::Repaired& copy = chunks->repaired[slot];
+    copy.joints.assign(result.joints.begin(), result.joints.end());
+    copy.errors.assign(result.ik_error.begin(), result.ik_error.end());
+    copy.orientation_errors.assign(result.ik_orientation_error.begin(),
+                                   result.ik_orientation_error.end());
+    const bool with_orientation = oriented(job);
+    const ChainModel& chain = job.ik->chain;
+    const std::size_t dofs = chain.dofs.size();
+    const std::vector<double> rest = rest_posture(chain);
+    parallel_for(
+        missing.size(), resolve_thread_count(0), [&](std::uint64_t begin, std::uint64_t end) {
+          IkWorkspace ws;
+          std::vector<glm::dvec3> targets;
+          std::vector<double> joints;
+          std::vector<FrameSolve> solves;
+          std::vector<glm::dquat> orientations;
+          for (std::uint64_t i = begin; i < end; ++i) {
+            const std::uint64_t clip = missing[i];
+            const std::uint64_t at = plan.clip_first_point(clip) - base;
+            const std::uint32_t frames = plan.clip_frames(clip);
+            const Frame& frame = plan.target_frames[plan.target_of(clip)];
+            const std::uint64_t local = plan.demo_first_point[plan.demo_of(clip)];
+            targets.resize(frames);
+            solves.resize(frames);
+            for (std::uint32_t f = 0; f < frames; ++f) {
+              targets[f] = decode(frame, plan.local_points[local + f]);
+              solves[f] = {
+                  .error = copy.errors[at + f],
+                  .orientation_error = with_orientation ? copy.orientation_errors[at + f] : 0.0,
+                  .status = static_cast<IkStatus>(statuses[at + f])};
+            }
+            joints.assign(copy.joints.begin() + std::ptrdiff_t(at * dofs),
+                          copy.joints.begin() + std::ptrdiff_t((at + frames) * dofs));
+            if (with_orientation) clip_orientations(plan, clip, orientations);
+            if (repair_clip(chain, job.ik->settings, job.ik->target_base[plan.target_of(clip)],
+                            targets, plan.demo_frame_time[plan.demo_of(clip)], rest,
+                            ClipStart::Rest, joints, solves, ws, orientations) == 0) {
+              continue;
+            }
+            std::transform(joints.begin(), joints.end(),
+                           copy.joints.begin() + std::ptrdiff_t(at * dofs),
+                           [](double v) { return static_cast<float>(v); });
+            for (std::uint32_t f = 0; f < frames; ++f) {
+              copy.errors[at + f] = static_cast<float>(solves[f].error);
+              statuses[at + f] = static_cast<std::uint8_t>(solves[f].status);
+              if (with_orientation) {
+                copy.orientation_errors[at + f] = static_cast<float>(solves[f].orientation_error);
+              }
+            }
+          }
+        });
+    result.joints = copy.joints;
+    result.ik_error = copy.errors;
+    if (with_orientation) result.ik_orientation_error = copy.orientation_errors;
   }
 
   // Points every slot's descriptor sets at its buffers; needed only after upload() or reserve()

@@ -42,6 +42,7 @@ struct ClipReference {
   std::vector<double> ik_orientation_error;  // radians (0 when solving position only)
   std::vector<IkStatus> ik_status;
   std::vector<std::uint32_t> ik_iterations;
+  std::vector<SolvedFrom> ik_solved_from;
 };
 
 // The reference computation of one clip: decode, then (with IK) solve its frames in order, the

@@ -130,7 +130,16 @@ struct IkSettings {
   // and the orientation within `orientation_tolerance`.
   double orientation_weight = 0.0;
   double orientation_tolerance = 1e-3;  // radians
+  // Repairs per clip (repair_clip; README "Repairs", --ik-repairs): how many frames the forward
+  // pass missed may be solved afresh and the clip re-solved around them. 0, the default, keeps the
+  // forward pass as it is: repairs run on the host and cost hard jobs several times the time.
+  std::uint32_t repairs = 0;
 };
+
+// The posture a frame was solved from, around which its box holds the velocity bound: the previous
+// frame's (or the held start's), the next frame's (a repair's backward pass, repair_clip), or
+// none, the joint limits alone (a clip's first frame from rest, a repair's anchor).
+enum class SolvedFrom : std::uint8_t { Previous, Next, LimitsOnly };
 
 struct FrameSolve {
   double error = 0.0;  // metres, |effector - target| after the solve
@@ -138,6 +147,7 @@ struct FrameSolve {
   double orientation_error = 0.0;
   IkStatus status = IkStatus::Converged;
   std::uint32_t iterations = 0;
+  SolvedFrom from = SolvedFrom::Previous;
 };
 
 // Scratch for one thread: fixed-size, so solving allocates nothing.
@@ -200,6 +210,8 @@ inline constexpr double kIkRetryTravel = 0.05;
 // A later start replaces the best one only when its error is smaller by more than this fraction:
 // errors that tie up to rounding keep the earlier start in float and in double alike.
 inline constexpr double kIkTieRelative = 1e-3;
+// The repairs per clip that meet issue 6's goal under the velocity bound (README "Repairs").
+inline constexpr std::uint32_t kIkSuggestedRepairs = 8;
 
 // Solves a clip's frames in order (DESIGN.md s.2), each warm-started from the previous frame's
 // solution, the first from `start`: the posture the arm holds before the clip (the rest posture,
@@ -233,6 +245,37 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
                 std::span<const double> start, std::span<double> joints,
                 std::span<FrameSolve> solves, IkWorkspace& ws, std::span<const double> follow = {},
                 ClipStart from = ClipStart::Rest, std::span<const glm::dquat> orientations = {});
+
+// solve_clip's teacher forcing the other way: each frame f < last solved from follow's frame f + 1
+// (as a repair's backward pass solves it), the last from the rest posture: the clip reversed
+// through solve_clip, the results in frame order.
+void solve_clip_following_next(const ChainModel& chain, const IkSettings& settings,
+                               const glm::dmat4& base, std::span<const glm::dvec3> targets,
+                               double frame_time, std::span<double> joints,
+                               std::span<FrameSolve> solves, IkWorkspace& ws,
+                               std::span<const double> follow,
+                               std::span<const glm::dquat> orientations = {});
+
+// Repairs a clip that solve_clip solved forward (joints and solves as it left them, `start` and
+// `from` as it was given), in place. The forward pass misses a frame (iteration-cap or
+// limit-bound) where the path it followed left no solution inside the velocity bound, though one
+// exists on another branch. Each such frame F, in order, is solved from the rest posture within
+// the joint limits alone (restarts as in solve_frame); if that converges, the frames before F are
+// solved backward from it under the velocity bound until one lands within the bound of the forward
+// pass's posture one frame earlier (or frame 0 is reached, which must also be within the bound of
+// `start` when it is held), and the frames after F forward from it. The spliced clip replaces the
+// old one only when more of its frames converge, so the velocity bound still holds at every frame.
+// A frame F that does not converge from rest pauses repairs until the target has moved
+// kIkRetryTravel x chain_reach from F's; at most settings.repairs splices are tried per clip. The
+// iterations of work the final postures do not show (attempts not kept, frames replaced) are added
+// to the frame that was repaired, so a clip's iterations still sum to all the work done. Returns
+// how many splices were kept. solve_clip calls it (unless it follows); the Vulkan backend calls it
+// on its float results, in double, for the clips with a missed frame.
+std::uint32_t repair_clip(const ChainModel& chain, const IkSettings& settings,
+                          const glm::dmat4& base, std::span<const glm::dvec3> targets,
+                          double frame_time, std::span<const double> start, ClipStart from,
+                          std::span<double> joints, std::span<FrameSolve> solves, IkWorkspace& ws,
+                          std::span<const glm::dquat> orientations = {});
 
 // What the engine needs to run IK on every clip: the chain, the settings, and the world transform
 // of the chain's parent frame in each target situation.

@@ -97,14 +97,14 @@ std::vector<std::uint64_t> clip_offsets(const DemoSet& demos, std::uint64_t targ
 
 // Compares one clip of `job`, `checked` against `baseline` (hand, and with IK joints and
 // statuses), into `report`. Effectors and residuals come from the joints by FK in double through
-// job.plan.ik, the targets from the baseline's hand path. `followed`, when given, is the
-// reference solved frame by frame from the checked side's own postures (compare's arbiter): where
-// checked and baseline parted on a frame that does not converge, the frame also passes the
-// residual and status rules when it is as good as, or has the status of, the reference's answer
-// from checked's previous frame.
+// job.plan.ik, the targets from the baseline's hand path. `followed` are references solved frame
+// by frame from the checked side's own postures (the arbiters: from each frame's previous one and
+// from its next one, as a repair solves backward): where checked and baseline parted on a frame
+// that does not converge, the frame also passes the residual and status rules when it is as good
+// as, or has the status of, one of those answers to checked's situation.
 void compare_clip(const PreparedJob& job, std::uint64_t clip, const ClipReference& baseline,
                   const ClipReference& checked, VerifyReport& report,
-                  const ClipReference* followed = nullptr);
+                  std::span<const ClipReference> followed = {});
 
 // retarget --verify: run_job hands it every chunk; it recomputes the sampled clips on the
 // independent reference and compares.
@@ -119,7 +119,7 @@ class ReferenceCheck {
   std::uint64_t wanted_;
   std::vector<std::uint64_t> offsets_;
   IkWorkspace ws_;
-  ClipReference reference_, checked_;
+  ClipReference reference_, checked_, from_next_;
   VerifyReport report_;
 };
 
