@@ -131,6 +131,13 @@ int run_retarget(const RetargetArgs& args) {
         static_cast<unsigned long long>(s.status_counts[1]),
         static_cast<unsigned long long>(s.status_counts[2]),
         static_cast<unsigned long long>(s.status_counts[3]), glm::degrees(s.max_joint_step));
+    const std::uint64_t missed = s.status_counts[1] + s.status_counts[3];
+    if (plan.ik->settings.repairs == 0 && missed > 0) {
+      std::printf(
+          "          %llu frames missed (iteration cap, limit-bound): --ik-repairs %u may converge "
+          "those that the velocity bound keeps from a solution on another branch\n",
+          static_cast<unsigned long long>(missed), kIkSuggestedRepairs);
+    }
     if (plan.ik->settings.orientation_weight > 0.0) {
       std::printf(
           "orient:   weight %g m/rad: orientation error mean %.3g deg, largest %.3g deg "

@@ -260,15 +260,23 @@ std::uint32_t repair_clip(const ChainModel& chain, const IkSettings& settings,
                        : within_bound(current, pose(joints, first - 1));
     }
     std::copy(anchor_pose.begin(), anchor_pose.end(), q.begin());
+    // Forward from the anchor until the path rejoins the forward pass's: at a frame that converged
+    // there, within the bound of the new posture before it (its status holds in any box).
     detail::RestartState ahead_restarts;
-    for (std::size_t f = at + 1; met && f < frames; ++f) {
-      spliced_solves[f] = solve_at(f, current, frame_time, ahead_restarts);
-      std::copy(current.begin(), current.end(), pose(spliced, f).begin());
+    std::size_t last = at;
+    while (met && last + 1 < frames) {
+      if (solves[last + 1].status == IkStatus::Converged &&
+          within_bound(current, pose(joints, last + 1))) {
+        break;
+      }
+      ++last;
+      spliced_solves[last] = solve_at(last, current, frame_time, ahead_restarts);
+      std::copy(current.begin(), current.end(), pose(spliced, last).begin());
     }
 
     // The work either way, so that the iterations still add up to all of it.
-    const std::uint64_t old_work = iterations_over(solves, first, frames);
-    const std::uint64_t new_work = iterations_over(spliced_solves, first, met ? frames : at + 1);
+    const std::uint64_t old_work = iterations_over(solves, first, last + 1);
+    const std::uint64_t new_work = iterations_over(spliced_solves, first, met ? last + 1 : at + 1);
     if (met && converged_from(spliced_solves, first) > converged_from(solves, first)) {
       spliced_solves[at].iterations += static_cast<std::uint32_t>(old_work);
       std::copy(spliced.begin(), spliced.end(), joints.begin());

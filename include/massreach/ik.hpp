@@ -263,7 +263,9 @@ void solve_clip_following_next(const ChainModel& chain, const IkSettings& settin
 // the joint limits alone (restarts as in solve_frame); if that converges, the frames before F are
 // solved backward from it under the velocity bound until one lands within the bound of the forward
 // pass's posture one frame earlier (or frame 0 is reached, which must also be within the bound of
-// `start` when it is held), and the frames after F forward from it. The spliced clip replaces the
+// `start` when it is held), and the frames after F forward from it until the path rejoins the old
+// one (a frame that converged there lies within the bound of the new posture before it). The
+// spliced clip replaces the
 // old one only when more of its frames converge, so the velocity bound still holds at every frame.
 // A frame F that does not converge from rest pauses repairs until the target has moved
 // kIkRetryTravel x chain_reach from F's; at most settings.repairs splices are tried per clip. The
