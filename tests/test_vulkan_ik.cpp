@@ -245,7 +245,7 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
     check_against_reference(plans.emplace_back(spread_reach_plan(60, kind, 0.6, 31)),
                             std::string(to_string(kind)) + ", 60 objects within 0.6 m");
   }
-  // With repairs, the Vulkan backend's on the host after the GPU's forward pass.
+  // With repairs: their stretches solved on the GPU too, spliced on the host.
   JobPlan& repaired = plans.emplace_back(spread_reach_plan(60, FrameKind::ObjectShoulder, 0.6, 31));
   repaired.ik->settings.repairs = kIkSuggestedRepairs;
   check_against_reference(repaired, "object-shoulder, 60 objects within 0.6 m, repairs 8");
@@ -257,6 +257,64 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
   CHECK(seen[std::size_t(IkStatus::Converged)] > 0);
   CHECK(seen[std::size_t(IkStatus::Unreachable)] > 0);
   CHECK(seen[std::size_t(IkStatus::LimitBound)] > 0);
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
+// Every output array of two runs, byte for byte.
+void check_same_bytes(const IkOutputs& a, const IkOutputs& b) {
+  const auto same = [](const std::vector<float>& x, const std::vector<float>& y) {
+    return x.size() == y.size() &&
+           (x.empty() || std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0);
+  };
+  CHECK(same(a.hand, b.hand));
+  CHECK(same(a.joints, b.joints));
+  CHECK(same(a.error, b.error));
+  CHECK(a.status == b.status);
+  CHECK(same(a.orientation_error, b.orientation_error));
+}
+
+TEST_CASE(
+    "GPU repairs write the same bytes in one chunk and in chunks of at most 1001 points and with "
+    "device-local buffers",
+    "[gpu][ik]") {
+  // Repairs solve their stretches on a backend of their own, in rounds over a chunk's clips: how
+  // the clips fall into chunks and rounds must not change any clip's result. Position-only and
+  // orientation-aware, each converging more frames than without repairs.
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  std::vector<JobPlan> plans;
+  plans.push_back(spread_reach_plan(20, FrameKind::ObjectHand, 0.6, 17));
+  plans.push_back(with_rest_orientation(random_reach_plan(6, 0, 18), 0.3));
+  VulkanBackend whole{VulkanOptions{}};
+  VulkanOptions small;
+  small.max_chunk_points = 1001;
+  VulkanBackend chunked(small);
+  VulkanOptions staged;
+  staged.buffers = VulkanOptions::Buffers::DeviceLocal;
+  VulkanBackend device_local(staged);
+  for (JobPlan& plan : plans) {
+    const auto converged = [](const IkOutputs& o) {
+      return std::count(o.status.begin(), o.status.end(), 0);
+    };
+    const IkOutputs forward = run_all(whole, plan);
+    plan.ik->settings.repairs = kIkSuggestedRepairs;
+    const IkOutputs one = run_all(whole, plan);
+    const IkOutputs many = run_all(chunked, plan);
+    const IkOutputs staged_out = run_all(device_local, plan);
+    INFO("converged without repairs " << converged(forward) << ", with " << converged(one));
+    CHECK(converged(one) > converged(forward));
+    CHECK(many.chunks > 1);
+    // Against the reference by --verify's rules, the repaired frames included.
+    const Agreement a = compare_with_reference(plan, one);
+    print_agreement("repairs 8", whole.device_name(), a);
+    CHECK(a.positions_apart == 0);
+    CHECK(a.residuals_worse * 100 <= a.residual_frames);
+    CHECK(a.status_rate() >= 0.99);
+    CHECK(a.outside_limits == 0);
+    CHECK(a.velocity_broken == 0);
+    CHECK(a.orientation_reported_wrong == 0);
+    check_same_bytes(one, many);
+    check_same_bytes(one, staged_out);
+  }
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
@@ -315,19 +373,6 @@ TEST_CASE(
   CHECK(std::memcmp(at_once.orientation_error.data(), in_parts.orientation_error.data(),
                     at_once.orientation_error.size() * sizeof(float)) == 0);
   CHECK(vulkan_validation_messages() - validation_start == 0);
-}
-
-// Every output array of two runs, byte for byte.
-void check_same_bytes(const IkOutputs& a, const IkOutputs& b) {
-  const auto same = [](const std::vector<float>& x, const std::vector<float>& y) {
-    return x.size() == y.size() &&
-           (x.empty() || std::memcmp(x.data(), y.data(), x.size() * sizeof(float)) == 0);
-  };
-  CHECK(same(a.hand, b.hand));
-  CHECK(same(a.joints, b.joints));
-  CHECK(same(a.error, b.error));
-  CHECK(a.status == b.status);
-  CHECK(same(a.orientation_error, b.orientation_error));
 }
 
 TEST_CASE(

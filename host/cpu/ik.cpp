@@ -8,6 +8,7 @@
 #include <glm/geometric.hpp>
 
 #include "cpu/ik_solver.hpp"
+#include "cpu/repair.hpp"
 #include "layout.h"
 #include "massreach/error.hpp"
 #include "massreach/ik.hpp"
@@ -192,99 +193,41 @@ std::uint32_t repair_clip(const ChainModel& chain, const IkSettings& settings,
                                  ws.columns.data(), ws.joints.data(),
                                  oriented ? &orientations[f] : nullptr, ws.axes.data());
   };
-  const auto within_bound = [&](std::span<const double> a, std::span<const double> b) {
-    if (frame_time <= 0.0) return true;
-    for (std::size_t k = 0; k < dofs; ++k) {
-      if (std::abs(a[k] - b[k]) > chain.dofs[k].max_velocity * frame_time) return false;
-    }
-    return true;
-  };
-  const auto missed = [](IkStatus s) {
-    return s == IkStatus::IterationCap || s == IkStatus::LimitBound;
-  };
-  const auto converged_from = [](std::span<const FrameSolve> s, std::size_t first) {
-    return std::count_if(s.begin() + std::ptrdiff_t(first), s.end(),
-                         [](const FrameSolve& v) { return v.status == IkStatus::Converged; });
-  };
-  const auto iterations_over = [](std::span<const FrameSolve> s, std::size_t first,
-                                  std::size_t end) {
-    std::uint64_t sum = 0;
-    for (std::size_t f = first; f < end; ++f) sum += s[f].iterations;
-    return sum;
-  };
-  const auto pose = [dofs](std::span<double> all, std::size_t f) {
-    return all.subspan(f * dofs, dofs);
-  };
-
   const std::vector<double> rest = rest_posture(chain);
   const double reach = chain_reach(chain);
-  std::vector<double> spliced(joints.size());
-  std::vector<FrameSolve> spliced_solves(frames);
-  std::array<double, kMaxChainDofs> q{};
-  std::array<double, kMaxChainDofs> anchor{};
-  bool has_failed = false;
-  glm::dvec3 failed_target{0.0};
-  std::uint32_t tried = 0, kept = 0;
-  for (std::size_t at = 1; at < frames && tried < settings.repairs; ++at) {
-    if (!missed(solves[at].status)) continue;
-    if (has_failed && glm::length(targets[at] - failed_target) <= kIkRetryTravel * reach) continue;
+  std::vector<double> spliced;
+  std::vector<FrameSolve> spliced_solves;
+  std::array<double, kMaxChainDofs> anchor{}, back{}, ahead{};
+  repair::Cursor cursor;
+  std::uint32_t kept = 0;
+  for (std::size_t at;
+       (at = cursor.candidate(targets, solves, settings.repairs, reach)) < frames;) {
+    // Each stretch is a clip of its own solved from rest, the anchor its first frame: the
+    // backward one goes on with the anchor's restart state, the forward one with a copy of it.
     std::copy(rest.begin(), rest.end(), anchor.begin());
     const std::span<double> anchor_pose(anchor.data(), dofs);
-    detail::RestartState anchor_restarts;
-    FrameSolve anchored = solve_at(at, anchor_pose, 0.0, anchor_restarts);
-    anchored.from = SolvedFrom::LimitsOnly;
+    detail::RestartState back_restarts;
+    const FrameSolve anchored = solve_at(at, anchor_pose, 0.0, back_restarts);
     if (anchored.status != IkStatus::Converged) {
-      has_failed = true;
-      failed_target = targets[at];
       solves[at].iterations += anchored.iterations;
+      cursor.anchor_failed(targets[at]);
       continue;
     }
-    ++tried;
-    std::copy(joints.begin(), joints.end(), spliced.begin());
-    std::copy(solves.begin(), solves.end(), spliced_solves.begin());
-    spliced_solves[at] = anchored;
-    std::copy(anchor_pose.begin(), anchor_pose.end(), pose(spliced, at).begin());
-
-    // Backward from the anchor until the path meets the forward pass's within the bound.
-    const std::span<double> current(q.data(), dofs);
-    std::copy(anchor_pose.begin(), anchor_pose.end(), q.begin());
-    detail::RestartState back_restarts;
-    std::size_t first = at;
-    bool met = false;
-    while (first > 0 && !met) {
-      --first;
-      spliced_solves[first] = solve_at(first, current, frame_time, back_restarts);
-      spliced_solves[first].from = SolvedFrom::Next;
-      std::copy(current.begin(), current.end(), pose(spliced, first).begin());
-      met = first == 0 ? from == ClipStart::Rest || within_bound(current, start)
-                       : within_bound(current, pose(joints, first - 1));
-    }
-    std::copy(anchor_pose.begin(), anchor_pose.end(), q.begin());
-    // Forward from the anchor until the path rejoins the forward pass's: at a frame that converged
-    // there, within the bound of the new posture before it (its status holds in any box).
-    detail::RestartState ahead_restarts;
-    std::size_t last = at;
-    while (met && last + 1 < frames) {
-      if (solves[last + 1].status == IkStatus::Converged &&
-          within_bound(current, pose(joints, last + 1))) {
-        break;
-      }
-      ++last;
-      spliced_solves[last] = solve_at(last, current, frame_time, ahead_restarts);
-      std::copy(current.begin(), current.end(), pose(spliced, last).begin());
-    }
-
-    // The work either way, so that the iterations still add up to all of it.
-    const std::uint64_t old_work = iterations_over(solves, first, last + 1);
-    const std::uint64_t new_work = iterations_over(spliced_solves, first, met ? last + 1 : at + 1);
-    if (met && converged_from(spliced_solves, first) > converged_from(solves, first)) {
-      spliced_solves[at].iterations += static_cast<std::uint32_t>(old_work);
-      std::copy(spliced.begin(), spliced.end(), joints.begin());
-      std::copy(spliced_solves.begin(), spliced_solves.end(), solves.begin());
-      ++kept;
-    } else {
-      solves[at].iterations += static_cast<std::uint32_t>(new_work);
-    }
+    detail::RestartState ahead_restarts = back_restarts;
+    std::copy(anchor.begin(), anchor.end(), back.begin());
+    std::copy(anchor.begin(), anchor.end(), ahead.begin());
+    const auto step = [&](std::array<double, kMaxChainDofs>& q, detail::RestartState& restarts) {
+      return [&](std::size_t f, std::span<double> out) {
+        const std::span<double> current(q.data(), dofs);
+        const FrameSolve solved = solve_at(f, current, frame_time, restarts);
+        std::copy(current.begin(), current.end(), out.begin());
+        return solved;
+      };
+    };
+    kept += repair::splice(chain, frame_time, start, from, joints, solves, at, anchor_pose,
+                           anchored, spliced, spliced_solves, step(back, back_restarts),
+                           step(ahead, ahead_restarts));
+    cursor.attempted();
   }
   return kept;
 }

@@ -6,10 +6,11 @@
 #include <cstring>
 #include <string>
 
-#include "cpu/parallel.hpp"
+#include "cpu/repair.hpp"
 #include "ik.spv.h"
 #include "layout.h"
 #include "massreach/clip_order.hpp"
+#include "massreach/engine.hpp"
 #include "retarget.spv.h"
 #include "vk/context.hpp"
 #include "vk/resources.hpp"
@@ -652,81 +653,218 @@ struct VulkanBackend::Impl {
         result.ik_orientation_error = {
             reinterpret_cast<const float*>(mapped(kOutOrientationErrors)), points};
       }
-      if (job.ik->settings.repairs > 0) repair_on_host(job, range, base, result);
+      if (job.ik->settings.repairs > 0) repair_on_gpu(job, range, base, result);
     }
     return result;
   }
 
-  // The repairs of solve_clip (repair_clip), in double on the host, for the chunk's clips with a
-  // frame the GPU's forward pass missed: rare on most jobs, and a search over whole clips that
-  // suits the CPU. The outputs of a chunk that has any are copied to the host first.
-  void repair_on_host(const JobPlan& job, ClipRange range, std::uint64_t base,
-                      ChunkResult& result) {
-    const RetargetPlan& plan = job.retarget;
-    const std::span<std::uint8_t> statuses = chunks->statuses[slot];
-    std::vector<std::uint64_t> missing;
-    for (std::uint64_t clip = range.first; clip < range.first + range.count; ++clip) {
-      const std::uint64_t at = plan.clip_first_point(clip) - base;
-      for (std::uint32_t f = 1; f < plan.clip_frames(clip); ++f) {
-        const auto status = static_cast<IkStatus>(statuses[at + f]);
-        if (status == IkStatus::IterationCap || status == IkStatus::LimitBound) {
-          missing.push_back(clip);
-          break;
+  // One clip of a chunk under repair: its targets and results in double, and where it stands.
+  struct ClipRepair {
+    std::uint64_t at = 0;  // its first point in the chunk
+    glm::dmat4 base{1.0};
+    double frame_time = 0.0;
+    std::vector<glm::dvec3> targets;
+    std::vector<glm::dquat> orientations;
+    std::vector<double> joints;
+    std::vector<FrameSolve> solves;
+    repair::Cursor cursor;
+    bool changed = false;
+  };
+  // Frames of a clip under repair, in the order a stretch solves them: `count` frames from
+  // `first`, `step` (+1 or -1) apart, the first from rest within the limits alone.
+  struct Stretch {
+    std::size_t clip;
+    std::size_t first;
+    std::ptrdiff_t step;
+    std::size_t count;
+  };
+
+  // The stretches as the clips (demos) of a job of their own with one target whose frame and
+  // chain base are the identity: each frame's targets are given in its clip's chain base frame,
+  // where the solver works anyway. The frame is left-handed like every frame of eq. (1) (its z
+  // axis reversed, which the points carry reversed too), so its rotation is the identity.
+  static JobPlan stretch_plan(const JobPlan& job, const std::vector<ClipRepair>& clips,
+                              std::span<const Stretch> stretches) {
+    JobPlan plan;
+    RetargetPlan& rp = plan.retarget;
+    rp.options = job.retarget.options;
+    rp.target_count = 1;
+    Frame identity;
+    identity.basis[2] = -identity.basis[2];
+    rp.target_frames = {identity};
+    rp.demo_first_point = {0};
+    const bool with_orientation = oriented(job);
+    for (const Stretch& stretch : stretches) {
+      const ClipRepair& c = clips[stretch.clip];
+      const glm::dmat3 to_base = glm::transpose(glm::dmat3(c.base));
+      const glm::dquat turn_to_base = glm::conjugate(glm::quat_cast(glm::dmat3(c.base)));
+      for (std::size_t i = 0; i < stretch.count; ++i) {
+        const std::size_t f = stretch.first + std::size_t(std::ptrdiff_t(i) * stretch.step);
+        glm::dvec3 local = to_base * (c.targets[f] - glm::dvec3(c.base[3]));
+        local.z = -local.z;
+        rp.local_points.push_back(local);
+        if (with_orientation) {
+          rp.local_orientations.push_back(glm::normalize(turn_to_base * c.orientations[f]));
+        }
+      }
+      rp.demo_first_point.push_back(rp.local_points.size());
+      rp.demo_flags.push_back(0);
+      rp.demo_frame_time.push_back(c.frame_time);
+      rp.demo_names.emplace_back("repair");
+    }
+    IkSettings settings = job.ik->settings;
+    settings.repairs = 0;
+    plan.ik = IkPlan{job.ik->chain, settings, {glm::dmat4(1.0)}};
+    return plan;
+  }
+
+  // Solves the stretches on `repairer` (a backend of its own: this one's slots hold the chunk
+  // under repair and the one before it, which the caller may still be writing) and hands each
+  // stretch's frames to take(stretch index, frame index in the stretch, posture, solve).
+  template <class Take>
+  void solve_stretches(const JobPlan& job, const std::vector<ClipRepair>& clips,
+                       std::span<const Stretch> stretches, const Take& take) {
+    if (stretches.empty()) return;
+    if (!repairer) repairer = std::make_unique<VulkanBackend>(options);
+    const JobPlan plan = stretch_plan(job, clips, stretches);
+    const std::uint64_t limit = repairer->max_chunk_points(plan);
+    const std::size_t dofs = job.ik->chain.dofs.size();
+    const bool with_orientation = oriented(job);
+    std::vector<double> q(dofs);
+    for (const ClipRange range : plan_chunks(plan.retarget, limit)) {
+      const std::uint64_t first = range.first, count = range.count;
+      const ChunkResult solved = repairer->run(plan, range);
+      if (gpu_seconds && repairer->last_gpu_seconds()) {
+        *gpu_seconds += *repairer->last_gpu_seconds();
+      }
+      for (std::uint64_t k = first; k < first + count; ++k) {
+        const std::uint64_t at =
+            plan.retarget.clip_first_point(k) - plan.retarget.clip_first_point(first);
+        for (std::uint32_t i = 0; i < plan.retarget.clip_frames(k); ++i) {
+          std::copy_n(solved.joints.begin() + std::ptrdiff_t((at + i) * dofs), dofs, q.begin());
+          const FrameSolve solve{
+              .error = solved.ik_error[at + i],
+              .orientation_error = with_orientation ? solved.ik_orientation_error[at + i] : 0.0,
+              .status = static_cast<IkStatus>(solved.ik_status[at + i])};
+          take(k, i, std::span<const double>(q), solve);
         }
       }
     }
-    if (missing.empty()) return;
+  }
+
+  // The repairs of solve_clip (repair_clip) for the chunk's clips with a frame the forward pass
+  // missed, their stretches solved on the GPU: in rounds, each trying one repair of every clip
+  // that has one left, first the anchors alone, then the backward and forward stretches of the
+  // anchors that converged, spliced on the host (repair::splice). The outputs of a chunk that has
+  // any are copied to the host first.
+  void repair_on_gpu(const JobPlan& job, ClipRange range, std::uint64_t base, ChunkResult& result) {
+    const RetargetPlan& plan = job.retarget;
+    const std::span<std::uint8_t> statuses = chunks->statuses[slot];
+    const ChainModel& chain = job.ik->chain;
+    const std::size_t dofs = chain.dofs.size();
+    const bool with_orientation = oriented(job);
+    std::vector<ClipRepair> clips;
+    for (std::uint64_t clip = range.first; clip < range.first + range.count; ++clip) {
+      const std::uint64_t at = plan.clip_first_point(clip) - base;
+      const std::uint32_t frames = plan.clip_frames(clip);
+      if (std::none_of(statuses.begin() + std::ptrdiff_t(at + 1),
+                       statuses.begin() + std::ptrdiff_t(at + frames),
+                       [](std::uint8_t s) { return repair::missed(static_cast<IkStatus>(s)); })) {
+        continue;
+      }
+      ClipRepair& c = clips.emplace_back();
+      c.at = at;
+      c.base = job.ik->target_base[plan.target_of(clip)];
+      c.frame_time = plan.demo_frame_time[plan.demo_of(clip)];
+      const Frame& frame = plan.target_frames[plan.target_of(clip)];
+      const std::uint64_t local = plan.demo_first_point[plan.demo_of(clip)];
+      for (std::uint32_t f = 0; f < frames; ++f) {
+        c.targets.push_back(decode(frame, plan.local_points[local + f]));
+        c.solves.push_back(
+            {.error = result.ik_error[at + f],
+             .orientation_error = with_orientation ? result.ik_orientation_error[at + f] : 0.0,
+             .status = static_cast<IkStatus>(statuses[at + f])});
+      }
+      c.joints.assign(result.joints.begin() + std::ptrdiff_t(at * dofs),
+                      result.joints.begin() + std::ptrdiff_t((at + frames) * dofs));
+      if (with_orientation) clip_orientations(plan, clip, c.orientations);
+    }
+    if (clips.empty()) return;
+
+    const double reach = chain_reach(chain);
+    const std::vector<double> rest = rest_posture(chain);
+    std::vector<double> spliced;
+    std::vector<FrameSolve> spliced_solves;
+    std::vector<Stretch> anchors, stretches;
+    std::vector<std::vector<double>> postures;  // of the stretches, per stretch frame by frame
+    std::vector<std::vector<FrameSolve>> solves;
+    for (;;) {
+      anchors.clear();
+      for (std::size_t i = 0; i < clips.size(); ++i) {
+        ClipRepair& c = clips[i];
+        const std::size_t at =
+            c.cursor.candidate(c.targets, c.solves, job.ik->settings.repairs, reach);
+        if (at < c.solves.size()) anchors.push_back({i, at, 1, 1});
+      }
+      if (anchors.empty()) break;
+      stretches.clear();
+      solve_stretches(job, clips, anchors, [&](std::uint64_t k, std::uint32_t, auto, auto solve) {
+        ClipRepair& c = clips[anchors[k].clip];
+        if (solve.status == IkStatus::Converged) {
+          const std::size_t at = anchors[k].first;
+          stretches.push_back({anchors[k].clip, at, -1, at + 1});
+          stretches.push_back({anchors[k].clip, at, 1, c.solves.size() - at});
+        } else {
+          c.cursor.anchor_failed(c.targets[anchors[k].first]);
+        }
+      });
+      postures.assign(stretches.size(), {});
+      solves.assign(stretches.size(), {});
+      solve_stretches(
+          job, clips, stretches,
+          [&](std::uint64_t k, std::uint32_t, std::span<const double> q, const FrameSolve& solve) {
+            postures[k].insert(postures[k].end(), q.begin(), q.end());
+            solves[k].push_back(solve);
+          });
+      for (std::size_t k = 0; k < stretches.size(); k += 2) {
+        ClipRepair& c = clips[stretches[k].clip];
+        const std::size_t at = stretches[k].first;
+        // Frame f of the clip is frame at - f of the backward stretch, f - at of the forward one.
+        const auto from_stretch = [&](std::size_t s, bool backward) {
+          return [&, s, backward](std::size_t f, std::span<double> out) {
+            const std::size_t i = backward ? at - f : f - at;
+            std::copy_n(postures[s].begin() + std::ptrdiff_t(i * dofs), dofs, out.begin());
+            return solves[s][i];
+          };
+        };
+        if (solves[k][0].status == IkStatus::Converged &&
+            repair::splice(chain, c.frame_time, rest, ClipStart::Rest, c.joints, c.solves, at,
+                           std::span<const double>(postures[k]).first(dofs), solves[k][0], spliced,
+                           spliced_solves, from_stretch(k, true), from_stretch(k + 1, false))) {
+          c.changed = true;
+        }
+        c.cursor.attempted();
+      }
+    }
+
     Chunks::Repaired& copy = chunks->repaired[slot];
     copy.joints.assign(result.joints.begin(), result.joints.end());
     copy.errors.assign(result.ik_error.begin(), result.ik_error.end());
     copy.orientation_errors.assign(result.ik_orientation_error.begin(),
                                    result.ik_orientation_error.end());
-    const bool with_orientation = oriented(job);
-    const ChainModel& chain = job.ik->chain;
-    const std::size_t dofs = chain.dofs.size();
-    const std::vector<double> rest = rest_posture(chain);
-    parallel_for(
-        missing.size(), resolve_thread_count(0), [&](std::uint64_t begin, std::uint64_t end) {
-          IkWorkspace ws;
-          std::vector<glm::dvec3> targets;
-          std::vector<double> joints;
-          std::vector<FrameSolve> solves;
-          std::vector<glm::dquat> orientations;
-          for (std::uint64_t i = begin; i < end; ++i) {
-            const std::uint64_t clip = missing[i];
-            const std::uint64_t at = plan.clip_first_point(clip) - base;
-            const std::uint32_t frames = plan.clip_frames(clip);
-            const Frame& frame = plan.target_frames[plan.target_of(clip)];
-            const std::uint64_t local = plan.demo_first_point[plan.demo_of(clip)];
-            targets.resize(frames);
-            solves.resize(frames);
-            for (std::uint32_t f = 0; f < frames; ++f) {
-              targets[f] = decode(frame, plan.local_points[local + f]);
-              solves[f] = {
-                  .error = copy.errors[at + f],
-                  .orientation_error = with_orientation ? copy.orientation_errors[at + f] : 0.0,
-                  .status = static_cast<IkStatus>(statuses[at + f])};
-            }
-            joints.assign(copy.joints.begin() + std::ptrdiff_t(at * dofs),
-                          copy.joints.begin() + std::ptrdiff_t((at + frames) * dofs));
-            if (with_orientation) clip_orientations(plan, clip, orientations);
-            if (repair_clip(chain, job.ik->settings, job.ik->target_base[plan.target_of(clip)],
-                            targets, plan.demo_frame_time[plan.demo_of(clip)], rest,
-                            ClipStart::Rest, joints, solves, ws, orientations) == 0) {
-              continue;
-            }
-            std::transform(joints.begin(), joints.end(),
-                           copy.joints.begin() + std::ptrdiff_t(at * dofs),
-                           [](double v) { return static_cast<float>(v); });
-            for (std::uint32_t f = 0; f < frames; ++f) {
-              copy.errors[at + f] = static_cast<float>(solves[f].error);
-              statuses[at + f] = static_cast<std::uint8_t>(solves[f].status);
-              if (with_orientation) {
-                copy.orientation_errors[at + f] = static_cast<float>(solves[f].orientation_error);
-              }
-            }
-          }
-        });
+    for (const ClipRepair& c : clips) {
+      if (!c.changed) continue;
+      std::transform(c.joints.begin(), c.joints.end(),
+                     copy.joints.begin() + std::ptrdiff_t(c.at * dofs),
+                     [](double v) { return static_cast<float>(v); });
+      for (std::size_t f = 0; f < c.solves.size(); ++f) {
+        copy.errors[c.at + f] = static_cast<float>(c.solves[f].error);
+        statuses[c.at + f] = static_cast<std::uint8_t>(c.solves[f].status);
+        if (with_orientation) {
+          copy.orientation_errors[c.at + f] = static_cast<float>(c.solves[f].orientation_error);
+        }
+      }
+    }
     result.joints = copy.joints;
     result.ik_error = copy.errors;
     if (with_orientation) result.ik_orientation_error = copy.orientation_errors;
@@ -856,6 +994,7 @@ struct VulkanBackend::Impl {
   std::uint32_t slot = 0;
   std::vector<std::uint32_t> ik_order;  // difficulty_order() of the chunk run last
   std::optional<double> gpu_seconds;
+  std::unique_ptr<VulkanBackend> repairer;  // solves repairs' stretches (repair_on_gpu)
   std::uint64_t fitted_for = 0;  // PlanIdentity of the job fit_chunk_limit() sized buffers for
   std::uint64_t fitted_points = 0;
   bool sets_stale = true;  // descriptor sets not yet pointed at the current buffers

@@ -271,8 +271,10 @@ void solve_clip_following_next(const ChainModel& chain, const IkSettings& settin
 // kIkRetryTravel x chain_reach from F's; at most settings.repairs splices are tried per clip. The
 // iterations of work the final postures do not show (attempts not kept, frames replaced) are added
 // to the frame that was repaired, so a clip's iterations still sum to all the work done. Returns
-// how many splices were kept. solve_clip calls it (unless it follows); the Vulkan backend calls it
-// on its float results, in double, for the clips with a missed frame.
+// how many splices were kept. solve_clip calls it (unless it follows). Each stretch is solved as a
+// clip of its own from the rest posture, the anchor its first frame (the backward one carrying on
+// the anchor's restart state, the forward one a copy of it): the Vulkan backend solves them so,
+// on the GPU, and splices them by the same steps (host/cpu/repair.hpp).
 std::uint32_t repair_clip(const ChainModel& chain, const IkSettings& settings,
                           const glm::dmat4& base, std::span<const glm::dvec3> targets,
                           double frame_time, std::span<const double> start, ClipStart from,
