@@ -255,7 +255,7 @@ struct VulkanBackend::Impl {
     // as outputs.
     std::optional<vkx::BufferArena> readback;
     std::array<std::vector<std::uint8_t>, kSlots> statuses;  // narrowed for the ChunkResult
-    // The host's copies of the IK outputs of a chunk that repair_on_host() changed.
+    // The host's copies of the IK outputs of a chunk that repair_on_gpu() changed.
     struct Repaired {
       std::vector<float> joints;
       std::vector<float> errors;
