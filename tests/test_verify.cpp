@@ -413,6 +413,8 @@ TEST_CASE("retarget --verify passes on hard jobs, objects within 0.6 m of the sh
     INFO(run.output);
     CHECK(run.exit_code == 0);
     CHECK(run.output.find("verify:   ok") != std::string::npos);
+    // Without repairs, the summary counts the frames missed and suggests them (README).
+    CHECK((run.output.find("may converge") != std::string::npos) == (std::string(repairs) == "0"));
     const CliRun reference =
         run_cli(concat(files, {"--frame", frame, "--ik", "--ik-repairs", repairs, "--backend",
                                "cpu", "--bvh", "0", "--out", cpu.string()}));

@@ -847,6 +847,9 @@ struct VulkanBackend::Impl {
       }
     }
 
+    if (std::none_of(clips.begin(), clips.end(), [](const ClipRepair& c) { return c.changed; })) {
+      return;
+    }
     Chunks::Repaired& copy = chunks->repaired[slot];
     copy.joints.assign(result.joints.begin(), result.joints.end());
     copy.errors.assign(result.ik_error.begin(), result.ik_error.end());

@@ -132,7 +132,7 @@ struct IkSettings {
   double orientation_tolerance = 1e-3;  // radians
   // Repairs per clip (repair_clip; README "Repairs", --ik-repairs): how many frames the forward
   // pass missed may be solved afresh and the clip re-solved around them. 0, the default, keeps the
-  // forward pass as it is: repairs run on the host and cost hard jobs several times the time.
+  // forward pass as it is: repairs cost jobs that miss frames 2-3x the time (README).
   std::uint32_t repairs = 0;
 };
 
