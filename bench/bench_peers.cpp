@@ -1,7 +1,7 @@
 // massreach against the IK library people use in a loop today, Orocos KDL, on the same arm and the
 // same targets. Prints JSON.
 //
-//   bench_peers [--clips N,N,...] [--repeats R] [--jobs friendly,hard]
+//   bench_peers [--clips N,N,...] [--repeats R] [--jobs friendly,hard] [--ik-repairs N]
 //
 // The arm is the built-in human's 7-DOF right arm (RightArm -> RightHand_end, default limits);
 // the jobs are bench_ik's, N clips each: the built-in demonstrations (smooth minimum-jerk reaches,
@@ -10,8 +10,9 @@
 // of reach or blocked by the limits). Each clip's frames are solved in order, each warm-started
 // from the previous frame's solution and the first from the rest posture. Solvers:
 //   vulkan, cpu-1-thread, cpu-all-threads: massreach's full solver (limits, velocity bound,
-//     null-space pull, restarts, statuses), on its Vulkan device and on the double-precision CPU
-//     reference;
+//     null-space pull, restarts, statuses, and repairs: --ik-repairs, default retarget's), on its
+//     Vulkan device and on the double-precision CPU reference; --ik-repairs 0 leaves the
+//     per-frame solve that the KDL solvers do, repairs being a clip planner they have not;
 //   kdl-lma-*: KDL's ChainIkSolverPos_LMA, position only (task weights 1,1,1,0,0,0); KDL's LMA
 //     has no joint limits;
 //   kdl-nr-jl-*: KDL's ChainIkSolverPos_NR_JL with massreach's joint limits, position only: its
@@ -30,6 +31,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -369,12 +371,14 @@ std::vector<std::string> split(const std::string& text) {
   return items;
 }
 
-// A positive whole number given for `option`.
-std::uint64_t positive_count(const std::string& option, const std::string& text) {
+// A whole number of at least `least` given for `option`.
+std::uint64_t whole_count(const std::string& option, const std::string& text,
+                          std::uint64_t least = 1) {
   char* end = nullptr;
   const unsigned long long value = std::strtoull(text.c_str(), &end, 10);
-  if (text.empty() || *end != '\0' || value == 0 || text[0] == '-') {
-    throw InputError(option, text, "expected a positive whole number");
+  if (text.empty() || *end != '\0' || value < least || text[0] == '-') {
+    throw InputError(option, text,
+                     least == 0 ? "expected a whole number" : "expected a positive whole number");
   }
   return value;
 }
@@ -385,6 +389,7 @@ int main(int argc, char** argv) {
   std::vector<std::uint64_t> sizes{30, 300, 3000};
   std::vector<const PeerJob*> jobs;
   int repeats = 3;
+  std::uint32_t repairs = IkSettings{}.repairs;
   try {
     for (int i = 1; i < argc; i += 2) {
       const std::string option = argv[i];
@@ -392,9 +397,12 @@ int main(int argc, char** argv) {
       const std::string value = argv[i + 1];
       if (option == "--clips") {
         sizes.clear();
-        for (const std::string& n : split(value)) sizes.push_back(positive_count(option, n));
+        for (const std::string& n : split(value)) sizes.push_back(whole_count(option, n));
       } else if (option == "--repeats") {
-        repeats = static_cast<int>(std::min<std::uint64_t>(positive_count(option, value), 1000));
+        repeats = static_cast<int>(std::min<std::uint64_t>(whole_count(option, value), 1000));
+      } else if (option == "--ik-repairs") {
+        repairs = static_cast<std::uint32_t>(
+            std::min<std::uint64_t>(whole_count(option, value, 0), UINT32_MAX));
       } else if (option == "--jobs") {
         for (const std::string& name : split(value)) {
           const auto found = std::find_if(peer_jobs().begin(), peer_jobs().end(),
@@ -405,7 +413,8 @@ int main(int argc, char** argv) {
           jobs.push_back(&*found);
         }
       } else {
-        throw InputError("bench_peers", option, "unknown option (--clips, --repeats, --jobs)");
+        throw InputError("bench_peers", option,
+                         "unknown option (--clips, --repeats, --jobs, --ik-repairs)");
       }
     }
     if (sizes.empty()) throw InputError("bench_peers", "--clips", "no batch size given");
@@ -422,14 +431,15 @@ int main(int argc, char** argv) {
                            {"chain", "built-in human RightArm:RightHand_end"},
                            {"limits", bench::to_json(limits)},
                            {"threads", threads},
-                           {"repeats", repeats}};
+                           {"repeats", repeats},
+                           {"repairs", repairs}};
   const std::vector<bench::NamedBackend> backends = bench::benchmark_backends(report, /*ik=*/true);
   for (const PeerJob* job : jobs) {
     nlohmann::json& out = report["jobs"][job->name];
     out["description"] = job->description;
     for (const std::uint64_t wanted : sizes) {
-      const JobPlan plan =
-          job->plan(std::max<std::uint64_t>(1, wanted / default_demos().demos.size()));
+      JobPlan plan = job->plan(std::max<std::uint64_t>(1, wanted / default_demos().demos.size()));
+      plan.ik->settings.repairs = repairs;
       try {
         out["sizes"].push_back(run_job(plan, backends, limits, repeats, threads));
       } catch (const Error& e) {

@@ -624,8 +624,7 @@ TEST_CASE("hard jobs: every status means what its definition says", "[cpu][ik]")
   // test's own FK and finite-difference gradients; the box is rebuilt from the previous frame.
   std::array<std::size_t, 4> seen{};
   for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
-    JobPlan plan = spread_reach_plan(40, kind, 0.6, 21);
-    plan.ik->settings.repairs = kIkSuggestedRepairs;  // repaired frames' boxes too
+    const JobPlan plan = spread_reach_plan(40, kind, 0.6, 21);  // default repairs: theirs too
     const ChainModel& chain = plan.ik->chain;
     const std::size_t n = chain.dofs.size();
     const double reach = chain_reach(chain);
@@ -712,8 +711,8 @@ TEST_CASE("repairs splice clips onto another branch and keep the velocity bound"
   // A hard job's clips solved forward alone (repairs 0), then repaired: the spliced clips must be
   // what solve_clip gives with repairs on, converge more frames, hold the limits and the velocity
   // bound at every frame (the splices' ends included), and mark how each frame was solved.
-  JobPlan plan = spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 23);
-  plan.ik->settings.repairs = kIkSuggestedRepairs;
+  const JobPlan plan = spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 23);
+  REQUIRE(plan.ik->settings.repairs > 0);  // the default
   const ChainModel& chain = plan.ik->chain;
   const std::size_t n = chain.dofs.size();
   IkSettings forward_only = plan.ik->settings;
@@ -795,12 +794,11 @@ TEST_CASE("hard jobs: the solutions that exist are found", "[cpu][ik]") {
   // job against objects within 0.6 m of the shoulder, under both frames. The independent solve
   // looks at each frame alone; the clip solve also keeps the velocity bound from frame to frame,
   // which holds the arm on its branch where the independent solve may jump to another one, and
-  // repairs (repair_clip, --ik-repairs 8) move the clip onto another branch ahead of such frames:
-  // the goal holds with the bound and with it lifted.
+  // repairs (repair_clip, on by default: --ik-repairs 8) move the clip onto another branch ahead
+  // of such frames: the goal holds with the bound and with it lifted.
   for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
     for (const bool bounded : {false, true}) {
       JobPlan plan = spread_reach_plan(40, kind, 0.6, 23);
-      plan.ik->settings.repairs = kIkSuggestedRepairs;
       if (!bounded) {
         for (ChainDof& dof : plan.ik->chain.dofs) dof.max_velocity = 1e9;
       }
@@ -845,8 +843,10 @@ TEST_CASE("hard jobs: under the velocity bound, the solutions inside each frame'
   // the velocity bound around the solve's previous posture. Where the independent solve finds a
   // posture inside them within 0.1 mm (from that previous posture and 12 spread starts), the frame
   // must be converged: the frames the clip solve misses are those its history leaves no solution.
+  // The forward pass alone (repairs 0), so that each frame was solved from the previous one.
   for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
-    const JobPlan plan = spread_reach_plan(40, kind, 0.6, 23);
+    JobPlan plan = spread_reach_plan(40, kind, 0.6, 23);
+    plan.ik->settings.repairs = 0;
     const ChainModel& chain = plan.ik->chain;
     const std::size_t n = chain.dofs.size();
     const std::vector<std::vector<double>> spread = independent_starts(chain, 12);
@@ -896,8 +896,7 @@ TEST_CASE("hard jobs: the solver in float agrees with double frame by frame", "[
   // it from (the previous one; the next one in a repair's backward pass; rest for a repair's
   // anchor), and is held to VerifyRules' defaults: 99% same status, and on 99% of the frames not
   // both converged float's error at most 1e-4 m above double's.
-  JobPlan plan = spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 31);
-  plan.ik->settings.repairs = kIkSuggestedRepairs;
+  const JobPlan plan = spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 31);  // repairs on
   const ChainModel& chain = plan.ik->chain;
   const std::size_t dofs = chain.dofs.size();
   std::array<glm::vec3, kMaxChainDofs> columns, joints;

@@ -241,14 +241,17 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
     CHECK(a.velocity_broken == 0);
     for (std::size_t k = 0; k < 4; ++k) seen[k] += a.reference_statuses[k];
   };
+  // The forward pass alone (repairs 0), every status at stake.
   for (const FrameKind kind : {FrameKind::ObjectShoulder, FrameKind::ObjectHand}) {
-    check_against_reference(plans.emplace_back(spread_reach_plan(60, kind, 0.6, 31)),
-                            std::string(to_string(kind)) + ", 60 objects within 0.6 m");
+    JobPlan& forward = plans.emplace_back(spread_reach_plan(60, kind, 0.6, 31));
+    forward.ik->settings.repairs = 0;
+    check_against_reference(forward,
+                            std::string(to_string(kind)) + ", 60 objects within 0.6 m, repairs 0");
   }
-  // With repairs: their stretches solved on the GPU too, spliced on the host.
+  // With the default repairs: their stretches solved on the GPU too, spliced on the host.
   JobPlan& repaired = plans.emplace_back(spread_reach_plan(60, FrameKind::ObjectShoulder, 0.6, 31));
-  repaired.ik->settings.repairs = kIkSuggestedRepairs;
-  check_against_reference(repaired, "object-shoulder, 60 objects within 0.6 m, repairs 8");
+  REQUIRE(repaired.ik->settings.repairs > 0);
+  check_against_reference(repaired, "object-shoulder, 60 objects within 0.6 m, default repairs");
   // Few iterations leave frames at the cap: the fourth status, compared by the same rules.
   JobPlan& capped = plans.emplace_back(spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 32));
   capped.ik->settings.max_iterations = 3;
@@ -295,8 +298,9 @@ TEST_CASE(
     const auto converged = [](const IkOutputs& o) {
       return std::count(o.status.begin(), o.status.end(), 0);
     };
+    plan.ik->settings.repairs = 0;
     const IkOutputs forward = run_all(whole, plan);
-    plan.ik->settings.repairs = kIkSuggestedRepairs;
+    plan.ik->settings.repairs = IkSettings{}.repairs;
     const IkOutputs one = run_all(whole, plan);
     const IkOutputs many = run_all(chunked, plan);
     const IkOutputs staged_out = run_all(device_local, plan);
@@ -305,7 +309,7 @@ TEST_CASE(
     CHECK(many.chunks > 1);
     // Against the reference by --verify's rules, the repaired frames included.
     const Agreement a = compare_with_reference(plan, one);
-    print_agreement("repairs 8", whole.device_name(), a);
+    print_agreement("default repairs", whole.device_name(), a);
     CHECK(a.positions_apart == 0);
     CHECK(a.residuals_worse * 100 <= a.residual_frames);
     CHECK(a.status_rate() >= 0.99);

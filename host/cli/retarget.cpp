@@ -134,9 +134,10 @@ int run_retarget(const RetargetArgs& args) {
     const std::uint64_t missed = s.status_counts[1] + s.status_counts[3];
     if (plan.ik->settings.repairs == 0 && missed > 0) {
       std::printf(
-          "          %llu frames missed (iteration cap, limit-bound): --ik-repairs %u may converge "
-          "those that the velocity bound keeps from a solution on another branch\n",
-          static_cast<unsigned long long>(missed), kIkSuggestedRepairs);
+          "          %llu frames missed (iteration cap, limit-bound): --ik-repairs %u (the "
+          "default) may converge those that the velocity bound keeps from a solution on another "
+          "branch\n",
+          static_cast<unsigned long long>(missed), IkSettings{}.repairs);
     }
     if (plan.ik->settings.orientation_weight > 0.0) {
       std::printf(

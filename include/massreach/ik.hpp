@@ -131,9 +131,10 @@ struct IkSettings {
   double orientation_weight = 0.0;
   double orientation_tolerance = 1e-3;  // radians
   // Repairs per clip (repair_clip; README "Repairs", --ik-repairs): how many frames the forward
-  // pass missed may be solved afresh and the clip re-solved around them. 0, the default, keeps the
-  // forward pass as it is: repairs cost jobs that miss frames 2-3x the time (README).
-  std::uint32_t repairs = 0;
+  // pass missed may be solved afresh and the clip re-solved around them. The default, 8, meets
+  // issue 6's goal under the velocity bound; it costs jobs that miss frames 1.7-2.5x the time of
+  // 0, which keeps the forward pass as it is (README).
+  std::uint32_t repairs = 8;
 };
 
 // The posture a frame was solved from, around which its box holds the velocity bound: the previous
@@ -210,8 +211,6 @@ inline constexpr double kIkRetryTravel = 0.05;
 // A later start replaces the best one only when its error is smaller by more than this fraction:
 // errors that tie up to rounding keep the earlier start in float and in double alike.
 inline constexpr double kIkTieRelative = 1e-3;
-// The repairs per clip that meet issue 6's goal under the velocity bound (README "Repairs").
-inline constexpr std::uint32_t kIkSuggestedRepairs = 8;
 
 // Solves a clip's frames in order (DESIGN.md s.2), each warm-started from the previous frame's
 // solution, the first from `start`: the posture the arm holds before the clip (the rest posture,
