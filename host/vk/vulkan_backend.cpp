@@ -719,37 +719,40 @@ struct VulkanBackend::Impl {
   }
 
   // Solves the stretches on `repairer` (a backend of its own: this one's slots hold the chunk
-  // under repair and the one before it, which the caller may still be writing) and hands each
-  // stretch's frames to take(stretch index, frame index in the stretch, posture, solve).
-  template <class Take>
-  void solve_stretches(const JobPlan& job, const std::vector<ClipRepair>& clips,
-                       std::span<const Stretch> stretches, const Take& take) {
-    if (stretches.empty()) return;
+  // under repair and the one before it, which the caller may still be writing) into `postures`
+  // (dofs per frame) and `solves`, stretch after stretch in the order given, each in its solving
+  // order. Returns where each stretch's frames begin, and after them the frame count.
+  std::vector<std::uint64_t> solve_stretches(const JobPlan& job,
+                                             const std::vector<ClipRepair>& clips,
+                                             std::span<const Stretch> stretches,
+                                             std::vector<double>& postures,
+                                             std::vector<FrameSolve>& solves) {
     if (!repairer) repairer = std::make_unique<VulkanBackend>(options);
     const JobPlan plan = stretch_plan(job, clips, stretches);
-    const std::uint64_t limit = repairer->max_chunk_points(plan);
+    const RetargetPlan& rp = plan.retarget;
     const std::size_t dofs = job.ik->chain.dofs.size();
     const bool with_orientation = oriented(job);
-    std::vector<double> q(dofs);
-    for (const ClipRange range : plan_chunks(plan.retarget, limit)) {
-      const std::uint64_t first = range.first, count = range.count;
+    std::vector<std::uint64_t> first(stretches.size() + 1);
+    for (std::size_t k = 0; k <= stretches.size(); ++k) first[k] = rp.clip_first_point(k);
+    postures.resize(first.back() * dofs);
+    solves.resize(first.back());
+    for (const ClipRange range : plan_chunks(rp, repairer->max_chunk_points(plan))) {
       const ChunkResult solved = repairer->run(plan, range);
       if (gpu_seconds && repairer->last_gpu_seconds()) {
         *gpu_seconds += *repairer->last_gpu_seconds();
       }
-      for (std::uint64_t k = first; k < first + count; ++k) {
-        const std::uint64_t at =
-            plan.retarget.clip_first_point(k) - plan.retarget.clip_first_point(first);
-        for (std::uint32_t i = 0; i < plan.retarget.clip_frames(k); ++i) {
-          std::copy_n(solved.joints.begin() + std::ptrdiff_t((at + i) * dofs), dofs, q.begin());
-          const FrameSolve solve{
-              .error = solved.ik_error[at + i],
-              .orientation_error = with_orientation ? solved.ik_orientation_error[at + i] : 0.0,
-              .status = static_cast<IkStatus>(solved.ik_status[at + i])};
-          take(k, i, std::span<const double>(q), solve);
-        }
+      const std::uint64_t at = first[range.first];
+      const std::uint64_t count = first[range.first + range.count] - at;
+      std::copy_n(solved.joints.begin(), count * dofs,
+                  postures.begin() + std::ptrdiff_t(at * dofs));
+      for (std::uint64_t p = 0; p < count; ++p) {
+        solves[at + p] = {
+            .error = solved.ik_error[p],
+            .orientation_error = with_orientation ? solved.ik_orientation_error[p] : 0.0,
+            .status = static_cast<IkStatus>(solved.ik_status[p])};
       }
     }
+    return first;
   }
 
   // The repairs of solve_clip (repair_clip) for the chunk's clips with a frame the forward pass
@@ -796,8 +799,9 @@ struct VulkanBackend::Impl {
     std::vector<double> spliced;
     std::vector<FrameSolve> spliced_solves;
     std::vector<Stretch> anchors, stretches;
-    std::vector<std::vector<double>> postures;  // of the stretches, per stretch frame by frame
-    std::vector<std::vector<FrameSolve>> solves;
+    // What the stretches solved, stretch after stretch (solve_stretches), reused round to round.
+    std::vector<double> postures;
+    std::vector<FrameSolve> solves;
     for (;;) {
       anchors.clear();
       for (std::size_t i = 0; i < clips.size(); ++i) {
@@ -807,40 +811,38 @@ struct VulkanBackend::Impl {
         if (at < c.solves.size()) anchors.push_back({i, at, 1, 1});
       }
       if (anchors.empty()) break;
+      solve_stretches(job, clips, anchors, postures, solves);
       stretches.clear();
-      solve_stretches(job, clips, anchors, [&](std::uint64_t k, std::uint32_t, auto, auto solve) {
+      for (std::size_t k = 0; k < anchors.size(); ++k) {
         ClipRepair& c = clips[anchors[k].clip];
-        if (solve.status == IkStatus::Converged) {
-          const std::size_t at = anchors[k].first;
+        const std::size_t at = anchors[k].first;
+        if (solves[k].status == IkStatus::Converged) {  // anchors are one frame each
           stretches.push_back({anchors[k].clip, at, -1, at + 1});
           stretches.push_back({anchors[k].clip, at, 1, c.solves.size() - at});
         } else {
-          c.cursor.anchor_failed(c.targets[anchors[k].first]);
+          c.cursor.anchor_failed(c.targets[at]);
         }
-      });
-      postures.assign(stretches.size(), {});
-      solves.assign(stretches.size(), {});
-      solve_stretches(
-          job, clips, stretches,
-          [&](std::uint64_t k, std::uint32_t, std::span<const double> q, const FrameSolve& solve) {
-            postures[k].insert(postures[k].end(), q.begin(), q.end());
-            solves[k].push_back(solve);
-          });
+      }
+      if (stretches.empty()) continue;
+      const std::vector<std::uint64_t> first =
+          solve_stretches(job, clips, stretches, postures, solves);
       for (std::size_t k = 0; k < stretches.size(); k += 2) {
         ClipRepair& c = clips[stretches[k].clip];
         const std::size_t at = stretches[k].first;
         // Frame f of the clip is frame at - f of the backward stretch, f - at of the forward one.
         const auto from_stretch = [&](std::size_t s, bool backward) {
           return [&, s, backward](std::size_t f, std::span<double> out) {
-            const std::size_t i = backward ? at - f : f - at;
-            std::copy_n(postures[s].begin() + std::ptrdiff_t(i * dofs), dofs, out.begin());
-            return solves[s][i];
+            const std::uint64_t i = first[s] + (backward ? at - f : f - at);
+            std::copy_n(postures.begin() + std::ptrdiff_t(i * dofs), dofs, out.begin());
+            return solves[i];
           };
         };
-        if (solves[k][0].status == IkStatus::Converged &&
+        const FrameSolve& anchor = solves[first[k]];
+        if (anchor.status == IkStatus::Converged &&
             repair::splice(chain, c.frame_time, rest, ClipStart::Rest, c.joints, c.solves, at,
-                           std::span<const double>(postures[k]).first(dofs), solves[k][0], spliced,
-                           spliced_solves, from_stretch(k, true), from_stretch(k + 1, false))) {
+                           std::span<const double>(postures).subspan(first[k] * dofs, dofs), anchor,
+                           spliced, spliced_solves, from_stretch(k, true),
+                           from_stretch(k + 1, false))) {
           c.changed = true;
         }
         c.cursor.attempted();
