@@ -322,6 +322,35 @@ TEST_CASE(
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
+TEST_CASE("GPU repairs under a memory limit stay within it and write the same bytes",
+          "[gpu][ik][memory]") {
+  // VulkanOptions::memory_limit covers the repairs' own backend: half of the limit is held for
+  // it, the job's chunks fit in the other half. A hard job whose chunk alone would take more than
+  // the whole limit: both parts shrink their chunks, and the result is an unlimited backend's.
+  JobPlan plan = spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 17);
+  REQUIRE(plan.ik->settings.repairs > 0);
+  VulkanBackend unlimited{VulkanOptions{}};
+  const IkOutputs free_run = run_all(unlimited, plan);
+  VulkanOptions capped_options;
+  capped_options.memory_limit = 800'000;
+  VulkanBackend capped(capped_options);
+  const IkOutputs capped_run = run_all(capped, plan);
+  INFO("points " << free_run.error.size() << ", in use under the cap " << capped.memory_in_use()
+                 << ", without " << unlimited.memory_in_use());
+  REQUIRE(free_run.chunks == 1);
+  CHECK(unlimited.memory_in_use() > capped_options.memory_limit);
+  CHECK(capped_run.chunks > 1);
+  CHECK(capped.memory_in_use() <= capped_options.memory_limit);
+  check_same_bytes(free_run, capped_run);
+  // The repairs ran: without them fewer frames converge.
+  plan.ik->settings.repairs = 0;
+  const IkOutputs forward = run_all(unlimited, plan);
+  const auto converged = [](const IkOutputs& o) {
+    return std::count(o.status.begin(), o.status.end(), 0);
+  };
+  CHECK(converged(capped_run) > converged(forward));
+}
+
 TEST_CASE(
     "GPU IK writes the same bytes whatever order its clips are dispatched in, and when it suspends "
     "them and resumes them in further dispatches",

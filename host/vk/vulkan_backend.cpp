@@ -531,6 +531,23 @@ struct VulkanBackend::Impl {
       shortest = std::min(shortest, std::max<std::uint64_t>(frames, 1));
       longest = std::max(longest, frames);
     }
+    // With repairs under a memory limit, half of it is held for the repairs' own backend
+    // (repair_on_gpu), which sizes its buffers within that half when it first runs; the job's
+    // chunks fit in the rest.
+    if (!job.ik || job.ik->settings.repairs == 0 || options.memory_limit == 0) {
+      repair_memory.reset();
+    } else if (!repair_memory) {
+      try {
+        repair_memory.emplace(context, options.memory_limit / 2);
+      } catch (const DeviceOutOfMemory& e) {
+        throw DeviceOutOfMemory(e.call(),
+                                e.result() +
+                                    "; the job's inputs leave less than the half of the "
+                                    "memory limit that repairs hold for their own "
+                                    "buffers (--ik-repairs 0 leaves all of it to the job)",
+                                e.place());
+      }
+    }
     fitted_for = 0;
     std::uint64_t points = std::min(chunk_limit(job), std::max(plan.point_count(), longest));
     for (;;) {
@@ -721,35 +738,46 @@ struct VulkanBackend::Impl {
   // Solves the stretches on `repairer` (a backend of its own: this one's slots hold the chunk
   // under repair and the one before it, which the caller may still be writing) into `postures`
   // (dofs per frame) and `solves`, stretch after stretch in the order given, each in its solving
-  // order. Returns where each stretch's frames begin, and after them the frame count.
+  // order. Returns where each stretch's frames begin, and after them the frame count. The
+  // stretches go to the repairer in jobs of at most this backend's chunk capacity in points, so
+  // that under a memory limit the repairer's half holds their inputs too.
   std::vector<std::uint64_t> solve_stretches(const JobPlan& job,
                                              const std::vector<ClipRepair>& clips,
                                              std::span<const Stretch> stretches,
                                              std::vector<double>& postures,
                                              std::vector<FrameSolve>& solves) {
-    if (!repairer) repairer = std::make_unique<VulkanBackend>(options);
-    const JobPlan plan = stretch_plan(job, clips, stretches);
-    const RetargetPlan& rp = plan.retarget;
+    if (!repairer) {
+      VulkanOptions own = options;
+      if (options.memory_limit > 0) own.memory_limit = options.memory_limit / 2;  // repair_memory
+      repairer = std::make_unique<VulkanBackend>(own);
+    }
     const std::size_t dofs = job.ik->chain.dofs.size();
     const bool with_orientation = oriented(job);
-    std::vector<std::uint64_t> first(stretches.size() + 1);
-    for (std::size_t k = 0; k <= stretches.size(); ++k) first[k] = rp.clip_first_point(k);
+    std::vector<std::uint64_t> first(stretches.size() + 1, 0);
+    for (std::size_t k = 0; k < stretches.size(); ++k) first[k + 1] = first[k] + stretches[k].count;
     postures.resize(first.back() * dofs);
     solves.resize(first.back());
-    for (const ClipRange range : plan_chunks(rp, repairer->max_chunk_points(plan))) {
-      const ChunkResult solved = repairer->run(plan, range);
-      if (gpu_seconds && repairer->last_gpu_seconds()) {
-        *gpu_seconds += *repairer->last_gpu_seconds();
+    for (std::size_t begin = 0, end = 0; begin < stretches.size(); begin = end) {
+      for (end = begin + 1;
+           end < stretches.size() && first[end + 1] - first[begin] <= chunks->point_capacity;) {
+        ++end;
       }
-      const std::uint64_t at = first[range.first];
-      const std::uint64_t count = first[range.first + range.count] - at;
-      std::copy_n(solved.joints.begin(), count * dofs,
-                  postures.begin() + std::ptrdiff_t(at * dofs));
-      for (std::uint64_t p = 0; p < count; ++p) {
-        solves[at + p] = {
-            .error = solved.ik_error[p],
-            .orientation_error = with_orientation ? solved.ik_orientation_error[p] : 0.0,
-            .status = static_cast<IkStatus>(solved.ik_status[p])};
+      const JobPlan plan = stretch_plan(job, clips, stretches.subspan(begin, end - begin));
+      for (const ClipRange range : plan_chunks(plan.retarget, repairer->max_chunk_points(plan))) {
+        const ChunkResult solved = repairer->run(plan, range);
+        if (gpu_seconds && repairer->last_gpu_seconds()) {
+          *gpu_seconds += *repairer->last_gpu_seconds();
+        }
+        const std::uint64_t at = first[begin + range.first];
+        const std::uint64_t count = first[begin + range.first + range.count] - at;
+        std::copy_n(solved.joints.begin(), count * dofs,
+                    postures.begin() + std::ptrdiff_t(at * dofs));
+        for (std::uint64_t p = 0; p < count; ++p) {
+          solves[at + p] = {
+              .error = solved.ik_error[p],
+              .orientation_error = with_orientation ? solved.ik_orientation_error[p] : 0.0,
+              .status = static_cast<IkStatus>(solved.ik_status[p])};
+        }
       }
     }
     return first;
@@ -999,7 +1027,8 @@ struct VulkanBackend::Impl {
   std::uint32_t slot = 0;
   std::vector<std::uint32_t> ik_order;  // difficulty_order() of the chunk run last
   std::optional<double> gpu_seconds;
-  std::unique_ptr<VulkanBackend> repairer;  // solves repairs' stretches (repair_on_gpu)
+  std::unique_ptr<VulkanBackend> repairer;         // solves repairs' stretches (repair_on_gpu)
+  std::optional<vkx::MemoryCharge> repair_memory;  // the repairer's part of the memory limit
   std::uint64_t fitted_for = 0;  // PlanIdentity of the job fit_chunk_limit() sized buffers for
   std::uint64_t fitted_points = 0;
   bool sets_stale = true;  // descriptor sets not yet pointed at the current buffers
@@ -1012,6 +1041,13 @@ VulkanBackend::~VulkanBackend() = default;
 
 std::string VulkanBackend::device_name() const {
   return impl_->context.info().name;
+}
+
+std::uint64_t VulkanBackend::memory_in_use() const {
+  const std::uint64_t own = impl_->context.allocated();
+  // The part held for the repairer is its allocations' limit, not an allocation.
+  const std::uint64_t held = impl_->repair_memory ? impl_->options.memory_limit / 2 : 0;
+  return own - held + (impl_->repairer ? impl_->repairer->memory_in_use() : 0);
 }
 
 std::uint64_t VulkanBackend::max_chunk_points(const JobPlan& plan) const {

@@ -36,6 +36,9 @@ class VulkanBackend final : public Backend {
   // Whether the inputs and outputs are in device-local memory, with staging copies
   // (VulkanOptions::buffers).
   bool device_local_buffers() const;
+  // The bytes of device memory allocated now, the repairs' own backend's included: at most
+  // VulkanOptions::memory_limit where one is set.
+  std::uint64_t memory_in_use() const;
 
  private:
   struct Impl;
