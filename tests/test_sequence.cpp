@@ -1,9 +1,11 @@
 // Sequences of reaches: junction gaps under both frames, joint continuity at object-hand
 // junctions, the blend, the demo choice, the objects file, and the sequence BVH as assimp reads it.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <regex>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -480,4 +482,53 @@ TEST_CASE("sequence --body-frame N poses the body as frame N of --skeleton", "[c
   }
   CHECK(converged > 0);
   CHECK(miss < 1e-4);
+}
+
+TEST_CASE("sequence repairs, on by default, converge more frames and keep the velocity bound",
+          "[cpu][sequence]") {
+  // Ten objects within 0.6 m of the built-in human's right shoulder, some out of reach: with
+  // repairs (the default, --ik-repairs 8) frames that --ik-repairs 0 leaves limit-bound converge,
+  // and every frame, the junctions between reaches included, stays within the velocity bound.
+  const TempDir dir;
+  const nlohmann::json objects = nlohmann::json::parse(
+      R"([{"position": [-0.49, 1.4, -0.06]}, {"position": [-0.15, 1.94, -0.14]},
+          {"position": [-0.53, 1.34, -0.01]}, {"position": [-0.52, 1.09, -0.34]},
+          {"position": [0.21, 1.48, 0.17]}, {"position": [-0.65, 1.21, 0.27]},
+          {"position": [0.05, 1.93, -0.09]}, {"position": [0.2, 1.61, -0.24]},
+          {"position": [-0.19, 1.52, -0.56]}, {"position": [-0.51, 1.77, -0.1]}])");
+  const fs::path file =
+      write_text(dir / "objects.json",
+                 nlohmann::json{{"format", "massreach.sequence/1"}, {"objects", objects}}.dump());
+  ChainModel chain = make_chain(default_human(), "(built-in)", "RightArm", "RightHand_end");
+  apply_default_limits(chain, default_human());
+  const std::size_t dofs = chain.dofs.size();
+  std::array<std::int64_t, 2> converged{};
+  for (const int repairs : {0, 8}) {
+    INFO("repairs " << repairs);
+    const fs::path out = dir / ("seq" + std::to_string(repairs));
+    std::vector<std::string> args{"sequence", "--objects",   file.string(),
+                                  "--frame",  "object-hand", "--backend",
+                                  "cpu",      "--out",       out.string()};
+    if (repairs == 0) args.insert(args.end(), {"--ik-repairs", "0"});
+    const CliRun run = run_cli(args);
+    INFO(run.output);
+    REQUIRE(run.exit_code == 0);
+    const nlohmann::json clips = nlohmann::json::parse(read_text(out / "clips.json"));
+    CHECK(clips["job"]["ik_settings"]["repairs"] == repairs);
+    const double frame_time = clips["clips"][0]["frame_time"];
+    const NpyArray status = read_npy(out / "ik_status.npy");
+    converged[repairs > 0] = std::count(status.bytes().begin(), status.bytes().end(), 0);
+    const NpyArray joints = read_npy(out / "joints.npy");
+    REQUIRE(joints.shape == std::vector<std::uint64_t>{status.shape[0], dofs});
+    std::size_t broken = 0;
+    const std::span<const float> q = joints.floats();
+    for (std::size_t f = 1; f < status.shape[0]; ++f) {
+      for (std::size_t k = 0; k < dofs; ++k) {
+        const double step = std::abs(double(q[f * dofs + k]) - double(q[(f - 1) * dofs + k]));
+        broken += step > chain.dofs[k].max_velocity * frame_time + 1e-5;  // float rounding
+      }
+    }
+    CHECK(broken == 0);
+  }
+  CHECK(converged[1] > converged[0]);
 }
