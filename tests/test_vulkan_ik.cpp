@@ -263,6 +263,11 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
+// How many frames of a run converged.
+std::int64_t converged_frames(const IkOutputs& o) {
+  return std::count(o.status.begin(), o.status.end(), std::uint8_t(IkStatus::Converged));
+}
+
 // Every output array of two runs, byte for byte.
 void check_same_bytes(const IkOutputs& a, const IkOutputs& b) {
   const auto same = [](const std::vector<float>& x, const std::vector<float>& y) {
@@ -295,17 +300,15 @@ TEST_CASE(
   staged.buffers = VulkanOptions::Buffers::DeviceLocal;
   VulkanBackend device_local(staged);
   for (JobPlan& plan : plans) {
-    const auto converged = [](const IkOutputs& o) {
-      return std::count(o.status.begin(), o.status.end(), 0);
-    };
     plan.ik->settings.repairs = 0;
     const IkOutputs forward = run_all(whole, plan);
     plan.ik->settings.repairs = IkSettings{}.repairs;
     const IkOutputs one = run_all(whole, plan);
     const IkOutputs many = run_all(chunked, plan);
     const IkOutputs staged_out = run_all(device_local, plan);
-    INFO("converged without repairs " << converged(forward) << ", with " << converged(one));
-    CHECK(converged(one) > converged(forward));
+    INFO("converged without repairs " << converged_frames(forward) << ", with "
+                                      << converged_frames(one));
+    CHECK(converged_frames(one) > converged_frames(forward));
     CHECK(many.chunks > 1);
     // Against the reference by --verify's rules, the repaired frames included.
     const Agreement a = compare_with_reference(plan, one);
@@ -345,10 +348,7 @@ TEST_CASE("GPU repairs under a memory limit stay within it and write the same by
   // The repairs ran: without them fewer frames converge.
   plan.ik->settings.repairs = 0;
   const IkOutputs forward = run_all(unlimited, plan);
-  const auto converged = [](const IkOutputs& o) {
-    return std::count(o.status.begin(), o.status.end(), 0);
-  };
-  CHECK(converged(capped_run) > converged(forward));
+  CHECK(converged_frames(capped_run) > converged_frames(forward));
 }
 
 TEST_CASE(

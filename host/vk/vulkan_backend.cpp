@@ -538,7 +538,7 @@ struct VulkanBackend::Impl {
       repair_memory.reset();
     } else if (!repair_memory) {
       try {
-        repair_memory.emplace(context, options.memory_limit / 2);
+        repair_memory.emplace(context, repair_memory_limit());
       } catch (const DeviceOutOfMemory& e) {
         throw DeviceOutOfMemory(e.call(),
                                 e.result() +
@@ -735,6 +735,10 @@ struct VulkanBackend::Impl {
     return plan;
   }
 
+  // The repairs' own backend's part of VulkanOptions::memory_limit (0: no limit), held for it in
+  // this one's context (repair_memory) from the job's sizing on.
+  std::uint64_t repair_memory_limit() const { return options.memory_limit / 2; }
+
   // Solves the stretches on `repairer` (a backend of its own: this one's slots hold the chunk
   // under repair and the one before it, which the caller may still be writing) into `postures`
   // (dofs per frame) and `solves`, stretch after stretch in the order given, each in its solving
@@ -748,7 +752,7 @@ struct VulkanBackend::Impl {
                                              std::vector<FrameSolve>& solves) {
     if (!repairer) {
       VulkanOptions own = options;
-      if (options.memory_limit > 0) own.memory_limit = options.memory_limit / 2;  // repair_memory
+      own.memory_limit = repair_memory_limit();
       repairer = std::make_unique<VulkanBackend>(own);
     }
     const std::size_t dofs = job.ik->chain.dofs.size();
@@ -1046,7 +1050,7 @@ std::string VulkanBackend::device_name() const {
 std::uint64_t VulkanBackend::memory_in_use() const {
   const std::uint64_t own = impl_->context.allocated();
   // The part held for the repairer is its allocations' limit, not an allocation.
-  const std::uint64_t held = impl_->repair_memory ? impl_->options.memory_limit / 2 : 0;
+  const std::uint64_t held = impl_->repair_memory ? impl_->repair_memory_limit() : 0;
   return own - held + (impl_->repairer ? impl_->repairer->memory_in_use() : 0);
 }
 
