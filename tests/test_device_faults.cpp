@@ -46,4 +46,20 @@ TEST_CASE("a memory limit below the job's needs: chunks shrink, the result is th
   CHECK_THAT(starved.output, Catch::Contains("memory limit of 1000 bytes"));
   CHECK_FALSE(fs::exists(dir / "none"));
   CHECK_FALSE(fs::exists(dir / "none.partial"));
+
+  // Inputs that fit the limit but not the half that repairs leave the job: the error says so
+  // and how to give the job all of it; without repairs that hint is not given.
+  for (const std::string repairs : {"8", "0"}) {
+    args = job;
+    args.insert(args.end(), {"--memory-limit", "20000", "--ik-repairs", repairs, "--out",
+                             (dir / ("half-" + repairs)).string()});
+    const auto halved = run_cli(args);
+    INFO(halved.output);
+    CHECK(halved.exit_code == 1);
+    CHECK_THAT(halved.output, Catch::Contains("memory limit of 20000 bytes"));
+    CHECK((halved.output.find("that repairs hold for their own buffers") != std::string::npos) ==
+          (repairs == "8"));
+    CHECK_FALSE(fs::exists(dir / ("half-" + repairs)));
+    CHECK_FALSE(fs::exists(dir / ("half-" + repairs + ".partial")));
+  }
 }
