@@ -447,6 +447,67 @@ TEST_CASE("a warm start within tolerance costs no iteration", "[cpu][ik]") {
   CHECK(q == start);
 }
 
+// A descent that never converges and records where each of search()'s starts begins.
+struct RecordingDescent {
+  std::size_t dofs = 0;
+  std::vector<std::vector<double>> starts;
+  void at(const double*) {}
+  double run(const double* q, std::uint32_t& iterations, bool& converged) {
+    starts.emplace_back(q, q + dofs);
+    ++iterations;
+    converged = false;
+    return 1.0;
+  }
+};
+
+TEST_CASE("the rest start is not run again from where the warm start began", "[cpu][ik]") {
+  const ChainModel chain = human_arm();
+  const std::size_t n = chain.dofs.size();
+  const IkSettings settings;
+  detail::Box<double> box;
+  std::array<double, kMaxChainDofs> rest{};
+  for (std::size_t k = 0; k < n; ++k) {
+    box.lower[k] = chain.dofs[k].lower;
+    box.upper[k] = chain.dofs[k].upper;
+    rest[k] = chain.dofs[k].rest;
+  }
+  const auto run_search = [&](const std::array<double, kMaxChainDofs>& anchor,
+                              std::uint32_t& budget) {
+    RecordingDescent descent{n, {}};
+    std::array<double, kMaxChainDofs> q = anchor;
+    std::uint32_t iterations = 0;
+    bool converged = true;
+    detail::search(chain, settings, box, anchor, /*retry=*/true, q.data(), descent, iterations,
+                   budget, converged);
+    CHECK_FALSE(converged);
+    CHECK(iterations == descent.starts.size());
+    return descent.starts;
+  };
+  const auto posture = [n](const std::array<double, kMaxChainDofs>& a) {
+    return std::vector<double>(a.begin(), a.begin() + std::ptrdiff_t(n));
+  };
+  const std::uint32_t full = kIkRestartBudget;
+  // A clip's first frame starts at rest: the rest start would repeat the warm start's descent.
+  std::uint32_t budget = full;
+  const std::vector<std::vector<double>> from_rest = run_search(rest, budget);
+  REQUIRE(from_rest.size() == 1 + kIkSeedStarts);
+  CHECK(from_rest[0] == posture(rest));
+  for (std::size_t s = 1; s < from_rest.size(); ++s) CHECK(from_rest[s] != posture(rest));
+  // Charged as if it had run, so the clip's later frames keep the budget they had.
+  CHECK(budget == full - (1 + kIkSeedStarts) * settings.max_iterations);
+
+  // From elsewhere the rest start runs, second.
+  std::array<double, kMaxChainDofs> elsewhere = rest;
+  elsewhere[0] += 0.1;
+  budget = full;
+  const std::vector<std::vector<double>> from_elsewhere = run_search(elsewhere, budget);
+  REQUIRE(from_elsewhere.size() == 2 + kIkSeedStarts);
+  CHECK(from_elsewhere[0] == posture(elsewhere));
+  CHECK(from_elsewhere[1] == posture(rest));
+  CHECK(std::equal(from_elsewhere.begin() + 2, from_elsewhere.end(), from_rest.begin() + 1));
+  CHECK(budget == full - (1 + kIkSeedStarts) * settings.max_iterations);
+}
+
 TEST_CASE("a warm start outside the limits is clamped into them", "[cpu][ik]") {
   const ChainModel chain = human_arm();
   std::vector<double> q{5.0, -5.0, 5.0, 5.0, -5.0, 5.0, -5.0};
