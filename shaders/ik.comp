@@ -118,10 +118,10 @@ const uint SUSPENDED = 6u;  // the clip stops before frame f, for a later dispat
 // the clip's restart budget lasts and no start converged), or the frame's end, restoring the
 // best posture if a later start left q elsewhere. Each restart takes max_iterations from the
 // budget, whatever it used.
-void end_start(float err, bool converged, float q[DOFS], bool retry, float lower[DOFS],
-               float upper[DOFS], float anchor[DOFS], inout uint start, inout uint restart_budget,
-               inout float best[DOFS], inout float best_err, inout bool best_converged,
-               inout bool last_is_best, out uint mode) {
+void end_start(float err, bool converged, float q[DOFS], bool retry, bool first_frame,
+               inout uint start, inout uint restart_budget, inout float best[DOFS],
+               inout float best_err, inout bool best_converged, inout bool last_is_best,
+               out uint mode) {
   if (start > 0u) restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
   last_is_best = start == 0u || err < best_err * (1.0 - IK_TIE_RELATIVE);
   if (last_is_best) {
@@ -130,18 +130,14 @@ void end_start(float err, bool converged, float q[DOFS], bool retry, float lower
     for (uint k = 0u; k < DOFS; ++k) best[k] = q[k];
   }
   ++start;
-  // The rest posture where start 0 began (a clip's first frame starts at rest) would repeat its
-  // descent exactly, and lose the tie: charged as run, not run (search() in ik_solver.hpp).
-  if (start == 1u && !best_converged && retry && restart_budget != 0u) {
-    bool repeats = true;
-    for (uint k = 0u; k < DOFS; ++k) {
-      repeats = repeats && ik_start_value(1u, k, lower[k], upper[k]) == anchor[k];
-    }
-    if (repeats) {
-      restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
-      last_is_best = false;
-      ++start;
-    }
+  // On a clip's first frame start 0 began at the rest posture within the limits, where start 1
+  // would repeat its descent exactly and lose the tie: charged as run, not run (as search() in
+  // ik_solver.hpp skips it wherever a warm start lies there; elsewhere it changes nothing but the
+  // work, so the kernel tests only the case that needs no comparison).
+  if (first_frame && start == 1u && !best_converged && retry && restart_budget != 0u) {
+    restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
+    last_is_best = false;
+    ++start;
   }
   bool again = !best_converged && start < 2u + IK_SEED_STARTS && retry && restart_budget != 0u;
   mode = again ? RESTART : (last_is_best ? FINISH : RESTORE);
@@ -373,8 +369,8 @@ void solve_queue() {
             stalled = false;
             mode = DESCEND;
             if (!ik_pose_descending(residual, step, stalled)) {
-              end_start(residual.weighted, residual.converged, q, retry, lower, upper, anchor,
-                        start, restart_budget, best, best_err, best_converged, last_is_best, mode);
+              end_start(residual.weighted, residual.converged, q, retry, f == 0u, start,
+                        restart_budget, best, best_err, best_converged, last_is_best, mode);
             }
           }
           if (mode != FINISH) break;
@@ -467,7 +463,7 @@ void solve_queue() {
             mode = FINISH;
           }
           if (mode == DESCEND && !ik_pose_descending(residual, step, stalled)) {
-            end_start(residual.weighted, residual.converged, q, retry, lower, upper, anchor, start,
+            end_start(residual.weighted, residual.converged, q, retry, f == 0u, start,
                       restart_budget, best, best_err, best_converged, last_is_best, mode);
           }
           // The exits close the body: every lane has a step to take on entry, and lavapipe runs
