@@ -4,7 +4,6 @@
 #include <array>
 #include <cstdio>
 #include <cstring>
-#include <map>
 #include <string>
 
 #include "cpu/repair.hpp"
@@ -30,10 +29,6 @@ constexpr vk::DeviceSize ik_bytes_per_point(std::uint64_t dofs, bool oriented) {
 }
 // Two chunk slots used alternately, so a caller may write chunk k out while k+1 is computed.
 constexpr std::uint32_t kSlots = 2;
-// repair_on_gpu's anchors per round, counting those solved ahead of need, and the most one clip
-// has solved ahead in a round.
-constexpr std::size_t kSpeculativeAnchors = 4096;
-constexpr std::size_t kAnchorsAhead = 16;
 constexpr std::uint32_t kPreferredGpuWorkGroupSize = 64;
 // ik.comp's lanes take clips while their subgroup's loop passes stay below this: half of
 // lavapipe's 65535 per invocation, the other half left to the clips in hand.
@@ -680,13 +675,6 @@ struct VulkanBackend::Impl {
     return result;
   }
 
-  // A repair's two stretches at one anchor frame, each in its solving order: the backward one's
-  // `backward` frames (the anchor first), then the forward one's (the anchor first again).
-  struct SolvedRepair {
-    std::vector<double> postures;  // dofs per frame
-    std::vector<FrameSolve> solves;
-    std::size_t backward = 0;
-  };
   // One clip of a chunk under repair: its targets and results in double, and where it stands.
   struct ClipRepair {
     std::uint64_t at = 0;  // its first point in the chunk
@@ -698,12 +686,6 @@ struct VulkanBackend::Impl {
     std::vector<FrameSolve> solves;
     repair::Cursor cursor;
     bool changed = false;
-    // What the GPU solved for the clip's repairs, by anchor frame. An anchor is solved from rest
-    // within the limits alone and its stretches from it, so both depend on the frame alone: one
-    // solved ahead of need (speculatively) is still right whatever splices come before it.
-    std::vector<std::int8_t>
-        anchor_converged;  // by frame: -1 not solved yet, 0 failed, 1 converged
-    std::map<std::size_t, SolvedRepair> solved;
   };
   // Frames of a clip under repair, in the order a stretch solves them: `count` frames from
   // `first`, `step` (+1 or -1) apart, the first from rest within the limits alone.
@@ -806,10 +788,10 @@ struct VulkanBackend::Impl {
   }
 
   // The repairs of solve_clip (repair_clip) for the chunk's clips with a frame the forward pass
-  // missed, their stretches solved on the GPU: in rounds, each trying the next repair of every
-  // clip that has one left, first the anchors alone (and some a clip may need after them), then
-  // the backward and forward stretches of those that converged, spliced on the host
-  // (repair::splice). The outputs of a chunk that has any are copied to the host first.
+  // missed, their stretches solved on the GPU: in rounds, each trying one repair of every clip
+  // that has one left, first the anchors alone, then the backward and forward stretches of the
+  // anchors that converged, spliced on the host (repair::splice). The outputs of a chunk that has
+  // any are copied to the host first.
   void repair_on_gpu(const JobPlan& job, ClipRange range, std::uint64_t base, ChunkResult& result) {
     const RetargetPlan& plan = job.retarget;
     const std::span<std::uint8_t> statuses = chunks->statuses[slot];
@@ -846,113 +828,56 @@ struct VulkanBackend::Impl {
 
     const double reach = chain_reach(chain);
     const std::vector<double> rest = rest_posture(chain);
-    const std::uint32_t budget = job.ik->settings.repairs;
     std::vector<double> spliced;
     std::vector<FrameSolve> spliced_solves;
-    // A clip's repairs as far as what is solved allows: the frame whose anchor or stretches it
-    // needs next, or its frame count when it has tried all it will.
-    enum class Wants { Nothing, Anchor, Stretches };
-    struct Need {
-      Wants what = Wants::Nothing;
-      std::size_t at = 0;
-    };
-    const auto advance = [&](ClipRepair& c) -> Need {
-      for (;;) {
-        const std::size_t at = c.cursor.candidate(c.targets, c.solves, budget, reach);
-        if (at == c.solves.size()) return {};
-        if (c.anchor_converged[at] < 0) return {Wants::Anchor, at};
-        if (c.anchor_converged[at] == 0) {
-          c.cursor.anchor_failed(c.targets[at]);
-          continue;
-        }
-        const auto found = c.solved.find(at);
-        if (found == c.solved.end()) return {Wants::Stretches, at};
-        const SolvedRepair& r = found->second;
-        // Frame f of the clip is frame at - f of the backward stretch, f - at of the forward one.
-        const auto from_stretch = [&](bool backward) {
-          return [&, backward](std::size_t f, std::span<double> out) {
-            const std::size_t i = backward ? at - f : r.backward + f - at;
-            std::copy_n(r.postures.begin() + std::ptrdiff_t(i * dofs), dofs, out.begin());
-            return r.solves[i];
-          };
-        };
-        const FrameSolve& anchor = r.solves[0];
-        if (anchor.status == IkStatus::Converged &&
-            repair::splice(chain, c.frame_time, rest, ClipStart::Rest, c.joints, c.solves, at,
-                           std::span<const double>(r.postures).first(dofs), anchor, spliced,
-                           spliced_solves, from_stretch(true), from_stretch(false))) {
-          c.changed = true;
-        }
-        c.cursor.attempted();
-      }
-    };
-    for (ClipRepair& c : clips) c.anchor_converged.assign(c.solves.size(), -1);
-
-    // Rounds: each solves the anchors the clips need, then the stretches of those that converged.
-    // A clip's repairs follow one another, and a round's stretches cost what its longest does
-    // (from round 2 on, one of about a clip's length), so each clip's next anchors are solved in
-    // the same round too, those its cursor would try next were the ones before to fail (most
-    // do): kSpeculativeAnchors per round shared by the clips that want one, from 1 to
-    // kAnchorsAhead each. On bench_ik's hard job (3000 clips) that took the rounds from 20 to 11
-    // and the repairs' time by about a tenth.
-    std::vector<Need> needs(clips.size());
     std::vector<Stretch> anchors, stretches;
+    // What the stretches solved, stretch after stretch (solve_stretches), reused round to round.
     std::vector<double> postures;
     std::vector<FrameSolve> solves;
     for (;;) {
-      std::size_t wanting = 0;
-      for (std::size_t i = 0; i < clips.size(); ++i) {
-        needs[i] = advance(clips[i]);
-        if (needs[i].what == Wants::Anchor) ++wanting;
-      }
       anchors.clear();
-      const std::size_t depth =
-          wanting == 0 ? 0
-                       : std::clamp<std::size_t>(kSpeculativeAnchors / wanting, 1, kAnchorsAhead);
       for (std::size_t i = 0; i < clips.size(); ++i) {
-        if (needs[i].what != Wants::Anchor) continue;
-        const ClipRepair& c = clips[i];
-        repair::Cursor ahead = c.cursor;
-        for (std::size_t at = needs[i].at, n = 0; at < c.solves.size() && n < depth;
-             at = ahead.candidate(c.targets, c.solves, budget, reach)) {
-          if (c.anchor_converged[at] > 0) break;  // its stretches come before any guess
-          if (c.anchor_converged[at] < 0) {
-            anchors.push_back({i, at, 1, 1});
-            ++n;
-          }
-          ahead.anchor_failed(c.targets[at]);
-        }
+        ClipRepair& c = clips[i];
+        const std::size_t at =
+            c.cursor.candidate(c.targets, c.solves, job.ik->settings.repairs, reach);
+        if (at < c.solves.size()) anchors.push_back({i, at, 1, 1});
       }
-      if (!anchors.empty()) {
-        solve_stretches(job, clips, anchors, postures, solves);
-        for (std::size_t k = 0; k < anchors.size(); ++k) {
-          clips[anchors[k].clip].anchor_converged[anchors[k].first] =
-              solves[k].status == IkStatus::Converged ? 1 : 0;
-        }
-        for (std::size_t i = 0; i < clips.size(); ++i) {
-          if (needs[i].what == Wants::Anchor) needs[i] = advance(clips[i]);
-        }
-      }
+      if (anchors.empty()) break;
+      solve_stretches(job, clips, anchors, postures, solves);
       stretches.clear();
-      for (std::size_t i = 0; i < clips.size(); ++i) {
-        if (needs[i].what != Wants::Stretches) continue;
-        const std::size_t at = needs[i].at;
-        stretches.push_back({i, at, -1, at + 1});
-        stretches.push_back({i, at, 1, clips[i].solves.size() - at});
+      for (std::size_t k = 0; k < anchors.size(); ++k) {
+        ClipRepair& c = clips[anchors[k].clip];
+        const std::size_t at = anchors[k].first;
+        if (solves[k].status == IkStatus::Converged) {  // anchors are one frame each
+          stretches.push_back({anchors[k].clip, at, -1, at + 1});
+          stretches.push_back({anchors[k].clip, at, 1, c.solves.size() - at});
+        } else {
+          c.cursor.anchor_failed(c.targets[at]);
+        }
       }
-      if (stretches.empty()) {
-        if (anchors.empty()) break;
-        continue;
-      }
+      if (stretches.empty()) continue;
       const std::vector<std::uint64_t> first =
           solve_stretches(job, clips, stretches, postures, solves);
       for (std::size_t k = 0; k < stretches.size(); k += 2) {
-        SolvedRepair& r = clips[stretches[k].clip].solved[stretches[k].first];
-        r.backward = stretches[k].count;
-        r.postures.assign(postures.begin() + std::ptrdiff_t(first[k] * dofs),
-                          postures.begin() + std::ptrdiff_t(first[k + 2] * dofs));
-        r.solves.assign(solves.begin() + std::ptrdiff_t(first[k]),
-                        solves.begin() + std::ptrdiff_t(first[k + 2]));
+        ClipRepair& c = clips[stretches[k].clip];
+        const std::size_t at = stretches[k].first;
+        // Frame f of the clip is frame at - f of the backward stretch, f - at of the forward one.
+        const auto from_stretch = [&](std::size_t s, bool backward) {
+          return [&, s, backward](std::size_t f, std::span<double> out) {
+            const std::uint64_t i = first[s] + (backward ? at - f : f - at);
+            std::copy_n(postures.begin() + std::ptrdiff_t(i * dofs), dofs, out.begin());
+            return solves[i];
+          };
+        };
+        const FrameSolve& anchor = solves[first[k]];
+        if (anchor.status == IkStatus::Converged &&
+            repair::splice(chain, c.frame_time, rest, ClipStart::Rest, c.joints, c.solves, at,
+                           std::span<const double>(postures).subspan(first[k] * dofs, dofs), anchor,
+                           spliced, spliced_solves, from_stretch(k, true),
+                           from_stretch(k + 1, false))) {
+          c.changed = true;
+        }
+        c.cursor.attempted();
       }
     }
 
