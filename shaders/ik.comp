@@ -385,17 +385,23 @@ void solve_queue() {
 
         // Steps: each trip does one FK per lane, of the posture its own state asks for (a
         // descent's trial, a restart's start, or the frame's best restored). A lane whose frame
-        // is solved waits for the next phase, which comes once a quarter (orientation-aware) or
-        // half (position-only) of the subgroup's lanes (at least one) wait: the transitions (the
-        // output stores, the next target's load) run once per phase instead of on every trip
-        // (lavapipe runs them under a mask whether a lane needs them or not), while the other
-        // lanes go on with their own frames and starts. Measured with bench_ik (lavapipe),
-        // frame-solves per CPU second: friendly-orientation over the frame loop's with a phase
-        // once an eighth, a quarter or half of the lanes wait, 1.96x, 1.94x, 1.89x with 8 lanes;
-        // 2.06x, 2.19x, 2.10x with 16; all 8 lanes of 8 was slower than 4. Position-only, with
-        // the queue and 16 lanes, half against a quarter: friendly 1.10x, hard 1.02x.
+        // is solved waits for the next phase: the transitions (the output stores, the next
+        // target's load) run once per phase instead of on every trip (lavapipe runs them under a
+        // mask whether a lane needs them or not), while the other lanes go on with their own
+        // frames and starts. Orientation-aware, the phase comes once a quarter of the subgroup's
+        // lanes (at least one) wait; position-only, once the trips the waiting lanes have spent
+        // waiting add up to two per lane of the subgroup (a phase costs about that), so that a
+        // phase waits longer for lanes about to finish when many are waiting and the waits cost
+        // little. Measured with bench_ik (lavapipe), frame-solves per CPU second:
+        // friendly-orientation over the frame loop's with a phase once an eighth, a quarter or
+        // half of the lanes wait, 1.96x, 1.94x, 1.89x with 8 lanes; 2.06x, 2.19x, 2.10x with 16;
+        // all 8 lanes of 8 was slower than 4. Position-only, with the queue and 16 lanes, half
+        // against a quarter: friendly 1.10x, hard 1.02x; waits adding up to two trips a lane
+        // against half: friendly 1.28x, hard 1.01x (one trip: 1.22x, 0.96x; three: 1.16x, 0.94x;
+        // three quarters of the lanes waiting: 1.09x, 0.90x).
         const uint lanes = subgroupBallotBitCount(subgroupBallot(true));
-        const uint enough = max(1u, ORIENTED ? lanes / 4u : lanes / 2u);
+        const uint enough = max(1u, ORIENTED ? lanes / 4u : 2u * lanes);
+        uint waited = 0u;  // position-only: the trips the waiting lanes have waited in all
         for (;;) {
           float trial[DOFS];
           uint freeze_passes;
@@ -469,7 +475,9 @@ void solve_queue() {
           // The exits close the body: every lane has a step to take on entry, and lavapipe runs
           // a loop's body once more under an empty mask when every lane leaves it at the top.
           if (mode == FINISH) break;
-          if (lanes - subgroupBallotBitCount(subgroupBallot(true)) >= enough) break;
+          const uint waiting = lanes - subgroupBallotBitCount(subgroupBallot(true));
+          waited += waiting;
+          if ((ORIENTED ? waiting : waited) >= enough) break;
         }
         if (SUSPENDABLE) passes = subgroupMax(passes);
       }
