@@ -8,12 +8,13 @@
 //           joint, the point at distance R towards it (the arm stretches toward it);
 //   q     = clamp(q, lower, upper); the box = the limits, narrowed after a clip's first frame to
 //           q +- max_velocity step_time (the velocity bound); anchor = q.
-//   starts, in order: q, rest, kIkSeedStarts fixed postures (seed_start), each clamped into the
-//   box; each runs `descend` (below) until the aim is within tolerance; the posture with the
-//   smallest error is kept (the earliest on ties within kIkTieRelative). Restarts only within the
-//   aim radius, only while the clip's restart budget (kIkRestartBudget iterations, each restart
-//   charged max_iterations) lasts, and not while the target is within kIkRetryTravel reach of the
-//   last target whose restarts all failed (RestartState).
+//   starts, in order: q, rest (charged but not run where it is q), kIkSeedStarts fixed postures
+//   (seed_start), each clamped into the box; each runs `descend` (below) until the aim is within
+//   tolerance; the posture with the smallest error is kept (the earliest on ties within
+//   kIkTieRelative). Restarts only within the aim radius, only while the clip's restart budget
+//   (kIkRestartBudget iterations, each restart charged max_iterations) lasts, and not while the
+//   target is within kIkRetryTravel reach of the last target whose restarts all failed
+//   (RestartState).
 //   descend: one FK + Jacobian; err = |aim - effector|.
 //   while err > tolerance and iterations < max_iterations:
 //     e    = aim - effector, clamped to length kErrorClamp reach (Buss: big jumps in stages);
