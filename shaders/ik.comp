@@ -130,16 +130,17 @@ void end_start(float err, bool converged, float q[DOFS], bool retry, bool first_
     for (uint k = 0u; k < DOFS; ++k) best[k] = q[k];
   }
   ++start;
+  bool again = !best_converged && start < 2u + IK_SEED_STARTS && retry && restart_budget != 0u;
   // On a clip's first frame start 0 began at the rest posture within the limits, where start 1
   // would repeat its descent exactly and lose the tie: charged as run, not run (as search() in
   // ik_solver.hpp skips it wherever a warm start lies there; elsewhere it changes nothing but the
   // work, so the kernel tests only the case that needs no comparison).
-  if (first_frame && start == 1u && !best_converged && retry && restart_budget != 0u) {
+  if (again && first_frame && start == 1u) {
     restart_budget -= min(restart_budget, IK_CHAIN.max_iterations);
     last_is_best = false;
     ++start;
+    again = restart_budget != 0u;  // start 2 is a seed; the other conditions still hold
   }
-  bool again = !best_converged && start < 2u + IK_SEED_STARTS && retry && restart_budget != 0u;
   mode = again ? RESTART : (last_is_best ? FINISH : RESTORE);
 }
 

@@ -566,7 +566,6 @@ T search(const ChainModel& chain, const IkSettings& settings, const Box<T>& box,
          std::uint32_t& iterations, std::uint32_t& restart_budget, bool& converged) {
   const std::size_t n = chain.dofs.size();
   std::array<T, kMaxChainDofs> best{};
-  std::array<T, kMaxChainDofs> first_start{};
   T best_error = T(0);
   bool best_converged = false;
   bool last_is_best = true;
@@ -578,18 +577,20 @@ T search(const ChainModel& chain, const IkSettings& settings, const Box<T>& box,
                                    : seed_start(start - 2, k, box.lower[k], box.upper[k]);
       q[k] = std::clamp(value, box.lower[k], box.upper[k]);
     }
-    if (start == 0) std::copy_n(q, n, first_start.begin());
     // The rest posture where start 0 began (a clip's first frame starts at rest) would repeat its
     // descent exactly, and lose the tie: charged as run, not run.
-    if (start == 1 && std::equal(q, q + n, first_start.begin())) {
-      restart_budget -= std::min(restart_budget, settings.max_iterations);
+    bool repeats = start == 1;
+    for (std::size_t k = 0; k < n && repeats; ++k) {
+      repeats = q[k] == std::clamp(anchor[k], box.lower[k], box.upper[k]);
+    }
+    if (start > 0) restart_budget -= std::min(restart_budget, settings.max_iterations);
+    if (repeats) {
       last_is_best = false;
       continue;
     }
     descent.at(q);
     bool start_converged = false;
     const T error = descent.run(q, iterations, start_converged);
-    if (start > 0) restart_budget -= std::min(restart_budget, settings.max_iterations);
     last_is_best = start == 0 || error < best_error * (T(1) - T(kIkTieRelative));
     if (last_is_best) {
       best_error = error;
