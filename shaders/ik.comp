@@ -10,7 +10,9 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_ballot : require
 #extension GL_KHR_shader_subgroup_vote : require
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #include "layout.h"
+#include "words.glsl"
 
 layout(local_size_x_id = 0) in;
 // The chain's DOF count and rotation axes (2 bits per DOF from bit 0), fixed per pipeline: loops
@@ -44,6 +46,9 @@ layout(std430, set = 0, binding = 3) readonly buffer Chain {
 };
 layout(std430, set = 0, binding = 4) writeonly buffer Joints {
   float joints[];
+};
+layout(std430, set = 0, binding = 4) writeonly buffer JointWords {
+  uint64_t joint_words[];
 };
 // A resumed clip's posture: the joints of its last written frame.
 layout(std430, set = 0, binding = 4) readonly buffer WrittenJoints {
@@ -102,6 +107,24 @@ IkChainGpu ik_chain;
 // values as its hand output): one vec4 per frame from the small, cached demo points, where reading
 // the hand output took three per-lane loads from memory on lavapipe.
 #include "decode.glsl"
+
+// Point p's joints: the 8-byte aligned pairs of its DOFS floats as 64-bit words (words.glsl), an
+// odd DOF count's one float left over at whichever end (the first where p * DOFS is odd, else the
+// last). Four store loops instead of seven for the 7-DOF arm: bench_ik per CPU second 1.03x on the
+// friendly job, 1.15x friendly-orientation, 1.00x hard.
+void store_joints(uint p, float q[DOFS]) {
+  const uint first = p * DOFS;
+  const uint odd = first & 1u;  // 0 where DOFS is even
+  for (uint j = 0u; j < DOFS / 2u; ++j) {
+    const uint k = 2u * j;
+    joint_words[(first + odd) / 2u + j] =
+        odd == 0u ? pair(q[k], q[k + 1u])
+                  : pair(q[min(k + 1u, DOFS - 1u)], q[min(k + 2u, DOFS - 1u)]);
+  }
+  if (DOFS % 2u == 1u) {
+    joints[odd == 0u ? first + DOFS - 1u : first] = odd == 0u ? q[DOFS - 1u] : q[0];
+  }
+}
 
 // A lane's mode between the steps of solve_queue: each step does one FK, of the posture the mode
 // asks for; the phase between the steps finishes and sets up frames.
@@ -319,7 +342,7 @@ void solve_queue() {
                                 : held           ? IK_LIMIT_BOUND
                                                  : IK_ITERATION_CAP;
             const uint p = lane.first + f;
-            for (uint k = 0u; k < DOFS; ++k) joints[p * DOFS + k] = q[k];
+            store_joints(p, q);
             errors[p] = length(goal - effector);
             statuses[p] = status;
             if (ORIENTED) orientation_errors[p] = length(residual.orientation);

@@ -25,6 +25,7 @@
 #extension GL_KHR_shader_subgroup_ballot : require
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 #include "layout.h"
+#include "words.glsl"
 
 layout(local_size_x_id = 0) in;
 // Four-point groups per lane per block of frames: a block is gl_SubgroupSize * 4 * GROUPS_PER_LANE
@@ -55,11 +56,6 @@ layout(push_constant) uniform Push {
 };
 
 #include "decode.glsl"
-
-// Two floats as one 64-bit word, the low one first in memory: the same bytes as the two floats.
-uint64_t pair(float low, float high) {
-  return packUint2x32(uvec2(floatBitsToUint(low), floatBitsToUint(high)));
-}
 
 // Whether the subgroup can share reads by broadcast: all of its lanes exist, at least eight (one
 // per word of half a TargetFrameGpu).

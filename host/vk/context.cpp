@@ -349,7 +349,7 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
       }
       info.subgroup_size = subgroups.subgroupSize;
       if (!compute_family(pd.getQueueFamilyProperties())) why_not = "no compute queue";
-      // retarget.comp stores 64-bit words.
+      // retarget.comp and ik.comp store 64-bit words.
       if (pd.getFeatures().shaderInt64 != VK_TRUE) why_not = "no shaderInt64";
       // ik.comp's queue and phases.
       const vk::SubgroupFeatureFlags needed =
@@ -406,7 +406,7 @@ Context::Context(const VulkanOptions& options)
   const float priority = 1.0f;
   const vk::DeviceQueueCreateInfo queue_info{
       .queueFamilyIndex = queue_family_, .queueCount = 1, .pQueuePriorities = &priority};
-  const vk::PhysicalDeviceFeatures features{.shaderInt64 = VK_TRUE};  // for retarget.comp
+  const vk::PhysicalDeviceFeatures features{.shaderInt64 = VK_TRUE};  // retarget.comp, ik.comp
   const vk::DeviceCreateInfo create_info{
       .queueCreateInfoCount = 1,
       .pQueueCreateInfos = &queue_info,
