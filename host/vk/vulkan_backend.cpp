@@ -788,10 +788,10 @@ struct VulkanBackend::Impl {
   }
 
   // The repairs of solve_clip (repair_clip) for the chunk's clips with a frame the forward pass
-  // missed, their stretches solved on the GPU: in rounds, each trying one repair of every clip
-  // that has one left, first the anchors alone, then the backward and forward stretches of the
-  // anchors that converged, spliced on the host (repair::splice). The outputs of a chunk that has
-  // any are copied to the host first.
+  // missed, their anchors and stretches solved on the GPU in rounds, each round one step of
+  // every clip with a repair under way (its next anchor, or the backward and forward stretches
+  // of the anchor that converged in the round before), spliced on the host (repair::splice). The
+  // outputs of a chunk that has any are copied to the host first.
   void repair_on_gpu(const JobPlan& job, ClipRange range, std::uint64_t base, ChunkResult& result) {
     const RetargetPlan& plan = job.retarget;
     const std::span<std::uint8_t> statuses = chunks->statuses[slot];
@@ -830,37 +830,41 @@ struct VulkanBackend::Impl {
     const std::vector<double> rest = rest_posture(chain);
     std::vector<double> spliced;
     std::vector<FrameSolve> spliced_solves;
-    std::vector<Stretch> anchors, stretches;
+    // Each round solves one step of every clip with a repair under way: the anchor of its next
+    // repair, or the two stretches of an anchor that converged in the round before. A clip's
+    // steps keep their order, so its result is the same as with anchors and stretches in rounds
+    // of their own; its next anchor, after a failed anchor or a splice, goes in the next round.
+    std::vector<Stretch> round, next;
     // What the stretches solved, stretch after stretch (solve_stretches), reused round to round.
     std::vector<double> postures;
     std::vector<FrameSolve> solves;
-    for (;;) {
-      anchors.clear();
-      for (std::size_t i = 0; i < clips.size(); ++i) {
-        ClipRepair& c = clips[i];
-        const std::size_t at =
-            c.cursor.candidate(c.targets, c.solves, job.ik->settings.repairs, reach);
-        if (at < c.solves.size()) anchors.push_back({i, at, 1, 1});
-      }
-      if (anchors.empty()) break;
-      solve_stretches(job, clips, anchors, postures, solves);
-      stretches.clear();
-      for (std::size_t k = 0; k < anchors.size(); ++k) {
-        ClipRepair& c = clips[anchors[k].clip];
-        const std::size_t at = anchors[k].first;
-        if (solves[k].status == IkStatus::Converged) {  // anchors are one frame each
-          stretches.push_back({anchors[k].clip, at, -1, at + 1});
-          stretches.push_back({anchors[k].clip, at, 1, c.solves.size() - at});
-        } else {
-          c.cursor.anchor_failed(c.targets[at]);
+    const auto next_anchor = [&](std::size_t i) {
+      ClipRepair& c = clips[i];
+      const std::size_t at =
+          c.cursor.candidate(c.targets, c.solves, job.ik->settings.repairs, reach);
+      if (at < c.solves.size()) next.push_back({i, at, 1, 1});
+    };
+    for (std::size_t i = 0; i < clips.size(); ++i) next_anchor(i);
+    while (!next.empty()) {
+      round.swap(next);
+      next.clear();
+      const std::vector<std::uint64_t> first = solve_stretches(job, clips, round, postures, solves);
+      // An anchor is one frame solved forward; a repair's stretches are a pair, the backward one
+      // first.
+      for (std::size_t k = 0; k < round.size();) {
+        ClipRepair& c = clips[round[k].clip];
+        const std::size_t at = round[k].first;
+        if (round[k].step > 0) {
+          if (solves[first[k]].status == IkStatus::Converged) {
+            next.push_back({round[k].clip, at, -1, at + 1});
+            next.push_back({round[k].clip, at, 1, c.solves.size() - at});
+          } else {
+            c.cursor.anchor_failed(c.targets[at]);
+            next_anchor(round[k].clip);
+          }
+          ++k;
+          continue;
         }
-      }
-      if (stretches.empty()) continue;
-      const std::vector<std::uint64_t> first =
-          solve_stretches(job, clips, stretches, postures, solves);
-      for (std::size_t k = 0; k < stretches.size(); k += 2) {
-        ClipRepair& c = clips[stretches[k].clip];
-        const std::size_t at = stretches[k].first;
         // Frame f of the clip is frame at - f of the backward stretch, f - at of the forward one.
         const auto from_stretch = [&](std::size_t s, bool backward) {
           return [&, s, backward](std::size_t f, std::span<double> out) {
@@ -878,6 +882,8 @@ struct VulkanBackend::Impl {
           c.changed = true;
         }
         c.cursor.attempted();
+        next_anchor(round[k].clip);
+        k += 2;
       }
     }
 
