@@ -50,6 +50,9 @@ layout(std430, set = 0, binding = 4) writeonly buffer Joints {
 layout(std430, set = 0, binding = 4) writeonly buffer JointWords {
   uint64_t joint_words[];
 };
+layout(std430, set = 0, binding = 4) writeonly buffer JointBlocks {
+  u64vec2 joint_blocks[];
+};
 // A resumed clip's posture: the joints of its last written frame.
 layout(std430, set = 0, binding = 4) readonly buffer WrittenJoints {
   float written_joints[];
@@ -108,12 +111,46 @@ IkChainGpu ik_chain;
 // the hand output took three per-lane loads from memory on lavapipe.
 #include "decode.glsl"
 
-// Point p's joints: the 8-byte aligned pairs of its DOFS floats as 64-bit words (words.glsl), an
-// odd DOF count's one float left over at whichever end (the first where p * DOFS is odd, else the
-// last). Four store loops instead of seven for the 7-DOF arm: bench_ik per CPU second 1.03x on the
-// friendly job, 1.15x friendly-orientation, 1.00x hard.
+// The row's joint at offset a0, a1, a2 or a3 as r is 0 to 3, each offset a constant once inlined:
+// three selects, not an indexed private array. (Scalars: SPIRV-Tools' folding of specialization
+// constant vectors, which the validation layer runs, writes invalid SPIR-V.)
+float joint_at(float q[DOFS], uint r, uint a0, uint a1, uint a2, uint a3) {
+  const uint last = DOFS - 1u;
+  return r == 0u   ? q[min(a0, last)]
+         : r == 1u ? q[min(a1, last)]
+         : r == 2u ? q[min(a2, last)]
+                   : q[min(a3, last)];
+}
+
+// Point p's joints in as few store loops as the row's alignment allows (words.glsl). Where
+// DOFS % 4 == 3 (the 7-DOF arm), every row is one float, one 64-bit word and DOFS / 4 16-byte
+// blocks of two words, in the order where it starts, r floats past 16 bytes, sets: r = 0 blocks,
+// word, float; 1 float, word, blocks; 2 word, blocks, float; 3 float, blocks, word. Otherwise the
+// 8-byte aligned pairs are words and an odd count's one float is left over at whichever end.
+// Measured for the 7-DOF arm with bench_ik, per CPU second: 4 loops (float and words) against 7
+// floats, friendly 1.03x, friendly-orientation 1.15x, hard 1.00x; 3 loops (the blocks) against 4,
+// friendly 1.00-1.04x, friendly-orientation 0.97-1.00x, hard 1.01-1.02x.
 void store_joints(uint p, float q[DOFS]) {
   const uint first = p * DOFS;
+  if (DOFS % 4u == 3u) {
+    const uint r = first & 3u;
+    const uint end = DOFS - 1u;
+    const uint float_at = (r & 1u) == 0u ? end : 0u;
+    const uint word_at = r == 0u ? end - 2u : r == 1u ? 1u : r == 2u ? 0u : end - 1u;
+    const uint block_at = (4u - r) & 3u;
+    joints[first + float_at] = joint_at(q, r, end, 0u, end, 0u);
+    joint_words[(first + word_at) / 2u] =
+        pair(joint_at(q, r, end - 2u, 1u, 0u, end - 1u), joint_at(q, r, end - 1u, 2u, 1u, end));
+    for (uint j = 0u; j < DOFS / 4u; ++j) {
+      float v[4];
+      for (uint i = 0u; i < 4u; ++i) {
+        const uint k = 4u * j + i;
+        v[i] = joint_at(q, r, k, k + 3u, k + 2u, k + 1u);
+      }
+      joint_blocks[(first + block_at) / 4u + j] = u64vec2(pair(v[0], v[1]), pair(v[2], v[3]));
+    }
+    return;
+  }
   const uint odd = first & 1u;  // 0 where DOFS is even
   for (uint j = 0u; j < DOFS / 2u; ++j) {
     const uint k = 2u * j;
