@@ -134,13 +134,13 @@ void store_joints(uint p, float q[DOFS]) {
   const uint first = p * DOFS;
   if (DOFS % 4u == 3u) {
     const uint r = first & 3u;
-    const uint end = DOFS - 1u;
-    const uint float_at = (r & 1u) == 0u ? end : 0u;
-    const uint word_at = r == 0u ? end - 2u : r == 1u ? 1u : r == 2u ? 0u : end - 1u;
+    const uint last = DOFS - 1u;
+    const uint float_at = (r & 1u) == 0u ? last : 0u;
+    const uint word_at = r == 0u ? last - 2u : r == 1u ? 1u : r == 2u ? 0u : last - 1u;
     const uint block_at = (4u - r) & 3u;
-    joints[first + float_at] = joint_at(q, r, end, 0u, end, 0u);
+    joints[first + float_at] = joint_at(q, r, last, 0u, last, 0u);
     joint_words[(first + word_at) / 2u] =
-        pair(joint_at(q, r, end - 2u, 1u, 0u, end - 1u), joint_at(q, r, end - 1u, 2u, 1u, end));
+        pair(joint_at(q, r, last - 2u, 1u, 0u, last - 1u), joint_at(q, r, last - 1u, 2u, 1u, last));
     for (uint j = 0u; j < DOFS / 4u; ++j) {
       float v[4];
       for (uint i = 0u; i < 4u; ++i) {

@@ -1,7 +1,8 @@
 // Floats stored as 64-bit words: lavapipe (llvmpipe 22.3) runs every storage-buffer store as a
-// loop over the subgroup's lanes per component, so a 64-bit component stores two floats per loop
-// (the device needs shaderInt64; the including shader enables
-// GL_EXT_shader_explicit_arithmetic_types_int64). Loads read as 64-bit words measured no faster.
+// loop over the subgroup's lanes with one scalar store per component inside, so a 64-bit
+// component stores two floats and a u64vec2 four in one loop (the device needs shaderInt64; the
+// including shader enables GL_EXT_shader_explicit_arithmetic_types_int64). Loads read as 64-bit
+// words measured no faster.
 #ifndef MASSREACH_WORDS_GLSL
 #define MASSREACH_WORDS_GLSL
 
