@@ -21,6 +21,7 @@
 #include "massreach/clip_order.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/engine.hpp"
+#include "massreach/plan.hpp"
 #include "massreach/vulkan.hpp"
 #include "pose_job.hpp"
 #include "support.hpp"
@@ -260,6 +261,41 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
   CHECK(seen[std::size_t(IkStatus::Converged)] > 0);
   CHECK(seen[std::size_t(IkStatus::Unreachable)] > 0);
   CHECK(seen[std::size_t(IkStatus::LimitBound)] > 0);
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
+TEST_CASE("GPU IK on chains of 2 to 15 DOFs matches the CPU reference on a hard job", "[gpu][ik]") {
+  // ik.comp stores a row of 4n + 3 joints as a float, a 64-bit word and 16-byte blocks, any other
+  // row as 64-bit words and a float left over, each in an order set by where the row starts:
+  // chains of every DOF count modulo 4, the points of each starting at all four alignments. The
+  // arm's object-shoulder job with its own targets: frames out of reach and held by the limits.
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  VulkanBackend backend{VulkanOptions{}};
+  std::vector<JobPlan> plans;  // alive while the backend may keep their inputs
+  plans.reserve(6);
+  for (const auto& [chain, dofs] :
+       std::vector<std::pair<std::string, std::size_t>>{{"RightHand:RightHand_end", 2},
+                                                        {"RightArm:RightForeArm", 3},
+                                                        {"RightForeArm:RightHand_end", 4},
+                                                        {"RightArm:RightHand", 5},
+                                                        {"Chest:RightHand", 10},
+                                                        {"Spine:RightHand_end", 15}}) {
+    JobSpec spec;
+    spec.ik = true;
+    spec.chain = chain;
+    JobPlan& plan = plans.emplace_back(spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 43));
+    plan.ik->chain = load_virtual_human(spec).chain;
+    REQUIRE(plan.ik->chain.dofs.size() == dofs);
+    const IkOutputs gpu = run_all(backend, plan);
+    REQUIRE(gpu.joints.size() == plan.retarget.point_count() * dofs);
+    const Agreement a = compare_with_reference(plan, gpu);
+    print_agreement(chain + ", object-shoulder", backend.device_name(), a);
+    CHECK(a.positions_apart == 0);
+    CHECK(a.residuals_worse * 100 <= a.residual_frames);
+    CHECK(a.status_rate() >= 0.99);
+    CHECK(a.outside_limits == 0);
+    CHECK(a.velocity_broken == 0);
+  }
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
