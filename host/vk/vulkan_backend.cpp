@@ -255,13 +255,6 @@ struct VulkanBackend::Impl {
     // as outputs.
     std::optional<vkx::BufferArena> readback;
     std::array<std::vector<std::uint8_t>, kSlots> statuses;  // narrowed for the ChunkResult
-    // The host's copies of the IK outputs of a chunk that repair_on_gpu() changed.
-    struct Repaired {
-      std::vector<float> joints;
-      std::vector<float> errors;
-      std::vector<float> orientation_errors;
-    };
-    std::array<Repaired, kSlots> repaired;
   };
 
   vk::Buffer output(std::uint32_t in_slot, OutputBuffer which) const {
@@ -274,7 +267,7 @@ struct VulkanBackend::Impl {
   const vkx::BufferArena& host_outputs() const {
     return chunks->readback ? *chunks->readback : chunks->outputs;
   }
-  const std::byte* mapped(OutputBuffer which) const {
+  std::byte* mapped(OutputBuffer which) const {
     return host_outputs().mapped(slot * kOutputCount + which);
   }
 
@@ -370,9 +363,21 @@ struct VulkanBackend::Impl {
     if (chain) {
       prepare_ik(chain->dof_count, axes_of(job.ik->chain), oriented(job), chain->elbow_kind != 0);
     }
-    inputs.reset();  // free the old plan's memory before allocating the new one's
-    sets_stale = true;
-    vkx::BufferArena filled(context, sizes, vkx::MemoryUse::Upload);
+    // A plan whose inputs fit the buffers of the one before (a repair round's stretches, one plan a
+    // round) is written into them: no allocation, and the descriptor sets stay as they are.
+    const bool fits = inputs && !device_local && inputs->ik == job.ik.has_value() &&
+                      inputs->oriented == oriented(job) && [&] {
+                        for (std::size_t i = 0; i < kInputCount; ++i) {
+                          if (sizes[i] > inputs->arena.size(i)) return false;
+                        }
+                        return true;
+                      }();
+    if (!fits) {
+      inputs.reset();  // free the old plan's memory before allocating the new one's
+      sets_stale = true;
+    }
+    vkx::BufferArena filled =
+        fits ? std::move(inputs->arena) : vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload);
     auto* points = reinterpret_cast<gpu::vec4*>(filled.mapped(kInputPoints));
     for (std::size_t i = 0; i < plan.local_points.size(); ++i)
       points[i] = to_vec4(plan.local_points[i]);
@@ -493,7 +498,6 @@ struct VulkanBackend::Impl {
         vkx::BufferArena(context, output_sizes,
                          device_local ? vkx::MemoryUse::DeviceLocal : vkx::MemoryUse::Readback),
         std::move(readback),
-        {},
         {}};
     if (chunks->clip_capacity < clip_count) {
       throw Error("a chunk of " + std::to_string(clip_count) +
@@ -790,8 +794,8 @@ struct VulkanBackend::Impl {
   // The repairs of solve_clip (repair_clip) for the chunk's clips with a frame the forward pass
   // missed, their anchors and stretches solved on the GPU in rounds, each round one step of
   // every clip with a repair under way (its next anchor, or the backward and forward stretches
-  // of the anchor that converged in the round before), spliced on the host (repair::splice). The
-  // outputs of a chunk that has any are copied to the host first.
+  // of the anchor that converged in the round before), spliced on the host (repair::splice) and
+  // written over the slot's mapped outputs.
   void repair_on_gpu(const JobPlan& job, ClipRange range, std::uint64_t base, ChunkResult& result) {
     const RetargetPlan& plan = job.retarget;
     const std::span<std::uint8_t> statuses = chunks->statuses[slot];
@@ -887,30 +891,23 @@ struct VulkanBackend::Impl {
       }
     }
 
-    if (std::none_of(clips.begin(), clips.end(), [](const ClipRepair& c) { return c.changed; })) {
-      return;
-    }
-    Chunks::Repaired& copy = chunks->repaired[slot];
-    copy.joints.assign(result.joints.begin(), result.joints.end());
-    copy.errors.assign(result.ik_error.begin(), result.ik_error.end());
-    copy.orientation_errors.assign(result.ik_orientation_error.begin(),
-                                   result.ik_orientation_error.end());
+    // The spliced clips over the slot's outputs, which the result's spans show.
+    auto* joints = reinterpret_cast<float*>(mapped(kOutJoints));
+    auto* errors = reinterpret_cast<float*>(mapped(kOutErrors));
+    auto* orientation_errors = reinterpret_cast<float*>(mapped(kOutOrientationErrors));
     for (const ClipRepair& c : clips) {
       if (!c.changed) continue;
-      std::transform(c.joints.begin(), c.joints.end(),
-                     copy.joints.begin() + std::ptrdiff_t(c.at * dofs),
+      std::transform(c.joints.begin(), c.joints.end(), joints + c.at * dofs,
                      [](double v) { return static_cast<float>(v); });
       for (std::size_t f = 0; f < c.solves.size(); ++f) {
-        copy.errors[c.at + f] = static_cast<float>(c.solves[f].error);
+        errors[c.at + f] = static_cast<float>(c.solves[f].error);
         statuses[c.at + f] = static_cast<std::uint8_t>(c.solves[f].status);
         if (with_orientation) {
-          copy.orientation_errors[c.at + f] = static_cast<float>(c.solves[f].orientation_error);
+          orientation_errors[c.at + f] = static_cast<float>(c.solves[f].orientation_error);
         }
       }
     }
-    result.joints = copy.joints;
-    result.ik_error = copy.errors;
-    if (with_orientation) result.ik_orientation_error = copy.orientation_errors;
+    host_outputs().flush();  // before the device writes these buffers again
   }
 
   // Points every slot's descriptor sets at its buffers; needed only after upload() or reserve()
