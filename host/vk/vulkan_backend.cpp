@@ -102,6 +102,9 @@ constexpr std::array<OutputBuffer, 6> kHostRead{
 // ik.comp's variants: the plain kernel, one that may suspend clips near lavapipe's loop limit,
 // and one that resumes them (its SUSPENDABLE and RESUMING).
 enum class IkKernel : std::size_t { Plain, Suspending, Resuming, Count };
+// What a run writes: every output, or only the IK's (a repair round's stretches, whose hand
+// targets the host already has: no retarget dispatch).
+enum class RunOutputs { All, IkOnly };
 
 // A memory type the host cannot map: a discrete GPU's own memory, where
 // VulkanOptions::Buffers::Auto puts the buffers.
@@ -281,6 +284,7 @@ struct VulkanBackend::Impl {
     vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eTransfer,
                          vk::AccessFlagBits::eTransferRead);
     for (const OutputBuffer which : kHostRead) {
+      if (which == kOutHand && outputs == RunOutputs::IkOnly) continue;
       const std::size_t i = slot * kOutputCount + which;
       // The chunk's points only (the per-point buffers hold point_capacity points; the queue
       // whole).
@@ -578,7 +582,7 @@ struct VulkanBackend::Impl {
     }
   }
 
-  ChunkResult run(const JobPlan& job, ClipRange range) {
+  ChunkResult run(const JobPlan& job, ClipRange range, RunOutputs wanted = RunOutputs::All) {
     const RetargetPlan& plan = job.retarget;
     if (range.first > plan.clip_count() || range.count > plan.clip_count() - range.first) {
       throw Error("clip range [" + std::to_string(range.first) + ", +" +
@@ -595,6 +599,7 @@ struct VulkanBackend::Impl {
                   std::to_string(chunk_limit(job)));
     }
     retired.reset();  // holds at most the result before the previous one: no longer needed
+    outputs = job.ik ? wanted : RunOutputs::All;
     upload(job);
     reserve(job, range.count, points);
     slot = (slot + 1) % kSlots;
@@ -623,8 +628,9 @@ struct VulkanBackend::Impl {
     chunks->clips.flush();
     if (sets_stale) write_descriptor_sets(job);
 
-    // Retarget: work-groups of several clips, about points_per_group() points each; a subgroup
-    // loads a demo's points once for all of its clips of that demo.
+    // Retarget (unless the run writes the IK's outputs alone): work-groups of several clips, about
+    // points_per_group() points each; a subgroup loads a demo's points once for all of its clips
+    // of that demo.
     const std::uint32_t clip_count = checked_u32(range.count, "the clips in one chunk");
     const std::uint64_t mean_frames = std::max<std::uint64_t>(1, points / range.count);
     const std::uint32_t clips_per_group = static_cast<std::uint32_t>(
@@ -646,7 +652,7 @@ struct VulkanBackend::Impl {
                            retarget_sets.set(slot), nullptr);
     cmd.pushConstants<gpu::RetargetPush>(retarget.layout(), vk::ShaderStageFlagBits::eCompute, 0,
                                          push);
-    cmd.dispatch(groups_x, groups_y, 1);
+    if (outputs == RunOutputs::All) cmd.dispatch(groups_x, groups_y, 1);
     const std::uint32_t long_clip =
         options.ik_long_clip_frames > 0 ? options.ik_long_clip_frames : kIkLongClipFrames;
     const bool suspend_first =
@@ -660,7 +666,9 @@ struct VulkanBackend::Impl {
     if (job.ik) finish_ik(job, first_kernel, clip_count, points);
 
     ChunkResult result;
-    result.hand = {reinterpret_cast<const float*>(mapped(kOutHand)), points * 3};
+    if (outputs == RunOutputs::All) {
+      result.hand = {reinterpret_cast<const float*>(mapped(kOutHand)), points * 3};
+    }
     if (job.ik) {
       result.joints = {reinterpret_cast<const float*>(mapped(kOutJoints)), points * chunks->dofs};
       result.ik_error = {reinterpret_cast<const float*>(mapped(kOutErrors)), points};
@@ -748,7 +756,8 @@ struct VulkanBackend::Impl {
   // (dofs per frame) and `solves`, stretch after stretch in the order given, each in its solving
   // order. Returns where each stretch's frames begin, and after them the frame count. The
   // stretches go to the repairer in jobs of at most this backend's chunk capacity in points, so
-  // that under a memory limit the repairer's half holds their inputs too.
+  // that under a memory limit the repairer's half holds their inputs too; it writes their IK
+  // outputs alone (RunOutputs::IkOnly).
   std::vector<std::uint64_t> solve_stretches(const JobPlan& job,
                                              const std::vector<ClipRepair>& clips,
                                              std::span<const Stretch> stretches,
@@ -772,7 +781,7 @@ struct VulkanBackend::Impl {
       }
       const JobPlan plan = stretch_plan(job, clips, stretches.subspan(begin, end - begin));
       for (const ClipRange range : plan_chunks(plan.retarget, repairer->max_chunk_points(plan))) {
-        const ChunkResult solved = repairer->run(plan, range);
+        const ChunkResult solved = repairer->impl_->run(plan, range, RunOutputs::IkOnly);
         if (gpu_seconds && repairer->last_gpu_seconds()) {
           *gpu_seconds += *repairer->last_gpu_seconds();
         }
@@ -1032,7 +1041,8 @@ struct VulkanBackend::Impl {
   std::optional<Chunks> chunks;
   std::optional<Chunks> retired;  // replaced by reserve(), kept one call for the previous result
   std::uint32_t slot = 0;
-  std::vector<std::uint32_t> ik_order;  // difficulty_order() of the chunk run last
+  RunOutputs outputs = RunOutputs::All;  // what the run under way writes
+  std::vector<std::uint32_t> ik_order;   // difficulty_order() of the chunk run last
   std::optional<double> gpu_seconds;
   std::unique_ptr<VulkanBackend> repairer;         // solves repairs' stretches (repair_on_gpu)
   std::optional<vkx::MemoryCharge> repair_memory;  // the repairer's part of the memory limit
