@@ -376,12 +376,14 @@ struct VulkanBackend::Impl {
                         }
                         return true;
                       }();
-    if (!fits) {
-      inputs.reset();  // free the old plan's memory before allocating the new one's
-      sets_stale = true;
-    }
+    std::optional<vkx::BufferArena> kept;
+    if (fits) kept = std::move(inputs->arena);
+    sets_stale = sets_stale || !fits;
+    // No plan counts as uploaded until this one is, and the old one's memory goes before the new
+    // one's is allocated.
+    inputs.reset();
     vkx::BufferArena filled =
-        fits ? std::move(inputs->arena) : vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload);
+        kept ? std::move(*kept) : vkx::BufferArena(context, sizes, vkx::MemoryUse::Upload);
     auto* points = reinterpret_cast<gpu::vec4*>(filled.mapped(kInputPoints));
     for (std::size_t i = 0; i < plan.local_points.size(); ++i)
       points[i] = to_vec4(plan.local_points[i]);
