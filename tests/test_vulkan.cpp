@@ -326,6 +326,18 @@ TEST_CASE("GPU retarget matches the plan decoded in double, over many chunks", "
     CHECK(diff2.points == other.retarget.point_count());
     CHECK(diff2.max < 1e-5);
   }
+  SECTION("a smaller plan is written into the buffers of the one before") {
+    // Fewer demo points and targets than `job`: its inputs go into job's buffers, whose ends
+    // still hold job's points and frames.
+    std::mt19937_64 rng2(9);
+    const JobPlan smaller = random_plan(rng2, {300, 1, 650}, 29, options);
+    REQUIRE(smaller.retarget.local_points.size() < job.retarget.local_points.size());
+    REQUIRE(smaller.retarget.target_frames.size() < job.retarget.target_frames.size());
+    Difference diff2;
+    compare_with_host(backend, smaller, diff2);
+    CHECK(diff2.points == smaller.retarget.point_count());
+    CHECK(diff2.max < 1e-5);
+  }
   SECTION("a chunk over the limit is refused") {
     CHECK_THROWS_AS(backend.run(job, {0, job.retarget.clip_count()}), Error);
   }
