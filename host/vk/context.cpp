@@ -385,17 +385,22 @@ void Context::charge(vk::DeviceSize bytes) const {
 }
 
 Context::Context(const VulkanOptions& options)
-    : instance_(options), memory_limit_(options.memory_limit) {
-  const vk::raii::PhysicalDevice& pd = instance_.chosen_physical();
-  properties_ = pd.getProperties();
-  memory_ = pd.getMemoryProperties();
-  max_allocation_size_ =
+    : shared_(std::make_shared<const Shared>(options)), memory_limit_(options.memory_limit) {}
+
+Context::Context(const Context& same_device, vk::DeviceSize memory_limit)
+    : shared_(same_device.shared_), memory_limit_(memory_limit) {}
+
+Context::Shared::Shared(const VulkanOptions& options) : instance(options) {
+  const vk::raii::PhysicalDevice& pd = instance.chosen_physical();
+  properties = pd.getProperties();
+  memory = pd.getMemoryProperties();
+  max_allocation_size =
       pd.getProperties2<vk::PhysicalDeviceProperties2, vk::PhysicalDeviceMaintenance3Properties>()
           .get<vk::PhysicalDeviceMaintenance3Properties>()
           .maxMemoryAllocationSize;
   const auto families = pd.getQueueFamilyProperties();
-  queue_family_ = *compute_family(families);
-  timestamp_valid_bits_ = families[queue_family_].timestampValidBits;
+  queue_family = *compute_family(families);
+  timestamp_valid_bits = families[queue_family].timestampValidBits;
 
   const auto extensions = guarded([&] { return pd.enumerateDeviceExtensionProperties(); });
   std::vector<const char*> extension_names;
@@ -405,7 +410,7 @@ Context::Context(const VulkanOptions& options)
   }
   const float priority = 1.0f;
   const vk::DeviceQueueCreateInfo queue_info{
-      .queueFamilyIndex = queue_family_, .queueCount = 1, .pQueuePriorities = &priority};
+      .queueFamilyIndex = queue_family, .queueCount = 1, .pQueuePriorities = &priority};
   const vk::PhysicalDeviceFeatures features{.shaderInt64 = VK_TRUE};  // retarget.comp, ik.comp
   const vk::DeviceCreateInfo create_info{
       .queueCreateInfoCount = 1,
@@ -414,8 +419,8 @@ Context::Context(const VulkanOptions& options)
       .ppEnabledExtensionNames = extension_names.data(),
       .pEnabledFeatures = &features,
   };
-  device_ = guarded([&] { return vk::raii::Device(pd, create_info); });
-  queue_ = guarded([&] { return vk::raii::Queue(device_, queue_family_, 0); });
+  device = guarded([&] { return vk::raii::Device(pd, create_info); });
+  queue = guarded([&] { return vk::raii::Queue(device, queue_family, 0); });
 }
 
 }  // namespace vkx

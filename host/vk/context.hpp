@@ -2,6 +2,7 @@
 // Instance, device choice and logical device. This is one of the few headers that include
 // vulkan_raii.hpp (it compiles slowly): only host/vk/*.cpp include it.
 #include <cstdint>
+#include <memory>
 #include <optional>
 #include <source_location>
 #include <string>
@@ -94,24 +95,29 @@ class Instance {
   std::uint32_t chosen_ = 0;
 };
 
-// The chosen device with one compute queue, and the limits the backend plans with.
+// The chosen device with one compute queue and the limits the backend plans with, and the device
+// memory bookkeeping of one backend. Backends on one device (a job's and its repairs') share the
+// instance, device and queue, each with a Context of its own.
 class Context {
  public:
   explicit Context(const VulkanOptions& options);
+  // On `same_device`'s instance, device and queue, with bookkeeping of its own against
+  // `memory_limit` (0: none).
+  Context(const Context& same_device, vk::DeviceSize memory_limit);
   Context(const Context&) = delete;
   Context& operator=(const Context&) = delete;
 
-  const vk::raii::Device& device() const { return device_; }
-  const vk::raii::Queue& queue() const { return queue_; }
-  std::uint32_t queue_family() const { return queue_family_; }
-  const vk::PhysicalDeviceProperties& properties() const { return properties_; }
-  const vk::PhysicalDeviceMemoryProperties& memory() const { return memory_; }
+  const vk::raii::Device& device() const { return shared_->device; }
+  const vk::raii::Queue& queue() const { return shared_->queue; }
+  std::uint32_t queue_family() const { return shared_->queue_family; }
+  const vk::PhysicalDeviceProperties& properties() const { return shared_->properties; }
+  const vk::PhysicalDeviceMemoryProperties& memory() const { return shared_->memory; }
   // Largest single allocation (maintenance3, core in 1.1).
-  vk::DeviceSize max_allocation_size() const { return max_allocation_size_; }
+  vk::DeviceSize max_allocation_size() const { return shared_->max_allocation_size; }
   // 0 when the queue cannot write timestamps.
-  std::uint32_t timestamp_valid_bits() const { return timestamp_valid_bits_; }
-  const DeviceInfo& info() const { return instance_.devices()[instance_.chosen()]; }
-  bool validation_enabled() const { return instance_.validation_enabled(); }
+  std::uint32_t timestamp_valid_bits() const { return shared_->timestamp_valid_bits; }
+  const DeviceInfo& info() const { return shared_->instance.devices()[shared_->instance.chosen()]; }
+  bool validation_enabled() const { return shared_->instance.validation_enabled(); }
 
   // Device memory bookkeeping against VulkanOptions::memory_limit: charge() throws
   // DeviceOutOfMemory when `bytes` more would exceed it; release() gives them back.
@@ -120,16 +126,20 @@ class Context {
   vk::DeviceSize allocated() const { return allocated_; }
 
  private:
-  Instance instance_;
+  struct Shared {
+    explicit Shared(const VulkanOptions& options);
+    Instance instance;
+    vk::PhysicalDeviceProperties properties;
+    vk::PhysicalDeviceMemoryProperties memory;
+    vk::DeviceSize max_allocation_size = 0;
+    std::uint32_t queue_family = 0;
+    std::uint32_t timestamp_valid_bits = 0;
+    vk::raii::Device device{nullptr};
+    vk::raii::Queue queue{nullptr};
+  };
+  std::shared_ptr<const Shared> shared_;
   vk::DeviceSize memory_limit_ = 0;
   mutable vk::DeviceSize allocated_ = 0;  // one backend per context, used from one thread
-  vk::PhysicalDeviceProperties properties_;
-  vk::PhysicalDeviceMemoryProperties memory_;
-  vk::DeviceSize max_allocation_size_ = 0;
-  std::uint32_t queue_family_ = 0;
-  std::uint32_t timestamp_valid_bits_ = 0;
-  vk::raii::Device device_{nullptr};
-  vk::raii::Queue queue_{nullptr};
 };
 
 }  // namespace massreach::vkx

@@ -4,6 +4,7 @@
 #include <array>
 #include <cstdio>
 #include <cstring>
+#include <map>
 #include <string>
 
 #include "cpu/repair.hpp"
@@ -220,17 +221,37 @@ std::array<std::uint32_t, 2> grid(const vkx::Context& context, std::uint32_t gro
   return {x, y};
 }
 
+// The kernels compiled for one device, shared by the backends on it (a job's and its repairs'):
+// compiling ik.comp takes lavapipe about 0.1 s even from Mesa's shader cache.
+struct Kernels {
+  Kernels(const vkx::Context& context, const VulkanOptions& options)
+      : retarget(context, retarget_spv, kBindingCount, sizeof(gpu::RetargetPush),
+                 pick_work_group_size(context, options), retarget_constants(context)) {}
+  vkx::ComputePipeline retarget;
+  // By IkKernel and ik.comp's specialization constants 1 to 6, made when first needed.
+  std::map<std::array<std::uint32_t, 7>, vkx::ComputePipeline> ik;
+};
+
 }  // namespace
 
 struct VulkanBackend::Impl {
   explicit Impl(const VulkanOptions& o)
       : options(o),
         context(o),
-        retarget(context, retarget_spv, kBindingCount, sizeof(gpu::RetargetPush),
-                 pick_work_group_size(context, o), retarget_constants(context)),
+        kernels(std::make_shared<Kernels>(context, o)),
+        retarget(kernels->retarget),
         retarget_sets(context, retarget, kSlots),
         submission(context),
         device_local(use_device_local(context, o.buffers)) {}
+  // A backend on `same_device`'s device and kernels (the repairs' own), with `o`'s memory limit.
+  Impl(const VulkanOptions& o, const Impl& same_device)
+      : options(o),
+        context(same_device.context, o.memory_limit),
+        kernels(same_device.kernels),
+        retarget(kernels->retarget),
+        retarget_sets(context, retarget, kSlots),
+        submission(context),
+        device_local(same_device.device_local) {}
 
   // The plan's demo points and target frames, and with IK its chain and per-target bases,
   // uploaded once per plan.
@@ -305,12 +326,11 @@ struct VulkanBackend::Impl {
   // One pipeline per DOF count, axes, orientation mode and elbow hint (specialization constants),
   // made when a plan first needs it.
   void prepare_ik(std::uint32_t dofs, std::uint32_t axes, bool oriented_solve, bool hinted) {
-    if (ik_kernels[std::size_t(IkKernel::Plain)] && ik_dofs == dofs && ik_axes == axes &&
-        ik_oriented == oriented_solve && ik_hinted == hinted) {
+    if (ik_sets && ik_dofs == dofs && ik_axes == axes && ik_oriented == oriented_solve &&
+        ik_hinted == hinted) {
       return;
     }
-    ik_sets.reset();  // the sets go before the pipelines whose layout they use
-    for (std::optional<vkx::ComputePipeline>& kernel : ik_kernels) kernel.reset();
+    ik_sets.reset();
     ik_dofs = dofs;
     ik_axes = axes;
     ik_oriented = oriented_solve;
@@ -320,18 +340,21 @@ struct VulkanBackend::Impl {
   }
 
   // The IK pipeline of `kernel` for the prepared chain (ik.comp's specialization constants 1 to 6),
-  // made when first needed (the plain one by prepare_ik; all have the same layout, so the same
-  // descriptor sets serve all).
+  // made when the device's backends first need it (the plain one by prepare_ik; all have the same
+  // layout, so the same descriptor sets serve all).
   const vkx::ComputePipeline& ik_pipeline(IkKernel kernel) {
-    std::optional<vkx::ComputePipeline>& made = ik_kernels[static_cast<std::size_t>(kernel)];
-    if (!made) {
-      made.emplace(
-          context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush), retarget.local_size_x(),
-          std::array<std::uint32_t, 6>{ik_dofs, ik_axes, ik_oriented ? 1u : 0u, ik_hinted ? 1u : 0u,
-                                       kernel != IkKernel::Plain ? 1u : 0u,
-                                       kernel == IkKernel::Resuming ? 1u : 0u});
-    }
-    return *made;
+    const std::array<std::uint32_t, 6> constants{ik_dofs,
+                                                 ik_axes,
+                                                 ik_oriented ? 1u : 0u,
+                                                 ik_hinted ? 1u : 0u,
+                                                 kernel != IkKernel::Plain ? 1u : 0u,
+                                                 kernel == IkKernel::Resuming ? 1u : 0u};
+    std::array<std::uint32_t, 7> key{static_cast<std::uint32_t>(kernel)};
+    std::copy(constants.begin(), constants.end(), key.begin() + 1);
+    return kernels->ik
+        .try_emplace(key, context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush),
+                     retarget.local_size_x(), constants)
+        .first->second;
   }
 
   void upload(const JobPlan& job) {
@@ -753,13 +776,13 @@ struct VulkanBackend::Impl {
   // this one's context (repair_memory) from the job's sizing on.
   std::uint64_t repair_memory_limit() const { return options.memory_limit / 2; }
 
-  // Solves the stretches on `repairer` (a backend of its own: this one's slots hold the chunk
-  // under repair and the one before it, which the caller may still be writing) into `postures`
-  // (dofs per frame) and `solves`, stretch after stretch in the order given, each in its solving
-  // order. Returns where each stretch's frames begin, and after them the frame count. The
-  // stretches go to the repairer in jobs of at most this backend's chunk capacity in points, so
-  // that under a memory limit the repairer's half holds their inputs too; it writes their IK
-  // outputs alone (RunOutputs::IkOnly).
+  // Solves the stretches on `repairer` (a backend of its own on this one's device and kernels:
+  // this one's slots hold the chunk under repair and the one before it, which the caller may
+  // still be writing) into `postures` (dofs per frame) and `solves`, stretch after stretch in the
+  // order given, each in its solving order. Returns where each stretch's frames begin, and after
+  // them the frame count. The stretches go to the repairer in jobs of at most this backend's chunk
+  // capacity in points, so that under a memory limit the repairer's half holds their inputs too; it
+  // writes their IK outputs alone (RunOutputs::IkOnly).
   std::vector<std::uint64_t> solve_stretches(const JobPlan& job,
                                              const std::vector<ClipRepair>& clips,
                                              std::span<const Stretch> stretches,
@@ -768,7 +791,7 @@ struct VulkanBackend::Impl {
     if (!repairer) {
       VulkanOptions own = options;
       own.memory_limit = repair_memory_limit();
-      repairer = std::make_unique<VulkanBackend>(own);
+      repairer.reset(new VulkanBackend(std::make_unique<Impl>(own, *this)));
     }
     const std::size_t dofs = job.ik->chain.dofs.size();
     const bool with_orientation = oriented(job);
@@ -1029,11 +1052,11 @@ struct VulkanBackend::Impl {
 
   VulkanOptions options;
   vkx::Context context;
-  vkx::ComputePipeline retarget;
+  std::shared_ptr<Kernels> kernels;  // declared after the context, so destroyed before its device
+  const vkx::ComputePipeline& retarget;
   vkx::DescriptorSets retarget_sets;
   vkx::Submission submission;
   bool device_local;  // VulkanOptions::buffers, resolved for the device
-  std::array<std::optional<vkx::ComputePipeline>, std::size_t(IkKernel::Count)> ik_kernels;
   std::optional<vkx::DescriptorSets> ik_sets;
   std::uint32_t ik_dofs = 0;
   std::uint32_t ik_axes = 0;
@@ -1055,6 +1078,8 @@ struct VulkanBackend::Impl {
 
 VulkanBackend::VulkanBackend(const VulkanOptions& options)
     : impl_(std::make_unique<Impl>(options)) {}
+
+VulkanBackend::VulkanBackend(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
 VulkanBackend::~VulkanBackend() = default;
 

@@ -42,6 +42,8 @@ class VulkanBackend final : public Backend {
 
  private:
   struct Impl;
+  // The repairs' own backend, on the same device and kernels (Impl makes it).
+  explicit VulkanBackend(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
 
