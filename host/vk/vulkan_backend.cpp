@@ -737,16 +737,23 @@ struct VulkanBackend::Impl {
   // chain base are the identity: each frame's targets are given in its clip's chain base frame,
   // where the solver works anyway. The frame is left-handed like every frame of eq. (1) (its z
   // axis reversed, which the points carry reversed too), so its rotation is the identity.
-  static JobPlan stretch_plan(const JobPlan& job, const std::vector<ClipRepair>& clips,
-                              std::span<const Stretch> stretches) {
-    JobPlan plan;
+  // Written into `plan`, a new plan (its own identity) in the storage of the one before: a round's
+  // plan holds megabytes, which fresh vectors would take from the system page by page, each round.
+  static void stretch_plan(const JobPlan& job, const std::vector<ClipRepair>& clips,
+                           std::span<const Stretch> stretches, JobPlan& plan) {
+    plan.identity = PlanIdentity();
     RetargetPlan& rp = plan.retarget;
     rp.options = job.retarget.options;
     rp.target_count = 1;
     Frame identity;
     identity.basis[2] = -identity.basis[2];
-    rp.target_frames = {identity};
-    rp.demo_first_point = {0};
+    rp.target_frames.assign(1, identity);
+    rp.local_points.clear();
+    rp.local_orientations.clear();
+    rp.demo_first_point.assign(1, 0);
+    rp.demo_flags.clear();
+    rp.demo_frame_time.clear();
+    rp.demo_names.clear();
     const bool with_orientation = oriented(job);
     for (const Stretch& stretch : stretches) {
       const ClipRepair& c = clips[stretch.clip];
@@ -769,7 +776,6 @@ struct VulkanBackend::Impl {
     IkSettings settings = job.ik->settings;
     settings.repairs = 0;
     plan.ik = IkPlan{job.ik->chain, settings, {glm::dmat4(1.0)}};
-    return plan;
   }
 
   // The repairs' own backend's part of VulkanOptions::memory_limit (0: no limit), held for it in
@@ -804,7 +810,8 @@ struct VulkanBackend::Impl {
            end < stretches.size() && first[end + 1] - first[begin] <= chunks->point_capacity;) {
         ++end;
       }
-      const JobPlan plan = stretch_plan(job, clips, stretches.subspan(begin, end - begin));
+      stretch_plan(job, clips, stretches.subspan(begin, end - begin), stretch_job);
+      const JobPlan& plan = stretch_job;
       for (const ClipRange range : plan_chunks(plan.retarget, repairer->max_chunk_points(plan))) {
         const ChunkResult solved = repairer->impl_->run(plan, range, RunOutputs::IkOnly);
         if (gpu_seconds && repairer->last_gpu_seconds()) {
@@ -1070,6 +1077,7 @@ struct VulkanBackend::Impl {
   std::vector<std::uint32_t> ik_order;   // difficulty_order() of the chunk run last
   std::optional<double> gpu_seconds;
   std::unique_ptr<VulkanBackend> repairer;         // solves repairs' stretches (repair_on_gpu)
+  JobPlan stretch_job;                             // the repair round's (stretch_plan)
   std::optional<vkx::MemoryCharge> repair_memory;  // the repairer's part of the memory limit
   std::uint64_t fitted_for = 0;  // PlanIdentity of the job fit_chunk_limit() sized buffers for
   std::uint64_t fitted_points = 0;
