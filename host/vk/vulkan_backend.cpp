@@ -653,31 +653,9 @@ struct VulkanBackend::Impl {
     chunks->clips.flush();
     if (sets_stale) write_descriptor_sets(job);
 
-    // Retarget (unless the run writes the IK's outputs alone): work-groups of several clips, about
-    // points_per_group() points each; a subgroup loads a demo's points once for all of its clips
-    // of that demo.
     const std::uint32_t clip_count = checked_u32(range.count, "the clips in one chunk");
-    const std::uint64_t mean_frames = std::max<std::uint64_t>(1, points / range.count);
-    const std::uint32_t clips_per_group = static_cast<std::uint32_t>(
-        std::clamp<std::uint64_t>(points_per_group() / mean_frames, 1, clip_count));
-    const auto [groups_x, groups_y] =
-        grid(context, (clip_count + clips_per_group - 1) / clips_per_group, clip_count);
-    const gpu::RetargetPush push{clip_count,
-                                 groups_x,
-                                 clips_per_group,
-                                 checked_u32(plan.target_count, "the number of targets"),
-                                 static_cast<std::uint32_t>(plan.target_of(range.first)),
-                                 0,
-                                 0,
-                                 0};
-
     const vk::raii::CommandBuffer& cmd = submission.begin();
-    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, retarget.pipeline());
-    cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, retarget.layout(), 0,
-                           retarget_sets.set(slot), nullptr);
-    cmd.pushConstants<gpu::RetargetPush>(retarget.layout(), vk::ShaderStageFlagBits::eCompute, 0,
-                                         push);
-    if (outputs == RunOutputs::All) cmd.dispatch(groups_x, groups_y, 1);
+    if (outputs == RunOutputs::All) record_retarget(cmd, plan, range, clip_count, points);
     const std::uint32_t long_clip =
         options.ik_long_clip_frames > 0 ? options.ik_long_clip_frames : kIkLongClipFrames;
     const bool suspend_first =
@@ -978,6 +956,31 @@ struct VulkanBackend::Impl {
       ik_sets->write(s, ik_buffers);
     }
     sets_stale = false;
+  }
+
+  // Retarget: work-groups of several clips, about points_per_group() points each; a subgroup
+  // loads a demo's points once for all of its clips of that demo.
+  void record_retarget(const vk::raii::CommandBuffer& cmd, const RetargetPlan& plan,
+                       ClipRange range, std::uint32_t clip_count, std::uint64_t points) {
+    const std::uint64_t mean_frames = std::max<std::uint64_t>(1, points / range.count);
+    const std::uint32_t clips_per_group = static_cast<std::uint32_t>(
+        std::clamp<std::uint64_t>(points_per_group() / mean_frames, 1, clip_count));
+    const auto [groups_x, groups_y] =
+        grid(context, (clip_count + clips_per_group - 1) / clips_per_group, clip_count);
+    const gpu::RetargetPush push{clip_count,
+                                 groups_x,
+                                 clips_per_group,
+                                 checked_u32(plan.target_count, "the number of targets"),
+                                 static_cast<std::uint32_t>(plan.target_of(range.first)),
+                                 0,
+                                 0,
+                                 0};
+    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, retarget.pipeline());
+    cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, retarget.layout(), 0,
+                           retarget_sets.set(slot), nullptr);
+    cmd.pushConstants<gpu::RetargetPush>(retarget.layout(), vk::ShaderStageFlagBits::eCompute, 0,
+                                         push);
+    cmd.dispatch(groups_x, groups_y, 1);
   }
 
   // IK beside the retarget pass: it decodes the same hand targets itself (no barrier between the
