@@ -202,11 +202,17 @@ std::uint32_t axes_of(const ChainModel& chain) {
   return axes;
 }
 
-// retarget.comp's groups of four points per lane: a block of 128 frames per subgroup (a clip of the
-// built-in demos, about 125 frames, is one block) where subgroups are narrow, one group per lane on
-// wide ones.
-std::array<std::uint32_t, 1> retarget_constants(const vkx::Context& context) {
-  return {std::max(1u, 32u / std::max(context.info().subgroup_size, 1u))};
+// retarget.comp's groups of four points per lane (GROUPS_PER_LANE): at most 4, the window of
+// points a lane holds in registers.
+constexpr std::uint32_t kMaxGroupsPerLane = 4;
+
+// The groups per lane for clips of `frames` frames: as few as make a subgroup's block of frames
+// (subgroup x 4 x groups) hold one clip, so that short clips do not load and loop over the groups
+// of a block they do not fill, and long ones take one block, not two, up to the maximum.
+std::uint32_t groups_per_lane(const vkx::Context& context, std::uint64_t frames) {
+  const std::uint64_t block = 4 * std::max<std::uint64_t>(context.info().subgroup_size, 1);
+  return static_cast<std::uint32_t>(
+      std::clamp<std::uint64_t>((frames + block - 1) / block, 1, kMaxGroupsPerLane));
 }
 
 // A 2-D grid of `groups` work-groups, since one dimension holds at most 65535 on many devices.
@@ -222,13 +228,20 @@ std::array<std::uint32_t, 2> grid(const vkx::Context& context, std::uint32_t gro
 }
 
 // The kernels compiled for one device, shared by the backends on it (a job's and its repairs'):
-// compiling ik.comp takes lavapipe about 0.1 s even from Mesa's shader cache.
+// compiling ik.comp takes lavapipe about 0.1 s even from Mesa's shader cache. Each is made when
+// first needed.
 struct Kernels {
   Kernels(const vkx::Context& context, const VulkanOptions& options)
-      : retarget(context, retarget_spv, kBindingCount, sizeof(gpu::RetargetPush),
-                 pick_work_group_size(context, options), retarget_constants(context)) {}
-  vkx::ComputePipeline retarget;
-  // By IkKernel and ik.comp's specialization constants 1 to 6, made when first needed.
+      : work_group_size(pick_work_group_size(context, options)) {}
+  const vkx::ComputePipeline& retarget(const vkx::Context& context, std::uint32_t groups) {
+    return retarget_by_groups
+        .try_emplace(groups, context, retarget_spv, kBindingCount, sizeof(gpu::RetargetPush),
+                     work_group_size, std::array<std::uint32_t, 1>{groups})
+        .first->second;
+  }
+  std::uint32_t work_group_size;
+  std::map<std::uint32_t, vkx::ComputePipeline> retarget_by_groups;  // by GROUPS_PER_LANE
+  // By IkKernel and ik.comp's specialization constants 1 to 6.
   std::map<std::array<std::uint32_t, 7>, vkx::ComputePipeline> ik;
 };
 
@@ -239,7 +252,7 @@ struct VulkanBackend::Impl {
       : options(o),
         context(o),
         kernels(std::make_shared<Kernels>(context, o)),
-        retarget(kernels->retarget),
+        retarget(kernels->retarget(context, kMaxGroupsPerLane)),
         retarget_sets(context, retarget, kSlots),
         submission(context),
         device_local(use_device_local(context, o.buffers)) {}
@@ -248,7 +261,7 @@ struct VulkanBackend::Impl {
       : options(o),
         context(same_device.context, o.memory_limit),
         kernels(same_device.kernels),
-        retarget(kernels->retarget),
+        retarget(kernels->retarget(context, kMaxGroupsPerLane)),
         retarget_sets(context, retarget, kSlots),
         submission(context),
         device_local(same_device.device_local) {}
@@ -975,10 +988,12 @@ struct VulkanBackend::Impl {
                                  0,
                                  0,
                                  0};
-    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, retarget.pipeline());
-    cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, retarget.layout(), 0,
+    const vkx::ComputePipeline& pipeline =
+        kernels->retarget(context, groups_per_lane(context, mean_frames));
+    cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline.pipeline());
+    cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline.layout(), 0,
                            retarget_sets.set(slot), nullptr);
-    cmd.pushConstants<gpu::RetargetPush>(retarget.layout(), vk::ShaderStageFlagBits::eCompute, 0,
+    cmd.pushConstants<gpu::RetargetPush>(pipeline.layout(), vk::ShaderStageFlagBits::eCompute, 0,
                                          push);
     cmd.dispatch(groups_x, groups_y, 1);
   }
@@ -1063,6 +1078,8 @@ struct VulkanBackend::Impl {
   VulkanOptions options;
   vkx::Context context;
   std::shared_ptr<Kernels> kernels;  // declared after the context, so destroyed before its device
+  // retarget.comp with the most groups per lane: its layout (every variant's) for the descriptor
+  // sets, its work-group size for every kernel.
   const vkx::ComputePipeline& retarget;
   vkx::DescriptorSets retarget_sets;
   vkx::Submission submission;
