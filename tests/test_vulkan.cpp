@@ -363,6 +363,29 @@ TEST_CASE("GPU retarget of more clips than one grid row holds", "[gpu]") {
   CHECK(watch.messages() == 0);
 }
 
+TEST_CASE("GPU retarget of clips of every length its groups per lane are chosen for", "[gpu]") {
+  // retarget.comp takes 1 to 4 groups of four points per lane, as many as make a subgroup's block
+  // of frames (subgroup x 4 x groups) hold the chunk's mean clip: clips just under each block
+  // size, just over the largest, and mixed lengths around them.
+  const ValidationWatch watch;
+  VulkanBackend backend(VulkanOptions{});
+  const std::size_t block = 4 * std::max<std::size_t>(backend.device_info().subgroup_size, 1);
+  std::mt19937_64 rng(12);
+  for (const std::size_t blocks : {1u, 2u, 3u, 4u, 5u}) {
+    const std::size_t frames = blocks * block - 1;
+    for (const std::vector<std::size_t>& lengths :
+         {std::vector<std::size_t>{frames, frames}, {frames - 5, frames + 3, frames, 1}}) {
+      INFO(lengths.size() << " demos of about " << frames << " frames, blocks of " << block);
+      const JobPlan job = random_plan(rng, lengths, 23, {});
+      Difference diff;
+      compare_with_host(backend, job, diff);
+      CHECK(diff.points == job.retarget.point_count());
+      CHECK(diff.max < 1e-5);
+    }
+  }
+  CHECK(watch.messages() == 0);
+}
+
 TEST_CASE("GPU retarget with work-groups of several subgroups and of part of one", "[gpu]") {
   // 24 lanes: three subgroups of 8 on lavapipe share a work-group's clips; 4 lanes: part of a
   // subgroup, where retarget.comp reads each lane's own frame instead of broadcasting.
