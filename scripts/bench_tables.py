@@ -38,14 +38,12 @@ def error(metres):
 
 
 def size(report, clips):
-    for job in report["jobs"].values():
-        for s in job["sizes"]:
-            if s["clips"] == clips:
-                break
-        else:
-            raise SystemExit(f"no run of {clips} clips in the report")
-    return {name: next(s for s in job["sizes"] if s["clips"] == clips)
+    """Each job's run of `clips` clips."""
+    runs = {name: [s for s in job["sizes"] if s["clips"] == clips]
             for name, job in report["jobs"].items()}
+    if not all(runs.values()):
+        raise SystemExit(f"no run of {clips} clips in the report")
+    return {name: found[0] for name, found in runs.items()}
 
 
 def row(label, r, hard):

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <cstring>
 #include <map>
+#include <span>
 #include <string>
 
 #include "cpu/repair.hpp"
@@ -239,7 +240,7 @@ struct Kernels {
                      work_group_size, std::array<std::uint32_t, 1>{groups})
         .first->second;
   }
-  std::uint32_t work_group_size;
+  std::uint32_t work_group_size;                                     // every kernel's
   std::map<std::uint32_t, vkx::ComputePipeline> retarget_by_groups;  // by GROUPS_PER_LANE
   // By IkKernel and ik.comp's specialization constants 1 to 6.
   std::map<std::array<std::uint32_t, 7>, vkx::ComputePipeline> ik;
@@ -356,17 +357,17 @@ struct VulkanBackend::Impl {
   // made when the device's backends first need it (the plain one by prepare_ik; all have the same
   // layout, so the same descriptor sets serve all).
   const vkx::ComputePipeline& ik_pipeline(IkKernel kernel) {
-    const std::array<std::uint32_t, 6> constants{ik_dofs,
-                                                 ik_axes,
-                                                 ik_oriented ? 1u : 0u,
-                                                 ik_hinted ? 1u : 0u,
-                                                 kernel != IkKernel::Plain ? 1u : 0u,
-                                                 kernel == IkKernel::Resuming ? 1u : 0u};
-    std::array<std::uint32_t, 7> key{static_cast<std::uint32_t>(kernel)};
-    std::copy(constants.begin(), constants.end(), key.begin() + 1);
+    // The kernel, then the constants.
+    const std::array<std::uint32_t, 7> key{static_cast<std::uint32_t>(kernel),
+                                           ik_dofs,
+                                           ik_axes,
+                                           ik_oriented ? 1u : 0u,
+                                           ik_hinted ? 1u : 0u,
+                                           kernel != IkKernel::Plain ? 1u : 0u,
+                                           kernel == IkKernel::Resuming ? 1u : 0u};
     return kernels->ik
         .try_emplace(key, context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush),
-                     retarget.local_size_x(), constants)
+                     kernels->work_group_size, std::span(key).subspan(1))
         .first->second;
   }
 
@@ -1078,8 +1079,8 @@ struct VulkanBackend::Impl {
   VulkanOptions options;
   vkx::Context context;
   std::shared_ptr<Kernels> kernels;  // declared after the context, so destroyed before its device
-  // retarget.comp with the most groups per lane: its layout (every variant's) for the descriptor
-  // sets, its work-group size for every kernel.
+  // retarget.comp with the most groups per lane, whose layout (every variant's) the descriptor sets
+  // are made with.
   const vkx::ComputePipeline& retarget;
   vkx::DescriptorSets retarget_sets;
   vkx::Submission submission;
@@ -1143,7 +1144,7 @@ bool VulkanBackend::validation_enabled() const {
 }
 
 std::uint32_t VulkanBackend::work_group_size() const {
-  return impl_->retarget.local_size_x();
+  return impl_->kernels->work_group_size;
 }
 
 bool VulkanBackend::device_local_buffers() const {
