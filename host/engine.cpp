@@ -64,6 +64,10 @@ OutputSelection default_outputs(bool ik) {
   return OutputSelection{true, ik, ik, ik};
 }
 
+OutputSelection written_outputs(const JobPlan& plan, const RunOptions& options) {
+  return options.outputs.value_or(default_outputs(plan.ik.has_value()));
+}
+
 OutputSelection parse_outputs(const std::string& list, bool ik) {
   OutputSelection selected{false, false, false, false, false};
   std::size_t begin = 0;
@@ -249,7 +253,7 @@ nlohmann::json job_description(const JobPlan& plan, const Backend& backend,
       {"clip_index", "demo * target_count + target"},
       {"fingerprint", plan_fingerprint(plan)},
   };
-  const OutputSelection outputs = options.outputs.value_or(default_outputs(plan.ik.has_value()));
+  const OutputSelection outputs = written_outputs(plan, options);
   nlohmann::json files = nlohmann::json::object();
   if (outputs.hand) files["hand"] = "hand.npy";
   nlohmann::json columns = {{"frame_offset", ClipColumnFiles::kFrameOffset},
@@ -317,7 +321,7 @@ class ResultWriter {
       : dir_(dir),
         plan_(plan),
         options_(options),
-        outputs_(options.outputs.value_or(default_outputs(plan.ik.has_value()))),
+        outputs_(written_outputs(plan, options)),
         clips_(clips),
         dofs_(plan.ik ? plan.ik->chain.dofs.size() : 0),
         doc_({{"format", "massreach.clips/2"},
@@ -496,12 +500,15 @@ RunSummary run_job(const JobPlan& plan, Backend& backend, const RunOptions& opti
   summary.clips = clips.count;
   summary.points = writer.points();
   ProgressUpdate progress{0, clips.count, 0, 0.0};
+  // What the chunks must hold: the arrays written, and the hand the reference check compares.
+  OutputSelection computed = written_outputs(plan, options);
+  computed.hand = computed.hand || options.verify != nullptr;
   // Chunk k is written on another thread while chunk k+1 is computed here: the backend keeps the
   // views of one run() valid through the next (backend.hpp).
   std::future<void> writing;
   for (const ClipRange& range : job_chunks(plan, backend, options)) {
     throw_if_interrupted();
-    const ChunkResult result = backend.run(plan, range);
+    const ChunkResult result = backend.run(plan, range, computed);
     if (writing.valid()) writing.get();
     writing = std::async(std::launch::async, [&, range, result] {
       writer.add(range, result, summary);

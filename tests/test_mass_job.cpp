@@ -18,6 +18,7 @@
 #include "massreach/skeleton.hpp"
 #include "massreach/vulkan.hpp"
 #include "support.hpp"
+#include "vk/vulkan_backend.hpp"
 
 using namespace massreach;
 using namespace massreach::test;
@@ -378,6 +379,46 @@ TEST_CASE("Vulkan backend: a chunk's views survive the next run(), buffers grown
   const std::uint64_t validation_start = vulkan_validation_messages();
   const auto backend = make_vulkan_backend(VulkanOptions{});
   check_two_slots(*backend);
+  CHECK(vulkan_validation_messages() == validation_start);
+}
+
+namespace {
+
+// A run that does not want the hand leaves it out and computes the IK arrays it would have
+// computed with it, byte for byte, here on a job whose repairs splice clips.
+void check_run_without_hand(Backend& backend) {
+  const JobPlan plan = spread_reach_plan(6, FrameKind::ObjectShoulder, 0.6, 23);
+  const ClipRange all{0, plan.retarget.clip_count()};
+  const ChunkResult with = backend.run(plan, all);
+  REQUIRE(with.hand.size() == plan.retarget.point_count() * 3);
+  const std::vector<float> joints(with.joints.begin(), with.joints.end());
+  const std::vector<float> errors(with.ik_error.begin(), with.ik_error.end());
+  const std::vector<std::uint8_t> statuses(with.ik_status.begin(), with.ik_status.end());
+  // The forward pass misses frames here, so the repairs run.
+  REQUIRE(std::count_if(statuses.begin(), statuses.end(), [](std::uint8_t s) {
+            return s == std::uint8_t(IkStatus::LimitBound) ||
+                   s == std::uint8_t(IkStatus::IterationCap);
+          }) > 0);
+  const ChunkResult without = backend.run(plan, all, {.hand = false});
+  CHECK(without.hand.empty());
+  CHECK(std::equal(without.joints.begin(), without.joints.end(), joints.begin(), joints.end()));
+  CHECK(std::equal(without.ik_error.begin(), without.ik_error.end(), errors.begin(), errors.end()));
+  CHECK(std::equal(without.ik_status.begin(), without.ik_status.end(), statuses.begin(),
+                   statuses.end()));
+}
+
+}  // namespace
+
+TEST_CASE("CPU backend: a run without the hand computes the same IK arrays", "[cpu][outputs]") {
+  const auto backend = make_cpu_backend(2);
+  check_run_without_hand(*backend);
+}
+
+TEST_CASE("Vulkan backend: a run without the hand computes the same IK arrays", "[gpu][outputs]") {
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  VulkanBackend backend(VulkanOptions{});
+  check_run_without_hand(backend);
+  CHECK(backend.last_gpu_seconds().has_value());
   CHECK(vulkan_validation_messages() == validation_start);
 }
 

@@ -154,7 +154,7 @@ int run_retarget(const RetargetArgs& args) {
                  backend->name() + " on " + backend->device_name());
     if (!check->report().passed()) status = kExitVerifyFailed;
   }
-  const OutputSelection written = run.outputs.value_or(default_outputs(plan.ik.has_value()));
+  const OutputSelection written = written_outputs(plan, run);
   std::string files = "clips.json";
   for (const auto& [wanted, name] :
        {std::pair{written.hand, ", hand.npy"}, std::pair{written.joints, ", joints.npy"},

@@ -49,7 +49,9 @@ class CpuBackend final : public Backend {
   std::string device_name() const override { return "CPU reference (double)"; }
   std::uint64_t max_chunk_points(const JobPlan&) const override { return kCpuChunkPoints; }
 
-  ChunkResult run(const JobPlan& plan, ClipRange clips) override {
+ private:
+  ChunkResult run_chunk(const JobPlan& plan, ClipRange clips,
+                        const OutputSelection& wanted) override {
     const RetargetPlan& rp = plan.retarget;
     const std::uint64_t chunk_first = rp.clip_first_point(clips.first);
     const std::uint64_t last = clips.first + clips.count - 1;
@@ -57,7 +59,7 @@ class CpuBackend final : public Backend {
     const std::size_t dofs = plan.ik ? plan.ik->chain.dofs.size() : 0;
     slot_ = (slot_ + 1) % kSlots;
     Slot& out = slots_[slot_];
-    out.hand.resize(points * 3);
+    out.hand.resize(wanted.hand ? points * 3 : 0);
     out.joints.resize(points * dofs);
     out.ik_error.resize(plan.ik ? points : 0);
     out.ik_status.resize(plan.ik ? points : 0);
@@ -72,7 +74,7 @@ class CpuBackend final : public Backend {
       for (std::uint64_t c = clips.first + begin; c < clips.first + end; ++c) {
         reference_clip(plan, c, ws, clip);
         const std::uint64_t at = rp.clip_first_point(c) - chunk_first;
-        for (std::size_t f = 0; f < clip.hand.size(); ++f) {
+        for (std::size_t f = 0; wanted.hand && f < clip.hand.size(); ++f) {
           for (int k = 0; k < 3; ++k)
             out.hand[(at + f) * 3 + k] = static_cast<float>(clip.hand[f][k]);
         }
@@ -97,7 +99,6 @@ class CpuBackend final : public Backend {
     return result;
   }
 
- private:
   // The two output slots of the Backend contract, used in turn.
   struct Slot {
     std::vector<float> hand;

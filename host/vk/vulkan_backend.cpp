@@ -104,9 +104,6 @@ constexpr std::array<OutputBuffer, 6> kHostRead{
 // ik.comp's variants: the plain kernel, one that may suspend clips near lavapipe's loop limit,
 // and one that resumes them (its SUSPENDABLE and RESUMING).
 enum class IkKernel : std::size_t { Plain, Suspending, Resuming, Count };
-// What a run writes: every output, or only the IK's (a repair round's stretches, whose hand
-// targets the host already has: no retarget dispatch).
-enum class RunOutputs { All, IkOnly };
 
 // A memory type the host cannot map: a discrete GPU's own memory, where
 // VulkanOptions::Buffers::Auto puts the buffers.
@@ -319,7 +316,7 @@ struct VulkanBackend::Impl {
     vkx::compute_barrier(cmd, vk::PipelineStageFlagBits::eTransfer,
                          vk::AccessFlagBits::eTransferRead);
     for (const OutputBuffer which : kHostRead) {
-      if (which == kOutHand && outputs == RunOutputs::IkOnly) continue;
+      if (which == kOutHand && !with_hand) continue;
       const std::size_t i = slot * kOutputCount + which;
       // The chunk's points only (the per-point buffers hold point_capacity points; the queue
       // whole).
@@ -621,7 +618,7 @@ struct VulkanBackend::Impl {
     }
   }
 
-  ChunkResult run(const JobPlan& job, ClipRange range, RunOutputs wanted = RunOutputs::All) {
+  ChunkResult run(const JobPlan& job, ClipRange range, const OutputSelection& wanted) {
     const RetargetPlan& plan = job.retarget;
     if (range.first > plan.clip_count() || range.count > plan.clip_count() - range.first) {
       throw Error("clip range [" + std::to_string(range.first) + ", +" +
@@ -638,7 +635,7 @@ struct VulkanBackend::Impl {
                   std::to_string(chunk_limit(job)));
     }
     retired.reset();  // holds at most the result before the previous one: no longer needed
-    outputs = job.ik ? wanted : RunOutputs::All;
+    with_hand = wanted.hand;
     upload(job);
     reserve(job, range.count, points);
     slot = (slot + 1) % kSlots;
@@ -669,7 +666,7 @@ struct VulkanBackend::Impl {
 
     const std::uint32_t clip_count = checked_u32(range.count, "the clips in one chunk");
     const vk::raii::CommandBuffer& cmd = submission.begin();
-    if (outputs == RunOutputs::All) record_retarget(cmd, plan, range, clip_count, points);
+    if (with_hand) record_retarget(cmd, plan, range, clip_count, points);
     const std::uint32_t long_clip =
         options.ik_long_clip_frames > 0 ? options.ik_long_clip_frames : kIkLongClipFrames;
     const bool suspend_first =
@@ -683,7 +680,7 @@ struct VulkanBackend::Impl {
     if (job.ik) finish_ik(job, first_kernel, clip_count, points);
 
     ChunkResult result;
-    if (outputs == RunOutputs::All) {
+    if (with_hand) {
       result.hand = {reinterpret_cast<const float*>(mapped(kOutHand)), points * 3};
     }
     if (job.ik) {
@@ -780,7 +777,7 @@ struct VulkanBackend::Impl {
   // order given, each in its solving order. Returns where each stretch's frames begin, and after
   // them the frame count. The stretches go to the repairer in jobs of at most this backend's chunk
   // capacity in points, so that under a memory limit the repairer's half holds their inputs too; it
-  // writes their IK outputs alone (RunOutputs::IkOnly).
+  // writes their IK outputs alone (the host has their targets: no decode).
   std::vector<std::uint64_t> solve_stretches(const JobPlan& job,
                                              const std::vector<ClipRepair>& clips,
                                              std::span<const Stretch> stretches,
@@ -805,7 +802,7 @@ struct VulkanBackend::Impl {
       stretch_plan(job, clips, stretches.subspan(begin, end - begin), stretch_job);
       const JobPlan& plan = stretch_job;
       for (const ClipRange range : plan_chunks(plan.retarget, repairer->max_chunk_points(plan))) {
-        const ChunkResult solved = repairer->impl_->run(plan, range, RunOutputs::IkOnly);
+        const ChunkResult solved = repairer->impl_->run(plan, range, {.hand = false});
         if (gpu_seconds && repairer->last_gpu_seconds()) {
           *gpu_seconds += *repairer->last_gpu_seconds();
         }
@@ -1094,8 +1091,8 @@ struct VulkanBackend::Impl {
   std::optional<Chunks> chunks;
   std::optional<Chunks> retired;  // replaced by reserve(), kept one call for the previous result
   std::uint32_t slot = 0;
-  RunOutputs outputs = RunOutputs::All;  // what the run under way writes
-  std::vector<std::uint32_t> ik_order;   // difficulty_order() of the chunk run last
+  bool with_hand = true;                // whether the run under way writes the hand
+  std::vector<std::uint32_t> ik_order;  // difficulty_order() of the chunk run last
   std::optional<double> gpu_seconds;
   std::unique_ptr<VulkanBackend> repairer;         // solves repairs' stretches (repair_on_gpu)
   JobPlan stretch_job;                             // the repair round's (stretch_plan)
@@ -1127,8 +1124,9 @@ std::uint64_t VulkanBackend::max_chunk_points(const JobPlan& plan) const {
   return impl_->fit_chunk_limit(plan);
 }
 
-ChunkResult VulkanBackend::run(const JobPlan& plan, ClipRange clips) {
-  return impl_->run(plan, clips);
+ChunkResult VulkanBackend::run_chunk(const JobPlan& plan, ClipRange clips,
+                                     const OutputSelection& wanted) {
+  return impl_->run(plan, clips, wanted);
 }
 
 std::optional<double> VulkanBackend::last_gpu_seconds() const {

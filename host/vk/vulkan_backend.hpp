@@ -21,12 +21,6 @@ class VulkanBackend final : public Backend {
   std::string name() const override { return "vulkan"; }
   std::string device_name() const override;
   std::uint64_t max_chunk_points(const JobPlan& plan) const override;
-  // Synchronous: returns once the chunk is computed. With IK the retarget and IK passes run in
-  // one submission. The views point into mapped device memory, or into its host-visible copy
-  // with device-local buffers (statuses into a host copy narrowed to uint8), and stay valid until
-  // the next run().
-  ChunkResult run(const JobPlan& plan, ClipRange clips) override;
-
   // GPU time of the last run() from timestamps, in seconds; nullopt when the queue has none or
   // the chunk was empty.
   std::optional<double> last_gpu_seconds() const;
@@ -41,6 +35,13 @@ class VulkanBackend final : public Backend {
   std::uint64_t memory_in_use() const;
 
  private:
+  // Synchronous: returns once the chunk is computed. With IK the retarget and IK passes run in
+  // one submission (the IK pass alone when the hand is not wanted). The views point into mapped
+  // device memory, or into its host-visible copy with device-local buffers (statuses into a host
+  // copy narrowed to uint8), and stay valid until the next run().
+  ChunkResult run_chunk(const JobPlan& plan, ClipRange clips,
+                        const OutputSelection& wanted) override;
+
   struct Impl;
   // The repairs' own backend, on the same device and kernels (Impl makes it).
   explicit VulkanBackend(std::unique_ptr<Impl> impl);

@@ -22,6 +22,15 @@ struct ChunkResult {
   std::span<const float> ik_orientation_error;  // 1 per point (IK with orientation_weight > 0)
 };
 
+// Which per-frame arrays a job writes (the per-clip columns and clips.json are always written).
+struct OutputSelection {
+  bool hand = true;
+  bool joints = true;                // IK only
+  bool ik_error = true;              // IK only
+  bool ik_status = true;             // IK only
+  bool ik_orientation_error = true;  // IK with orientation_weight > 0 only (else not written)
+};
+
 class Backend {
  public:
   virtual ~Backend() = default;
@@ -29,7 +38,16 @@ class Backend {
   virtual std::string device_name() const = 0;  // the device it runs on, for reports
   // The most output points one chunk may hold (device limits, bounded memory).
   virtual std::uint64_t max_chunk_points(const JobPlan& plan) const = 0;
-  virtual ChunkResult run(const JobPlan& plan, ClipRange clips) = 0;
+  // Computes the clips' arrays. The hand is left out (empty) unless `wanted` names it: IK decodes
+  // its own targets, so a job that writes only IK arrays skips the decode's output. A job's IK
+  // arrays are always computed (the per-clip columns and the repairs read them).
+  ChunkResult run(const JobPlan& plan, ClipRange clips, const OutputSelection& wanted = {}) {
+    return run_chunk(plan, clips, wanted);
+  }
+
+ protected:
+  virtual ChunkResult run_chunk(const JobPlan& plan, ClipRange clips,
+                                const OutputSelection& wanted) = 0;
 };
 
 // One clip computed by the reference, in double: the replayed hand path and, with IK, the joint

@@ -17,14 +17,6 @@ inline constexpr std::uint64_t kAllClips = std::numeric_limits<std::uint64_t>::m
 
 class ReferenceCheck;
 
-// Which per-frame arrays a job writes (the per-clip columns and clips.json are always written).
-struct OutputSelection {
-  bool hand = true;
-  bool joints = true;                // IK only
-  bool ik_error = true;              // IK only
-  bool ik_status = true;             // IK only
-  bool ik_orientation_error = true;  // IK with orientation_weight > 0 only (else not written)
-};
 // "hand,joints,ik_error,ik_status" (any non-empty subset, any order). Throws InputError naming
 // --outputs for unknown or repeated names, and for IK outputs when the job has no IK.
 OutputSelection parse_outputs(const std::string& list, bool ik);
@@ -70,6 +62,8 @@ struct RunOptions {
   // Called after each chunk is written (from the writing thread); empty: no progress.
   std::function<void(const ProgressUpdate&)> progress;
 };
+// The arrays a run of `plan` with `options` writes: options.outputs, or the default.
+OutputSelection written_outputs(const JobPlan& plan, const RunOptions& options);
 
 struct RunSummary {
   std::uint64_t clips = 0;
