@@ -524,12 +524,21 @@ TEST_CASE("GPU IK solves a clip too long for lavapipe's loop limit in one dispat
 
 TEST_CASE("massreach retarget --ik --backend vulkan --verify passes", "[gpu][ik]") {
   const test::TempDir dir;
-  const test::CliRun run = test::run_cli(
-      {"retarget", "--ik", "--backend", "vulkan", "--verify", "--out", (dir / "out").string()});
-  INFO(run.output);
-  CHECK(run.exit_code == 0);
-  CHECK(run.output.find("backend:  vulkan") != std::string::npos);
-  CHECK(run.output.find("verify:   ok") != std::string::npos);
+  // Without the hand among the outputs the check still compares it: the chunks then hold it.
+  for (const bool with_hand : {true, false}) {
+    INFO("with the hand written: " << with_hand);
+    const std::filesystem::path out = dir / (with_hand ? "all" : "joints");
+    std::vector<std::string> args{"retarget", "--ik",  "--backend", "vulkan",
+                                  "--verify", "--out", out.string()};
+    if (!with_hand) args.insert(args.end(), {"--outputs", "joints"});
+    const test::CliRun run = test::run_cli(args);
+    INFO(run.output);
+    CHECK(run.exit_code == 0);
+    CHECK(run.output.find("backend:  vulkan") != std::string::npos);
+    CHECK(run.output.find("verify:   ok") != std::string::npos);
+    CHECK(std::filesystem::exists(out / "hand.npy") == with_hand);
+    CHECK(std::filesystem::exists(out / "joints.npy"));
+  }
 }
 
 TEST_CASE(
