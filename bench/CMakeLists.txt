@@ -19,3 +19,10 @@ endforeach()
 if(TARGET bench_peers)
   target_link_libraries(bench_peers PRIVATE PkgConfig::OROCOS_KDL)
 endif()
+# The benchmarks' options, bench_peers' JSON and the README's report scripts on tiny batches
+# (exit 77 = skipped without bench_peers).
+if(MASSREACH_TESTS)
+  add_test(NAME benchmarks_and_report_scripts
+           COMMAND bash ${CMAKE_SOURCE_DIR}/tests/benchmarks.sh ${CMAKE_CURRENT_BINARY_DIR})
+  set_tests_properties(benchmarks_and_report_scripts PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
+endif()

@@ -3,12 +3,14 @@
 // and the machine's limits (FP32 peak, memory-copy bandwidth) with the FLOP counts of the kernels,
 // so every run states how far it is from them.
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <ctime>
 #include <fstream>
 #include <functional>
+#include <map>
 #include <memory>
 #include <sstream>
 #include <string>
@@ -19,10 +21,81 @@
 #include "cpu/parallel.hpp"
 #include "massreach/backend.hpp"
 #include "massreach/engine.hpp"
+#include "massreach/error.hpp"
 #include "massreach/vulkan.hpp"
 #include "vk/vulkan_backend.hpp"
 
 namespace massreach::bench {
+
+// A benchmark's command line: "--name value" pairs, each name one of those it knows. The
+// constructor and the accessors throw InputError naming the program or the option: an unknown
+// name, one given twice or without a value, a value that is not what the option takes.
+class Options {
+ public:
+  Options(int argc, char** argv, const std::string& program, std::vector<std::string> known)
+      : program_(program), known_(std::move(known)) {
+    for (int i = 1; i < argc; i += 2) {
+      const std::string name = argv[i];
+      if (std::find(known_.begin(), known_.end(), name) == known_.end()) {
+        std::string names;
+        for (const std::string& k : known_) names += (names.empty() ? "" : ", ") + k;
+        throw InputError(program_, name, "unknown option (" + names + ")");
+      }
+      if (i + 1 >= argc) throw InputError(program_, name, "needs a value");
+      if (!values_.emplace(name, argv[i + 1]).second) {
+        throw InputError(program_, name, "given twice");
+      }
+    }
+  }
+
+  std::string text(const std::string& name, const std::string& fallback) const {
+    const auto found = values_.find(name);
+    return found == values_.end() ? fallback : found->second;
+  }
+  // A whole number of at least `least`.
+  std::uint64_t count(const std::string& name, std::uint64_t fallback,
+                      std::uint64_t least = 1) const {
+    const auto found = values_.find(name);
+    return found == values_.end() ? fallback : whole_count(name, found->second, least);
+  }
+  // A comma-separated list of whole numbers of at least `least`.
+  std::vector<std::uint64_t> counts(const std::string& name, std::vector<std::uint64_t> fallback,
+                                    std::uint64_t least = 1) const {
+    if (values_.count(name) == 0) return fallback;
+    std::vector<std::uint64_t> values;
+    for (const std::string& item : list(name)) values.push_back(whole_count(name, item, least));
+    return values;
+  }
+  // The comma-separated items given for `name`, none empty (none at all when it is not given).
+  std::vector<std::string> list(const std::string& name) const {
+    const auto found = values_.find(name);
+    if (found == values_.end()) return {};
+    std::vector<std::string> items;
+    std::stringstream in(found->second + ",");
+    for (std::string item; std::getline(in, item, ',');) {
+      if (item.empty()) throw InputError(name, found->second, "expected a comma-separated list");
+      items.push_back(item);
+    }
+    return items;
+  }
+
+ private:
+  static std::uint64_t whole_count(const std::string& name, const std::string& text,
+                                   std::uint64_t least) {
+    char* end = nullptr;
+    errno = 0;
+    const unsigned long long value = std::strtoull(text.c_str(), &end, 10);
+    if (text.empty() || *end != '\0' || errno == ERANGE || value < least || text[0] == '-') {
+      throw InputError(name, text,
+                       least == 0 ? "expected a whole number" : "expected a positive whole number");
+    }
+    return value;
+  }
+
+  std::string program_;
+  std::vector<std::string> known_;
+  std::map<std::string, std::string> values_;
+};
 
 inline double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());

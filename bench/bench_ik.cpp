@@ -21,8 +21,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <cstdlib>
-#include <cstring>
 #include <memory>
 #include <string>
 #include <utility>
@@ -166,17 +164,21 @@ void run_job_bench(const std::string& name, const std::string& description, cons
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::uint64_t clips = 12'000;
-  int repeats = 3;
+  std::uint64_t clips = 0;
+  int repeats = 0;
   std::string only;
-  std::uint32_t repairs = IkSettings{}.repairs;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    if (std::strcmp(argv[i], "--ik-repairs") == 0) {
-      repairs = static_cast<std::uint32_t>(std::strtoul(argv[i + 1], nullptr, 10));
-    }
-    if (std::strcmp(argv[i], "--clips") == 0) clips = std::strtoull(argv[i + 1], nullptr, 10);
-    if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
-    if (std::strcmp(argv[i], "--backends") == 0) only = argv[i + 1];
+  std::uint32_t repairs = 0;
+  try {
+    const bench::Options options(argc, argv, "bench_ik",
+                                 {"--clips", "--repeats", "--backends", "--ik-repairs"});
+    clips = options.count("--clips", 12'000);
+    repeats = static_cast<int>(std::min<std::uint64_t>(options.count("--repeats", 3), 1000));
+    only = options.text("--backends", "");
+    repairs = static_cast<std::uint32_t>(std::min<std::uint64_t>(
+        options.count("--ik-repairs", IkSettings{}.repairs, 0), UINT32_MAX));
+  } catch (const InputError& e) {
+    std::fprintf(stderr, "%s\n", e.what());
+    return 2;
   }
   const std::uint64_t targets = std::max<std::uint64_t>(1, clips / default_demos().demos.size());
   JobPlan friendly = random_reach_plan(targets, 0, 11);

@@ -14,7 +14,6 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
-#include <cstring>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -125,17 +124,25 @@ void write_only(const JobPlan& plan, const std::vector<ClipRange>& chunks, const
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::uint64_t demo_count = 1000, target_count = 1000;
-  std::uint32_t frames = 120;
-  std::string backend_name = "vulkan";
-  fs::path base = fs::temp_directory_path();
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string arg = argv[i];
-    if (arg == "--demos") demo_count = std::strtoull(argv[i + 1], nullptr, 10);
-    if (arg == "--targets") target_count = std::strtoull(argv[i + 1], nullptr, 10);
-    if (arg == "--frames") frames = static_cast<std::uint32_t>(std::atoi(argv[i + 1]));
-    if (arg == "--backend") backend_name = argv[i + 1];
-    if (arg == "--dir") base = argv[i + 1];
+  std::uint64_t demo_count = 0, target_count = 0;
+  std::uint32_t frames = 0;
+  std::string backend_name;
+  fs::path base;
+  try {
+    const bench::Options options(argc, argv, "bench_mass_job",
+                                 {"--demos", "--targets", "--frames", "--backend", "--dir"});
+    demo_count = options.count("--demos", 1000);
+    target_count = options.count("--targets", 1000);
+    frames = static_cast<std::uint32_t>(
+        std::min<std::uint64_t>(options.count("--frames", 120), 100'000));
+    backend_name = options.text("--backend", "vulkan");
+    if (backend_name != "vulkan" && backend_name != "cpu") {
+      throw InputError("--backend", backend_name, "expected vulkan or cpu");
+    }
+    base = options.text("--dir", fs::temp_directory_path().string());
+  } catch (const InputError& e) {
+    std::fprintf(stderr, "%s\n", e.what());
+    return 2;
   }
   std::string templ = (base / "bench-mass-job-XXXXXX").string();
   if (mkdtemp(templ.data()) == nullptr) {

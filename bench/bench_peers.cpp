@@ -364,60 +364,27 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
   return row;
 }
 
-std::vector<std::string> split(const std::string& text) {
-  std::vector<std::string> items;
-  std::stringstream in(text);
-  for (std::string item; std::getline(in, item, ',');) items.push_back(item);
-  return items;
-}
-
-// A whole number of at least `least` given for `option`.
-std::uint64_t whole_count(const std::string& option, const std::string& text,
-                          std::uint64_t least = 1) {
-  char* end = nullptr;
-  const unsigned long long value = std::strtoull(text.c_str(), &end, 10);
-  if (text.empty() || *end != '\0' || value < least || text[0] == '-') {
-    throw InputError(option, text,
-                     least == 0 ? "expected a whole number" : "expected a positive whole number");
-  }
-  return value;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::vector<std::uint64_t> sizes{30, 300, 3000};
+  std::vector<std::uint64_t> sizes;
   std::vector<const PeerJob*> jobs;
-  int repeats = 3;
-  std::uint32_t repairs = IkSettings{}.repairs;
+  int repeats = 0;
+  std::uint32_t repairs = 0;
   try {
-    for (int i = 1; i < argc; i += 2) {
-      const std::string option = argv[i];
-      if (i + 1 >= argc) throw InputError("bench_peers", option, "needs a value");
-      const std::string value = argv[i + 1];
-      if (option == "--clips") {
-        sizes.clear();
-        for (const std::string& n : split(value)) sizes.push_back(whole_count(option, n));
-      } else if (option == "--repeats") {
-        repeats = static_cast<int>(std::min<std::uint64_t>(whole_count(option, value), 1000));
-      } else if (option == "--ik-repairs") {
-        repairs = static_cast<std::uint32_t>(
-            std::min<std::uint64_t>(whole_count(option, value, 0), UINT32_MAX));
-      } else if (option == "--jobs") {
-        for (const std::string& name : split(value)) {
-          const auto found = std::find_if(peer_jobs().begin(), peer_jobs().end(),
-                                          [&](const PeerJob& j) { return j.name == name; });
-          if (found == peer_jobs().end()) {
-            throw InputError(option, name, "unknown job (friendly, hard)");
-          }
-          jobs.push_back(&*found);
-        }
-      } else {
-        throw InputError("bench_peers", option,
-                         "unknown option (--clips, --repeats, --jobs, --ik-repairs)");
-      }
+    const bench::Options options(argc, argv, "bench_peers",
+                                 {"--clips", "--repeats", "--jobs", "--ik-repairs"});
+    sizes = options.counts("--clips", {30, 300, 3000});
+    repeats = static_cast<int>(std::min<std::uint64_t>(options.count("--repeats", 3), 1000));
+    repairs = static_cast<std::uint32_t>(std::min<std::uint64_t>(
+        options.count("--ik-repairs", IkSettings{}.repairs, 0), UINT32_MAX));
+    for (const std::string& name : options.list("--jobs")) {
+      const auto found = std::find_if(peer_jobs().begin(), peer_jobs().end(),
+                                      [&](const PeerJob& j) { return j.name == name; });
+      if (found == peer_jobs().end())
+        throw InputError("--jobs", name, "unknown job (friendly, hard)");
+      jobs.push_back(&*found);
     }
-    if (sizes.empty()) throw InputError("bench_peers", "--clips", "no batch size given");
   } catch (const InputError& e) {
     std::fprintf(stderr, "%s\n", e.what());
     return 2;

@@ -14,8 +14,6 @@
 // `fraction_of_fp32_peak` its GFLOP/s (18 per point) with the machine's peak (bench_common.hpp).
 #include <algorithm>
 #include <cstdio>
-#include <cstdlib>
-#include <cstring>
 #include <random>
 #include <string>
 #include <vector>
@@ -61,17 +59,24 @@ JobPlan make_plan(std::uint64_t points) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::uint64_t min_points = 10'000;
-  std::uint64_t max_points = 100'000'000;
-  int repeats = 3;
+  std::uint64_t min_points = 0;
+  std::uint64_t max_points = 0;
+  int repeats = 0;
   std::string only;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    if (std::strcmp(argv[i], "--min-points") == 0)
-      min_points = std::strtoull(argv[i + 1], nullptr, 10);
-    if (std::strcmp(argv[i], "--max-points") == 0)
-      max_points = std::strtoull(argv[i + 1], nullptr, 10);
-    if (std::strcmp(argv[i], "--repeats") == 0) repeats = std::atoi(argv[i + 1]);
-    if (std::strcmp(argv[i], "--backends") == 0) only = argv[i + 1];
+  try {
+    const bench::Options options(argc, argv, "bench_retarget",
+                                 {"--min-points", "--max-points", "--repeats", "--backends"});
+    min_points = options.count("--min-points", 10'000);
+    max_points = options.count("--max-points", 100'000'000);
+    repeats = static_cast<int>(std::min<std::uint64_t>(options.count("--repeats", 3), 1000));
+    only = options.text("--backends", "");
+    if (min_points > max_points) {
+      throw InputError("--min-points", std::to_string(min_points),
+                       "more than --max-points " + std::to_string(max_points));
+    }
+  } catch (const InputError& e) {
+    std::fprintf(stderr, "%s\n", e.what());
+    return 2;
   }
   const unsigned threads = resolve_thread_count(0);
   const bench::Limits limits = bench::measure_limits();

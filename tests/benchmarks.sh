@@ -1,0 +1,144 @@
+#!/usr/bin/env bash
+# The benchmarks and the README's report scripts as a user runs them, on tiny batches:
+#  - every benchmark rejects an unknown option, a repeated one and a bad value (exit 2, naming it);
+#  - bench_peers' ratios are the quotients of the rates it measured in the same run, its fractions
+#    lie in [0, 1], and massreach meets the goals' accuracy floor on the friendly job (99.9% of
+#    reachable frames within 1 mm);
+#  - scripts/bench_tables.py prints the JSON's own figures in its tables and goal lines;
+#  - scripts/plot_bench.py writes a PNG.
+#
+#   tests/benchmarks.sh BENCH_DIR   (the build's bench/; exit 77, skipped, without bench_peers)
+set -euo pipefail
+bench=$(realpath "$1")
+here=$(cd "$(dirname "$0")/.." && pwd)
+python=/usr/bin/python3  # Debian's, with python3-matplotlib (scripts/setup.sh)
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
+[[ -x "$bench/bench_peers" ]] || { echo "SKIP: no bench_peers (Orocos KDL not installed)"; exit 77; }
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+
+# A run that must fail with exit 2 and say `expected`.
+rejects() {
+  local expected=$1
+  shift
+  local status=0
+  "$@" >"$work/out" 2>&1 || status=$?
+  if [[ $status != 2 ]] || ! grep -qF -- "$expected" "$work/out"; then
+    echo "FAIL: $* exited $status, expected 2 and '$expected':"
+    cat "$work/out"
+    exit 1
+  fi
+}
+for name_option in bench_ik:--clips bench_retarget:--repeats bench_mass_job:--demos \
+  bench_peers:--jobs; do
+  name=${name_option%:*} option=${name_option#*:}
+  rejects "--clip: unknown option" "$bench/$name" --clip 3
+  rejects "$option: needs a value" "$bench/$name" "$option"
+done
+rejects "--clips: 3x: expected a positive whole number" "$bench/bench_ik" --clips 3x
+rejects "--clips: 30,,300: expected a comma-separated list" "$bench/bench_peers" --clips 30,,300
+rejects "--jobs: easy: unknown job" "$bench/bench_peers" --jobs easy
+rejects "--ik-repairs: given twice" "$bench/bench_peers" --ik-repairs 0 --ik-repairs 1
+rejects "more than --max-points" "$bench/bench_retarget" --min-points 1000 --max-points 10
+rejects "--backend: gpu: expected vulkan or cpu" "$bench/bench_mass_job" --backend gpu
+
+"$bench/bench_peers" --clips 30 --repeats 1 >"$work/peers.json"
+"$bench/bench_peers" --clips 30 --repeats 1 --jobs hard --ik-repairs 0 >"$work/no-repairs.json"
+"$bench/bench_retarget" --min-points 10000 --max-points 100000 --repeats 1 >"$work/retarget.json"
+"$python" "$here/scripts/bench_tables.py" --peers "$work/peers.json" \
+  --retarget "$work/retarget.json" --no-repairs "$work/no-repairs.json" --clips 30 >"$work/tables.md"
+"$python" "$here/scripts/plot_bench.py" --peers "$work/peers.json" \
+  --retarget "$work/retarget.json" --rate cpu --out "$work/bench.png"
+
+"$python" - "$work" <<'PY'
+import json
+import re
+import sys
+
+work = sys.argv[1]
+peers = json.load(open(f"{work}/peers.json"))
+no_repairs = json.load(open(f"{work}/no-repairs.json"))
+decode = json.load(open(f"{work}/retarget.json"))
+tables = open(f"{work}/tables.md").read()
+failures = []
+
+
+def check(ok, what):
+    if not ok:
+        failures.append(what)
+
+
+def close(a, b, rel):
+    return abs(a - b) <= rel * abs(b)
+
+
+for report in (peers, no_repairs):
+    for job, entry in report["jobs"].items():
+        for size in entry["sizes"]:
+            solvers = size["solvers"]
+            kdl = solvers["kdl-lma-1-thread"]
+            for name, s in solvers.items():
+                at = f"{job} {size['clips']} clips {name}"
+                check(close(s["ratio_to_kdl_lma_1_thread"],
+                            s["frame_solves_per_s"] / kdl["frame_solves_per_s"], 1e-9),
+                      f"{at}: ratio to KDL is not the quotient of the rates")
+                check(close(s["cpu_time_ratio_to_kdl_lma_1_thread"],
+                            s["frame_solves_per_cpu_s"] / kdl["frame_solves_per_cpu_s"], 1e-9),
+                      f"{at}: CPU-time ratio to KDL is not the quotient of the rates")
+                for key, value in s.items():
+                    if key.startswith(("fraction_", "reachable_fraction_")):
+                        check(0.0 <= value <= 1.0, f"{at}: {key} = {value}")
+            if job == "friendly":
+                for name in ("vulkan", "cpu-1-thread", "cpu-all-threads"):
+                    check(solvers[name]["reachable_fraction_within_1mm"] >= 0.999,
+                          f"friendly {name}: under 99.9% of reachable frames within 1 mm")
+check(bool(peers["devices"].get("vulkan")), "no Vulkan device named")
+
+# Every row of bench_tables.py's IK tables shows its solver's rates from the JSON (3 significant
+# digits), and the goal lines its ratios to KDL.
+LABELS = {"massreach Vulkan (lavapipe)": "vulkan",
+          "massreach CPU reference, 1 thread": "cpu-1-thread",
+          f"massreach CPU reference, {peers['threads']} threads": "cpu-all-threads",
+          "KDL LMA, 1 thread (no limits)": "kdl-lma-1-thread",
+          f"KDL LMA, {peers['threads']} threads (no limits)": "kdl-lma-all-threads",
+          "KDL NR_JL, 1 thread": "kdl-nr-jl-1-thread",
+          f"KDL NR_JL, {peers['threads']} threads": "kdl-nr-jl-all-threads"}
+sections = re.split(r"\n(?=friendly: |hard: |decode, )", tables)
+rows_seen = 0
+for section in sections:
+    job = section.split(":")[0]
+    if job not in ("friendly", "hard"):
+        continue
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        label = cells[0]
+        source = peers["jobs"][job]["sizes"][0]["solvers"]
+        if label.endswith(", `--ik-repairs 0`"):
+            label = label[: -len(", `--ik-repairs 0`")]
+            source = no_repairs["jobs"]["hard"]["sizes"][0]["solvers"]
+        if label not in LABELS:
+            continue
+        s = source[LABELS[label]]
+        rows_seen += 1
+        check(close(float(cells[1]), s["frame_solves_per_s"], 0.006),
+              f"{job} table, {cells[0]}: wall rate {cells[1]} against {s['frame_solves_per_s']}")
+        check(close(float(cells[2]), s["frame_solves_per_cpu_s"], 0.006),
+              f"{job} table, {cells[0]}: CPU rate {cells[2]} against {s['frame_solves_per_cpu_s']}")
+check(rows_seen == 7 + 7 + 3, f"{rows_seen} solver rows in the IK tables, expected 17")
+for job in ("friendly", "hard"):
+    v = peers["jobs"][job]["sizes"][0]["solvers"]["vulkan"]
+    found = re.search(rf"^{job}: ([0-9.]+)x KDL LMA 1 thread", tables, re.M)
+    check(found is not None and
+          abs(float(found.group(1)) - v["ratio_to_kdl_lma_1_thread"]) <= 0.051,
+          f"{job} goal line does not show Vulkan's ratio to KDL (one decimal)")
+decode_rows = [l for l in tables.split("decode, ")[1].splitlines() if l.startswith("| 10^")]
+check(len(decode_rows) == len(decode["sizes"]), "the decode table has a row per batch size")
+
+png = open(f"{work}/bench.png", "rb").read(8)
+check(png == b"\x89PNG\r\n\x1a\n", "plot_bench.py wrote no PNG")
+if failures:
+    print("FAIL:\n  " + "\n  ".join(failures))
+    print(tables)
+    sys.exit(1)
+print(f"benchmarks: options checked, {rows_seen} table rows match their JSON, plot written")
+PY
