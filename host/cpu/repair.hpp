@@ -65,8 +65,13 @@ struct Cursor {
 // returning its solve. The backward stretch ends where it meets the clip's path within the bound
 // (or at frame 0, which must then be within the bound of `start` when it is held), the forward
 // one where it rejoins the clip's path. The splice replaces joints and solves when more frames
-// converge. The iterations of work the final postures do not show go to frame `at`. `spliced`
-// and `spliced_solves` are scratch. Returns whether the splice was kept.
+// converge. Either stretch ends early once the splice is hopeless: when the frames it converged
+// less those the old path converged there, the anchor's 1 included, plus every frame still to
+// come that the old path did not converge (the most they can add), is not positive, the splice
+// cannot be kept, so the frames after are not solved (the same splices are kept; the CPU
+// reference's stretches are shorter, the Vulkan backend's are solved whole and read as far). The
+// iterations of work the final postures do not show go to frame `at`. `spliced` and
+// `spliced_solves` are scratch. Returns whether the splice was kept.
 template <class Back, class Ahead>
 bool splice(const ChainModel& chain, double frame_time, std::span<const double> start,
             ClipStart from, std::span<double> joints, std::span<FrameSolve> solves, std::size_t at,
@@ -94,33 +99,48 @@ bool splice(const ChainModel& chain, double frame_time, std::span<const double> 
   spliced_solves[at].from = SolvedFrom::LimitsOnly;
   std::copy(anchor_pose.begin(), anchor_pose.end(), pose(spliced, at).begin());
 
+  const auto converged = [](const FrameSolve& s) { return s.status == IkStatus::Converged; };
+  // The splice's frames converged less the old path's there (the anchor's: 1, a frame the old path
+  // missed), and the old path's frames not converged below and above those solved.
+  std::int64_t gain = 1;
+  std::int64_t below = std::count_if(solves.begin(), solves.begin() + std::ptrdiff_t(at),
+                                     [&](const FrameSolve& s) { return !converged(s); });
+  std::int64_t above = std::count_if(solves.begin() + std::ptrdiff_t(at) + 1, solves.end(),
+                                     [&](const FrameSolve& s) { return !converged(s); });
+  bool hopeless = false;
   std::size_t first = at;
   bool met = false;
-  while (first > 0 && !met) {
+  while (first > 0 && !met && !hopeless) {
     --first;
     const std::span<double> q = pose(spliced, first);
     spliced_solves[first] = back(first, q);
     spliced_solves[first].from = SolvedFrom::Next;
+    gain += std::int64_t{converged(spliced_solves[first])} - std::int64_t{converged(solves[first])};
+    below -= !converged(solves[first]);
     met = first == 0 ? from == ClipStart::Rest || within_bound(chain, frame_time, q, start)
                      : within_bound(chain, frame_time, q, pose(joints, first - 1));
+    hopeless = !met && gain + below + above <= 0;
   }
   // Forward from the anchor until the path rejoins the clip's: at a frame that converged there,
   // within the bound of the new posture before it (its status holds in any box).
   std::size_t last = at;
-  while (met && last + 1 < frames) {
-    if (solves[last + 1].status == IkStatus::Converged &&
+  while (met && !hopeless && last + 1 < frames) {
+    if (converged(solves[last + 1]) &&
         within_bound(chain, frame_time, pose(spliced, last), pose(joints, last + 1))) {
       break;
     }
     ++last;
     spliced_solves[last] = ahead(last, pose(spliced, last));
     spliced_solves[last].from = SolvedFrom::Previous;
+    gain += std::int64_t{converged(spliced_solves[last])} - std::int64_t{converged(solves[last])};
+    above -= !converged(solves[last]);
+    hopeless = gain + above <= 0;
   }
 
   // The work either way, so that the iterations still add up to all of it.
   const std::uint64_t old_work = iterations_over(solves, first, last + 1);
   const std::uint64_t new_work = iterations_over(spliced_solves, first, met ? last + 1 : at + 1);
-  if (met && converged_from(spliced_solves, first) > converged_from(solves, first)) {
+  if (met && !hopeless && converged_from(spliced_solves, first) > converged_from(solves, first)) {
     spliced_solves[at].iterations += static_cast<std::uint32_t>(old_work);
     std::copy(spliced.begin(), spliced.end(), joints.begin());
     std::copy(spliced_solves.begin(), spliced_solves.end(), solves.begin());
