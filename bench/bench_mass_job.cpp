@@ -11,7 +11,9 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -133,8 +135,17 @@ int main(int argc, char** argv) {
                                  {"--demos", "--targets", "--frames", "--backend", "--dir"});
     demo_count = options.count("--demos", 1000);
     target_count = options.count("--targets", 1000);
-    frames = static_cast<std::uint32_t>(
-        std::min<std::uint64_t>(options.count("--frames", 120), 100'000));
+    // The demos are the built-in reaches cut to --frames samples (bank_demos): no longer than the
+    // shortest of them.
+    std::size_t shortest = SIZE_MAX;
+    for (const Demo& d : default_demos().demos) shortest = std::min(shortest, d.time.size());
+    const std::uint64_t wanted = options.count("--frames", 120);
+    if (wanted > shortest) {
+      throw InputError(
+          "--frames", std::to_string(wanted),
+          "the built-in reaches have at most " + std::to_string(shortest) + " frames each");
+    }
+    frames = static_cast<std::uint32_t>(wanted);
     backend_name = options.text("--backend", "vulkan");
     if (backend_name != "vulkan" && backend_name != "cpu") {
       throw InputError("--backend", backend_name, "expected vulkan or cpu");

@@ -41,6 +41,7 @@ rejects "--jobs: easy: unknown job" "$bench/bench_peers" --jobs easy
 rejects "--ik-repairs: given twice" "$bench/bench_peers" --ik-repairs 0 --ik-repairs 1
 rejects "more than --max-points" "$bench/bench_retarget" --min-points 1000 --max-points 10
 rejects "--backend: gpu: expected vulkan or cpu" "$bench/bench_mass_job" --backend gpu
+rejects "--frames: 500: the built-in reaches have at most" "$bench/bench_mass_job" --frames 500
 
 "$bench/bench_peers" --clips 30 --repeats 1 >"$work/peers.json"
 "$bench/bench_peers" --clips 30 --repeats 1 --jobs hard --ik-repairs 0 >"$work/no-repairs.json"
