@@ -29,33 +29,63 @@ struct Token {
   std::uint32_t line = 0;
 };
 
-// Splits on spaces, tabs and line ends (CR, LF or CRLF), remembering each token's line.
-std::vector<Token> tokenize(std::string_view text) {
-  std::vector<Token> tokens;
-  std::uint32_t line = 1;
-  std::size_t i = 0;
-  while (i < text.size()) {
-    const char c = text[i];
-    if (c == '\n') {
-      ++line;
-      ++i;
-    } else if (c == '\r') {
-      ++line;
-      i += (i + 1 < text.size() && text[i + 1] == '\n') ? 2 : 1;
-    } else if (c == ' ' || c == '\t' || c == '\f' || c == '\v') {
-      ++i;
-    } else {
-      const std::size_t start = i;
-      // Not strchr: it finds a NUL byte (the terminator), which made an empty token forever.
-      while (i < text.size() &&
-             std::string_view(" \t\r\n\f\v").find(text[i]) == std::string_view::npos) {
-        ++i;
-      }
-      tokens.push_back({text.substr(start, i - start), line});
-    }
-  }
-  return tokens;
+bool is_space(char c) {
+  return c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == '\f' || c == '\v';
 }
+
+// The text's tokens in turn, split on spaces, tabs and line ends (CR, LF or CRLF), each with its
+// line. Scanned on demand: a take is mostly values read once each, and a vector of all of its
+// tokens cost reading a 2.6 MB take about as much as the rest (its memory's first touch).
+class Tokens {
+ public:
+  explicit Tokens(std::string_view text) : text_(text) {}
+
+  // The next token without taking it; none at the end.
+  const std::optional<Token>& ahead() {
+    if (!ahead_ && !ended_) scan();
+    return ahead_;
+  }
+  Token take() {
+    const Token t = *ahead();
+    ahead_.reset();
+    return t;
+  }
+  // Bytes not yet scanned: an upper bound on the tokens left, twice over.
+  std::size_t bytes_left() const { return text_.size() - at_; }
+  // The line of the last token scanned (1 for none): at the end, the file's last.
+  std::uint32_t last_line() const { return last_line_; }
+
+ private:
+  void scan() {
+    while (at_ < text_.size()) {
+      const char c = text_[at_];
+      if (c == '\n') {
+        ++line_;
+        ++at_;
+      } else if (c == '\r') {
+        ++line_;
+        at_ += (at_ + 1 < text_.size() && text_[at_ + 1] == '\n') ? 2 : 1;
+      } else if (is_space(c)) {
+        ++at_;
+      } else {
+        const std::size_t start = at_;
+        // Not strchr: it finds a NUL byte (the terminator), which made an empty token forever.
+        while (at_ < text_.size() && !is_space(text_[at_])) ++at_;
+        ahead_ = Token{text_.substr(start, at_ - start), line_};
+        last_line_ = line_;
+        return;
+      }
+    }
+    ended_ = true;
+  }
+
+  std::string_view text_;
+  std::size_t at_ = 0;
+  std::uint32_t line_ = 1;
+  std::uint32_t last_line_ = 1;
+  std::optional<Token> ahead_;
+  bool ended_ = false;
+};
 
 std::optional<Channel> channel_from(std::string_view name) {
   static constexpr std::array<Channel, 6> all{Channel::Xposition, Channel::Yposition,
@@ -69,8 +99,7 @@ std::optional<Channel> channel_from(std::string_view name) {
 
 class Parser {
  public:
-  Parser(std::string file, std::string_view text)
-      : file_(std::move(file)), tokens_(tokenize(text)) {}
+  Parser(std::string file, std::string_view text) : file_(std::move(file)), tokens_(text) {}
 
   BvhFile parse() {
     BvhFile bvh;
@@ -93,29 +122,31 @@ class Parser {
     throw InputError(file_, "line " + std::to_string(line), what);
   }
 
-  bool at_end() const { return pos_ >= tokens_.size(); }
-  std::uint32_t last_line() const { return tokens_.empty() ? 1 : tokens_.back().line; }
+  bool at_end() { return !tokens_.ahead(); }
 
-  const Token& peek() const {
-    if (at_end()) fail(last_line(), "truncated file: it ends inside the " + context_);
-    return tokens_[pos_];
+  Token peek() {
+    if (at_end()) fail(tokens_.last_line(), "truncated file: it ends inside the " + context_);
+    return *tokens_.ahead();
   }
-  const Token& next() {
-    const Token& t = peek();
-    ++pos_;
+  Token next() {
+    peek();
+    const Token t = tokens_.take();
+    previous_line_ = t.line;
     return t;
   }
+  // Whether the next token sits on line `line`.
+  bool next_is_on(std::uint32_t line) { return !at_end() && tokens_.ahead()->line == line; }
   void expect(std::string_view keyword) {
-    const Token& t = next();
+    const Token t = next();
     if (t.text != keyword) {
       fail(t.line, "unknown keyword \"" + std::string(t.text) + "\" (expected \"" +
                        std::string(keyword) + "\")");
     }
   }
   // A token that must sit on line `line`, the line of the keyword it belongs to.
-  const Token& next_on(std::uint32_t line, const char* what) {
-    if (at_end() || tokens_[pos_].line != line) fail(line, std::string("missing ") + what);
-    return tokens_[pos_++];
+  Token next_on(std::uint32_t line, const char* what) {
+    if (!next_is_on(line)) fail(line, std::string("missing ") + what);
+    return next();
   }
 
   double number(const Token& t, const char* what) const {
@@ -137,7 +168,7 @@ class Parser {
     Joint joint;
     joint.parent = parent;
     joint.end_site = end_site;
-    const std::uint32_t line = tokens_[pos_ - 1].line;
+    const std::uint32_t line = previous_line_;
     if (end_site) {
       expect_site(line);
       joint.name = skeleton.joints[parent].name + "_end";
@@ -145,8 +176,8 @@ class Parser {
       joint.name = std::string(next_on(line, "joint name").text);
     }
     // Only "{" may share the line with the joint name.
-    if (!at_end() && tokens_[pos_].line == line && tokens_[pos_].text != "{") {
-      fail(line, "unexpected \"" + std::string(tokens_[pos_].text) + "\" after the joint name");
+    if (next_is_on(line) && peek().text != "{") {
+      fail(line, "unexpected \"" + std::string(peek().text) + "\" after the joint name");
     }
     if (!names_.insert(joint.name).second)
       fail(line, "duplicate joint name \"" + joint.name + "\"");
@@ -201,8 +232,8 @@ class Parser {
     if (count != std::floor(count) || count < 0 || count > 6) {
       fail(line, "channel count " + std::string(count_token.text) + " is not 0 to 6");
     }
-    while (!at_end() && tokens_[pos_].line == line) {
-      const Token& t = tokens_[pos_++];
+    while (next_is_on(line)) {
+      const Token t = next();
       const std::optional<Channel> c = channel_from(t.text);
       if (!c) fail(line, "unknown channel \"" + std::string(t.text) + "\"");
       for (Channel seen : joint.channels) {
@@ -246,21 +277,22 @@ class Parser {
     motion.frame_count = static_cast<std::uint64_t>(count);
     // Frames without channels have empty rows, which leave no trace to count.
     if (width == 0) {
-      if (!at_end()) fail(tokens_[pos_].line, "motion values but the skeleton has no channels");
+      if (!at_end()) fail(peek().line, "motion values but the skeleton has no channels");
       return;
     }
-    // A header may claim more than the file holds: reserve no more than the tokens left.
+    // A header may claim more than the file holds: reserve no more than the values left (each
+    // takes a character and a space at least).
     motion.values.reserve(
-        std::min<std::uint64_t>(motion.frame_count * width, tokens_.size() - pos_));
+        std::min<std::uint64_t>(motion.frame_count * width, tokens_.bytes_left() / 2 + 1));
     // Rows past the count that Frames: claims are checked but dropped, as assimp does:
     // Boxing_Toes.bvh holds one row more than it claims.
     std::uint64_t f = 0;
     while (!at_end()) {
-      const std::uint32_t line = tokens_[pos_].line;
+      const std::uint32_t line = peek().line;
       std::uint32_t found = 0;
       const std::string what = "frame " + std::to_string(f);
-      while (!at_end() && tokens_[pos_].line == line) {
-        const double v = number(tokens_[pos_++], what.c_str());
+      while (next_is_on(line)) {
+        const double v = number(next(), what.c_str());
         if (f < motion.frame_count) motion.values.push_back(v);
         ++found;
       }
@@ -277,8 +309,8 @@ class Parser {
   }
 
   std::string file_;
-  std::vector<Token> tokens_;
-  std::size_t pos_ = 0;
+  Tokens tokens_;
+  std::uint32_t previous_line_ = 1;  // the line of the token next() returned last
   std::string context_ = "HIERARCHY";
   std::unordered_set<std::string> names_;
 };
@@ -395,7 +427,18 @@ const char* to_string(Channel channel) {
 BvhFile read_bvh(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw InputError(path.string(), "line 0", "cannot open the file");
-  const std::string text{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  // Read whole in one go where the stream tells its size; one that cannot (a pipe) to its end.
+  std::string text;
+  const std::streamoff size = in.seekg(0, std::ios::end) ? std::streamoff(in.tellg()) : -1;
+  in.clear();
+  if (size > 0 && in.seekg(0)) {
+    text.resize(static_cast<std::size_t>(size));
+    in.read(text.data(), size);
+    text.resize(static_cast<std::size_t>(in.gcount()));
+  } else {
+    in.clear();
+    text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  }
   if (in.bad()) throw InputError(path.string(), "line 0", "cannot read the file");
   return Parser(path.string(), text).parse();
 }
