@@ -66,6 +66,15 @@ class Options {
     for (const std::string& item : list(name)) values.push_back(whole_count(name, item, least));
     return values;
   }
+  // The options several benchmarks take: --repeats (timed passes, 3 unless given, at most 1000)
+  // and --ik-repairs (IkSettings::repairs unless given).
+  int repeats() const {
+    return static_cast<int>(std::min<std::uint64_t>(count("--repeats", 3), 1000));
+  }
+  std::uint32_t ik_repairs() const {
+    return static_cast<std::uint32_t>(
+        std::min<std::uint64_t>(count("--ik-repairs", IkSettings{}.repairs, 0), UINT32_MAX));
+  }
   // The comma-separated items given for `name`, none empty (none at all when it is not given).
   std::vector<std::string> list(const std::string& name) const {
     const auto found = values_.find(name);

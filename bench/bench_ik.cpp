@@ -172,10 +172,9 @@ int main(int argc, char** argv) {
     const bench::Options options(argc, argv, "bench_ik",
                                  {"--clips", "--repeats", "--backends", "--ik-repairs"});
     clips = options.count("--clips", 12'000);
-    repeats = static_cast<int>(std::min<std::uint64_t>(options.count("--repeats", 3), 1000));
+    repeats = options.repeats();
     only = options.text("--backends", "");
-    repairs = static_cast<std::uint32_t>(std::min<std::uint64_t>(
-        options.count("--ik-repairs", IkSettings{}.repairs, 0), UINT32_MAX));
+    repairs = options.ik_repairs();
   } catch (const InputError& e) {
     std::fprintf(stderr, "%s\n", e.what());
     return 2;

@@ -375,9 +375,8 @@ int main(int argc, char** argv) {
     const bench::Options options(argc, argv, "bench_peers",
                                  {"--clips", "--repeats", "--jobs", "--ik-repairs"});
     sizes = options.counts("--clips", {30, 300, 3000});
-    repeats = static_cast<int>(std::min<std::uint64_t>(options.count("--repeats", 3), 1000));
-    repairs = static_cast<std::uint32_t>(std::min<std::uint64_t>(
-        options.count("--ik-repairs", IkSettings{}.repairs, 0), UINT32_MAX));
+    repeats = options.repeats();
+    repairs = options.ik_repairs();
     for (const std::string& name : options.list("--jobs")) {
       const auto found = std::find_if(peer_jobs().begin(), peer_jobs().end(),
                                       [&](const PeerJob& j) { return j.name == name; });

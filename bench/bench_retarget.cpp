@@ -68,7 +68,7 @@ int main(int argc, char** argv) {
                                  {"--min-points", "--max-points", "--repeats", "--backends"});
     min_points = options.count("--min-points", 10'000);
     max_points = options.count("--max-points", 100'000'000);
-    repeats = static_cast<int>(std::min<std::uint64_t>(options.count("--repeats", 3), 1000));
+    repeats = options.repeats();
     only = options.text("--backends", "");
     if (min_points > max_points) {
       throw InputError("--min-points", std::to_string(min_points),

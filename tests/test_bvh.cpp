@@ -1,9 +1,12 @@
 // BVH reading and writing, forward kinematics and the built-in virtual human.
+#include <sys/stat.h>
+
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <thread>
 
 #include <catch2/catch.hpp>
 #include <glm/gtc/matrix_transform.hpp>
@@ -155,6 +158,24 @@ TEST_CASE("read_bvh reads the CMU and Boxing takes as their lines and assimp say
   CHECK(boxing.skeleton.channel_count == 66);
   CHECK(boxing.motion.frame_count == 3069);
   CHECK(boxing.motion.frame_time == 0.01);
+}
+
+TEST_CASE("read_bvh reads a take from a pipe as from its file", "[cpu][bvh]") {
+  // A stream that cannot tell its size is read to its end.
+  const TempDir dir;
+  const fs::path take = kBvhDir / "Boxing_Toes.bvh";
+  const fs::path pipe = dir / "take.bvh";
+  REQUIRE(mkfifo(pipe.c_str(), 0600) == 0);
+  std::thread writer([&] {
+    std::ofstream out(pipe, std::ios::binary);
+    out << std::ifstream(take, std::ios::binary).rdbuf();
+  });
+  const BvhFile piped = read_bvh(pipe);
+  writer.join();
+  const BvhFile file = read_bvh(take);
+  CHECK(piped.skeleton.joints.size() == file.skeleton.joints.size());
+  CHECK(piped.motion.frame_count == file.motion.frame_count);
+  CHECK(piped.motion.values == file.motion.values);
 }
 
 TEST_CASE("read_bvh takes CRLF, tabs, runs of spaces and any channel count and order",

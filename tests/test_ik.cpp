@@ -792,7 +792,8 @@ TEST_CASE("a splice that ends its stretches early as hopeless would not have bee
   // Every frame the forward pass missed, taken as an anchor on that pass's path: repair::splice
   // (which stops a stretch once the splice is hopeless) must keep exactly the splices that the
   // rule itself keeps with both stretches solved on to where they meet and rejoin the path,
-  // restated here without the early end.
+  // restated here without the early end. Clips from rest and from a held posture (a sequence's
+  // next reach: frame 0 must then lie within the bound of it).
   const JobPlan plan = spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 23);
   const ChainModel& chain = plan.ik->chain;
   const std::size_t n = chain.dofs.size();
@@ -801,74 +802,83 @@ TEST_CASE("a splice that ends its stretches early as hopeless would not have bee
   const std::vector<double> rest = rest_posture(chain);
   IkWorkspace ws;
   std::size_t tried = 0, ended_early = 0, kept = 0;
-  for (std::uint64_t c = 0; c < plan.retarget.clip_count(); ++c) {
-    const auto [ref, base, frame_time] = planned_clip(plan, c, ws);
-    const std::size_t frames = ref.hand.size();
-    std::vector<double> joints(frames * n);
-    std::vector<FrameSolve> solves(frames);
-    solve_clip(chain, forward_only, base, ref.hand, frame_time, rest, joints, solves, ws);
-    const auto pose = [n](const std::vector<double>& all, std::size_t f) {
-      return std::span<const double>(all).subspan(f * n, n);
-    };
-    // A stretch from the anchor: frames solved in turn under the velocity bound, each from the
-    // posture before it, with the anchor's restart state.
-    struct Stretch {
-      std::vector<double> q;
-      detail::RestartState restarts;
-    };
-    const auto solve_next = [&](Stretch& s, std::size_t f, double step_time) {
-      return detail::solve<double>(chain, plan.ik->settings, base, ref.hand[f], s.q, step_time,
-                                   s.restarts, ws.columns.data(), ws.joints.data(), nullptr,
-                                   ws.axes.data());
-    };
-    for (std::size_t at = 1; at < frames; ++at) {
-      if (!repair::missed(solves[at].status)) continue;
-      Stretch anchor{rest, {}};
-      const FrameSolve anchored = solve_next(anchor, at, 0.0);
-      if (anchored.status != IkStatus::Converged) continue;
-      ++tried;
-      const auto converged = [](const FrameSolve& s) { return s.status == IkStatus::Converged; };
-      // Both stretches solved on to their ends: where the backward one meets the path (a frame
-      // within the bound of the path's posture one frame earlier, or frame 0) and the forward one
-      // rejoins it (before a frame the path converged, within the bound of the new posture).
-      std::ptrdiff_t gain = 1;
-      Stretch back = anchor;
-      std::size_t first = at;
-      bool met = false;
-      while (!met) {
-        --first;
-        gain += converged(solve_next(back, first, frame_time)) - converged(solves[first]);
-        met =
-            first == 0 || repair::within_bound(chain, frame_time, back.q, pose(joints, first - 1));
-      }
-      Stretch ahead = anchor;
-      std::size_t last = at;
-      while (last + 1 < frames &&
-             !(converged(solves[last + 1]) &&
-               repair::within_bound(chain, frame_time, ahead.q, pose(joints, last + 1)))) {
-        ++last;
-        gain += converged(solve_next(ahead, last, frame_time)) - converged(solves[last]);
-      }
-      // The splice itself, on copies of the path.
-      std::vector<double> spliced_joints = joints, scratch;
-      std::vector<FrameSolve> spliced_solves = solves, scratch_solves;
-      Stretch b = anchor, a = anchor;
-      std::size_t solved = 0;
-      const auto step = [&](Stretch& s) {
-        return [&](std::size_t f, std::span<double> out) {
-          ++solved;
-          const FrameSolve r = solve_next(s, f, frame_time);
-          std::copy(s.q.begin(), s.q.end(), out.begin());
-          return r;
-        };
+  for (const ClipStart from : {ClipStart::Rest, ClipStart::Held}) {
+    for (std::uint64_t c = 0; c < plan.retarget.clip_count(); ++c) {
+      const auto [ref, base, frame_time] = planned_clip(plan, c, ws);
+      const std::size_t frames = ref.hand.size();
+      // Held: the clip's own first forward posture, held one frame before it.
+      std::vector<double> start = rest;
+      if (from == ClipStart::Held) start.assign(ref.joints.begin(), ref.joints.begin() + n);
+      std::vector<double> joints(frames * n);
+      std::vector<FrameSolve> solves(frames);
+      solve_clip(chain, forward_only, base, ref.hand, frame_time, start, joints, solves, ws, {},
+                 from);
+      const auto pose = [n](const std::vector<double>& all, std::size_t f) {
+        return std::span<const double>(all).subspan(f * n, n);
       };
-      const bool splice_kept =
-          repair::splice(chain, frame_time, rest, ClipStart::Rest, spliced_joints, spliced_solves,
-                         at, anchor.q, anchored, scratch, scratch_solves, step(b), step(a));
-      INFO("clip " << c << ", anchor at frame " << at << ": gain " << gain);
-      CHECK(splice_kept == (gain > 0));
-      if (solved < (at - first) + (last - at)) ++ended_early;
-      kept += splice_kept;
+      // A stretch from the anchor: frames solved in turn under the velocity bound, each from the
+      // posture before it, with the anchor's restart state.
+      struct Stretch {
+        std::vector<double> q;
+        detail::RestartState restarts;
+      };
+      const auto solve_next = [&](Stretch& s, std::size_t f, double step_time) {
+        return detail::solve<double>(chain, plan.ik->settings, base, ref.hand[f], s.q, step_time,
+                                     s.restarts, ws.columns.data(), ws.joints.data(), nullptr,
+                                     ws.axes.data());
+      };
+      for (std::size_t at = 1; at < frames; ++at) {
+        if (!repair::missed(solves[at].status)) continue;
+        Stretch anchor{rest, {}};
+        const FrameSolve anchored = solve_next(anchor, at, 0.0);
+        if (anchored.status != IkStatus::Converged) continue;
+        ++tried;
+        const auto converged = [](const FrameSolve& s) { return s.status == IkStatus::Converged; };
+        // Both stretches solved on to their ends: where the backward one meets the path (a frame
+        // within the bound of the path's posture one frame earlier, or frame 0) and the forward one
+        // rejoins it (before a frame the path converged, within the bound of the new posture).
+        std::ptrdiff_t gain = 1;
+        Stretch back = anchor;
+        std::size_t first = at;
+        bool met = false;
+        while (!met && first > 0) {
+          --first;
+          gain += converged(solve_next(back, first, frame_time)) - converged(solves[first]);
+          met = first == 0
+                    ? from == ClipStart::Rest ||
+                          repair::within_bound(chain, frame_time, back.q, start)
+                    : repair::within_bound(chain, frame_time, back.q, pose(joints, first - 1));
+        }
+        Stretch ahead = anchor;
+        std::size_t last = at;
+        while (met && last + 1 < frames &&
+               !(converged(solves[last + 1]) &&
+                 repair::within_bound(chain, frame_time, ahead.q, pose(joints, last + 1)))) {
+          ++last;
+          gain += converged(solve_next(ahead, last, frame_time)) - converged(solves[last]);
+        }
+        // The splice itself, on copies of the path.
+        std::vector<double> spliced_joints = joints, scratch;
+        std::vector<FrameSolve> spliced_solves = solves, scratch_solves;
+        Stretch b = anchor, a = anchor;
+        std::size_t solved = 0;
+        const auto step = [&](Stretch& s) {
+          return [&](std::size_t f, std::span<double> out) {
+            ++solved;
+            const FrameSolve r = solve_next(s, f, frame_time);
+            std::copy(s.q.begin(), s.q.end(), out.begin());
+            return r;
+          };
+        };
+        const bool splice_kept =
+            repair::splice(chain, frame_time, start, from, spliced_joints, spliced_solves, at,
+                           anchor.q, anchored, scratch, scratch_solves, step(b), step(a));
+        INFO("clip " << c << (from == ClipStart::Held ? " (held start)" : "")
+                     << ", anchor at frame " << at << ": met " << met << ", gain " << gain);
+        CHECK(splice_kept == (met && gain > 0));
+        if (solved < (at - first) + (last - at)) ++ended_early;
+        kept += splice_kept;
+      }
     }
   }
   // The job has splices of both kinds, and hopeless ones ended early.

@@ -416,9 +416,17 @@ TEST_CASE("CPU backend: a run without the hand computes the same IK arrays", "[c
 
 TEST_CASE("Vulkan backend: a run without the hand computes the same IK arrays", "[gpu][outputs]") {
   const std::uint64_t validation_start = vulkan_validation_messages();
-  VulkanBackend backend(VulkanOptions{});
-  check_run_without_hand(backend);
-  CHECK(backend.last_gpu_seconds().has_value());
+  // Host-visible buffers used in place, and device-local ones, whose outputs are copied back for
+  // the host: the hand's copy is left out.
+  for (const VulkanOptions::Buffers buffers :
+       {VulkanOptions::Buffers::HostVisible, VulkanOptions::Buffers::DeviceLocal}) {
+    VulkanOptions options;
+    options.buffers = buffers;
+    VulkanBackend backend(options);
+    INFO("device-local buffers: " << backend.device_local_buffers());
+    check_run_without_hand(backend);
+    CHECK(backend.last_gpu_seconds().has_value());
+  }
   CHECK(vulkan_validation_messages() == validation_start);
 }
 

@@ -74,9 +74,11 @@ class CpuBackend final : public Backend {
       for (std::uint64_t c = clips.first + begin; c < clips.first + end; ++c) {
         reference_clip(plan, c, ws, clip);
         const std::uint64_t at = rp.clip_first_point(c) - chunk_first;
-        for (std::size_t f = 0; wanted.hand && f < clip.hand.size(); ++f) {
-          for (int k = 0; k < 3; ++k)
-            out.hand[(at + f) * 3 + k] = static_cast<float>(clip.hand[f][k]);
+        if (wanted.hand) {
+          for (std::size_t f = 0; f < clip.hand.size(); ++f) {
+            for (int k = 0; k < 3; ++k)
+              out.hand[(at + f) * 3 + k] = static_cast<float>(clip.hand[f][k]);
+          }
         }
         if (!plan.ik) continue;
         std::transform(clip.joints.begin(), clip.joints.end(), out.joints.begin() + at * dofs,

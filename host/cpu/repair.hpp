@@ -83,9 +83,9 @@ bool splice(const ChainModel& chain, double frame_time, std::span<const double> 
   const auto pose = [dofs](auto& all, std::size_t f) {
     return std::span(all).subspan(f * dofs, dofs);
   };
-  const auto converged_from = [](std::span<const FrameSolve> s, std::size_t first) {
-    return std::count_if(s.begin() + std::ptrdiff_t(first), s.end(),
-                         [](const FrameSolve& v) { return v.status == IkStatus::Converged; });
+  const auto converged = [](const FrameSolve& s) { return s.status == IkStatus::Converged; };
+  const auto converged_from = [&](std::span<const FrameSolve> s, std::size_t first) {
+    return std::count_if(s.begin() + std::ptrdiff_t(first), s.end(), converged);
   };
   const auto iterations_over = [](std::span<const FrameSolve> s, std::size_t first,
                                   std::size_t end) {
@@ -99,7 +99,6 @@ bool splice(const ChainModel& chain, double frame_time, std::span<const double> 
   spliced_solves[at].from = SolvedFrom::LimitsOnly;
   std::copy(anchor_pose.begin(), anchor_pose.end(), pose(spliced, at).begin());
 
-  const auto converged = [](const FrameSolve& s) { return s.status == IkStatus::Converged; };
   // The splice's frames converged less the old path's there (the anchor's: 1, a frame the old path
   // missed), and the old path's frames not converged below and above those solved.
   std::int64_t gain = 1;

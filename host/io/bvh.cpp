@@ -431,12 +431,13 @@ BvhFile read_bvh(const std::filesystem::path& path) {
   std::string text;
   const std::streamoff size = in.seekg(0, std::ios::end) ? std::streamoff(in.tellg()) : -1;
   in.clear();
-  if (size > 0 && in.seekg(0)) {
+  in.seekg(0);  // back to the start, where the stream can seek (a pipe's position never moved)
+  in.clear();
+  if (size > 0) {
     text.resize(static_cast<std::size_t>(size));
     in.read(text.data(), size);
     text.resize(static_cast<std::size_t>(in.gcount()));
   } else {
-    in.clear();
     text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
   }
   if (in.bad()) throw InputError(path.string(), "line 0", "cannot read the file");

@@ -103,7 +103,7 @@ constexpr std::array<OutputBuffer, 6> kHostRead{
 
 // ik.comp's variants: the plain kernel, one that may suspend clips near lavapipe's loop limit,
 // and one that resumes them (its SUSPENDABLE and RESUMING).
-enum class IkKernel : std::size_t { Plain, Suspending, Resuming, Count };
+enum class IkKernel : std::size_t { Plain, Suspending, Resuming };
 
 // A memory type the host cannot map: a discrete GPU's own memory, where
 // VulkanOptions::Buffers::Auto puts the buffers.
@@ -802,7 +802,7 @@ struct VulkanBackend::Impl {
       stretch_plan(job, clips, stretches.subspan(begin, end - begin), stretch_job);
       const JobPlan& plan = stretch_job;
       for (const ClipRange range : plan_chunks(plan.retarget, repairer->max_chunk_points(plan))) {
-        const ChunkResult solved = repairer->impl_->run(plan, range, {.hand = false});
+        const ChunkResult solved = repairer->run(plan, range, {.hand = false});
         if (gpu_seconds && repairer->last_gpu_seconds()) {
           *gpu_seconds += *repairer->last_gpu_seconds();
         }
@@ -826,7 +826,8 @@ struct VulkanBackend::Impl {
   // every clip with a repair under way (its next anchor, or the backward and forward stretches
   // of the anchor that converged in the round before), spliced on the host (repair::splice) and
   // written over the slot's mapped outputs.
-  void repair_on_gpu(const JobPlan& job, ClipRange range, std::uint64_t base, ChunkResult& result) {
+  void repair_on_gpu(const JobPlan& job, ClipRange range, std::uint64_t base,
+                     const ChunkResult& result) {
     const RetargetPlan& plan = job.retarget;
     const std::span<std::uint8_t> statuses = chunks->statuses[slot];
     const ChainModel& chain = job.ik->chain;
