@@ -304,6 +304,7 @@ void solve_queue() {
   float lambda = lambda_min;
   uint step = 0u;
   bool stalled = false;
+  float checkpoint = 0.0;  // a restart's, for ik_stagnant
 
   // The subgroup's loop passes so far, all loops counted (lavapipe ends every loop of an
   // invocation after 65535 in all): each lane counts the passes of the loops it is in, evened
@@ -521,10 +522,12 @@ void solve_queue() {
                 stalled = ik_stationary_in_box(lower, upper, q, gradient, threshold);
               }
             }
+            stalled = stalled || (start > 0u && ik_stagnant(step, residual.weighted, checkpoint));
           } else if (mode == RESTART) {
             lambda = lambda_min;
             step = 0u;
             stalled = false;
+            checkpoint = residual.weighted;
             mode = DESCEND;
           } else {
             mode = FINISH;

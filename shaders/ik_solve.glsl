@@ -56,6 +56,8 @@ const float IK_LAMBDA_SHRINK = 0.5;
 const float IK_ERROR_CLAMP = 0.25;
 const float IK_NULL_ERROR_SCALE = 0.02;
 const float IK_ORIENTATION_CLAMP = 0.5;
+const uint IK_PROGRESS_WINDOW = 4u;
+const float IK_MIN_PROGRESS = 0.01;
 // As in massreach/ik.hpp.
 const float IK_STATIONARITY = 1e-3;
 const uint IK_SEED_STARTS = 4u;
@@ -415,9 +417,18 @@ bool ik_pose_blocked_by_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS],
 
 // Whether a start's descent takes another iteration at this residual: not converged, under the
 // iteration cap, and not stalled (the damping past IK_LAMBDA_MAX x reach; position-only, also a
-// stationary point of the box).
+// stationary point of the box; either, in a restart, ik_stagnant).
 bool ik_pose_descending(IkPoseResidual residual, uint step, bool stalled) {
   return !residual.converged && step < IK_CHAIN.max_iterations && !stalled;
+}
+
+// stagnant in C++: whether a restart's descent, `step` iterations in, has stopped making progress;
+// `checkpoint` is its error IK_PROGRESS_WINDOW iterations back (set at step 0 and at each check).
+bool ik_stagnant(uint step, float error, inout float checkpoint) {
+  if (step == 0u || step % IK_PROGRESS_WINDOW != 0u) return false;
+  const bool slow = error > (1.0 - IK_MIN_PROGRESS) * checkpoint;
+  checkpoint = error;
+  return slow;
 }
 
 // One iteration of descend_pose up to its trial posture: ik_position_trial's step with 6 rows

@@ -448,13 +448,16 @@ TEST_CASE("a warm start within tolerance costs no iteration", "[cpu][ik]") {
   CHECK(q == start);
 }
 
-// A descent that never converges and records where each of search()'s starts begins.
+// A descent that never converges and records where each of search()'s starts begins and whether
+// it was run as a restart.
 struct RecordingDescent {
   std::size_t dofs = 0;
   std::vector<std::vector<double>> starts;
+  std::vector<bool> restarts;
   void at(const double*) {}
-  double run(const double* q, std::uint32_t& iterations, bool& converged) {
+  double run(const double* q, bool restart, std::uint32_t& iterations, bool& converged) {
     starts.emplace_back(q, q + dofs);
+    restarts.push_back(restart);
     ++iterations;
     converged = false;
     return 1.0;
@@ -474,7 +477,7 @@ TEST_CASE("the rest start is not run again from where the warm start began", "[c
   }
   const auto run_search = [&](const std::array<double, kMaxChainDofs>& anchor,
                               std::uint32_t& budget) {
-    RecordingDescent descent{n, {}};
+    RecordingDescent descent{n, {}, {}};
     std::array<double, kMaxChainDofs> q = anchor;
     std::uint32_t iterations = 0;
     bool converged = true;
@@ -482,6 +485,11 @@ TEST_CASE("the rest start is not run again from where the warm start began", "[c
                    budget, converged);
     CHECK_FALSE(converged);
     CHECK(iterations == descent.starts.size());
+    // Only the warm start runs without the restarts' stagnation cut.
+    REQUIRE_FALSE(descent.restarts.empty());
+    CHECK_FALSE(descent.restarts.front());
+    CHECK(std::all_of(descent.restarts.begin() + 1, descent.restarts.end(),
+                      [](bool r) { return r; }));
     return descent.starts;
   };
   const auto posture = [n](const std::array<double, kMaxChainDofs>& a) {
@@ -507,6 +515,75 @@ TEST_CASE("the rest start is not run again from where the warm start began", "[c
   CHECK(from_elsewhere[1] == posture(rest));
   CHECK(std::equal(from_elsewhere.begin() + 2, from_elsewhere.end(), from_rest.begin() + 1));
   CHECK(budget == full - (1 + kIkSeedStarts) * settings.max_iterations);
+}
+
+TEST_CASE("a restart ends at the first check where its error fell too little", "[cpu][ik]") {
+  // detail::descend as a restart from each seed start, to targets around the shoulder within the
+  // joint limits alone: its posture is the uncut descent's after as many iterations (the cut
+  // leaves the path alone), and where the uncut one goes on, the restart stopped at a multiple of
+  // kProgressWindow where the error fell by less than kMinProgress over the window, after every
+  // earlier check found more.
+  const ChainModel chain = human_arm();
+  const std::size_t n = chain.dofs.size();
+  const double reach = chain_reach(chain);
+  const IkSettings settings;
+  detail::Box<double> box;
+  std::array<double, kMaxChainDofs> anchor{};
+  for (std::size_t k = 0; k < n; ++k) {
+    box.lower[k] = chain.dofs[k].lower;
+    box.upper[k] = chain.dofs[k].upper;
+    anchor[k] = chain.dofs[k].rest;
+  }
+  struct Descended {
+    std::array<double, kMaxChainDofs> q{};
+    double error = 0.0;
+    std::uint32_t iterations = 0;
+  };
+  const auto descend = [&](const glm::dvec3& aim, std::uint32_t seed, bool restart,
+                           std::uint32_t cap) {
+    IkSettings capped = settings;
+    capped.max_iterations = cap;
+    Descended d;
+    for (std::size_t k = 0; k < n; ++k) {
+      d.q[k] = detail::seed_start(seed, k, box.lower[k], box.upper[k]);
+    }
+    std::array<glm::dvec3, kMaxChainDofs> columns, joints;
+    glm::dvec3 effector = detail::forward(chain, d.q.data(), columns.data(), joints.data());
+    d.error = detail::descend(chain, capped, aim, box, anchor, reach, d.q.data(), effector,
+                              columns.data(), joints.data(), restart, d.iterations);
+    return d;
+  };
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const glm::dvec3 pivot = chain.dofs[0].offset;
+  std::size_t cut = 0;
+  for (std::uint32_t i = 0; i < 300; ++i) {
+    const glm::dvec3 offset{u(rng), u(rng), u(rng)};
+    if (glm::length(offset) > 1.0) continue;
+    const glm::dvec3 aim = pivot + 0.9 * reach * offset;
+    const std::uint32_t seed = i % kIkSeedStarts;
+    const Descended restarted = descend(aim, seed, true, settings.max_iterations);
+    const Descended same_length = descend(aim, seed, false, restarted.iterations);
+    CHECK(restarted.q == same_length.q);
+    CHECK(restarted.error == same_length.error);
+    if (descend(aim, seed, false, settings.max_iterations).iterations == restarted.iterations) {
+      continue;  // ended as the warm start's descent would
+    }
+    ++cut;
+    const std::uint32_t window = detail::kProgressWindow;
+    const double enough = 1.0 - detail::kMinProgress;
+    CHECK(restarted.error > settings.tolerance);
+    REQUIRE(restarted.iterations % window == 0);
+    REQUIRE(restarted.iterations >= window);
+    CHECK(restarted.error >
+          enough * descend(aim, seed, false, restarted.iterations - window).error);
+    for (std::uint32_t at = window; at < restarted.iterations; at += window) {
+      CHECK(descend(aim, seed, false, at).error <=
+            enough * descend(aim, seed, false, at - window).error);
+    }
+  }
+  std::printf("restarts cut as stagnant: %zu\n", cut);
+  CHECK(cut >= 20);
 }
 
 TEST_CASE("a warm start outside the limits is clamped into them", "[cpu][ik]") {

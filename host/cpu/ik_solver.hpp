@@ -16,7 +16,9 @@
 //   target is within kIkRetryTravel reach of the last target whose restarts all failed
 //   (RestartState).
 //   descend: one FK + Jacobian; err = |aim - effector|.
-//   while err > tolerance and iterations < max_iterations:
+//   while err > tolerance and iterations < max_iterations, and, in a restart, not stagnant
+//   (every kProgressWindow iterations: err fell by at least kMinProgress of itself since the
+//   last such check):
 //     e    = aim - effector, clamped to length kErrorClamp reach (Buss: big jumps in stages);
 //     z_k  = pull (anchor_k - q_k), pull = gain min(1, err / (kNullErrorScale reach))
 //            (lambda_min / lambda)^2: free redundant motion stays near the warm start (the
@@ -69,6 +71,25 @@ inline constexpr double kErrorClamp = 0.25;
 inline constexpr double kNullErrorScale = 0.02;
 
 inline constexpr double kOrientationClamp = 0.5;  // radians: orientation error per step, at most
+// Every kProgressWindow iterations a restart whose error fell by less than kMinProgress of itself
+// over the last kProgressWindow ends (`stagnant`): such restarts nearly never converge within the
+// cap (README, "The virtual human and IK": iterations and frames converged with and without it).
+// Not the warm start: its descent goes on to where the frame's status is decided (a limit-bound
+// frame creeps along the box for many iterations to its stationary point), and cut there too, float
+// and double agreed on the statuses of 98.3% of a hard job's frames (RightArm:RightHand, 5 DOFs, in
+// the GPU test on chains of 2 to 15 DOFs) against 99.98%.
+inline constexpr std::uint32_t kProgressWindow = 4;
+inline constexpr double kMinProgress = 0.01;
+
+// Whether a restart's descent, `step` iterations in, has stopped making progress; `checkpoint` is
+// its error kProgressWindow iterations back (set at step 0 and at each check).
+template <class T>
+bool stagnant(std::uint32_t step, T error, T& checkpoint) {
+  if (step == 0 || step % kProgressWindow != 0) return false;
+  const bool slow = error > (T(1) - T(kMinProgress)) * checkpoint;
+  checkpoint = error;
+  return slow;
+}
 
 template <class T>
 using Vec3 = glm::vec<3, T, glm::defaultp>;
@@ -315,11 +336,13 @@ bool pose_blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec
 }
 
 // Damped least squares from q, inside the box, with effector and columns at q; on return they are
-// at the best posture found. Returns the error |aim - effector| and counts the iterations.
+// at the best posture found; a restart (not the warm start) also ends once stagnant. Returns the
+// error |aim - effector| and counts the iterations.
 template <class T>
 T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim,
           const Box<T>& box, const std::array<T, kMaxChainDofs>& anchor, T reach, T* q,
-          Vec3<T>& effector, Vec3<T>* columns, Vec3<T>* joints, std::uint32_t& iterations) {
+          Vec3<T>& effector, Vec3<T>* columns, Vec3<T>* joints, bool restart,
+          std::uint32_t& iterations) {
   const std::size_t n = chain.dofs.size();
   const T tolerance = T(settings.tolerance);
   const T max_step = T(settings.max_step);
@@ -332,7 +355,9 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
   const bool hinted = settings.elbow.kind != ElbowHint::Kind::None;
   T error = glm::length(aim - effector);
   T lambda = lambda_min;
+  T checkpoint = error;
   for (std::uint32_t step = 0; error > tolerance && step < settings.max_iterations; ++step) {
+    if (restart && stagnant(step, error, checkpoint)) break;
     ++iterations;
     Vec3<T> e = aim - effector;
     if (error > error_clamp) e *= error_clamp / error;
@@ -408,16 +433,16 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
 // and the orientation error's rotation vector e_o (clamped to kOrientationClamp) times the weight
 // w, whose Jacobian rows are w axis_k (a world-frame turn about axis_k turns the last frame by as
 // much). J J^T + lambda^2 I is 6 x 6 (solve_spd6). Errors, acceptance and the pull use the weighted
-// residual; the loop ends when the pose converges (PoseResidual::converged), or at lambda_max: it
-// keeps the damping walk (with descend's stationary cut, the float solve's agreement with this
-// one fell to 47 of 5019 residuals worse on a hard job, near verify's 1%). effector, rotation,
-// columns and axes are at q on entry and at the best posture on return. Returns the weighted
-// residual; `converged` says whether it converged.
+// residual; the loop ends when the pose converges (PoseResidual::converged), at lambda_max, or (a
+// restart) once stagnant: it keeps the damping walk (with descend's stationary cut, the float
+// solve's agreement with this one fell to 47 of 5019 residuals worse on a hard job, near verify's
+// 1%). effector, rotation, columns and axes are at q on entry and at the best posture on return.
+// Returns the weighted residual; `converged` says whether it converged.
 template <class T>
 T descend_pose(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim,
                const OrientationGoal<T>& goal, const Box<T>& box,
                const std::array<T, kMaxChainDofs>& anchor, T reach, T* q, Vec3<T>& effector,
-               Mat3<T>& rotation, Vec3<T>* columns, Vec3<T>* axes, Vec3<T>* joints,
+               Mat3<T>& rotation, Vec3<T>* columns, Vec3<T>* axes, Vec3<T>* joints, bool restart,
                std::uint32_t& iterations, bool& converged) {
   const std::size_t n = chain.dofs.size();
   const T tolerance = T(settings.tolerance);
@@ -432,7 +457,9 @@ T descend_pose(const ChainModel& chain, const IkSettings& settings, const Vec3<T
   const bool hinted = settings.elbow.kind != ElbowHint::Kind::None;
   PoseResidual<T> residual = pose_residual(aim, goal, effector, rotation, tolerance);
   T lambda = lambda_min;
+  T checkpoint = residual.weighted;
   for (std::uint32_t step = 0; !residual.converged && step < settings.max_iterations; ++step) {
+    if (restart && stagnant(step, residual.weighted, checkpoint)) break;
     ++iterations;
     Vec3<T> ep = residual.position;
     const T position_error = glm::length(ep);
@@ -523,9 +550,9 @@ struct PositionDescent {
   Vec3<T>* joints;
 
   void at(const T* q) { effector = forward(chain, q, columns, joints); }
-  T run(T* q, std::uint32_t& iterations, bool& converged) {
-    const T error =
-        descend(chain, settings, aim, box, anchor, reach, q, effector, columns, joints, iterations);
+  T run(T* q, bool restart, std::uint32_t& iterations, bool& converged) {
+    const T error = descend(chain, settings, aim, box, anchor, reach, q, effector, columns, joints,
+                            restart, iterations);
     converged = error <= T(settings.tolerance);
     return error;
   }
@@ -548,9 +575,9 @@ struct PoseDescent {
   Vec3<T>* joints;
 
   void at(const T* q) { effector = forward(chain, q, columns, joints, axes, &rotation); }
-  T run(T* q, std::uint32_t& iterations, bool& converged) {
+  T run(T* q, bool restart, std::uint32_t& iterations, bool& converged) {
     return descend_pose(chain, settings, aim, goal, box, anchor, reach, q, effector, rotation,
-                        columns, axes, joints, iterations, converged);
+                        columns, axes, joints, restart, iterations, converged);
   }
 };
 
@@ -590,7 +617,7 @@ T search(const ChainModel& chain, const IkSettings& settings, const Box<T>& box,
     }
     descent.at(q);
     bool start_converged = false;
-    const T error = descent.run(q, iterations, start_converged);
+    const T error = descent.run(q, start > 0, iterations, start_converged);
     last_is_best = start == 0 || error < best_error * (T(1) - T(kIkTieRelative));
     if (last_is_best) {
       best_error = error;

@@ -183,8 +183,9 @@ void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::spa
 // step_time > 0: seconds since the arm held q, so each DOF stays within max_velocity x step_time
 // of it (solve_clip's frames after the first); 0: the joint limits only. Starts from q, and when
 // that does not reach the aim, again from the rest posture and kIkSeedStarts fixed postures, all
-// clamped into the box, keeping the posture with the smallest error. `base` must be rigid
-// (rotation and translation): the solve runs in the base frame.
+// clamped into the box (a restart ends early once it stops making progress), keeping the posture
+// with the smallest error. `base` must be rigid (rotation and translation): the solve runs in the
+// base frame.
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                        const glm::dvec3& target, std::span<double> q, IkWorkspace& ws,
                        double step_time = 0.0);
