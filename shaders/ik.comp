@@ -509,18 +509,16 @@ void solve_queue() {
           }
           if (mode == DESCEND) {
             ++step;
-            if (take) {
-              lambda = max(lambda * IK_LAMBDA_SHRINK, lambda_min);
-            } else {
-              lambda *= IK_LAMBDA_GROW;
-              // No step reduces the error even this short: a stationary point (or rounding's
-              // floor).
-              stalled = lambda > lambda_max;
-              if (!ORIENTED && !stalled) {
-                float gradient[DOFS];
-                const float threshold = ik_position_gradient(columns, residual.position, gradient);
-                stalled = ik_stationary_in_box(lower, upper, q, gradient, threshold);
-              }
+            lambda = take ? max(lambda * IK_LAMBDA_SHRINK, lambda_min) : lambda * IK_LAMBDA_GROW;
+            // No step reduces the error even this short: a stationary point (or rounding's
+            // floor).
+            stalled = !take && lambda > lambda_max;
+            // Position-only, a stationary point of the box after a rejected step or an accepted
+            // one from the second on (descend's test).
+            if (!ORIENTED && !stalled && !residual.converged && (!take || step >= 2u)) {
+              float gradient[DOFS];
+              const float threshold = ik_position_gradient(columns, residual.position, gradient);
+              stalled = ik_stationary_in_box(lower, upper, q, gradient, threshold);
             }
             stalled = stalled || (start > 0u && ik_stagnant(step, residual.weighted, checkpoint));
           } else if (mode == RESTART) {

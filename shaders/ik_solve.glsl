@@ -19,8 +19,9 @@
 //   iteration of a start's descent, ik_pose_descending (whether to take another) and a trial
 //   step, then ik_forward_pose and a residual at the trial and the acceptance; the starts by
 //   ik_start_value (ik.comp keeps the starts' bookkeeping); the status by a box test.
-//   Position-only: ik_position_trial, ik_position_residual and ik_blocked_by_box, and a rejection
-//   at a stationary point of the box ends the start (ik_position_gradient, ik_stationary_in_box).
+//   Position-only: ik_position_trial, ik_position_residual and ik_blocked_by_box, and a
+//   stationary point of the box after a rejected or an accepted step ends the start
+//   (ik_position_gradient, ik_stationary_in_box).
 //   Orientation-aware (IK_CHAIN.orientation_weight > 0; the orientation branch of
 //   massreach::detail::solve): ik_pose_trial, ik_pose_residual and ik_pose_blocked_by_box. The
 //   caller picks by a specialization constant at each call: a branch on it inside the pose pieces

@@ -586,6 +586,67 @@ TEST_CASE("a restart ends at the first check where its error fell too little", "
   CHECK(cut >= 20);
 }
 
+TEST_CASE("a descent ends at the first posture that is a stationary point of the box",
+          "[cpu][ik]") {
+  // detail::descend as a warm start from each seed start, to targets around the shoulder, within
+  // the joint limits and a velocity box around the seed: where it ends short of the cap without
+  // converging, its posture is a stationary point of the box (stationary_in_box) or the damping
+  // walked past lambda_max; at none of the postures it passed after its second iteration was it
+  // one (the uncut descent's posture after as many iterations), so it did not go on past one.
+  const ChainModel chain = human_arm();
+  const std::size_t n = chain.dofs.size();
+  const double reach = chain_reach(chain);
+  const IkSettings settings;
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const glm::dvec3 pivot = chain.dofs[0].offset;
+  std::size_t ended_stationary = 0;
+  for (std::uint32_t i = 0; i < 300; ++i) {
+    const glm::dvec3 offset{u(rng), u(rng), u(rng)};
+    if (glm::length(offset) > 1.0) continue;
+    const glm::dvec3 aim = pivot + 0.9 * reach * offset;
+    detail::Box<double> box;
+    std::array<double, kMaxChainDofs> seed{};
+    for (std::size_t k = 0; k < n; ++k) {
+      const ChainDof& dof = chain.dofs[k];
+      seed[k] = detail::seed_start(i % kIkSeedStarts, k, dof.lower, dof.upper);
+      box.lower[k] = std::max(dof.lower, seed[k] - 0.3);
+      box.upper[k] = std::min(dof.upper, seed[k] + 0.3);
+    }
+    struct Descended {
+      std::array<double, kMaxChainDofs> q{};
+      double error = 0.0;
+      std::uint32_t iterations = 0;
+      bool stationary = false;
+    };
+    const auto descend = [&](std::uint32_t cap) {
+      IkSettings capped = settings;
+      capped.max_iterations = cap;
+      Descended d;
+      d.q = seed;
+      std::array<glm::dvec3, kMaxChainDofs> columns, joints;
+      glm::dvec3 effector = detail::forward(chain, d.q.data(), columns.data(), joints.data());
+      d.error = detail::descend(chain, capped, aim, box, seed, reach, d.q.data(), effector,
+                                columns.data(), joints.data(), /*restart=*/false, d.iterations);
+      std::array<double, kMaxChainDofs> gradient{};
+      const double threshold =
+          detail::position_gradient(n, columns.data(), aim - effector, reach, gradient.data());
+      d.stationary = detail::stationary_in_box(n, box, d.q.data(), gradient.data(), threshold);
+      return d;
+    };
+    const Descended full = descend(settings.max_iterations);
+    if (full.error <= settings.tolerance || full.iterations == settings.max_iterations) continue;
+    ended_stationary += full.stationary;
+    for (std::uint32_t at = 2; at < full.iterations; ++at) {
+      const Descended part = descend(at);
+      CHECK(part.iterations == at);
+      CHECK_FALSE(part.stationary);
+    }
+  }
+  std::printf("descents ended at a stationary point of the box: %zu\n", ended_stationary);
+  CHECK(ended_stationary >= 20);
+}
+
 TEST_CASE("a warm start outside the limits is clamped into them", "[cpu][ik]") {
   const ChainModel chain = human_arm();
   std::vector<double> q{5.0, -5.0, 5.0, 5.0, -5.0, 5.0, -5.0};

@@ -36,10 +36,12 @@
 //     trial = clamp(q + dq) into the box; FK at the trial. If its error is smaller: accept (its
 //     FK is the next iteration's), lambda = max(lambda kLambdaShrink, lambda_min). Else reject,
 //     recompute the FK at q, lambda *= kLambdaGrow, and end this start once lambda > lambda_max
-//     (no step reduces the error: a stationary point) or once q is a stationary point of the
-//     box (stationary_in_box: the projected gradient within kIkStationarity reach err, the test
-//     of blocked_by_box without the hold), where no damping would find a better posture and the
-//     walk to lambda_max cost about six iterations per stuck start.
+//     (no step reduces the error: a stationary point). Either way, end it once q is a
+//     stationary point of the box (stationary_in_box: the projected gradient within
+//     kIkStationarity reach err, the test of blocked_by_box without the hold), where no damping
+//     would find a better posture: after a rejection the walk to lambda_max cost about six
+//     iterations per stuck start, and after an accepted step a descent creeping along the box
+//     toward it went on for more.
 //   lambda starts each start at lambda_min = kLambdaMin reach; lambda_max = kLambdaMax reach.
 // Statuses: see IkStatus in massreach/ik.hpp (blocked_by_box decides limit-bound).
 #include <algorithm>
@@ -409,7 +411,8 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
 
     const Vec3<T> trial_effector = forward(chain, trial.data(), columns, joints);
     const T trial_error = glm::length(aim - trial_effector);
-    if (trial_error < error) {
+    const bool accepted = trial_error < error;
+    if (accepted) {
       std::copy_n(trial.begin(), n, q);
       effector = trial_effector;
       error = trial_error;
@@ -420,7 +423,11 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
       lambda *= T(kLambdaGrow);
       // No step reduces the error even this short: a stationary point (or rounding's floor).
       if (lambda > lambda_max) break;
-      // At a stationary point of the box no damping finds a better posture: the walk ends here.
+    }
+    // At a stationary point of the box no damping finds a better posture: the walk ends here,
+    // after a rejected step or an accepted one from the second on (a descent creeping along the
+    // box toward it; after the first, most frames of a smooth reach converge in the next).
+    if (error > tolerance && (!accepted || step >= 1)) {
       std::array<T, kMaxChainDofs> gradient{};
       const T threshold = position_gradient(n, columns, aim - effector, reach, gradient.data());
       if (stationary_in_box(n, box, q, gradient.data(), threshold)) break;
