@@ -232,8 +232,9 @@ inline constexpr double kDecodeBytesPerPoint = 12.0;
 //   cross) 12 = 50, effector 18;  trial error length 9;  lambda update 1.
 // Total: 84 per DOF + 78, i.e. 666 for the 7-DOF arm, for an accepted step. Not counted, as the
 // benchmarks do not measure how often they run: each further pass of the freeze loop (a DOF
-// pushing out of the box) 26 per DOF left free + 42; a rejected step's stationarity test
-// (ik_position_gradient 5 per DOF + 11; lavapipe runs it under its mask whenever a lane rejects).
+// pushing out of the box) 26 per DOF left free + 42; the stationarity test after a rejected step
+// or an accepted one from the second on (ik_position_gradient 5 per DOF + 11; lavapipe runs it
+// under its mask on every trip).
 inline constexpr double ik_flops_per_iteration(std::uint64_t dofs) {
   return 84.0 * static_cast<double>(dofs) + 78.0;
 }
