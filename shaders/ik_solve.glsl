@@ -20,8 +20,8 @@
 //   step, then ik_forward_pose and a residual at the trial and the acceptance; the starts by
 //   ik_start_value (ik.comp keeps the starts' bookkeeping); the status by a box test.
 //   Position-only: ik_position_trial, ik_position_residual and ik_blocked_by_box, and a
-//   stationary point of the box after a rejected or an accepted step ends the start
-//   (ik_position_gradient, ik_stationary_in_box).
+//   stationary point of the box after a rejected step or an accepted one from the second on ends
+//   the start (ik_position_gradient, ik_stationary_in_box).
 //   Orientation-aware (IK_CHAIN.orientation_weight > 0; the orientation branch of
 //   massreach::detail::solve): ik_pose_trial, ik_pose_residual and ik_pose_blocked_by_box. The
 //   caller picks by a specialization constant at each call: a branch on it inside the pose pieces

@@ -425,8 +425,9 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
       if (lambda > lambda_max) break;
     }
     // At a stationary point of the box no damping finds a better posture: the walk ends here,
-    // after a rejected step or an accepted one from the second on (a descent creeping along the
-    // box toward it; after the first, most frames of a smooth reach converge in the next).
+    // after a rejected step or an accepted one (a descent creeping along the box toward it) from
+    // the second on: most frames of a smooth reach converge by then, and the test after the first
+    // cost the friendly job 2-3%.
     if (error > tolerance && (!accepted || step >= 1)) {
       std::array<T, kMaxChainDofs> gradient{};
       const T threshold = position_gradient(n, columns, aim - effector, reach, gradient.data());
