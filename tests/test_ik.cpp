@@ -6,6 +6,7 @@
 #include <cstring>
 #include <functional>
 #include <numeric>
+#include <optional>
 #include <random>
 #include <span>
 #include <string>
@@ -517,6 +518,50 @@ TEST_CASE("the rest start is not run again from where the warm start began", "[c
   CHECK(budget == full - (1 + kIkSeedStarts) * settings.max_iterations);
 }
 
+namespace {
+
+// detail::descend from `start` toward `aim` inside `box`, its null-space pull toward `anchor`, for
+// at most `cap` iterations (the uncut descent's path up to there, unless `restart` cuts it): the
+// posture, its error and the iterations, and whether the posture is a stationary point of the box.
+struct Descended {
+  std::array<double, kMaxChainDofs> q{};
+  double error = 0.0;
+  std::uint32_t iterations = 0;
+  bool stationary = false;
+};
+Descended descend_capped(const ChainModel& chain, const glm::dvec3& aim,
+                         const detail::Box<double>& box,
+                         const std::array<double, kMaxChainDofs>& start,
+                         const std::array<double, kMaxChainDofs>& anchor, bool restart,
+                         std::uint32_t cap) {
+  const std::size_t n = chain.dofs.size();
+  const double reach = chain_reach(chain);
+  IkSettings capped;
+  capped.max_iterations = cap;
+  Descended d;
+  d.q = start;
+  std::array<glm::dvec3, kMaxChainDofs> columns, joints;
+  glm::dvec3 effector = detail::forward(chain, d.q.data(), columns.data(), joints.data());
+  d.error = detail::descend(chain, capped, aim, box, anchor, reach, d.q.data(), effector,
+                            columns.data(), joints.data(), restart, d.iterations);
+  std::array<double, kMaxChainDofs> gradient{};
+  const double threshold =
+      detail::position_gradient(n, columns.data(), aim - effector, reach, gradient.data());
+  d.stationary = detail::stationary_in_box(n, box, d.q.data(), gradient.data(), threshold);
+  return d;
+}
+
+// One draw of a target around the chain's first joint, uniform in the ball of 0.9 x its reach (by
+// rejection: none when the draw falls outside), many of them held by the limits.
+std::optional<glm::dvec3> ball_target(std::mt19937& rng, const ChainModel& chain) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const glm::dvec3 offset{u(rng), u(rng), u(rng)};
+  if (glm::length(offset) > 1.0) return std::nullopt;
+  return chain.dofs[0].offset + 0.9 * chain_reach(chain) * offset;
+}
+
+}  // namespace
+
 TEST_CASE("a restart ends at the first check where its error fell too little", "[cpu][ik]") {
   // detail::descend as a restart from each seed start, to targets around the shoulder within the
   // joint limits alone: its posture is the uncut descent's after as many iterations (the cut
@@ -525,7 +570,6 @@ TEST_CASE("a restart ends at the first check where its error fell too little", "
   // earlier check found more.
   const ChainModel chain = human_arm();
   const std::size_t n = chain.dofs.size();
-  const double reach = chain_reach(chain);
   const IkSettings settings;
   detail::Box<double> box;
   std::array<double, kMaxChainDofs> anchor{};
@@ -534,39 +578,26 @@ TEST_CASE("a restart ends at the first check where its error fell too little", "
     box.upper[k] = chain.dofs[k].upper;
     anchor[k] = chain.dofs[k].rest;
   }
-  struct Descended {
-    std::array<double, kMaxChainDofs> q{};
-    double error = 0.0;
-    std::uint32_t iterations = 0;
-  };
-  const auto descend = [&](const glm::dvec3& aim, std::uint32_t seed, bool restart,
-                           std::uint32_t cap) {
-    IkSettings capped = settings;
-    capped.max_iterations = cap;
-    Descended d;
-    for (std::size_t k = 0; k < n; ++k) {
-      d.q[k] = detail::seed_start(seed, k, box.lower[k], box.upper[k]);
-    }
-    std::array<glm::dvec3, kMaxChainDofs> columns, joints;
-    glm::dvec3 effector = detail::forward(chain, d.q.data(), columns.data(), joints.data());
-    d.error = detail::descend(chain, capped, aim, box, anchor, reach, d.q.data(), effector,
-                              columns.data(), joints.data(), restart, d.iterations);
-    return d;
+  std::array<double, kMaxChainDofs> start{};
+  glm::dvec3 aim(0.0);
+  const auto descend = [&](bool restart, std::uint32_t cap) {
+    return descend_capped(chain, aim, box, start, anchor, restart, cap);
   };
   std::mt19937 rng(5);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  const glm::dvec3 pivot = chain.dofs[0].offset;
   std::size_t cut = 0;
   for (std::uint32_t i = 0; i < 300; ++i) {
-    const glm::dvec3 offset{u(rng), u(rng), u(rng)};
-    if (glm::length(offset) > 1.0) continue;
-    const glm::dvec3 aim = pivot + 0.9 * reach * offset;
+    const std::optional<glm::dvec3> target = ball_target(rng, chain);
+    if (!target) continue;
+    aim = *target;
     const std::uint32_t seed = i % kIkSeedStarts;
-    const Descended restarted = descend(aim, seed, true, settings.max_iterations);
-    const Descended same_length = descend(aim, seed, false, restarted.iterations);
+    for (std::size_t k = 0; k < n; ++k) {
+      start[k] = detail::seed_start(seed, k, box.lower[k], box.upper[k]);
+    }
+    const Descended restarted = descend(true, settings.max_iterations);
+    const Descended same_length = descend(false, restarted.iterations);
     CHECK(restarted.q == same_length.q);
     CHECK(restarted.error == same_length.error);
-    if (descend(aim, seed, false, settings.max_iterations).iterations == restarted.iterations) {
+    if (descend(false, settings.max_iterations).iterations == restarted.iterations) {
       continue;  // ended as the warm start's descent would
     }
     ++cut;
@@ -575,11 +606,9 @@ TEST_CASE("a restart ends at the first check where its error fell too little", "
     CHECK(restarted.error > settings.tolerance);
     REQUIRE(restarted.iterations % window == 0);
     REQUIRE(restarted.iterations >= window);
-    CHECK(restarted.error >
-          enough * descend(aim, seed, false, restarted.iterations - window).error);
+    CHECK(restarted.error > enough * descend(false, restarted.iterations - window).error);
     for (std::uint32_t at = window; at < restarted.iterations; at += window) {
-      CHECK(descend(aim, seed, false, at).error <=
-            enough * descend(aim, seed, false, at - window).error);
+      CHECK(descend(false, at).error <= enough * descend(false, at - window).error);
     }
   }
   std::printf("restarts cut as stagnant: %zu\n", cut);
@@ -595,16 +624,12 @@ TEST_CASE("a descent ends at the first posture that is a stationary point of the
   // one (the uncut descent's posture after as many iterations), so it did not go on past one.
   const ChainModel chain = human_arm();
   const std::size_t n = chain.dofs.size();
-  const double reach = chain_reach(chain);
   const IkSettings settings;
   std::mt19937 rng(9);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  const glm::dvec3 pivot = chain.dofs[0].offset;
   std::size_t ended_stationary = 0;
   for (std::uint32_t i = 0; i < 300; ++i) {
-    const glm::dvec3 offset{u(rng), u(rng), u(rng)};
-    if (glm::length(offset) > 1.0) continue;
-    const glm::dvec3 aim = pivot + 0.9 * reach * offset;
+    const std::optional<glm::dvec3> aim = ball_target(rng, chain);
+    if (!aim) continue;
     detail::Box<double> box;
     std::array<double, kMaxChainDofs> seed{};
     for (std::size_t k = 0; k < n; ++k) {
@@ -613,26 +638,8 @@ TEST_CASE("a descent ends at the first posture that is a stationary point of the
       box.lower[k] = std::max(dof.lower, seed[k] - 0.3);
       box.upper[k] = std::min(dof.upper, seed[k] + 0.3);
     }
-    struct Descended {
-      std::array<double, kMaxChainDofs> q{};
-      double error = 0.0;
-      std::uint32_t iterations = 0;
-      bool stationary = false;
-    };
     const auto descend = [&](std::uint32_t cap) {
-      IkSettings capped = settings;
-      capped.max_iterations = cap;
-      Descended d;
-      d.q = seed;
-      std::array<glm::dvec3, kMaxChainDofs> columns, joints;
-      glm::dvec3 effector = detail::forward(chain, d.q.data(), columns.data(), joints.data());
-      d.error = detail::descend(chain, capped, aim, box, seed, reach, d.q.data(), effector,
-                                columns.data(), joints.data(), /*restart=*/false, d.iterations);
-      std::array<double, kMaxChainDofs> gradient{};
-      const double threshold =
-          detail::position_gradient(n, columns.data(), aim - effector, reach, gradient.data());
-      d.stationary = detail::stationary_in_box(n, box, d.q.data(), gradient.data(), threshold);
-      return d;
+      return descend_capped(chain, *aim, box, seed, seed, /*restart=*/false, cap);
     };
     const Descended full = descend(settings.max_iterations);
     if (full.error <= settings.tolerance || full.iterations == settings.max_iterations) continue;
