@@ -26,8 +26,9 @@
 //
 // Accuracy is measured the same way for all: |FK(q) - target| in double with massreach's FK, q the
 // solver's joint values (float for Vulkan). "Reachable" frames have the target within the chain's
-// aim radius (0.9999 x reach from the first joint, as IkStatus defines it). A frame converged when
-// the solver says so: massreach's IkStatus::Converged, KDL's E_NOERROR.
+// aim radius (0.9999 x reach from the first joint, as IkStatus defines it); "limits-reachable"
+// ones a posture inside the joint limits puts within 1 mm (limits_reachable). A frame converged
+// when the solver says so: massreach's IkStatus::Converged, KDL's E_NOERROR.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -51,6 +52,7 @@
 #include <nlohmann/json.hpp>
 
 #include "bench_common.hpp"
+#include "cpu/ik_solver.hpp"
 #include "massreach/defaults.hpp"
 #include "massreach/frames.hpp"
 
@@ -168,27 +170,56 @@ Targets make_targets(const JobPlan& plan) {
   return t;
 }
 
-// Accuracy of one solver's joints over the whole job.
+// One solver's joints judged frame by frame. The accuracy figures wait until every solver has run:
+// which frames the joint limits let any posture reach (limits_reachable) is known only then.
+struct FrameResults {
+  std::vector<double> error;                // |FK(q) - target|, metres; infinite for non-finite q
+  std::vector<std::uint8_t> within_limits;  // q inside the joint limits
+  std::vector<std::uint8_t> converged;      // the solver says so
+
+  void add(const ChainModel& chain, const glm::dvec3& target, std::span<const double> q,
+           bool is_converged) {
+    const double e = glm::length(effector_position(chain, glm::dmat4(1.0), q) - target);
+    error.push_back(std::isfinite(e) ? e : HUGE_VAL);
+    // Float joints clamped to the float-rounded limits lie up to about 1e-7 rad outside them.
+    constexpr double slack = 1e-6;
+    bool inside = true;
+    for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
+      inside = inside && q[k] >= chain.dofs[k].lower - slack && q[k] <= chain.dofs[k].upper + slack;
+    }
+    within_limits.push_back(inside ? 1 : 0);
+    converged.push_back(is_converged ? 1 : 0);
+  }
+};
+
+// Accuracy of one solver's joints over the whole job, over all frames, the reachable ones (within
+// the aim radius) and the limits-reachable ones (limits_reachable).
 struct Accuracy {
-  std::uint64_t frames = 0, reachable = 0;
+  std::uint64_t frames = 0, reachable = 0, limits_reachable = 0;
   std::uint64_t within_1mm = 0, within_01mm = 0, converged = 0;  // all frames
   std::uint64_t reachable_within_1mm = 0, reachable_within_01mm = 0, reachable_converged = 0;
+  std::uint64_t limits_reachable_within_1mm = 0, limits_reachable_within_01mm = 0;
   double max_error = 0.0, max_reachable_error = 0.0;
 
-  // A non-finite error (NaN joints) counts as infinitely far.
-  void add(double error, bool is_reachable, bool is_converged) {
-    if (!std::isfinite(error)) error = HUGE_VAL;
-    ++frames;
-    within_1mm += error <= 1e-3;
-    within_01mm += error <= 1e-4;
-    converged += is_converged;
-    max_error = std::max(max_error, error);
-    if (!is_reachable) return;
-    ++reachable;
-    reachable_within_1mm += error <= 1e-3;
-    reachable_within_01mm += error <= 1e-4;
-    reachable_converged += is_converged;
-    max_reachable_error = std::max(max_reachable_error, error);
+  Accuracy(const FrameResults& r, const Targets& t, const std::vector<std::uint8_t>& in_limits) {
+    for (std::size_t p = 0; p < r.error.size(); ++p) {
+      const double error = r.error[p];
+      ++frames;
+      within_1mm += error <= 1e-3;
+      within_01mm += error <= 1e-4;
+      converged += r.converged[p];
+      max_error = std::max(max_error, error);
+      if (!t.reachable[p]) continue;
+      ++reachable;
+      reachable_within_1mm += error <= 1e-3;
+      reachable_within_01mm += error <= 1e-4;
+      reachable_converged += r.converged[p];
+      max_reachable_error = std::max(max_reachable_error, error);
+      if (!in_limits[p]) continue;
+      ++limits_reachable;
+      limits_reachable_within_1mm += error <= 1e-3;
+      limits_reachable_within_01mm += error <= 1e-4;
+    }
   }
   nlohmann::json json() const {
     const auto frac = [](std::uint64_t a, std::uint64_t b) {
@@ -202,20 +233,96 @@ struct Accuracy {
             {"reachable_fraction_within_1mm", frac(reachable_within_1mm, reachable)},
             {"reachable_fraction_within_0.1mm", frac(reachable_within_01mm, reachable)},
             {"reachable_fraction_converged", frac(reachable_converged, reachable)},
-            {"reachable_max_error_m", max_reachable_error}};
+            {"reachable_max_error_m", max_reachable_error},
+            {"limits_reachable_fraction_within_1mm",
+             frac(limits_reachable_within_1mm, limits_reachable)},
+            {"limits_reachable_fraction_within_0.1mm",
+             frac(limits_reachable_within_01mm, limits_reachable)}};
   }
 };
 
-double frame_error(const JobPlan& plan, const Targets& t, std::uint64_t point,
-                   std::span<const double> q) {
-  const glm::dvec3 p = effector_position(plan.ik->chain, glm::dmat4(1.0), q);
-  return glm::length(p - t.local[point]);
+// The search for postures within the limits that reach a frame no solver reached
+// (limits_reachable).
+constexpr int kSearchStarts = 32;
+constexpr std::uint32_t kSearchIterations = 128;
+
+struct LimitsReachable {
+  std::vector<std::uint8_t> frames;  // 1: some posture within the joint limits is within 1 mm
+  std::uint64_t searched = 0, found = 0;
+  // The search's recall where the answer is known: of a sample of the frames some solver reached
+  // inside the limits, how many the search finds on its own.
+  std::uint64_t witnessed_sampled = 0, witnessed_found = 0;
+};
+
+// Whether any of kSearchStarts random postures in the box, each descended by massreach's solver in
+// double (limits only, no velocity bound, no restarts, up to kSearchIterations iterations), ends
+// within 1 mm of `target`. The postures are drawn from a generator seeded by `seed`.
+bool search_within_limits(const ChainModel& chain, const IkSettings& settings,
+                          const glm::dvec3& target, std::uint64_t seed, IkWorkspace& ws) {
+  std::mt19937_64 rng(seed);
+  std::array<double, kMaxChainDofs> q{};
+  const std::span<double> pose(q.data(), chain.dofs.size());
+  for (int start = 0; start < kSearchStarts; ++start) {
+    for (std::size_t k = 0; k < pose.size(); ++k) {
+      pose[k] =
+          std::uniform_real_distribution<double>(chain.dofs[k].lower, chain.dofs[k].upper)(rng);
+    }
+    detail::RestartState no_restarts;
+    no_restarts.budget = 0;
+    const FrameSolve s = detail::solve<double>(chain, settings, glm::dmat4(1.0), target, pose, 0.0,
+                                               no_restarts, ws.columns.data(), ws.joints.data());
+    if (s.error <= 1e-3) return true;
+  }
+  return false;
+}
+
+// The frames within reach that some posture inside the joint limits puts within 1 mm of the
+// target: those that any solver's joints inside the limits did, and of the others those that
+// search_within_limits finds, seeded by the frame's index (so every thread count finds the same).
+// A lower bound: a frame the search misses counts as beyond the limits.
+LimitsReachable limits_reachable(const JobPlan& plan, const Targets& t,
+                                 const std::vector<const FrameResults*>& runs, unsigned threads) {
+  constexpr std::uint64_t kRecallSample = 4096;
+  LimitsReachable out;
+  std::vector<std::uint64_t> unseen, witnessed;  // within reach: no solver's joints were, or some
+  out.frames.assign(t.local.size(), 0);
+  for (std::size_t p = 0; p < t.local.size(); ++p) {
+    if (!t.reachable[p]) continue;
+    for (const FrameResults* r : runs) {
+      if (r->within_limits[p] && r->error[p] <= 1e-3) out.frames[p] = 1;
+    }
+    (out.frames[p] ? witnessed : unseen).push_back(p);
+  }
+  std::vector<std::uint64_t> sample;
+  const std::uint64_t stride = witnessed.size() / kRecallSample + 1;
+  for (std::uint64_t i = 0; i < witnessed.size(); i += stride) sample.push_back(witnessed[i]);
+  IkSettings settings = plan.ik->settings;
+  settings.max_iterations = kSearchIterations;
+  const auto search = [&](const std::vector<std::uint64_t>& frames) {
+    std::vector<std::uint8_t> found(frames.size(), 0);
+    parallel_for(frames.size(), threads, [&](std::uint64_t begin, std::uint64_t end) {
+      IkWorkspace ws;
+      for (std::uint64_t i = begin; i < end; ++i) {
+        found[i] =
+            search_within_limits(plan.ik->chain, settings, t.local[frames[i]], frames[i], ws);
+      }
+    });
+    return found;
+  };
+  const std::vector<std::uint8_t> found = search(unseen);
+  for (std::size_t i = 0; i < unseen.size(); ++i) out.frames[unseen[i]] = found[i];
+  out.searched = unseen.size();
+  out.found = std::count(found.begin(), found.end(), 1);
+  const std::vector<std::uint8_t> recalled = search(sample);
+  out.witnessed_sampled = sample.size();
+  out.witnessed_found = std::count(recalled.begin(), recalled.end(), 1);
+  return out;
 }
 
 struct SolverRun {
   double seconds = 0.0;
   double cpu_seconds = 0.0;  // the whole process, all threads (bench::process_cpu_seconds)
-  Accuracy accuracy;
+  FrameResults results;
 };
 
 // A massreach backend over the whole job (bench::time_job: median of `repeats` after a warm-up).
@@ -227,8 +334,8 @@ SolverRun run_massreach(Backend& backend, const JobPlan& plan, const Targets& t,
   const bench::Timing timing = bench::time_job(backend, plan, repeats, [&](const ChunkResult& r) {
     for (std::size_t i = 0; i < r.ik_error.size(); ++i, ++point) {
       for (std::size_t k = 0; k < dofs; ++k) q[k] = r.joints[i * dofs + k];
-      run.accuracy.add(frame_error(plan, t, point, q), t.reachable[point] != 0,
-                       r.ik_status[i] == static_cast<std::uint8_t>(IkStatus::Converged));
+      run.results.add(plan.ik->chain, t.local[point], q,
+                      r.ik_status[i] == static_cast<std::uint8_t>(IkStatus::Converged));
     }
   });
   run.seconds = timing.wall;
@@ -284,8 +391,8 @@ SolverRun run_kdl(KdlSolver which, const JobPlan& plan, const Targets& t, unsign
   run.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   run.cpu_seconds = bench::process_cpu_seconds() - cpu_start;
   for (std::uint64_t p = 0; p < rp.point_count(); ++p) {
-    run.accuracy.add(frame_error(plan, t, p, std::span<const double>(&joints[p * n], n)),
-                     t.reachable[p] != 0, converged[p] != 0);
+    run.results.add(chain, t.local[p], std::span<const double>(&joints[p * n], n),
+                    converged[p] != 0);
   }
   return run;
 }
@@ -333,13 +440,14 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
       {"max_iterations", plan.ik->settings.max_iterations},
       {"kdl_fk_max_difference_m", disagreement},
       {"reference_iterations_per_frame", iterations}};
-  const auto record = [&](const std::string& name, const SolverRun& run) {
+  std::vector<std::pair<std::string, FrameResults>> results;
+  const auto record = [&](const std::string& name, SolverRun run) {
     const double rate = double(frames) / run.seconds;
     row["solvers"][name] = {{"seconds", run.seconds},
                             {"frame_solves_per_s", rate},
                             {"cpu_seconds", run.cpu_seconds},
                             {"frame_solves_per_cpu_s", double(frames) / run.cpu_seconds}};
-    row["solvers"][name].update(run.accuracy.json());
+    results.emplace_back(name, std::move(run.results));
   };
   for (const bench::NamedBackend& e : backends) {
     record(e.name, run_massreach(*e.backend, plan, targets, repeats));
@@ -353,6 +461,19 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
   record("kdl-lma-all-threads", run_kdl(KdlSolver::Lma, plan, targets, threads));
   record("kdl-nr-jl-1-thread", run_kdl(KdlSolver::NrJl, plan, targets, 1));
   record("kdl-nr-jl-all-threads", run_kdl(KdlSolver::NrJl, plan, targets, threads));
+  std::vector<const FrameResults*> runs;
+  for (const auto& [name, r] : results) runs.push_back(&r);
+  const LimitsReachable in_limits = limits_reachable(plan, targets, runs, threads);
+  row["limits_reachable_frames"] = std::count(in_limits.frames.begin(), in_limits.frames.end(), 1);
+  row["limits_reachable_search"] = {{"starts", kSearchStarts},
+                                    {"max_iterations", kSearchIterations},
+                                    {"frames_searched", in_limits.searched},
+                                    {"frames_found", in_limits.found},
+                                    {"witnessed_frames_sampled", in_limits.witnessed_sampled},
+                                    {"witnessed_frames_found", in_limits.witnessed_found}};
+  for (const auto& [name, r] : results) {
+    row["solvers"][name].update(Accuracy(r, targets, in_limits.frames).json());
+  }
   const nlohmann::json& kdl_one = row["solvers"]["kdl-lma-1-thread"];
   const double kdl_wall = kdl_one["frame_solves_per_s"].get<double>();
   const double kdl_cpu = kdl_one["frame_solves_per_cpu_s"].get<double>();

@@ -51,7 +51,8 @@ def row(label, r, hard):
              f"{r['cpu_time_ratio_to_kdl_lma_1_thread']:.3g}; {r['ratio_to_kdl_lma_1_thread']:.3g}"]
     if hard:
         def all_and_reachable(key):
-            return f"{percent(r[key])}; {percent(r['reachable_' + key])}"
+            return (f"{percent(r[key])}; {percent(r['reachable_' + key])}; "
+                    f"{percent(r['limits_reachable_' + key])}")
 
         cells += [percent(r["fraction_converged"]), all_and_reachable("fraction_within_1mm"),
                   all_and_reachable("fraction_within_0.1mm"), error(r["reachable_max_error_m"])]
@@ -62,7 +63,8 @@ def row(label, r, hard):
 
 
 def table(job, threads, hard, no_repairs=None):
-    accuracy = (" converged | within 1 mm (all; reachable) | within 0.1 mm (all; reachable) |"
+    accuracy = (" converged | within 1 mm (all; reachable; limits-reachable) |"
+                " within 0.1 mm (all; reachable; limits-reachable) |"
                 " max error (reachable) |" if hard
                 else " within 1 mm | within 0.1 mm | max error |")
     head = ("| solver | frame-solves/s (wall) | per CPU second |"
@@ -107,7 +109,8 @@ def goals(jobs, no_repairs, decode):
                    f"({vs_cpu(job, 'frame_solves_per_cpu_s'):.2f}x); FP32 peak "
                    f"{100 * v['fraction_of_fp32_peak']:.1f}% "
                    f"({100 * v['cpu_time_fraction_of_core_fp32_peak']:.1f}% of a core); "
-                   f"reachable within 1 mm {percent(v['reachable_fraction_within_1mm'])}; "
+                   f"reachable within 1 mm {percent(v['reachable_fraction_within_1mm'])}, "
+                   f"limits-reachable {percent(v['limits_reachable_fraction_within_1mm'])}; "
                    f"{v['flops_per_frame']:.0f} FLOPs a frame")
     largest = decode["sizes"][-1]
     v, c = largest["vulkan"], largest["cpu-all-threads"]
@@ -137,7 +140,12 @@ def main():
              "--ik-repairs 0 run)" if no_repairs else ""))
     for name in ("friendly", "hard"):
         job = jobs[name]
+        search = job["limits_reachable_search"]
         print(f"\n{name}: {job['frames']} frames, {job['reachable_frames']} reachable, "
+              f"{job['limits_reachable_frames']} limits-reachable (the search found "
+              f"{search['frames_found']} of the {search['frames_searched']} no solver reached, and "
+              f"{search['witnessed_frames_found']} of {search['witnessed_frames_sampled']} "
+              "sampled that one did), "
               f"{job['reference_iterations_per_frame']:.2f} reference iterations per frame"
               + (f" ({no_repairs['reference_iterations_per_frame']:.2f} without repairs)"
                  if name == "hard" and no_repairs else "") + "\n")

@@ -4,6 +4,8 @@
 #  - bench_peers' ratios are the quotients of the rates it measured in the same run, its fractions
 #    lie in [0, 1], and massreach meets the goals' accuracy floor on the friendly job (99.9% of
 #    reachable frames within 1 mm);
+#  - its limits-reachable frames lie within reach and hold every frame massreach put within 1 mm,
+#    and its search finds the sampled frames known to be within the limits;
 #  - scripts/bench_tables.py prints the JSON's own figures in its tables and goal lines;
 #  - scripts/plot_bench.py writes a PNG.
 #
@@ -87,8 +89,24 @@ for report in (peers, no_repairs):
                             s["frame_solves_per_cpu_s"] / kdl["frame_solves_per_cpu_s"], 1e-9),
                       f"{at}: CPU-time ratio to KDL is not the quotient of the rates")
                 for key, value in s.items():
-                    if key.startswith(("fraction_", "reachable_fraction_")):
+                    if key.startswith(("fraction_", "reachable_fraction_",
+                                       "limits_reachable_fraction_")):
                         check(0.0 <= value <= 1.0, f"{at}: {key} = {value}")
+            # massreach's joints hold the limits, so each of its frames within 1 mm is
+            # limits-reachable: the two fractions count the same frames.
+            at = f"{job} {size['clips']} clips"
+            search = size["limits_reachable_search"]
+            check(size["limits_reachable_frames"] <= size["reachable_frames"],
+                  f"{at}: more limits-reachable frames than reachable ones")
+            check(search["frames_found"] <= search["frames_searched"], f"{at}: search counts")
+            check(search["witnessed_frames_sampled"] > 0 and
+                  search["witnessed_frames_found"] >= 0.99 * search["witnessed_frames_sampled"],
+                  f"{at}: the search misses frames known to be within the limits")
+            for name in ("vulkan", "cpu-1-thread", "cpu-all-threads"):
+                s = solvers[name]
+                check(abs(s["limits_reachable_fraction_within_1mm"] * size["limits_reachable_frames"]
+                          - s["reachable_fraction_within_1mm"] * size["reachable_frames"]) < 0.5,
+                      f"{at} {name}: its frames within 1 mm are not all limits-reachable")
             if job == "friendly":
                 for name in ("vulkan", "cpu-1-thread", "cpu-all-threads"):
                     check(solvers[name]["reachable_fraction_within_1mm"] >= 0.999,
