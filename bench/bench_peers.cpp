@@ -196,7 +196,7 @@ struct FrameResults {
 // the aim radius) and the limits-reachable ones (limits_reachable).
 struct Accuracy {
   std::uint64_t frames = 0, reachable = 0, limits_reachable = 0;
-  std::uint64_t within_1mm = 0, within_01mm = 0, converged = 0;  // all frames
+  std::uint64_t within_1mm = 0, within_01mm = 0, converged = 0, within_limits = 0;  // all frames
   std::uint64_t reachable_within_1mm = 0, reachable_within_01mm = 0, reachable_converged = 0;
   std::uint64_t limits_reachable_within_1mm = 0, limits_reachable_within_01mm = 0;
   double max_error = 0.0, max_reachable_error = 0.0;
@@ -208,6 +208,7 @@ struct Accuracy {
       within_1mm += error <= 1e-3;
       within_01mm += error <= 1e-4;
       converged += r.converged[p];
+      within_limits += r.within_limits[p];
       max_error = std::max(max_error, error);
       if (!t.reachable[p]) continue;
       ++reachable;
@@ -228,6 +229,7 @@ struct Accuracy {
     return {{"fraction_within_1mm", frac(within_1mm, frames)},
             {"fraction_within_0.1mm", frac(within_01mm, frames)},
             {"fraction_converged", frac(converged, frames)},
+            {"fraction_within_limits", frac(within_limits, frames)},
             {"max_error_m", max_error},
             {"reachable_frames", reachable},
             {"reachable_fraction_within_1mm", frac(reachable_within_1mm, reachable)},

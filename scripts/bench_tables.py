@@ -55,18 +55,19 @@ def row(label, r, hard):
                     f"{percent(r['limits_reachable_' + key])}")
 
         cells += [percent(r["fraction_converged"]), all_and_reachable("fraction_within_1mm"),
-                  all_and_reachable("fraction_within_0.1mm"), error(r["reachable_max_error_m"])]
+                  all_and_reachable("fraction_within_0.1mm"), error(r["reachable_max_error_m"]),
+                  percent(r["fraction_within_limits"])]
     else:
         cells += [percent(r["fraction_within_1mm"]), percent(r["fraction_within_0.1mm"]),
-                  error(r["max_error_m"])]
+                  error(r["max_error_m"]), percent(r["fraction_within_limits"])]
     return "| " + " | ".join(cells) + " |"
 
 
 def table(job, threads, hard, no_repairs=None):
     accuracy = (" converged | within 1 mm (all; reachable; limits-reachable) |"
                 " within 0.1 mm (all; reachable; limits-reachable) |"
-                " max error (reachable) |" if hard
-                else " within 1 mm | within 0.1 mm | max error |")
+                " max error (reachable) | joints inside the limits |" if hard
+                else " within 1 mm | within 0.1 mm | max error | joints inside the limits |")
     head = ("| solver | frame-solves/s (wall) | per CPU second |"
             " x KDL LMA 1 thread (CPU time; wall) |" + accuracy)
     lines = [head, "|" + " --- |" * head.count(" |")]

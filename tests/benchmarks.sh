@@ -4,8 +4,9 @@
 #  - bench_peers' ratios are the quotients of the rates it measured in the same run, its fractions
 #    lie in [0, 1], and massreach meets the goals' accuracy floor on the friendly job (99.9% of
 #    reachable frames within 1 mm);
-#  - its limits-reachable frames lie within reach and hold every frame massreach put within 1 mm,
-#    and its search finds the sampled frames known to be within the limits;
+#  - massreach's and NR_JL's joints stay inside the limits; the limits-reachable frames lie within
+#    reach and hold every frame massreach put within 1 mm, and the search finds the sampled frames
+#    known to be within the limits;
 #  - scripts/bench_tables.py prints the JSON's own figures in its tables and goal lines;
 #  - scripts/plot_bench.py writes a PNG.
 #
@@ -102,6 +103,9 @@ for report in (peers, no_repairs):
             check(search["witnessed_frames_sampled"] > 0 and
                   search["witnessed_frames_found"] >= 0.99 * search["witnessed_frames_sampled"],
                   f"{at}: the search misses frames known to be within the limits")
+            for name in ("vulkan", "cpu-1-thread", "cpu-all-threads", "kdl-nr-jl-1-thread"):
+                check(solvers[name]["fraction_within_limits"] == 1.0,
+                      f"{at} {name}: joints outside the limits")
             for name in ("vulkan", "cpu-1-thread", "cpu-all-threads"):
                 s = solvers[name]
                 check(abs(s["limits_reachable_fraction_within_1mm"] * size["limits_reachable_frames"]
