@@ -161,6 +161,9 @@ struct Timing {
   // lavapipe's), median over repeats. On a loaded machine wall time measures the load; work per
   // CPU second still measures the code.
   double cpu = 0.0;
+  // The IK kernel's own descent iterations per frame in the last pass (Vulkan only, else 0;
+  // VulkanBackend::last_ik_iterations: every start's, repairs' anchors and stretches included).
+  double kernel_iterations_per_frame = 0.0;
 };
 
 // CPU time of the whole process, all threads, in seconds.
@@ -178,15 +181,20 @@ inline Timing time_job(Backend& backend, const JobPlan& plan, int repeats,
   const auto chunks = plan_chunks(plan.retarget, backend.max_chunk_points(plan));
   auto* vulkan = dynamic_cast<VulkanBackend*>(&backend);
   std::vector<double> wall, gpu, cpu;
+  std::uint64_t iterations = 0;
   for (int r = -1; r < repeats; ++r) {
     double busy = 0.0, gpu_sum = 0.0, cpu_sum = 0.0;
+    iterations = 0;
     for (const ClipRange& range : chunks) {
       const auto start = Clock::now();
       const double cpu_start = process_cpu_seconds();
       const ChunkResult result = backend.run(plan, range);
       busy += std::chrono::duration<double>(Clock::now() - start).count();
       cpu_sum += process_cpu_seconds() - cpu_start;
-      if (vulkan != nullptr) gpu_sum += vulkan->last_gpu_seconds().value_or(0.0);
+      if (vulkan != nullptr) {
+        gpu_sum += vulkan->last_gpu_seconds().value_or(0.0);
+        iterations += vulkan->last_ik_iterations();
+      }
       if (r == repeats - 1 && inspect) inspect(result);
     }
     if (r < 0) continue;
@@ -194,11 +202,14 @@ inline Timing time_job(Backend& backend, const JobPlan& plan, int repeats,
     gpu.push_back(gpu_sum);
     cpu.push_back(cpu_sum);
   }
-  return {median(wall), median(gpu), median(cpu)};
+  const std::uint64_t frames = plan.retarget.point_count();
+  return {median(wall), median(gpu), median(cpu),
+          frames > 0 ? double(iterations) / double(frames) : 0.0};
 }
 
-// Iterations per frame of the reference solver on `plan` (its first 300 clips): the Vulkan kernel
-// runs the same algorithm in float, so its FLOP rate is estimated with this count.
+// Iterations per frame of the reference solver on `plan` (its first 300 clips): the CPU
+// reference's FLOP rate is estimated with this count (the Vulkan kernel's with its own,
+// Timing::kernel_iterations_per_frame).
 inline double reference_iterations_per_frame(const JobPlan& plan) {
   IkWorkspace ws;
   ClipReference clip;
@@ -349,7 +360,8 @@ inline nlohmann::json ik_limit(const Limits& l, double frame_solves_per_s,
   const double per_frame =
       iterations_per_frame * ik_flops_per_iteration(dofs) + ik_flops_per_frame(dofs);
   const double core_peak = l.peak.fp32_flops() / l.peak.cores;
-  return {{"flops_per_frame", per_frame},
+  return {{"iterations_per_frame", iterations_per_frame},
+          {"flops_per_frame", per_frame},
           {"gflops", frame_solves_per_s * per_frame / 1e9},
           {"fraction_of_fp32_peak", frame_solves_per_s * per_frame / l.peak.fp32_flops()},
           {"gflops_per_cpu_s", frame_solves_per_cpu_s * per_frame / 1e9},

@@ -324,6 +324,7 @@ LimitsReachable limits_reachable(const JobPlan& plan, const Targets& t,
 struct SolverRun {
   double seconds = 0.0;
   double cpu_seconds = 0.0;  // the whole process, all threads (bench::process_cpu_seconds)
+  double kernel_iterations_per_frame = 0.0;  // Vulkan's IK kernel's own (bench::Timing)
   FrameResults results;
 };
 
@@ -342,6 +343,7 @@ SolverRun run_massreach(Backend& backend, const JobPlan& plan, const Targets& t,
   });
   run.seconds = timing.wall;
   run.cpu_seconds = timing.cpu;
+  run.kernel_iterations_per_frame = timing.kernel_iterations_per_frame;
   return run;
 }
 
@@ -452,12 +454,17 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
     results.emplace_back(name, std::move(run.results));
   };
   for (const bench::NamedBackend& e : backends) {
-    record(e.name, run_massreach(*e.backend, plan, targets, repeats));
-    // The FLOP count is massreach's kernel's, with the reference's iterations per frame.
+    SolverRun run = run_massreach(*e.backend, plan, targets, repeats);
+    const double kernel_iterations = run.kernel_iterations_per_frame;
+    record(e.name, std::move(run));
+    // The FLOP count is massreach's kernel's, with its own iterations per frame (Vulkan) or the
+    // reference's.
     nlohmann::json& solver = row["solvers"][e.name];
     solver.update(bench::ik_limit(limits, solver["frame_solves_per_s"].get<double>(),
-                                  solver["frame_solves_per_cpu_s"].get<double>(), iterations,
+                                  solver["frame_solves_per_cpu_s"].get<double>(),
+                                  kernel_iterations > 0.0 ? kernel_iterations : iterations,
                                   plan.ik->chain.dofs.size()));
+    if (kernel_iterations > 0.0) solver["kernel_iterations_per_frame"] = kernel_iterations;
   }
   record("kdl-lma-1-thread", run_kdl(KdlSolver::Lma, plan, targets, 1));
   record("kdl-lma-all-threads", run_kdl(KdlSolver::Lma, plan, targets, threads));

@@ -314,6 +314,7 @@ void solve_queue() {
   // only while this is below push.take_below and, SUSPENDABLE, suspend their clips at the next
   // frame from push.suspend_after on (host side: below 65535 by one frame's worst case).
   uint passes = 0u;
+  uint iterations = 0u;  // this lane's descent iterations, added to the queue's count at the end
   bool holds_clip = false;
   uint mode = DONE;
   bool queue_open = true;
@@ -509,6 +510,7 @@ void solve_queue() {
           }
           if (mode == DESCEND) {
             ++step;
+            ++iterations;
             lambda = take ? max(lambda * IK_LAMBDA_SHRINK, lambda_min) : lambda * IK_LAMBDA_GROW;
             // No step reduces the error even this short: a stationary point (or rounding's
             // floor).
@@ -548,6 +550,8 @@ void solve_queue() {
   }
   // Once per invocation, not in the loops: lavapipe runs the code under an `if` whether a lane
   // needs it or not.
+  const uint subgroup_iterations = subgroupAdd(iterations);
+  if (subgroupElect()) atomicAdd(queue.iterations, subgroup_iterations);
   if (SUSPENDABLE && mode == SUSPENDED) {
     resumes[lane.position] = IkResumeGpu(failed_target, f, restart_budget, 0u, 0u);
     suspended_positions[push.suspended_first + atomicAdd(queue.suspended_clips, 1u)] =

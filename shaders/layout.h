@@ -69,7 +69,7 @@ struct IkQueueGpu {
   uint next_clip;        // the next entry of the queue to take
   uint finished_clips;   // clips whose frames are all written
   uint suspended_clips;  // clips suspended, to be resumed by the next dispatch
-  uint pad0;
+  uint iterations;       // the descents' iterations, every start's (FrameSolve::iterations')
 };
 
 // A suspended clip's state (per position in the clip table): the frame to solve next, the

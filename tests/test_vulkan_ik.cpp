@@ -17,6 +17,8 @@
 
 #include <catch2/catch.hpp>
 
+#include "cpu/ik_solver.hpp"
+#include "cpu/ik_solver.hpp"
 #include "massreach/backend.hpp"
 #include "massreach/clip_order.hpp"
 #include "massreach/defaults.hpp"
@@ -295,6 +297,69 @@ TEST_CASE("GPU IK on chains of 2 to 15 DOFs matches the CPU reference on a hard 
     CHECK(a.status_rate() >= 0.99);
     CHECK(a.outside_limits == 0);
     CHECK(a.velocity_broken == 0);
+  }
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
+// The iterations the IK kernel ran on a job (VulkanBackend::last_ik_iterations, every chunk's) and
+// those of the same algorithm in float on the CPU (detail::solve<float>, each clip's frames in
+// order from rest, as the kernel solves them; FrameSolve::iterations, every frame's). Without
+// repairs: the CPU counts a repair's work only where it is kept.
+std::pair<std::uint64_t, std::uint64_t> kernel_and_float_iterations(VulkanBackend& backend,
+                                                                    const JobPlan& plan) {
+  std::uint64_t kernel = 0, in_float = 0;
+  for (const ClipRange& range : plan_chunks(plan.retarget, backend.max_chunk_points(plan))) {
+    backend.run(plan, range);
+    kernel += backend.last_ik_iterations();
+  }
+  const RetargetPlan& rp = plan.retarget;
+  const ChainModel& chain = plan.ik->chain;
+  const bool oriented = plan.ik->settings.orientation_weight > 0.0;
+  std::array<glm::vec3, kMaxChainDofs> columns, joints, axes;
+  std::vector<glm::dquat> orientations;
+  for (std::uint64_t c = 0; c < rp.clip_count(); ++c) {
+    if (oriented) clip_orientations(rp, c, orientations);
+    const Frame& frame = rp.target_frames[rp.target_of(c)];
+    const std::uint64_t first = rp.demo_first_point[rp.demo_of(c)];
+    const float frame_time = static_cast<float>(rp.demo_frame_time[rp.demo_of(c)]);
+    std::vector<float> q;
+    for (const ChainDof& d : chain.dofs) q.push_back(static_cast<float>(d.rest));
+    detail::RestartState restarts;
+    for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f) {
+      in_float +=
+          detail::solve<float>(chain, plan.ik->settings, plan.ik->target_base[rp.target_of(c)],
+                               decode(frame, rp.local_points[first + f]), std::span(q),
+                               f > 0 ? frame_time : 0.0f, restarts, columns.data(), joints.data(),
+                               oriented ? &orientations[f] : nullptr, axes.data())
+              .iterations;
+    }
+  }
+  return {kernel, in_float};
+}
+
+TEST_CASE("The IK kernel runs the iterations of the solver in float on hard jobs", "[gpu][ik]") {
+  // The kernel counts its descents' iterations as the reference does, every start's. Where float
+  // and double part the counts do too (orientation-aware, float's descents end about a quarter
+  // sooner: its rounding floor stops a creeping one), so the count to match is the same algorithm
+  // run in float on the CPU. Either rule that ends a descent early (a restart that stops making
+  // progress; position-only, a stationary point of the box after an accepted step) taken out of
+  // ik.comp makes its count larger by more than the tolerance (checked by taking each out).
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  VulkanBackend backend{VulkanOptions{}};
+  std::vector<JobPlan> plans;  // alive while the backend may keep their inputs
+  plans.reserve(2);
+  JobPlan& position = plans.emplace_back(spread_reach_plan(60, FrameKind::ObjectShoulder, 0.6, 31));
+  JobPlan& pose = plans.emplace_back(
+      with_rest_orientation(spread_reach_plan(20, FrameKind::ObjectShoulder, 0.6, 33), 0.3));
+  for (JobPlan* plan : {&position, &pose}) {
+    plan->ik->settings.repairs = 0;
+    const auto [kernel, in_float] = kernel_and_float_iterations(backend, *plan);
+    std::cout << "IK iterations, " << (plan == &position ? "position-only" : "orientation-aware")
+              << " hard job on " << backend.device_name() << ": kernel " << kernel
+              << ", float on the CPU " << in_float << " (" << double(kernel) / double(in_float)
+              << "x)\n";
+    CHECK(in_float > 0);
+    CHECK(std::abs(double(kernel) - double(in_float)) <= 0.01 * double(in_float));
   }
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }

@@ -626,6 +626,7 @@ struct VulkanBackend::Impl {
                   std::to_string(plan.clip_count()) + " clips");
     }
     gpu_seconds.reset();
+    ik_iterations = 0;
     if (range.count == 0) return {};
     const std::uint64_t last = range.first + range.count - 1;
     const std::uint64_t base = plan.clip_first_point(range.first);
@@ -806,6 +807,7 @@ struct VulkanBackend::Impl {
         if (gpu_seconds && repairer->last_gpu_seconds()) {
           *gpu_seconds += *repairer->last_gpu_seconds();
         }
+        ik_iterations += repairer->last_ik_iterations();
         const std::uint64_t at = first[begin + range.first];
         const std::uint64_t count = first[begin + range.first + range.count] - at;
         std::copy_n(solved.joints.begin(), count * dofs,
@@ -1042,6 +1044,7 @@ struct VulkanBackend::Impl {
     std::uint32_t written_list = 0;  // where the dispatch just run listed the clips it suspended
     for (;;) {
       const auto& queue = *reinterpret_cast<const gpu::IkQueueGpu*>(mapped(kOutIkQueue));
+      ik_iterations += queue.iterations;
       std::uint32_t resumed_first = MASSREACH_IK_FRESH_CLIPS;
       if (queue.finished_clips + queue.suspended_clips == queued) {
         if (queue.suspended_clips == 0) return;
@@ -1095,6 +1098,7 @@ struct VulkanBackend::Impl {
   bool with_hand = true;                // whether the run under way writes the hand
   std::vector<std::uint32_t> ik_order;  // difficulty_order() of the chunk run last
   std::optional<double> gpu_seconds;
+  std::uint64_t ik_iterations = 0;  // last_ik_iterations
   std::unique_ptr<VulkanBackend> repairer;         // solves repairs' stretches (repair_on_gpu)
   JobPlan stretch_job;                             // the repair round's (stretch_plan)
   std::optional<vkx::MemoryCharge> repair_memory;  // the repairer's part of the memory limit
@@ -1133,6 +1137,8 @@ ChunkResult VulkanBackend::run_chunk(const JobPlan& plan, ClipRange clips,
 std::optional<double> VulkanBackend::last_gpu_seconds() const {
   return impl_->gpu_seconds;
 }
+
+std::uint64_t VulkanBackend::last_ik_iterations() const { return impl_->ik_iterations; }
 
 const DeviceInfo& VulkanBackend::device_info() const {
   return impl_->context.info();

@@ -24,6 +24,9 @@ class VulkanBackend final : public Backend {
   // GPU time of the last run() from timestamps, in seconds; nullopt when the queue has none or
   // the chunk was empty.
   std::optional<double> last_gpu_seconds() const;
+  // The IK kernel's descent iterations in the last run(), every start's and its repairs' anchors'
+  // and stretches' included (the reference's FrameSolve::iterations, summed, without repairs).
+  std::uint64_t last_ik_iterations() const;
   const DeviceInfo& device_info() const;
   bool validation_enabled() const;
   std::uint32_t work_group_size() const;
