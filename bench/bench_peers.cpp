@@ -286,7 +286,8 @@ LimitsReachable limits_reachable(const JobPlan& plan, const Targets& t,
                                  const std::vector<const FrameResults*>& runs, unsigned threads) {
   constexpr std::uint64_t kRecallSample = 4096;
   LimitsReachable out;
-  std::vector<std::uint64_t> unseen, witnessed;  // within reach: no solver's joints were, or some
+  // The frames within reach that no solver reached inside the limits, and those that some did.
+  std::vector<std::uint64_t> unseen, witnessed;
   out.frames.assign(t.local.size(), 0);
   for (std::size_t p = 0; p < t.local.size(); ++p) {
     if (!t.reachable[p]) continue;
