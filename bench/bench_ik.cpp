@@ -3,7 +3,8 @@
 // Prints JSON with the devices and, per job, the fraction of frames within 1 mm and converged, the
 // CPU reference's iterations per frame and the lane efficiency they imply on a SIMT device, and
 // the limits (bench_common.hpp): the FP32 peak and, for the position-only jobs, the achieved
-// GFLOP/s by the kernel's FLOP count at the reference's iterations per frame.
+// GFLOP/s by the kernel's FLOP count at the iterations per frame the IK kernel counted (Vulkan:
+// kernel_iterations_per_frame) or the reference's (the CPU backends).
 //
 //   bench_ik [--clips N] [--repeats R] [--backends a,b,...] [--ik-repairs N]
 //
