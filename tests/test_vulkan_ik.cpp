@@ -18,7 +18,6 @@
 #include <catch2/catch.hpp>
 
 #include "cpu/ik_solver.hpp"
-#include "cpu/ik_solver.hpp"
 #include "massreach/backend.hpp"
 #include "massreach/clip_order.hpp"
 #include "massreach/defaults.hpp"

@@ -1098,7 +1098,7 @@ struct VulkanBackend::Impl {
   bool with_hand = true;                // whether the run under way writes the hand
   std::vector<std::uint32_t> ik_order;  // difficulty_order() of the chunk run last
   std::optional<double> gpu_seconds;
-  std::uint64_t ik_iterations = 0;  // last_ik_iterations
+  std::uint64_t ik_iterations = 0;                 // last_ik_iterations
   std::unique_ptr<VulkanBackend> repairer;         // solves repairs' stretches (repair_on_gpu)
   JobPlan stretch_job;                             // the repair round's (stretch_plan)
   std::optional<vkx::MemoryCharge> repair_memory;  // the repairer's part of the memory limit
@@ -1138,7 +1138,9 @@ std::optional<double> VulkanBackend::last_gpu_seconds() const {
   return impl_->gpu_seconds;
 }
 
-std::uint64_t VulkanBackend::last_ik_iterations() const { return impl_->ik_iterations; }
+std::uint64_t VulkanBackend::last_ik_iterations() const {
+  return impl_->ik_iterations;
+}
 
 const DeviceInfo& VulkanBackend::device_info() const {
   return impl_->context.info();
