@@ -57,9 +57,10 @@ struct IkPush {
   uint resumed_first;    // MASSREACH_IK_FRESH_CLIPS: the queue is the clip table; else its
                          // positions in the clip table are the list entries from here on
   uint suspended_first;  // where the list of the clips suspended in this dispatch starts
+  uint bounded_seeds;    // 1: a frame within the velocity bound restarts from the seeds too
+                         // (repairs 0); 0: from the rest posture alone
   uint pad0;
   uint pad1;
-  uint pad2;
 };
 
 #define MASSREACH_IK_FRESH_CLIPS 0xffffffffu

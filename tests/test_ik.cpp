@@ -482,8 +482,8 @@ TEST_CASE("the rest start is not run again from where the warm start began", "[c
     std::array<double, kMaxChainDofs> q = anchor;
     std::uint32_t iterations = 0;
     bool converged = true;
-    detail::search(chain, settings, box, anchor, /*retry=*/true, q.data(), descent, iterations,
-                   budget, converged);
+    detail::search(chain, settings, box, anchor, /*retry=*/true, 2 + kIkSeedStarts, q.data(),
+                   descent, iterations, budget, converged);
     CHECK_FALSE(converged);
     CHECK(iterations == descent.starts.size());
     // Only the warm start runs without the restarts' stagnation cut.
@@ -932,6 +932,52 @@ PlannedClip planned_clip(const JobPlan& plan, std::uint64_t c, IkWorkspace& ws) 
 
 }  // namespace
 
+TEST_CASE("with repairs a frame within the velocity bound restarts from the rest posture alone",
+          "[cpu][ik]") {
+  // Every frame of a hard job's clips solved from its forward path's posture before it, with
+  // repairs (the default) and without: within the velocity bound the first runs the warm start and
+  // the rest start alone, the second the seeds too, so where the two differ the second ran more
+  // iterations and ended no farther (the same first two starts); a clip's first frame, within the
+  // limits alone, is solved the same either way.
+  const JobPlan plan = spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 23);
+  REQUIRE(plan.ik->settings.repairs > 0);
+  IkSettings no_repairs = plan.ik->settings;
+  no_repairs.repairs = 0;
+  const ChainModel& chain = plan.ik->chain;
+  const std::size_t n = chain.dofs.size();
+  IkWorkspace ws;
+  std::size_t differ = 0, first_frames = 0;
+  for (std::uint64_t c = 0; c < plan.retarget.clip_count(); ++c) {
+    const auto [ref, base, frame_time] = planned_clip(plan, c, ws);
+    for (std::size_t f = 0; f < ref.hand.size(); ++f) {
+      std::vector<double> with = rest_posture(chain);
+      if (f > 0) with.assign(ref.joints.begin() + (f - 1) * n, ref.joints.begin() + f * n);
+      std::vector<double> without = with;
+      const double step_time = f > 0 ? frame_time : 0.0;
+      const FrameSolve a =
+          solve_frame(chain, plan.ik->settings, base, ref.hand[f], with, ws, step_time);
+      const FrameSolve b =
+          solve_frame(chain, no_repairs, base, ref.hand[f], without, ws, step_time);
+      if (f == 0) {
+        ++first_frames;
+        CHECK(a.iterations == b.iterations);
+        CHECK(with == without);
+        continue;
+      }
+      CHECK(a.iterations <= b.iterations);
+      CHECK(b.error <= a.error);
+      if (a.iterations == b.iterations) {
+        CHECK(with == without);
+        CHECK(a.status == b.status);
+        continue;
+      }
+      ++differ;
+    }
+  }
+  CHECK(first_frames == plan.retarget.clip_count());
+  CHECK(differ > 0);
+}
+
 TEST_CASE("a splice that ends its stretches early as hopeless would not have been kept",
           "[cpu][ik]") {
   // Every frame the forward pass missed, taken as an anchor on that pass's path: repair::splice
@@ -1035,16 +1081,31 @@ TEST_CASE("a splice that ends its stretches early as hopeless would not have bee
 }
 
 TEST_CASE("repairs splice clips onto another branch and keep the velocity bound", "[cpu][ik]") {
-  // A hard job's clips solved forward alone (repairs 0), then repaired: the spliced clips must be
-  // what solve_clip gives with repairs on, converge more frames, hold the limits and the velocity
-  // bound at every frame (the splices' ends included), and mark how each frame was solved.
+  // A hard job's clips solved forward alone, as solve_clip does before its repairs (restated here
+  // frame by frame: with repairs, a frame within the velocity bound does not restart), then
+  // repaired: the spliced clips must be what solve_clip gives with repairs on, converge more
+  // frames, hold the limits and the velocity bound at every frame (the splices' ends included),
+  // and mark how each frame was solved.
   const JobPlan plan = spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 23);
   REQUIRE(plan.ik->settings.repairs > 0);  // the default
   const ChainModel& chain = plan.ik->chain;
   const std::size_t n = chain.dofs.size();
-  IkSettings forward_only = plan.ik->settings;
-  forward_only.repairs = 0;
   IkWorkspace ws;
+  const auto solve_forward = [&](const glm::dmat4& base, const std::vector<glm::dvec3>& targets,
+                                 double frame_time, const std::vector<double>& start,
+                                 ClipStart from, std::vector<double>& joints,
+                                 std::vector<FrameSolve>& solves) {
+    std::vector<double> q = start;
+    detail::RestartState restarts;
+    for (std::size_t f = 0; f < targets.size(); ++f) {
+      const bool bounded = f > 0 || from == ClipStart::Held;
+      solves[f] = detail::solve<double>(chain, plan.ik->settings, base, targets[f], std::span(q),
+                                        bounded ? frame_time : 0.0, restarts, ws.columns.data(),
+                                        ws.joints.data());
+      solves[f].from = bounded ? SolvedFrom::Previous : SolvedFrom::LimitsOnly;
+      std::copy(q.begin(), q.end(), joints.begin() + std::ptrdiff_t(f * n));
+    }
+  };
   std::size_t repaired_clips = 0;
   for (const ClipStart from : {ClipStart::Rest, ClipStart::Held}) {
     for (std::uint64_t c = 0; c < plan.retarget.clip_count(); ++c) {
@@ -1055,8 +1116,7 @@ TEST_CASE("repairs splice clips onto another branch and keep the velocity bound"
       if (from == ClipStart::Held) start.assign(ref.joints.begin(), ref.joints.begin() + n);
       std::vector<double> joints(frames * n), repaired(frames * n);
       std::vector<FrameSolve> solves(frames), repaired_solves(frames);
-      solve_clip(chain, forward_only, base, ref.hand, frame_time, start, joints, solves, ws, {},
-                 from);
+      solve_forward(base, ref.hand, frame_time, start, from, joints, solves);
       solve_clip(chain, plan.ik->settings, base, ref.hand, frame_time, start, repaired,
                  repaired_solves, ws, {}, from);
       const auto converged = [](const std::vector<FrameSolve>& v) {

@@ -14,7 +14,9 @@
 //   kIkTieRelative). Restarts only within the aim radius, only while the clip's restart budget
 //   (kIkRestartBudget iterations, each restart charged max_iterations) lasts, and not while the
 //   target is within kIkRetryTravel reach of the last target whose restarts all failed
-//   (RestartState).
+//   (RestartState). With repairs (settings.repairs > 0) a frame within the velocity bound
+//   (step_time > 0) restarts from the rest posture alone: its box is a few degrees wide, where the
+//   seeds found little that the repairs, which search within the limits alone, do not.
 //   descend: one FK + Jacobian; err = |aim - effector|.
 //   while err > tolerance and iterations < max_iterations, and, in a restart, not stagnant
 //   (every kProgressWindow iterations: err fell by at least kMinProgress of itself since the
@@ -589,22 +591,23 @@ struct PoseDescent {
   }
 };
 
-// Runs the descent from each start in order, the anchor (the warm start), the rest posture, the
-// seeds, each clamped into the box, until one converges; the restarts (all but the first) only
-// when `retry` and while restart_budget, the iterations restarts may still spend, is not used up
-// (each takes max_iterations from it). Leaves the best posture in q (the smallest error, the
-// earliest on ties within kIkTieRelative), with the descent's FK state at it; returns its error and
-// sets `converged` to whether it converged.
+// Runs the descent from each of the first `starts` starts in order, the anchor (the warm start),
+// the rest posture, the seeds, each clamped into the box, until one converges; the restarts (all
+// but the first) only when `retry` and while restart_budget, the iterations restarts may still
+// spend, is not used up (each takes max_iterations from it). Leaves the best posture in q (the
+// smallest error, the earliest on ties within kIkTieRelative), with the descent's FK state at it;
+// returns its error and sets `converged` to whether it converged.
 template <class T, class Descent>
 T search(const ChainModel& chain, const IkSettings& settings, const Box<T>& box,
-         const std::array<T, kMaxChainDofs>& anchor, bool retry, T* q, Descent& descent,
-         std::uint32_t& iterations, std::uint32_t& restart_budget, bool& converged) {
+         const std::array<T, kMaxChainDofs>& anchor, bool retry, std::uint32_t starts, T* q,
+         Descent& descent, std::uint32_t& iterations, std::uint32_t& restart_budget,
+         bool& converged) {
   const std::size_t n = chain.dofs.size();
   std::array<T, kMaxChainDofs> best{};
   T best_error = T(0);
   bool best_converged = false;
   bool last_is_best = true;
-  for (std::uint32_t start = 0; start < 2 + kIkSeedStarts; ++start) {
+  for (std::uint32_t start = 0; start < starts; ++start) {
     if (start > 0 && (!retry || restart_budget == 0)) break;
     for (std::size_t k = 0; k < n; ++k) {
       const T value = start == 0   ? anchor[k]
@@ -704,11 +707,12 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
   bool held = false;
   // Beyond the aim radius the status is settled, and the warm start stretches the arm.
   const bool retry = !beyond && restarts.allows(target, double(reach));
+  const std::uint32_t starts = step_time > T(0) && settings.repairs > 0 ? 2 : 2 + kIkSeedStarts;
   FrameSolve result;
   if (!oriented) {
     PositionDescent<T> descent{chain, settings, aim, box, anchor, reach, effector, columns, joints};
-    search(chain, settings, box, anchor, retry, q.data(), descent, iterations, restarts.budget,
-           converged);
+    search(chain, settings, box, anchor, retry, starts, q.data(), descent, iterations,
+           restarts.budget, converged);
     held =
         !beyond && !converged && blocked_by_box(n, box, q.data(), columns, aim - effector, reach);
   } else {
@@ -719,8 +723,8 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
     Mat3<T> rotation(T(1));
     PoseDescent<T> descent{chain, settings, aim,      orientation, box,  anchor,
                            reach, effector, rotation, columns,     axes, joints};
-    search(chain, settings, box, anchor, retry, q.data(), descent, iterations, restarts.budget,
-           converged);
+    search(chain, settings, box, anchor, retry, starts, q.data(), descent, iterations,
+           restarts.budget, converged);
     const PoseResidual<T> residual = pose_residual(aim, orientation, effector, rotation, tolerance);
     result.orientation_error = double(glm::length(residual.orientation));
     held =

@@ -262,7 +262,8 @@ struct VulkanBackend::Impl {
         retarget(kernels->retarget(context, kMaxGroupsPerLane)),
         retarget_sets(context, retarget, kSlots),
         submission(context),
-        device_local(same_device.device_local) {}
+        device_local(same_device.device_local),
+        solves_repairs(true) {}
 
   // The plan's demo points and target frames, and with IK its chain and per-target bases,
   // uploaded once per plan.
@@ -578,7 +579,7 @@ struct VulkanBackend::Impl {
     // With repairs under a memory limit, half of it is held for the repairs' own backend
     // (repair_on_gpu), which sizes its buffers within that half when it first runs; the job's
     // chunks fit in the rest.
-    if (!job.ik || job.ik->settings.repairs == 0 || options.memory_limit == 0) {
+    if (!repairs(job) || options.memory_limit == 0) {
       repair_memory.reset();
     } else if (!repair_memory) {
       try {
@@ -697,7 +698,7 @@ struct VulkanBackend::Impl {
         result.ik_orientation_error = {
             reinterpret_cast<const float*>(mapped(kOutOrientationErrors)), points};
       }
-      if (job.ik->settings.repairs > 0) repair_on_gpu(job, range, base, result);
+      if (repairs(job)) repair_on_gpu(job, range, base, result);
     }
     return result;
   }
@@ -763,9 +764,14 @@ struct VulkanBackend::Impl {
       rp.demo_frame_time.push_back(c.frame_time);
       rp.demo_names.emplace_back("repair");
     }
-    IkSettings settings = job.ik->settings;
-    settings.repairs = 0;
-    plan.ik = IkPlan{job.ik->chain, settings, {glm::dmat4(1.0)}};
+    plan.ik = IkPlan{job.ik->chain, job.ik->settings, {glm::dmat4(1.0)}};
+  }
+
+  // Whether this backend repairs the job's clips: the repairs' own backend solves their stretches
+  // with the job's settings (repairs included: IkSettings::repairs sets which frames restart)
+  // and repairs nothing itself.
+  bool repairs(const JobPlan& job) const {
+    return !solves_repairs && job.ik && job.ik->settings.repairs > 0;
   }
 
   // The repairs' own backend's part of VulkanOptions::memory_limit (0: no limit), held for it in
@@ -1023,8 +1029,9 @@ struct VulkanBackend::Impl {
     const std::uint32_t take_below = std::max(
         2u,
         std::min(options.ik_take_below > 0 ? options.ik_take_below : kIkTakeBelow, suspend_after));
-    const gpu::IkPush push{clip_count, take_below, suspend_after, resumed_first, suspended_first, 0,
-                           0,          0};
+    const std::uint32_t bounded_seeds = job.ik->settings.repairs == 0 ? 1 : 0;
+    const gpu::IkPush push{
+        clip_count, take_below, suspend_after, resumed_first, suspended_first, bounded_seeds, 0, 0};
     const vkx::ComputePipeline& pipeline = ik_pipeline(kernel);
     cmd.bindPipeline(vk::PipelineBindPoint::eCompute, pipeline.pipeline());
     cmd.bindDescriptorSets(vk::PipelineBindPoint::eCompute, pipeline.layout(), 0,
@@ -1085,7 +1092,8 @@ struct VulkanBackend::Impl {
   const vkx::ComputePipeline& retarget;
   vkx::DescriptorSets retarget_sets;
   vkx::Submission submission;
-  bool device_local;  // VulkanOptions::buffers, resolved for the device
+  bool device_local;            // VulkanOptions::buffers, resolved for the device
+  bool solves_repairs = false;  // the repairs' own backend (repairs)
   std::optional<vkx::DescriptorSets> ik_sets;
   std::uint32_t ik_dofs = 0;
   std::uint32_t ik_axes = 0;
