@@ -175,11 +175,11 @@ const uint SUSPENDED = 6u;  // the clip stops before frame f, for a later dispat
 
 // The end of a start whose descent is over, at error err (converged: within the tolerances):
 // keep it if best, then the next start (the rest posture, then the seeds: only while retry,
-// the clip's restart budget lasts and no start converged; with repairs, not the seeds in a
-// frame within the velocity bound, `bounded`), or the frame's end, restoring the best posture if
-// a later start left q elsewhere. Each restart takes max_iterations from the budget, whatever
+// the clip's restart budget lasts, no start converged and fewer than `starts` ran: with repairs,
+// a frame within the velocity bound runs no seeds), or the frame's end, restoring the best posture
+// if a later start left q elsewhere. Each restart takes max_iterations from the budget, whatever
 // it used.
-void end_start(float err, bool converged, float q[DOFS], bool retry, bool first_frame, bool bounded,
+void end_start(float err, bool converged, float q[DOFS], bool retry, bool first_frame, uint starts,
                inout uint start, inout uint restart_budget, inout float best[DOFS],
                inout float best_err, inout bool best_converged, inout bool last_is_best,
                out uint mode) {
@@ -191,7 +191,6 @@ void end_start(float err, bool converged, float q[DOFS], bool retry, bool first_
     for (uint k = 0u; k < DOFS; ++k) best[k] = q[k];
   }
   ++start;
-  const uint starts = bounded && push.bounded_seeds == 0u ? 2u : 2u + IK_SEED_STARTS;
   bool again = !best_converged && start < starts && retry && restart_budget != 0u;
   // On a clip's first frame start 0 began at the rest posture within the limits, where start 1
   // would repeat its descent exactly and lose the tie: charged as run, not run (as search() in
@@ -293,6 +292,7 @@ void solve_queue() {
   vec3 aim = vec3(0.0);
   bool beyond = false;
   bool retry = false;
+  uint starts = 2u + IK_SEED_STARTS;  // the frame's: with repairs, 2 within the velocity bound
   mat3 goal_rotation = mat3(1.0);
   float lower[DOFS];
   float upper[DOFS];
@@ -422,6 +422,9 @@ void solve_queue() {
             }
             retry = !beyond && (failed_target.w == 0.0 || length(target - failed_target.xyz) >
                                                               IK_RETRY_TRAVEL * ik_chain.reach);
+            starts = f > 0u && lane.c.frame_time > 0.0 && push.bounded_seeds == 0u
+                         ? 2u
+                         : 2u + IK_SEED_STARTS;
             start = 0u;
             best_err = 0.0;
             best_converged = false;
@@ -434,9 +437,8 @@ void solve_queue() {
             stalled = false;
             mode = DESCEND;
             if (!ik_pose_descending(residual, step, stalled)) {
-              end_start(residual.weighted, residual.converged, q, retry, f == 0u,
-                        f > 0u && lane.c.frame_time > 0.0, start, restart_budget, best, best_err,
-                        best_converged, last_is_best, mode);
+              end_start(residual.weighted, residual.converged, q, retry, f == 0u, starts, start,
+                        restart_budget, best, best_err, best_converged, last_is_best, mode);
             }
           }
           if (mode != FINISH) break;
@@ -536,9 +538,8 @@ void solve_queue() {
             mode = FINISH;
           }
           if (mode == DESCEND && !ik_pose_descending(residual, step, stalled)) {
-            end_start(residual.weighted, residual.converged, q, retry, f == 0u,
-                      f > 0u && lane.c.frame_time > 0.0, start, restart_budget, best, best_err,
-                      best_converged, last_is_best, mode);
+            end_start(residual.weighted, residual.converged, q, retry, f == 0u, starts, start,
+                      restart_budget, best, best_err, best_converged, last_is_best, mode);
           }
           // The exits close the body: every lane has a step to take on entry, and lavapipe runs
           // a loop's body once more under an empty mask when every lane leaves it at the top.

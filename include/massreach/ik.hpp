@@ -132,8 +132,11 @@ struct IkSettings {
   double orientation_tolerance = 1e-3;  // radians
   // Repairs per clip (repair_clip; README "Repairs", --ik-repairs): how many frames the forward
   // pass missed may be solved afresh and the clip re-solved around them. The default, 8, meets
-  // issue 6's goal under the velocity bound; it costs jobs that miss frames 1.7-2.5x the time of
-  // 0, which keeps the forward pass as it is (README).
+  // issue 6's goal under the velocity bound. With repairs a frame within the velocity bound
+  // restarts from the rest posture alone, not from the seeds: clamped into its box, a few degrees
+  // wide, they converged 3% of the frames they ran on, and nearly all of what they found the
+  // repairs find too (README, "The virtual human and IK"); 0 keeps every restart, the per-frame
+  // solve.
   std::uint32_t repairs = 8;
 };
 
@@ -184,8 +187,9 @@ void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::spa
 // of it (solve_clip's frames after the first); 0: the joint limits only. Starts from q, and when
 // that does not reach the aim, again from the rest posture and kIkSeedStarts fixed postures, all
 // clamped into the box (a restart ends early once it stops making progress), keeping the posture
-// with the smallest error. `base` must be rigid (rotation and translation): the solve runs in the
-// base frame.
+// with the smallest error; with repairs (settings.repairs > 0) and step_time > 0, from the rest
+// posture alone (IkSettings::repairs). `base` must be rigid (rotation and translation): the solve
+// runs in the base frame.
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                        const glm::dvec3& target, std::span<double> q, IkWorkspace& ws,
                        double step_time = 0.0);
