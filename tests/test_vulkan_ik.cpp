@@ -425,6 +425,27 @@ TEST_CASE(
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
+TEST_CASE("GPU IK follows IK settings changed on a plan it has already run", "[gpu][ik]") {
+  // The backend keeps a plan's inputs while the same plan comes back; its chain and settings go
+  // with them, so changed settings must reach the kernel: the second run equals a fresh backend's
+  // on a copy of the plan made with those settings, and differs from the first.
+  const std::uint64_t validation_start = vulkan_validation_messages();
+  JobPlan plan = spread_reach_plan(6, FrameKind::ObjectShoulder, 0.6, 19);
+  plan.ik->settings.repairs = 0;
+  VulkanBackend backend{VulkanOptions{}};
+  const IkOutputs first = run_all(backend, plan);
+  plan.ik->settings.max_iterations = 3;
+  plan.ik->settings.tolerance = 1e-3;
+  const IkOutputs changed = run_all(backend, plan);
+  JobPlan fresh = spread_reach_plan(6, FrameKind::ObjectShoulder, 0.6, 19);
+  fresh.ik->settings = plan.ik->settings;
+  VulkanBackend other{VulkanOptions{}};
+  const IkOutputs expected = run_all(other, fresh);
+  check_same_bytes(changed, expected);
+  CHECK(changed.status != first.status);
+  CHECK(vulkan_validation_messages() - validation_start == 0);
+}
+
 TEST_CASE("GPU repairs under a memory limit stay within it and write the same bytes",
           "[gpu][ik][memory]") {
   // VulkanOptions::memory_limit covers the repairs' own backend: half of the limit is held for

@@ -273,6 +273,7 @@ struct VulkanBackend::Impl {
     std::size_t frames = 0;
     bool ik = false;
     bool oriented = false;
+    gpu::IkChainGpu chain{};  // as uploaded (zero without IK)
     vkx::BufferArena arena;
   };
   // Per-slot clip tables and outputs, grown on demand up to the chunk limit. Each slot has two
@@ -371,9 +372,14 @@ struct VulkanBackend::Impl {
 
   void upload(const JobPlan& job) {
     const RetargetPlan& plan = job.retarget;
+    // The chain with the IK settings: a plan whose settings changed since it was uploaded (its
+    // iteration cap, tolerance, elbow hint) is uploaded again.
+    const std::optional<gpu::IkChainGpu> chain =
+        job.ik ? std::optional(to_gpu(*job.ik)) : std::nullopt;
     if (inputs && inputs->plan == job.identity.value() &&
         inputs->points == plan.local_points.size() && inputs->frames == plan.target_frames.size() &&
-        inputs->ik == job.ik.has_value() && inputs->oriented == oriented(job)) {
+        inputs->ik == job.ik.has_value() && inputs->oriented == oriented(job) &&
+        (!chain || std::memcmp(&inputs->chain, &*chain, sizeof(*chain)) == 0)) {
       return;
     }
     if (oriented(job) && !plan.has_orientations()) {
@@ -397,8 +403,6 @@ struct VulkanBackend::Impl {
     }
     checked_u32(plan.local_points.size(), "the number of demo points");
     checked_u32(plan.target_frames.size(), "the number of targets");
-    const std::optional<gpu::IkChainGpu> chain =
-        job.ik ? std::optional(to_gpu(*job.ik)) : std::nullopt;
     if (chain) {
       prepare_ik(chain->dof_count, axes_of(job.ik->chain), oriented(job), chain->elbow_kind != 0);
     }
@@ -456,6 +460,7 @@ struct VulkanBackend::Impl {
                     plan.target_frames.size(),
                     job.ik.has_value(),
                     oriented(job),
+                    chain.value_or(gpu::IkChainGpu{}),
                     device_local ? copied_to_device(filled) : std::move(filled)};
   }
 
