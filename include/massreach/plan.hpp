@@ -62,8 +62,9 @@ struct RetargetPlan {
 
 // Tells one plan object from another: every JobPlan made (constructed, copied or moved) gets a new
 // value, so a backend that keeps a plan's inputs uploaded between run() calls never takes a new
-// plan for the last one, even one built at the same address. A plan must not change in place
-// between run() calls.
+// plan for the last one, even one built at the same address. A plan's demos, targets and chain
+// must not change in place between run() calls; its IK settings may (the Vulkan backend uploads
+// the chain again when they differ from the ones it holds).
 class PlanIdentity {
  public:
   PlanIdentity() : value_(next()) {}
