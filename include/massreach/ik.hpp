@@ -134,9 +134,8 @@ struct IkSettings {
   // pass missed may be solved afresh and the clip re-solved around them. The default, 8, meets
   // issue 6's goal under the velocity bound. With repairs a frame within the velocity bound
   // restarts from the rest posture alone, not from the seeds: clamped into its box, a few degrees
-  // wide, they converged 3% of the frames they ran on, and nearly all of what they found the
-  // repairs find too (README, "The virtual human and IK"); 0 keeps every restart, the per-frame
-  // solve.
+  // wide, they add little that the repairs do not find (README, "The virtual human and IK"); 0
+  // keeps every restart, the per-frame solve.
   std::uint32_t repairs = 8;
 };
 
