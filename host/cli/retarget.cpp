@@ -220,9 +220,10 @@ void add_retarget_options(CLI::App* cmd, RetargetArgs& args) {
   cmd->add_option("--tolerance", args.settings.tolerance, "IK position tolerance (m)")
       ->capture_default_str()
       ->needs(ik);
-  cmd->add_option("--ik-repairs", args.settings.repairs,
-                  "Frames per clip the forward pass missed that may be solved afresh and the clip "
-                  "re-solved around them (0: none)")
+  cmd->add_option(
+         "--ik-repairs", args.settings.repairs,
+         "Frames per clip the forward pass missed that may be solved afresh and the clip "
+         "re-solved around them (0: none, and every frame restarts from the fixed postures too)")
       ->capture_default_str()
       ->needs(ik);
   add_elbow_options(cmd, args.elbow, args.settings.elbow_weight)->needs(ik);

@@ -124,7 +124,8 @@ Command add_sequence_command(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--ik-repairs", args->settings.repairs,
                   "Frames per reach the forward pass missed that may be solved afresh and the "
-                  "reach re-solved around them (0: none)")
+                  "reach re-solved around them (0: none, and every frame restarts from the fixed "
+                  "postures too)")
       ->capture_default_str();
   add_elbow_options(cmd, args->elbow, args->settings.elbow_weight);
   return {cmd, [args] { return run_sequence(*args); }};
