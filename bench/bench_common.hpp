@@ -354,9 +354,13 @@ inline nlohmann::json to_json(const Limits& l) {
 
 // The distance of an IK rate to the FP32 peak: achieved GFLOP/s by the count above, per wall
 // second against the machine's peak, and per CPU second against one core's.
+// The iterations per frame are the IK kernel's own count where the backend has one
+// (`kernel_iterations`, Timing::kernel_iterations_per_frame: Vulkan), else the reference's.
 inline nlohmann::json ik_limit(const Limits& l, double frame_solves_per_s,
-                               double frame_solves_per_cpu_s, double iterations_per_frame,
-                               std::uint64_t dofs) {
+                               double frame_solves_per_cpu_s, double kernel_iterations,
+                               double reference_iterations, std::uint64_t dofs) {
+  const double iterations_per_frame =
+      kernel_iterations > 0.0 ? kernel_iterations : reference_iterations;
   const double per_frame =
       iterations_per_frame * ik_flops_per_iteration(dofs) + ik_flops_per_frame(dofs);
   const double core_peak = l.peak.fp32_flops() / l.peak.cores;

@@ -458,13 +458,11 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
     SolverRun run = run_massreach(*e.backend, plan, targets, repeats);
     const double kernel_iterations = run.kernel_iterations_per_frame;
     record(e.name, std::move(run));
-    // The FLOP count is massreach's kernel's, with its own iterations per frame (Vulkan) or the
-    // reference's.
+    // The FLOP count is massreach's kernel's.
     nlohmann::json& solver = row["solvers"][e.name];
     solver.update(bench::ik_limit(limits, solver["frame_solves_per_s"].get<double>(),
-                                  solver["frame_solves_per_cpu_s"].get<double>(),
-                                  kernel_iterations > 0.0 ? kernel_iterations : iterations,
-                                  plan.ik->chain.dofs.size()));
+                                  solver["frame_solves_per_cpu_s"].get<double>(), kernel_iterations,
+                                  iterations, plan.ik->chain.dofs.size()));
     if (kernel_iterations > 0.0) solver["kernel_iterations_per_frame"] = kernel_iterations;
   }
   record("kdl-lma-1-thread", run_kdl(KdlSolver::Lma, plan, targets, 1));
