@@ -246,6 +246,14 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
   float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
   if (hinted) ik_elbow_gradient(q, swivel);
 
+  // The pull's dq, the same in every pass of the freeze loop, computed before it: lavapipe ran it
+  // in every pass, and the hard job's steps take two passes or more (bench_ik, per CPU second:
+  // hard 1.04x, friendly 1.01-1.03x, 2 x 3 pairs; the same bytes). The same in ik_pose_trial
+  // measured 0.94x on the orientation-aware job.
+  for (uint k = 0u; k < n; ++k) {
+    float free_motion = anchor[k] - q[k];
+    dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
+  }
   uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
   vec3 y;
   freeze_passes = 0u;
@@ -263,8 +271,6 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
       a11 += jk.y * jk.y;
       a12 += jk.y * jk.z;
       a22 += jk.z * jk.z;
-      float free_motion = anchor[k] - q[k];
-      dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
       rhs -= jk * dq[k];
     }
     y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);

@@ -370,6 +370,11 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
         T(settings.null_space_gain) * std::min(T(1), error / null_scale) * damping * damping;
     if (hinted) elbow_gradient(chain, settings.elbow, T(settings.elbow_weight), q, reach, swivel);
 
+    // The pull's dq is the same in every pass of the freeze loop (as in ik_position_trial).
+    for (std::size_t k = 0; k < n; ++k) {
+      const T free_motion = anchor[k] - q[k];
+      dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
+    }
     std::uint32_t frozen = 0;  // bit k: DOF k sits on a bound and this iteration's step pushes out
     Vec3<T> y;
     for (;;) {
@@ -384,8 +389,6 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
         a[3] += jk.y * jk.y;
         a[4] += jk.y * jk.z;
         a[5] += jk.z * jk.z;
-        const T free_motion = anchor[k] - q[k];
-        dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
         rhs -= jk * dq[k];
       }
       y = solve_spd3(a, rhs);
