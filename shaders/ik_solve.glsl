@@ -254,6 +254,9 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
     float free_motion = anchor[k] - q[k];
     dq[k] = pull * (hinted ? free_motion + swivel[k] : free_motion);
   }
+  // Each DOF's step from the last pass, kept for the trial instead of computed again after the
+  // loop (hard 1.01-1.02x per CPU second, 2 x 3 pairs; the same bytes).
+  float steps[IK_MAX_DOFS];
   uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
   vec3 y;
   freeze_passes = 0u;
@@ -276,8 +279,8 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
     y = ik_solve_spd3(a00, a01, a02, a11, a12, a22, rhs);
     uint newly_frozen = 0u;
     for (uint k = 0u; k < n; ++k) {
-      if (((frozen >> k) & 1u) != 0u) continue;
-      if (ik_pushes_out(q[k], lower[k], upper[k], dot(columns[k], y) + dq[k])) {
+      steps[k] = dot(columns[k], y) + dq[k];
+      if (((frozen >> k) & 1u) == 0u && ik_pushes_out(q[k], lower[k], upper[k], steps[k])) {
         newly_frozen |= 1u << k;
       }
     }
@@ -287,7 +290,7 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
 
   float largest = 0.0;
   for (uint k = 0u; k < n; ++k) {
-    dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], y) + dq[k];
+    dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : steps[k];
     largest = max(largest, abs(dq[k]));
   }
   float scale = largest > max_step ? max_step / largest : 1.0;

@@ -355,7 +355,8 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
   const T error_clamp = T(kErrorClamp) * reach;
   const T null_scale = T(kNullErrorScale) * reach;
 
-  std::array<T, kMaxChainDofs> dq{}, trial{}, swivel{};
+  // steps: each DOF's step in the freeze loop's last pass (as in ik_position_trial).
+  std::array<T, kMaxChainDofs> dq{}, steps{}, trial{}, swivel{};
   const bool hinted = settings.elbow.kind != ElbowHint::Kind::None;
   T error = glm::length(aim - effector);
   T lambda = lambda_min;
@@ -395,8 +396,9 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
       std::uint32_t newly_frozen = 0;
       for (std::size_t k = 0; k < n; ++k) {
         if ((frozen >> k) & 1u) continue;
-        const T step_k = glm::dot(columns[k], y) + dq[k];
-        if ((q[k] <= box.lower[k] && step_k < T(0)) || (q[k] >= box.upper[k] && step_k > T(0))) {
+        steps[k] = glm::dot(columns[k], y) + dq[k];
+        if ((q[k] <= box.lower[k] && steps[k] < T(0)) ||
+            (q[k] >= box.upper[k] && steps[k] > T(0))) {
           newly_frozen |= 1u << k;
         }
       }
@@ -406,7 +408,7 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
 
     T largest = T(0);
     for (std::size_t k = 0; k < n; ++k) {
-      dq[k] = ((frozen >> k) & 1u) ? T(0) : glm::dot(columns[k], y) + dq[k];
+      dq[k] = ((frozen >> k) & 1u) ? T(0) : steps[k];
       largest = std::max(largest, std::abs(dq[k]));
     }
     const T scale = largest > max_step ? max_step / largest : T(1);
