@@ -31,6 +31,11 @@ layout(constant_id = 4) const bool HINTED = false;
 // chunk again with suspension.
 layout(constant_id = 5) const bool SUSPENDABLE = false;
 layout(constant_id = 6) const bool RESUMING = false;
+// The DOFs whose offsets are not zero (bit k for DOF k), fixed per pipeline with the axes: the FK
+// skips the others' translations (the 7-DOF arm's joints of 3, 2 and 2 DOFs each share a
+// point). Measured with bench_ik, per CPU second: hard 1.04x, friendly-orientation 1.03x, friendly
+// 1.00x (3 pairs). The float results change by rounding alone.
+layout(constant_id = 7) const uint OFFSETS = 0xffffffffu;
 
 layout(std430, set = 0, binding = 0) readonly buffer DemoPoints {
   vec4 demo_points[];
@@ -103,6 +108,7 @@ IkChainGpu ik_chain;
 #define IK_CHAIN ik_chain
 #define IK_DOFS DOFS
 #define IK_AXES AXES
+#define IK_OFFSETS OFFSETS
 #define IK_HINTED HINTED
 #include "ik_solve.glsl"
 

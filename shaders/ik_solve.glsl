@@ -9,7 +9,8 @@
 //   the DOFs then have a compile-time trip count, unroll, and keep the per-DOF arrays in
 //   registers. Without it IK_MAX_DOFS = MASSREACH_MAX_CHAIN_DOFS and the count is read from
 //   IK_CHAIN.dof_count. Optionally #define IK_AXES to the chain's axes as a constant, 2 bits per
-//   DOF from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w.
+//   DOF from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w, and IK_OFFSETS to the
+//   DOFs whose offsets are not zero as a constant (bit k for DOF k): the FK skips the others'.
 //
 //   Optionally #define IK_HINTED to a constant or specialization constant bool, whether the chain
 //   has an elbow hint (IK_CHAIN.elbow_kind != 0, read per iteration without it): false compiles
@@ -75,6 +76,15 @@ uint ik_axis(uint k) {
 #endif
 }
 
+// Whether DOF k's offset may be nonzero (IK_OFFSETS): a zero one adds nothing to the FK.
+bool ik_has_offset(uint k) {
+#ifdef IK_OFFSETS
+  return ((IK_OFFSETS >> k) & 1u) != 0u;
+#else
+  return true;
+#endif
+}
+
 // turn in C++: turns the frame r by `angle` about its own axis `axis` (right-handed: only the
 // other two columns change) and returns that axis. Branches on the axis are uniform (one chain per
 // dispatch) and keep the column indices constant.
@@ -108,7 +118,7 @@ vec3 ik_forward_pose(float q[IK_MAX_DOFS], out vec3 columns[IK_MAX_DOFS],
   vec3 t = vec3(0.0);
   uint n = IK_DOF_COUNT;
   for (uint k = 0u; k < n; ++k) {
-    t += r * IK_CHAIN.dofs[k].offset_axis.xyz;
+    if (ik_has_offset(k)) t += r * IK_CHAIN.dofs[k].offset_axis.xyz;
     columns[k] = ik_turn(r, ik_axis(k), q[k]);
     joints[k] = t;
     axes[k] = columns[k];
@@ -161,7 +171,7 @@ void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
   mat3 r = mat3(1.0);
   vec3 t = vec3(0.0);
   for (uint k = 0u; k < n; ++k) {
-    t += r * IK_CHAIN.dofs[k].offset_axis.xyz;
+    if (ik_has_offset(k)) t += r * IK_CHAIN.dofs[k].offset_axis.xyz;
     if (k == elbow) break;
     axes[k] = ik_turn(r, ik_axis(k), q[k]);
     joints[k] = t;

@@ -200,6 +200,16 @@ std::uint32_t axes_of(const ChainModel& chain) {
   return axes;
 }
 
+// The DOFs whose offsets are not zero, bit k for DOF k: a specialization constant of ik.comp (the
+// FK skips the others' translations).
+std::uint32_t offsets_of(const ChainModel& chain) {
+  std::uint32_t offsets = 0;
+  for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
+    if (chain.dofs[k].offset != glm::dvec3(0.0)) offsets |= 1u << k;
+  }
+  return offsets;
+}
+
 // retarget.comp's groups of four points per lane (GROUPS_PER_LANE): at most 4, the window of
 // points a lane holds in registers.
 constexpr std::uint32_t kMaxGroupsPerLane = 4;
@@ -239,8 +249,8 @@ struct Kernels {
   }
   std::uint32_t work_group_size;                                     // every kernel's
   std::map<std::uint32_t, vkx::ComputePipeline> retarget_by_groups;  // by GROUPS_PER_LANE
-  // By IkKernel and ik.comp's specialization constants 1 to 6.
-  std::map<std::array<std::uint32_t, 7>, vkx::ComputePipeline> ik;
+  // By IkKernel and ik.comp's specialization constants 1 to 7.
+  std::map<std::array<std::uint32_t, 8>, vkx::ComputePipeline> ik;
 };
 
 }  // namespace
@@ -336,34 +346,37 @@ struct VulkanBackend::Impl {
                         copied, nullptr, nullptr);
   }
 
-  // One pipeline per DOF count, axes, orientation mode and elbow hint (specialization constants),
-  // made when a plan first needs it.
-  void prepare_ik(std::uint32_t dofs, std::uint32_t axes, bool oriented_solve, bool hinted) {
+  // One pipeline per DOF count, axes, orientation mode, elbow hint and the DOFs with offsets
+  // (specialization constants), made when a plan first needs it.
+  void prepare_ik(std::uint32_t dofs, std::uint32_t axes, bool oriented_solve, bool hinted,
+                  std::uint32_t offsets) {
     if (ik_sets && ik_dofs == dofs && ik_axes == axes && ik_oriented == oriented_solve &&
-        ik_hinted == hinted) {
+        ik_hinted == hinted && ik_offsets == offsets) {
       return;
     }
     ik_sets.reset();
     ik_dofs = dofs;
     ik_axes = axes;
+    ik_offsets = offsets;
     ik_oriented = oriented_solve;
     ik_hinted = hinted;
     ik_sets.emplace(context, ik_pipeline(IkKernel::Plain), kSlots);
     sets_stale = true;
   }
 
-  // The IK pipeline of `kernel` for the prepared chain (ik.comp's specialization constants 1 to 6),
+  // The IK pipeline of `kernel` for the prepared chain (ik.comp's specialization constants 1 to 7),
   // made when the device's backends first need it (the plain one by prepare_ik; all have the same
   // layout, so the same descriptor sets serve all).
   const vkx::ComputePipeline& ik_pipeline(IkKernel kernel) {
     // The kernel, then the constants.
-    const std::array<std::uint32_t, 7> key{static_cast<std::uint32_t>(kernel),
+    const std::array<std::uint32_t, 8> key{static_cast<std::uint32_t>(kernel),
                                            ik_dofs,
                                            ik_axes,
                                            ik_oriented ? 1u : 0u,
                                            ik_hinted ? 1u : 0u,
                                            kernel != IkKernel::Plain ? 1u : 0u,
-                                           kernel == IkKernel::Resuming ? 1u : 0u};
+                                           kernel == IkKernel::Resuming ? 1u : 0u,
+                                           ik_offsets};
     return kernels->ik
         .try_emplace(key, context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush),
                      kernels->work_group_size, std::span(key).subspan(1))
@@ -404,7 +417,8 @@ struct VulkanBackend::Impl {
     checked_u32(plan.local_points.size(), "the number of demo points");
     checked_u32(plan.target_frames.size(), "the number of targets");
     if (chain) {
-      prepare_ik(chain->dof_count, axes_of(job.ik->chain), oriented(job), chain->elbow_kind != 0);
+      prepare_ik(chain->dof_count, axes_of(job.ik->chain), oriented(job), chain->elbow_kind != 0,
+                 offsets_of(job.ik->chain));
     }
     // A plan whose inputs fit the buffers of the one before (a repair round's stretches, one plan a
     // round) is written into them: no allocation, and the descriptor sets stay as they are.
@@ -1102,6 +1116,7 @@ struct VulkanBackend::Impl {
   std::optional<vkx::DescriptorSets> ik_sets;
   std::uint32_t ik_dofs = 0;
   std::uint32_t ik_axes = 0;
+  std::uint32_t ik_offsets = 0;
   bool ik_oriented = false;
   bool ik_hinted = false;
   std::optional<Inputs> inputs;
