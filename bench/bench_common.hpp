@@ -238,17 +238,26 @@ inline constexpr double kDecodeBytesPerPoint = 12.0;
 // (error within the clamp, the freeze loop's one pass with no DOF frozen, step within max_step):
 //   error vector 3, damping 1, null-space pull 4, lambda^2 1; per DOF: J J^T terms 12, the pull's
 //   dq 2, rhs update 6;  ik_solve_spd3: cofactors 18, determinant 5, adj(A) b 15, divide 3 = 41;
-//   per DOF: freeze check dot + dq 6, final dq 6, trial q 2;  ik_forward_pose at the trial: per DOF
-//   offset t + r o 18, cos and sin 2, two rotated columns 18, Jacobian column (difference and
-//   cross) 12 = 50, effector 18;  trial error length 9;  lambda update 1.
-// Total: 84 per DOF + 78, i.e. 666 for the 7-DOF arm, for an accepted step. Not counted, as the
-// benchmarks do not measure how often they run: each further pass of the freeze loop (a DOF
-// pushing out of the box) 26 per DOF left free + 42; the stationarity test after a rejected step
-// or an accepted one from the second on (ik_position_gradient 5 per DOF + 11; lavapipe runs it
-// under its mask on every trip).
-inline constexpr double ik_flops_per_iteration(std::uint64_t dofs) {
-  return 84.0 * static_cast<double>(dofs) + 78.0;
+//   per DOF: freeze check dot + dq 6 (the final dq is that pass's), trial q 2;  ik_forward_pose at
+//   the trial: per DOF cos and sin 2, two rotated columns 18, Jacobian column (difference and
+//   cross) 12 = 32, and per DOF whose offset is not zero t + r o 18 (the kernel skips the others:
+//   its OFFSETS constant), effector 18;  trial error length 9;  lambda update 1.
+// Total: 60 per DOF + 18 per DOF with an offset + 78, i.e. 552 for the 7-DOF arm (3 offsets), for
+// an accepted step. Not counted, as the benchmarks do not measure how often they run: each further
+// pass of the freeze loop (a DOF pushing out of the box) 24 per DOF left free + 42; the
+// stationarity test after a rejected step or an accepted one from the second on
+// (ik_position_gradient 5 per DOF + 11; lavapipe runs it under its mask on every trip).
+inline constexpr double ik_flops_per_iteration(std::uint64_t dofs, std::uint64_t offset_dofs) {
+  return 60.0 * static_cast<double>(dofs) + 18.0 * static_cast<double>(offset_dofs) + 78.0;
 }
+
+// The DOFs of `chain` whose offsets are not zero: the FK translations the kernel computes.
+inline std::uint64_t offset_dofs(const ChainModel& chain) {
+  return static_cast<std::uint64_t>(
+      std::count_if(chain.dofs.begin(), chain.dofs.end(),
+                    [](const ChainDof& dof) { return dof.offset != glm::dvec3(0.0); }));
+}
+
 // Per frame outside the iterations (ik.comp's frame setup and finish; the warm start converges, so
 // no restart and no failed target to compare with): decode the target 18, goal into the base frame
 // 18, aim 17 (distance to the pivot 9, aim radius 1, the clamped aim 7), the descent's constants 4,
@@ -358,11 +367,12 @@ inline nlohmann::json to_json(const Limits& l) {
 // (`kernel_iterations`, Timing::kernel_iterations_per_frame: Vulkan), else the reference's.
 inline nlohmann::json ik_limit(const Limits& l, double frame_solves_per_s,
                                double frame_solves_per_cpu_s, double kernel_iterations,
-                               double reference_iterations, std::uint64_t dofs) {
+                               double reference_iterations, const ChainModel& chain) {
   const double iterations_per_frame =
       kernel_iterations > 0.0 ? kernel_iterations : reference_iterations;
-  const double per_frame =
-      iterations_per_frame * ik_flops_per_iteration(dofs) + ik_flops_per_frame(dofs);
+  const std::uint64_t dofs = chain.dofs.size();
+  const double per_frame = iterations_per_frame * ik_flops_per_iteration(dofs, offset_dofs(chain)) +
+                           ik_flops_per_frame(dofs);
   const double core_peak = l.peak.fp32_flops() / l.peak.cores;
   return {{"iterations_per_frame", iterations_per_frame},
           {"flops_per_frame", per_frame},

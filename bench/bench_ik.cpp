@@ -143,10 +143,9 @@ void run_job_bench(const std::string& name, const std::string& description, cons
     if (plan.ik->settings.orientation_weight > 0.0) {
       job["results"][e.name]["fraction_orientation_within_1deg"] = double(within_degree) / frames;
     } else {  // bench_common's FLOP count is the position-only solve's: no limit for the 6-row one
-      job["results"][e.name].update(
-          bench::ik_limit(limits, rate, frames / t.cpu, t.kernel_iterations_per_frame,
-                          job["iterations"]["reference_iterations_per_frame"].get<double>(),
-                          plan.ik->chain.dofs.size()));
+      job["results"][e.name].update(bench::ik_limit(
+          limits, rate, frames / t.cpu, t.kernel_iterations_per_frame,
+          job["iterations"]["reference_iterations_per_frame"].get<double>(), plan.ik->chain));
     }
     if (t.kernel_iterations_per_frame > 0.0) {
       job["results"][e.name]["kernel_iterations_per_frame"] = t.kernel_iterations_per_frame;

@@ -462,7 +462,7 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
     nlohmann::json& solver = row["solvers"][e.name];
     solver.update(bench::ik_limit(limits, solver["frame_solves_per_s"].get<double>(),
                                   solver["frame_solves_per_cpu_s"].get<double>(), kernel_iterations,
-                                  iterations, plan.ik->chain.dofs.size()));
+                                  iterations, plan.ik->chain));
     if (kernel_iterations > 0.0) solver["kernel_iterations_per_frame"] = kernel_iterations;
   }
   record("kdl-lma-1-thread", run_kdl(KdlSolver::Lma, plan, targets, 1));
