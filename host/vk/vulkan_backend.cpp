@@ -191,23 +191,28 @@ gpu::IkChainGpu to_gpu(const IkPlan& ik) {
   return g;
 }
 
-// The chain's rotation axes, 2 bits per DOF from bit 0: a specialization constant of ik.comp.
-std::uint32_t axes_of(const ChainModel& chain) {
-  std::uint32_t axes = 0;
-  for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
-    axes |= static_cast<std::uint32_t>(chain.dofs[k].axis) << (2 * k);
-  }
-  return axes;
-}
+// ik.comp's specialization constants fixed by an IK job's chain and mode (1 to 4 and 7): one
+// pipeline, with its suspendable variants, per distinct set.
+struct IkChainConstants {
+  std::uint32_t dofs = 0;
+  std::uint32_t axes = 0;     // the rotation axes, 2 bits per DOF from bit 0
+  bool oriented = false;      // the orientation-aware solve
+  bool hinted = false;        // an elbow hint
+  std::uint32_t offsets = 0;  // bit k: DOF k's offset is not zero (the FK skips the others')
+  bool operator==(const IkChainConstants&) const = default;
+};
 
-// The DOFs whose offsets are not zero, bit k for DOF k: a specialization constant of ik.comp (the
-// FK skips the others' translations).
-std::uint32_t offsets_of(const ChainModel& chain) {
-  std::uint32_t offsets = 0;
+IkChainConstants ik_chain_constants(const JobPlan& job) {
+  const ChainModel& chain = job.ik->chain;
+  IkChainConstants c;
+  c.dofs = static_cast<std::uint32_t>(chain.dofs.size());
   for (std::size_t k = 0; k < chain.dofs.size(); ++k) {
-    if (chain.dofs[k].offset != glm::dvec3(0.0)) offsets |= 1u << k;
+    c.axes |= static_cast<std::uint32_t>(chain.dofs[k].axis) << (2 * k);
+    if (chain.dofs[k].offset != glm::dvec3(0.0)) c.offsets |= 1u << k;
   }
-  return offsets;
+  c.oriented = oriented(job);
+  c.hinted = job.ik->settings.elbow.kind != ElbowHint::Kind::None;
+  return c;
 }
 
 // retarget.comp's groups of four points per lane (GROUPS_PER_LANE): at most 4, the window of
@@ -346,20 +351,11 @@ struct VulkanBackend::Impl {
                         copied, nullptr, nullptr);
   }
 
-  // One pipeline per DOF count, axes, orientation mode, elbow hint and the DOFs with offsets
-  // (specialization constants), made when a plan first needs it.
-  void prepare_ik(std::uint32_t dofs, std::uint32_t axes, bool oriented_solve, bool hinted,
-                  std::uint32_t offsets) {
-    if (ik_sets && ik_dofs == dofs && ik_axes == axes && ik_oriented == oriented_solve &&
-        ik_hinted == hinted && ik_offsets == offsets) {
-      return;
-    }
+  // The pipeline for a chain's constants, made when a plan first needs it.
+  void prepare_ik(const IkChainConstants& constants) {
+    if (ik_sets && ik_constants == constants) return;
     ik_sets.reset();
-    ik_dofs = dofs;
-    ik_axes = axes;
-    ik_offsets = offsets;
-    ik_oriented = oriented_solve;
-    ik_hinted = hinted;
+    ik_constants = constants;
     ik_sets.emplace(context, ik_pipeline(IkKernel::Plain), kSlots);
     sets_stale = true;
   }
@@ -370,13 +366,13 @@ struct VulkanBackend::Impl {
   const vkx::ComputePipeline& ik_pipeline(IkKernel kernel) {
     // The kernel, then the constants.
     const std::array<std::uint32_t, 8> key{static_cast<std::uint32_t>(kernel),
-                                           ik_dofs,
-                                           ik_axes,
-                                           ik_oriented ? 1u : 0u,
-                                           ik_hinted ? 1u : 0u,
+                                           ik_constants.dofs,
+                                           ik_constants.axes,
+                                           ik_constants.oriented ? 1u : 0u,
+                                           ik_constants.hinted ? 1u : 0u,
                                            kernel != IkKernel::Plain ? 1u : 0u,
                                            kernel == IkKernel::Resuming ? 1u : 0u,
-                                           ik_offsets};
+                                           ik_constants.offsets};
     return kernels->ik
         .try_emplace(key, context, ik_spv, kIkBindingCount, sizeof(gpu::IkPush),
                      kernels->work_group_size, std::span(key).subspan(1))
@@ -416,10 +412,7 @@ struct VulkanBackend::Impl {
     }
     checked_u32(plan.local_points.size(), "the number of demo points");
     checked_u32(plan.target_frames.size(), "the number of targets");
-    if (chain) {
-      prepare_ik(chain->dof_count, axes_of(job.ik->chain), oriented(job), chain->elbow_kind != 0,
-                 offsets_of(job.ik->chain));
-    }
+    if (chain) prepare_ik(ik_chain_constants(job));
     // A plan whose inputs fit the buffers of the one before (a repair round's stretches, one plan a
     // round) is written into them: no allocation, and the descriptor sets stay as they are.
     const bool fits = inputs && !device_local && inputs->ik == job.ik.has_value() &&
@@ -1114,11 +1107,7 @@ struct VulkanBackend::Impl {
   bool device_local;            // VulkanOptions::buffers, resolved for the device
   bool solves_repairs = false;  // the repairs' own backend (repairs)
   std::optional<vkx::DescriptorSets> ik_sets;
-  std::uint32_t ik_dofs = 0;
-  std::uint32_t ik_axes = 0;
-  std::uint32_t ik_offsets = 0;
-  bool ik_oriented = false;
-  bool ik_hinted = false;
+  IkChainConstants ik_constants;  // the prepared chain's (prepare_ik)
   std::optional<Inputs> inputs;
   std::optional<Chunks> chunks;
   std::optional<Chunks> retired;  // replaced by reserve(), kept one call for the previous result
