@@ -3,7 +3,8 @@
 #  - every benchmark rejects an unknown option, a repeated one and a bad value (exit 2, naming it);
 #  - bench_peers' ratios are the quotients of the rates it measured in the same run, its fractions
 #    lie in [0, 1], and massreach meets the goals' accuracy floor on the friendly job (99.9% of
-#    reachable frames within 1 mm);
+#    reachable frames within 1 mm), and Vulkan's fractions agree with the CPU reference's (within 0.5
+#    percentage points), which is the same on one thread and on all;
 #  - massreach's and NR_JL's joints stay inside the limits; the limits-reachable frames lie within
 #    reach and hold every frame massreach put within 1 mm, and the search finds the sampled frames
 #    known to be within the limits;
@@ -111,6 +112,19 @@ for report in (peers, no_repairs):
                 check(abs(s["limits_reachable_fraction_within_1mm"] * size["limits_reachable_frames"]
                           - s["reachable_fraction_within_1mm"] * size["reachable_frames"]) < 0.5,
                       f"{at} {name}: its frames within 1 mm are not all limits-reachable")
+            # The CPU reference gives the same fractions on one thread and on all, and Vulkan's
+            # (float) agree with them within 0.5 percentage points: at these 30 clips a few frames
+            # of the hard job differ (4 of 3990 without repairs), at the README's 3000 clips under
+            # 0.02 points.
+            reference = solvers["cpu-1-thread"]
+            for key, value in reference.items():
+                if not key.startswith(("fraction_", "reachable_fraction_",
+                                       "limits_reachable_fraction_")) or "peak" in key:
+                    continue
+                check(solvers["cpu-all-threads"][key] == value,
+                      f"{at}: the CPU reference's {key} differs between 1 thread and all")
+                check(abs(solvers["vulkan"][key] - value) <= 0.005,
+                      f"{at}: Vulkan's {key} {solvers['vulkan'][key]} against the CPU's {value}")
             if job == "friendly":
                 for name in ("vulkan", "cpu-1-thread", "cpu-all-threads"):
                     check(solvers[name]["reachable_fraction_within_1mm"] >= 0.999,
