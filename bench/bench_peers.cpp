@@ -269,7 +269,7 @@ bool search_within_limits(const ChainModel& chain, const IkSettings& settings,
       pose[k] =
           std::uniform_real_distribution<double>(chain.dofs[k].lower, chain.dofs[k].upper)(rng);
     }
-    detail::RestartState no_restarts;
+    detail::ClipState no_restarts;
     no_restarts.budget = 0;
     const FrameSolve s = detail::solve<double>(chain, settings, glm::dmat4(1.0), target, pose, 0.0,
                                                no_restarts, ws.columns.data(), ws.joints.data());

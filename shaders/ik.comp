@@ -288,9 +288,11 @@ void solve_queue() {
   mat3 rotation;
   vec3 effector;
   IkPoseResidual residual;
-  // The clip's restart state (RestartState in ik_solver.hpp).
+  // What the clip carries from frame to frame (ClipState in ik_solver.hpp): its restarts' state
+  // and, position-only, the lambda the next frame's warm start begins at.
   uint restart_budget = IK_RESTART_BUDGET;
   vec4 failed_target = vec4(0.0);
+  float warm_lambda = lambda_min;
   // The current frame f: its target, the box the velocity bound leaves, its start and best.
   uint f = 0u;
   vec3 target = vec3(0.0);
@@ -347,6 +349,7 @@ void solve_queue() {
           f = min(state.next_frame, lane.n);
           restart_budget = state.restart_budget;
           failed_target = state.failed_target;
+          warm_lambda = state.warm_lambda;
           const uint written = (lane.first + max(f, 1u) - 1u) * DOFS;
           for (uint k = 0u; k < DOFS; ++k) q[k] = written_joints[written + k];
         } else {
@@ -358,6 +361,7 @@ void solve_queue() {
           }
           restart_budget = IK_RESTART_BUDGET;
           failed_target = vec4(0.0);
+          warm_lambda = lambda_min;
           f = 0u;
         }
         effector = ik_forward_pose(q, columns, axes, rotation);
@@ -381,6 +385,7 @@ void solve_queue() {
           ++passes;
           if (mode == FINISH) {
             if (retry && !best_converged) failed_target = vec4(target, 1.0);
+            if (best_converged) warm_lambda = lambda_min;
             const bool held = ORIENTED
                                   ? ik_pose_blocked_by_box(lower, upper, q, columns, axes, residual)
                                   : ik_blocked_by_box(lower, upper, q, columns, residual.position);
@@ -438,7 +443,7 @@ void solve_queue() {
             // The warm start's FK is the previous frame's (the same q, so the same values).
             residual = ORIENTED ? ik_pose_residual(aim, goal_rotation, effector, rotation)
                                 : ik_position_residual(aim, effector);
-            lambda = lambda_min;
+            lambda = ORIENTED ? lambda_min : warm_lambda;
             step = 0u;
             stalled = false;
             mode = DESCEND;
@@ -522,6 +527,7 @@ void solve_queue() {
           if (mode == DESCEND) {
             ++step;
             ++iterations;
+            if (!ORIENTED && take && start == 0u) warm_lambda = lambda;
             lambda = take ? max(lambda * IK_LAMBDA_SHRINK, lambda_min) : lambda * IK_LAMBDA_GROW;
             // No step reduces the error even this short: a stationary point (or rounding's
             // floor).
@@ -564,7 +570,7 @@ void solve_queue() {
   const uint subgroup_iterations = subgroupAdd(iterations);
   if (subgroupElect()) atomicAdd(queue.iterations, subgroup_iterations);
   if (SUSPENDABLE && mode == SUSPENDED) {
-    resumes[lane.position] = IkResumeGpu(failed_target, f, restart_budget, 0u, 0u);
+    resumes[lane.position] = IkResumeGpu(failed_target, f, restart_budget, warm_lambda, 0u);
     suspended_positions[push.suspended_first + atomicAdd(queue.suspended_clips, 1u)] =
         lane.position;
   }

@@ -79,8 +79,8 @@ struct IkResumeGpu {
   vec4 failed_target;  // xyz: the last frame whose restarts all failed; w: 1 if there is one
   uint next_frame;
   uint restart_budget;
-  uint pad0;
-  uint pad1;
+  float warm_lambda;  // the lambda the next frame's warm start begins at (ClipState::warm_lambda)
+  uint pad;
 };
 
 #define MASSREACH_MAX_CHAIN_DOFS 16

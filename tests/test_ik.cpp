@@ -542,8 +542,9 @@ Descended descend_capped(const ChainModel& chain, const glm::dvec3& aim,
   d.q = start;
   std::array<glm::dvec3, kMaxChainDofs> columns, joints;
   glm::dvec3 effector = detail::forward(chain, d.q.data(), columns.data(), joints.data());
+  double damping = detail::kLambdaMin * reach;
   d.error = detail::descend(chain, capped, aim, box, anchor, reach, d.q.data(), effector,
-                            columns.data(), joints.data(), restart, d.iterations);
+                            columns.data(), joints.data(), restart, damping, d.iterations);
   std::array<double, kMaxChainDofs> gradient{};
   const double threshold =
       detail::position_gradient(n, columns.data(), aim - effector, reach, gradient.data());
@@ -676,11 +677,12 @@ TEST_CASE("the solver in float agrees with double on statuses", "[cpu][ik]") {
   for (const auto& clip : trajectories.clips) {
     std::vector<float> q;
     for (const ChainDof& d : chain.dofs) q.push_back(static_cast<float>(d.rest));
-    detail::RestartState restarts;
+    detail::ClipState clip_state;
     for (std::size_t f = 0; f < clip.size(); ++f) {
       const float step_time = f > 0 ? static_cast<float>(kFrameTime) : 0.0f;
-      const FrameSolve s = detail::solve<float>(chain, settings, base, clip[f], std::span(q),
-                                                step_time, restarts, columns.data(), joints.data());
+      const FrameSolve s =
+          detail::solve<float>(chain, settings, base, clip[f], std::span(q), step_time, clip_state,
+                               columns.data(), joints.data());
       same += s.status == reference.status[frame];
       within += s.error <= 1e-4;
       for (std::size_t k = 0; k < q.size(); ++k) {
@@ -978,6 +980,53 @@ TEST_CASE("with repairs a frame within the velocity bound restarts from the rest
   CHECK(differ > 0);
 }
 
+TEST_CASE(
+    "after a frame that did not converge the warm start begins at the lambda it last accepted",
+    "[cpu][ik]") {
+  // A hard job's clips solved forward frame by frame twice: carrying the ClipState as solve_clip
+  // does, and with its warm_lambda cleared before every frame (each warm start from lambda_min).
+  // The state must hold 0 after a converged frame and at least lambda_min after a limit-bound or
+  // iteration-capped one; and carried, the limit-bound frames' warm starts skip the rejected
+  // steps of the walk back up from lambda_min: fewer iterations, no fewer frames converged.
+  const JobPlan plan = spread_reach_plan(12, FrameKind::ObjectShoulder, 0.6, 23);
+  const ChainModel& chain = plan.ik->chain;
+  const double lambda_min = detail::kLambdaMin * chain_reach(chain);
+  IkWorkspace ws;
+  std::uint64_t iterations[2] = {0, 0};
+  std::size_t converged[2] = {0, 0}, carried_above_min = 0, frames = 0;
+  for (std::uint64_t c = 0; c < plan.retarget.clip_count(); ++c) {
+    const auto [ref, base, frame_time] = planned_clip(plan, c, ws);
+    for (const int carried : {0, 1}) {
+      std::vector<double> q = rest_posture(chain);
+      detail::ClipState clip_state;
+      for (std::size_t f = 0; f < ref.hand.size(); ++f) {
+        if (!carried) clip_state.warm_lambda = 0.0;
+        carried_above_min += carried && clip_state.warm_lambda > lambda_min;
+        const FrameSolve s = detail::solve<double>(chain, plan.ik->settings, base, ref.hand[f],
+                                                   std::span(q), f > 0 ? frame_time : 0.0,
+                                                   clip_state, ws.columns.data(), ws.joints.data());
+        // 0 once the aim is reached (an unreachable frame's aim too, when the arm stretches to it).
+        const bool frame_converged = s.status == IkStatus::Converged;
+        if (s.status != IkStatus::Unreachable) {
+          CHECK((frame_converged ? clip_state.warm_lambda == 0.0
+                                 : clip_state.warm_lambda >= lambda_min));
+        }
+        iterations[carried] += s.iterations;
+        converged[carried] += frame_converged;
+        frames += carried;
+      }
+    }
+  }
+  std::printf(
+      "warm lambda carried: %zu of %zu frames begin above lambda_min; iterations %llu against "
+      "%llu from lambda_min, converged %zu against %zu\n",
+      carried_above_min, frames, static_cast<unsigned long long>(iterations[1]),
+      static_cast<unsigned long long>(iterations[0]), converged[1], converged[0]);
+  CHECK(carried_above_min > frames / 10);
+  CHECK(double(iterations[1]) < 0.95 * double(iterations[0]));
+  CHECK(converged[1] >= converged[0]);
+}
+
 TEST_CASE("a splice that ends its stretches early as hopeless would not have been kept",
           "[cpu][ik]") {
   // Every frame the forward pass missed, taken as an anchor on that pass's path: repair::splice
@@ -1011,11 +1060,11 @@ TEST_CASE("a splice that ends its stretches early as hopeless would not have bee
       // posture before it, with the anchor's restart state.
       struct Stretch {
         std::vector<double> q;
-        detail::RestartState restarts;
+        detail::ClipState clip_state;
       };
       const auto solve_next = [&](Stretch& s, std::size_t f, double step_time) {
         return detail::solve<double>(chain, plan.ik->settings, base, ref.hand[f], s.q, step_time,
-                                     s.restarts, ws.columns.data(), ws.joints.data(), nullptr,
+                                     s.clip_state, ws.columns.data(), ws.joints.data(), nullptr,
                                      ws.axes.data());
       };
       for (std::size_t at = 1; at < frames; ++at) {
@@ -1096,11 +1145,11 @@ TEST_CASE("repairs splice clips onto another branch and keep the velocity bound"
                                  ClipStart from, std::vector<double>& joints,
                                  std::vector<FrameSolve>& solves) {
     std::vector<double> q = start;
-    detail::RestartState restarts;
+    detail::ClipState clip_state;
     for (std::size_t f = 0; f < targets.size(); ++f) {
       const bool bounded = f > 0 || from == ClipStart::Held;
       solves[f] = detail::solve<double>(chain, plan.ik->settings, base, targets[f], std::span(q),
-                                        bounded ? frame_time : 0.0, restarts, ws.columns.data(),
+                                        bounded ? frame_time : 0.0, clip_state, ws.columns.data(),
                                         ws.joints.data());
       solves[f].from = bounded ? SolvedFrom::Previous : SolvedFrom::LimitsOnly;
       std::copy(q.begin(), q.end(), joints.begin() + std::ptrdiff_t(f * n));
@@ -1293,7 +1342,7 @@ TEST_CASE("hard jobs: the solver in float agrees with double frame by frame", "[
     const float frame_time =
         static_cast<float>(plan.retarget.demo_frame_time[plan.retarget.demo_of(c)]);
     std::vector<float> q(dofs);
-    detail::RestartState restarts;
+    detail::ClipState clip_state;
     for (std::size_t f = 0; f < ref.hand.size(); ++f, ++frames) {
       const SolvedFrom from = ref.ik_solved_from[f];
       for (std::size_t k = 0; k < dofs; ++k) {
@@ -1304,7 +1353,7 @@ TEST_CASE("hard jobs: the solver in float agrees with double frame by frame", "[
       }
       const FrameSolve s =
           detail::solve<float>(chain, plan.ik->settings, base, ref.hand[f], std::span(q),
-                               from == SolvedFrom::LimitsOnly ? 0.0f : frame_time, restarts,
+                               from == SolvedFrom::LimitsOnly ? 0.0f : frame_time, clip_state,
                                columns.data(), joints.data());
       same += s.status == ref.ik_status[f];
       if (s.status != IkStatus::Converged || ref.ik_status[f] != IkStatus::Converged) {
@@ -1645,11 +1694,11 @@ TEST_CASE("orientation-aware IK in float agrees with double on statuses",
     const std::vector<double> rest = rest_posture(chain);
     for (std::size_t k = 0; k < n; ++k) q[k] = float(rest[k]);
     std::array<detail::Vec3<float>, kMaxChainDofs> columns, joints, axes;
-    detail::RestartState restarts;
+    detail::ClipState clip_state;
     for (std::size_t f = 0; f < poses.positions.clips[c].size(); ++f, ++frames) {
       const FrameSolve s = detail::solve<float>(
           chain, settings, arm_base(), poses.positions.clips[c][f], std::span(q.data(), n),
-          f > 0 ? float(kFrameTime) : 0.0f, restarts, columns.data(), joints.data(),
+          f > 0 ? float(kFrameTime) : 0.0f, clip_state, columns.data(), joints.data(),
           &poses.orientations[c][f], axes.data());
       if (s.status == reference.run.status[frames]) ++agree;
       if (s.status == IkStatus::Converged && reference.run.status[frames] == IkStatus::Converged) {

@@ -323,12 +323,12 @@ std::pair<std::uint64_t, std::uint64_t> kernel_and_float_iterations(VulkanBacken
     const float frame_time = static_cast<float>(rp.demo_frame_time[rp.demo_of(c)]);
     std::vector<float> q;
     for (const ChainDof& d : chain.dofs) q.push_back(static_cast<float>(d.rest));
-    detail::RestartState restarts;
+    detail::ClipState clip_state;
     for (std::uint32_t f = 0; f < rp.clip_frames(c); ++f) {
       in_float +=
           detail::solve<float>(chain, plan.ik->settings, plan.ik->target_base[rp.target_of(c)],
                                decode(frame, rp.local_points[first + f]), std::span(q),
-                               f > 0 ? frame_time : 0.0f, restarts, columns.data(), joints.data(),
+                               f > 0 ? frame_time : 0.0f, clip_state, columns.data(), joints.data(),
                                oriented ? &orientations[f] : nullptr, axes.data())
               .iterations;
     }

@@ -78,16 +78,16 @@ void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::spa
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                        const glm::dvec3& target, std::span<double> q, IkWorkspace& ws,
                        double step_time) {
-  detail::RestartState restarts{.budget = ~std::uint32_t{0}};
-  return detail::solve<double>(chain, settings, base, target, q, step_time, restarts,
+  detail::ClipState clip_state{.budget = ~std::uint32_t{0}};
+  return detail::solve<double>(chain, settings, base, target, q, step_time, clip_state,
                                ws.columns.data(), ws.joints.data());
 }
 
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                        const glm::dvec3& target, const glm::dquat& target_orientation,
                        std::span<double> q, IkWorkspace& ws, double step_time) {
-  detail::RestartState restarts{.budget = ~std::uint32_t{0}};
-  return detail::solve<double>(chain, settings, base, target, q, step_time, restarts,
+  detail::ClipState clip_state{.budget = ~std::uint32_t{0}};
+  return detail::solve<double>(chain, settings, base, target, q, step_time, clip_state,
                                ws.columns.data(), ws.joints.data(), &target_orientation,
                                ws.axes.data());
 }
@@ -112,7 +112,7 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
   }
   std::array<double, kMaxChainDofs> q{};
   std::copy(start.begin(), start.end(), q.begin());
-  detail::RestartState restarts;
+  detail::ClipState clip_state;
   for (std::size_t f = 0; f < targets.size(); ++f) {
     // A non-finite followed posture is not followed: that frame of the followed solve is wrong
     // on its own, and this one starts from the reference's own posture.
@@ -135,7 +135,7 @@ void solve_clip(const ChainModel& chain, const IkSettings& settings, const glm::
     // when the arm was holding it.
     const bool bounded = f > 0 || from == ClipStart::Held;
     solves[f] = detail::solve<double>(
-        chain, settings, base, targets[f], pose, bounded ? frame_time : 0.0, restarts,
+        chain, settings, base, targets[f], pose, bounded ? frame_time : 0.0, clip_state,
         ws.columns.data(), ws.joints.data(), oriented ? &orientations[f] : nullptr, ws.axes.data());
     solves[f].from = bounded ? SolvedFrom::Previous : SolvedFrom::LimitsOnly;
     std::copy(pose.begin(), pose.end(), joints.begin() + std::ptrdiff_t(f * dofs));
@@ -188,8 +188,8 @@ std::uint32_t repair_clip(const ChainModel& chain, const IkSettings& settings,
     throw Error("repair_clip: orientation-aware IK needs one orientation target per frame");
   }
   const auto solve_at = [&](std::size_t f, std::span<double> q, double step_time,
-                            detail::RestartState& restarts) {
-    return detail::solve<double>(chain, settings, base, targets[f], q, step_time, restarts,
+                            detail::ClipState& clip_state) {
+    return detail::solve<double>(chain, settings, base, targets[f], q, step_time, clip_state,
                                  ws.columns.data(), ws.joints.data(),
                                  oriented ? &orientations[f] : nullptr, ws.axes.data());
   };
@@ -203,30 +203,30 @@ std::uint32_t repair_clip(const ChainModel& chain, const IkSettings& settings,
   for (std::size_t at;
        (at = cursor.candidate(targets, solves, settings.repairs, reach)) < frames;) {
     // Each stretch is a clip of its own solved from rest, the anchor its first frame: the
-    // backward one goes on with the anchor's restart state, the forward one with a copy of it.
+    // backward one goes on with the anchor's ClipState, the forward one with a copy of it.
     std::copy(rest.begin(), rest.end(), anchor.begin());
     const std::span<double> anchor_pose(anchor.data(), dofs);
-    detail::RestartState back_restarts;
-    const FrameSolve anchored = solve_at(at, anchor_pose, 0.0, back_restarts);
+    detail::ClipState back_state;
+    const FrameSolve anchored = solve_at(at, anchor_pose, 0.0, back_state);
     if (anchored.status != IkStatus::Converged) {
       solves[at].iterations += anchored.iterations;
       cursor.anchor_failed(targets[at]);
       continue;
     }
-    detail::RestartState ahead_restarts = back_restarts;
+    detail::ClipState ahead_state = back_state;
     std::copy(anchor.begin(), anchor.end(), back.begin());
     std::copy(anchor.begin(), anchor.end(), ahead.begin());
-    const auto step = [&](std::array<double, kMaxChainDofs>& q, detail::RestartState& restarts) {
+    const auto step = [&](std::array<double, kMaxChainDofs>& q, detail::ClipState& clip_state) {
       return [&](std::size_t f, std::span<double> out) {
         const std::span<double> current(q.data(), dofs);
-        const FrameSolve solved = solve_at(f, current, frame_time, restarts);
+        const FrameSolve solved = solve_at(f, current, frame_time, clip_state);
         std::copy(current.begin(), current.end(), out.begin());
         return solved;
       };
     };
-    kept += repair::splice(chain, frame_time, start, from, joints, solves, at, anchor_pose,
-                           anchored, spliced, spliced_solves, step(back, back_restarts),
-                           step(ahead, ahead_restarts));
+    kept +=
+        repair::splice(chain, frame_time, start, from, joints, solves, at, anchor_pose, anchored,
+                       spliced, spliced_solves, step(back, back_state), step(ahead, ahead_state));
     cursor.attempted();
   }
   return kept;

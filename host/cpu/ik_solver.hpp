@@ -14,7 +14,7 @@
 //   kIkTieRelative). Restarts only within the aim radius, only while the clip's restart budget
 //   (kIkRestartBudget iterations, each restart charged max_iterations) lasts, and not while the
 //   target is within kIkRetryTravel reach of the last target whose restarts all failed
-//   (RestartState). With repairs (settings.repairs > 0) a frame within the velocity bound
+//   (ClipState). With repairs (settings.repairs > 0) a frame within the velocity bound
 //   (step_time > 0) restarts from the rest posture alone: its box is a few degrees wide, where the
 //   seeds found little that the repairs, which search within the limits alone, do not.
 //   descend: one FK + Jacobian; err = |aim - effector|.
@@ -44,7 +44,11 @@
 //     would find a better posture: after a rejection the walk to lambda_max cost about six
 //     iterations per stuck start, and after an accepted step a descent creeping along the box
 //     toward it went on for more.
-//   lambda starts each start at lambda_min = kLambdaMin reach; lambda_max = kLambdaMax reach.
+//   lambda starts each restart at lambda_min = kLambdaMin reach; lambda_max = kLambdaMax reach.
+//   The warm start's begins where the previous frame's warm start last accepted a step, when that
+//   frame did not converge (ClipState::warm_lambda): a limit-bound frame's step is accepted only
+//   well above lambda_min (the box clamps the undamped step far off), and walking there again from
+//   lambda_min cost each such frame about two rejected iterations.
 // Statuses: see IkStatus in massreach/ik.hpp (blocked_by_box decides limit-bound).
 #include <algorithm>
 #include <array>
@@ -340,12 +344,13 @@ bool pose_blocked_by_box(std::size_t n, const Box<T>& box, const T* q, const Vec
 }
 
 // Damped least squares from q, inside the box, with effector and columns at q; on return they are
-// at the best posture found; a restart (not the warm start) also ends once stagnant. Returns the
-// error |aim - effector| and counts the iterations.
+// at the best posture found; a restart (not the warm start) also ends once stagnant. `warm_lambda`
+// is the lambda to begin with, and on return the lambda of the last accepted step (unchanged if
+// none was). Returns the error |aim - effector| and counts the iterations.
 template <class T>
 T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& aim,
           const Box<T>& box, const std::array<T, kMaxChainDofs>& anchor, T reach, T* q,
-          Vec3<T>& effector, Vec3<T>* columns, Vec3<T>* joints, bool restart,
+          Vec3<T>& effector, Vec3<T>* columns, Vec3<T>* joints, bool restart, T& warm_lambda,
           std::uint32_t& iterations) {
   const std::size_t n = chain.dofs.size();
   const T tolerance = T(settings.tolerance);
@@ -359,7 +364,7 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
   std::array<T, kMaxChainDofs> dq{}, steps{}, trial{}, swivel{};
   const bool hinted = settings.elbow.kind != ElbowHint::Kind::None;
   T error = glm::length(aim - effector);
-  T lambda = lambda_min;
+  T lambda = warm_lambda;
   T checkpoint = error;
   for (std::uint32_t step = 0; error > tolerance && step < settings.max_iterations; ++step) {
     if (restart && stagnant(step, error, checkpoint)) break;
@@ -423,6 +428,7 @@ T descend(const ChainModel& chain, const IkSettings& settings, const Vec3<T>& ai
       std::copy_n(trial.begin(), n, q);
       effector = trial_effector;
       error = trial_error;
+      warm_lambda = lambda;
       lambda = std::max(lambda * T(kLambdaShrink), lambda_min);
     } else {
       // The trial's FK overwrote the Jacobian; rejections are rare on smooth input.
@@ -551,7 +557,8 @@ T descend_pose(const ChainModel& chain, const IkSettings& settings, const Vec3<T
 }
 
 // The local solve search() runs from each start, at() putting the FK state at q: the
-// position-only descent ...
+// position-only descent (the warm start's begins at `warm_lambda` and leaves there the lambda of
+// its last accepted step; a restart's begins at lambda_min) ...
 template <class T>
 struct PositionDescent {
   const ChainModel& chain;
@@ -563,11 +570,13 @@ struct PositionDescent {
   Vec3<T>& effector;
   Vec3<T>* columns;
   Vec3<T>* joints;
+  T warm_lambda;
 
   void at(const T* q) { effector = forward(chain, q, columns, joints); }
   T run(T* q, bool restart, std::uint32_t& iterations, bool& converged) {
+    T restart_lambda = T(kLambdaMin) * reach;
     const T error = descend(chain, settings, aim, box, anchor, reach, q, effector, columns, joints,
-                            restart, iterations);
+                            restart, restart ? restart_lambda : warm_lambda, iterations);
     converged = error <= T(settings.tolerance);
     return error;
   }
@@ -650,13 +659,17 @@ T search(const ChainModel& chain, const IkSettings& settings, const Box<T>& box,
   return best_error;
 }
 
-// A clip's restarts: the iterations they may still take, and the target of the last frame whose
-// restarts all failed. A target that close to it shares its fate (the arm is held in the same
-// corner), and restarts spent there would leave no budget for the frames further on.
-struct RestartState {
+// What a clip's solve carries from frame to frame besides the posture. Its restarts: the
+// iterations they may still take, and the target of the last frame whose restarts all failed (a
+// target that close to it shares its fate: the arm is held in the same corner, and restarts spent
+// there would leave no budget for the frames further on). And the lambda the next frame's
+// position-only warm start begins at: 0 (lambda_min) after a converged frame, else the lambda of
+// the frame's warm start's last accepted step.
+struct ClipState {
   std::uint32_t budget = kIkRestartBudget;
   bool has_failed = false;
   glm::dvec3 failed_target{0.0};
+  double warm_lambda = 0.0;
 
   bool allows(const glm::dvec3& target, double reach) const {
     return !has_failed || glm::length(target - failed_target) > kIkRetryTravel * reach;
@@ -667,7 +680,7 @@ struct RestartState {
 // the angular columns' scratch), orientation-aware; else the position-only solve.
 template <class T>
 FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
-                 const glm::dvec3& target, std::span<T> q, T step_time, RestartState& restarts,
+                 const glm::dvec3& target, std::span<T> q, T step_time, ClipState& clip,
                  Vec3<T>* columns, Vec3<T>* joints, const glm::dquat* target_orientation = nullptr,
                  Vec3<T>* axes = nullptr) {
   check_pose(chain, q.size());
@@ -711,13 +724,17 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
   bool converged = false;
   bool held = false;
   // Beyond the aim radius the status is settled, and the warm start stretches the arm.
-  const bool retry = !beyond && restarts.allows(target, double(reach));
+  const bool retry = !beyond && clip.allows(target, double(reach));
   const std::uint32_t starts = step_time > T(0) && settings.repairs > 0 ? 2 : 2 + kIkSeedStarts;
   FrameSolve result;
   if (!oriented) {
-    PositionDescent<T> descent{chain, settings, aim, box, anchor, reach, effector, columns, joints};
-    search(chain, settings, box, anchor, retry, starts, q.data(), descent, iterations,
-           restarts.budget, converged);
+    const T lambda_min = T(kLambdaMin) * reach;
+    PositionDescent<T> descent{
+        chain, settings, aim,     box,    anchor,
+        reach, effector, columns, joints, std::max(T(clip.warm_lambda), lambda_min)};
+    search(chain, settings, box, anchor, retry, starts, q.data(), descent, iterations, clip.budget,
+           converged);
+    clip.warm_lambda = converged ? 0.0 : double(descent.warm_lambda);
     held =
         !beyond && !converged && blocked_by_box(n, box, q.data(), columns, aim - effector, reach);
   } else {
@@ -728,8 +745,8 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
     Mat3<T> rotation(T(1));
     PoseDescent<T> descent{chain, settings, aim,      orientation, box,  anchor,
                            reach, effector, rotation, columns,     axes, joints};
-    search(chain, settings, box, anchor, retry, starts, q.data(), descent, iterations,
-           restarts.budget, converged);
+    search(chain, settings, box, anchor, retry, starts, q.data(), descent, iterations, clip.budget,
+           converged);
     const PoseResidual<T> residual = pose_residual(aim, orientation, effector, rotation, tolerance);
     result.orientation_error = double(glm::length(residual.orientation));
     held =
@@ -737,8 +754,8 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
         pose_blocked_by_box(n, box, q.data(), columns, axes, residual, orientation.weight, reach);
   }
   if (retry && !converged) {
-    restarts.has_failed = true;
-    restarts.failed_target = target;
+    clip.has_failed = true;
+    clip.failed_target = target;
   }
   result.error = double(glm::length(goal - effector));
   result.iterations = iterations;
