@@ -198,8 +198,10 @@ FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, cons
                        const glm::dvec3& target, const glm::dquat& target_orientation,
                        std::span<double> q, IkWorkspace& ws, double step_time = 0.0);
 
-// LimitBound's stationarity threshold, relative to chain_reach x error (IkStatus).
-inline constexpr double kIkStationarity = 1e-3;
+// LimitBound's stationarity threshold, relative to chain_reach x error (IkStatus); also where a
+// position-only descent ends (README, "The virtual human and IK": 3e-3 took 7% of a hard job's
+// iterations off 1e-3's; 1e-2 ends descents short of a straight arm's full stretch).
+inline constexpr double kIkStationarity = 3e-3;
 // The fixed postures a frame is retried from after its warm start and the rest posture.
 inline constexpr std::uint32_t kIkSeedStarts = 4;
 // Iterations one clip's restarts may take in all (solve_clip; solve_frame alone has no cap):
