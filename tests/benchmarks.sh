@@ -114,8 +114,8 @@ for report in (peers, no_repairs):
                       f"{at} {name}: its frames within 1 mm are not all limits-reachable")
             # The CPU reference gives the same fractions on one thread and on all, and Vulkan's
             # (float) agree with them within 0.5 percentage points: at these 30 clips a few frames
-            # of the hard job differ (4 of 3990 without repairs), at the README's 3000 clips under
-            # 0.03 points.
+            # of the hard job can differ (4 of 3990 without repairs at f6eb046, none at de9768b),
+            # at the README's 3000 clips under 0.03 points.
             reference = solvers["cpu-1-thread"]
             for key, value in reference.items():
                 if not key.startswith(("fraction_", "reachable_fraction_",
