@@ -574,7 +574,7 @@ struct PositionDescent {
 
   void at(const T* q) { effector = forward(chain, q, columns, joints); }
   T run(T* q, bool restart, std::uint32_t& iterations, bool& converged) {
-    T restart_lambda = T(kLambdaMin) * reach;
+    T restart_lambda = T(kLambdaMin) * reach;  // a restart's last accepted lambda is not kept
     const T error = descend(chain, settings, aim, box, anchor, reach, q, effector, columns, joints,
                             restart, restart ? restart_lambda : warm_lambda, iterations);
     converged = error <= T(settings.tolerance);
