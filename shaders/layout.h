@@ -73,8 +73,9 @@ struct IkQueueGpu {
   uint iterations;       // the descents' iterations, every start's (FrameSolve::iterations')
 };
 
-// A suspended clip's state (per position in the clip table): the frame to solve next, the
-// restart state (RestartState in ik_solver.hpp); its posture is its last written frame's joints.
+// A suspended clip's state (per position in the clip table): the frame to solve next and what
+// else the clip carries between frames (ClipState in ik_solver.hpp); its posture is its last
+// written frame's joints.
 struct IkResumeGpu {
   vec4 failed_target;  // xyz: the last frame whose restarts all failed; w: 1 if there is one
   uint next_frame;

@@ -85,7 +85,7 @@ enum class IkStatus : std::uint8_t {
   Unreachable = 2,
   // Within the aim radius, not converged, and the box blocks the way: at the returned posture no
   // motion that keeps the box reduces the error to first order. The projected gradient of
-  // |aim - effector|^2 / 2 is ~0 (every component below kStationarity x reach x error), and at
+  // |aim - effector|^2 / 2 is ~0 (every component below kIkStationarity x reach x error), and at
   // least one DOF sits on a bound with a positive multiplier (the gradient pushes it outward).
   // Orientation-aware, the same test on the weighted residual (|e_p|^2 + w^2 |e_o|^2) / 2, e_o
   // the orientation error's rotation vector and w the orientation weight.
