@@ -1057,7 +1057,7 @@ TEST_CASE("a splice that ends its stretches early as hopeless would not have bee
         return std::span<const double>(all).subspan(f * n, n);
       };
       // A stretch from the anchor: frames solved in turn under the velocity bound, each from the
-      // posture before it, with the anchor's restart state.
+      // posture before it, with the anchor's ClipState.
       struct Stretch {
         std::vector<double> q;
         detail::ClipState clip_state;

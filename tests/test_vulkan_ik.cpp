@@ -496,7 +496,7 @@ TEST_CASE(
   VulkanBackend single(one_each);
   // Clips suspended between frames every few hundred loop passes (a hard frame takes up to a few
   // thousand: some frames each time), each resumed by a further dispatch from its last written
-  // frame and restart state.
+  // frame and the state it carries (restarts, damping).
   VulkanOptions suspending;
   suspending.ik_suspend_after = 300;
   VulkanBackend resumed(suspending);

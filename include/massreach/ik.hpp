@@ -278,7 +278,7 @@ void solve_clip_following_next(const ChainModel& chain, const IkSettings& settin
 // to the frame that was repaired, so a clip's iterations still sum to all the work done. Returns
 // how many splices were kept. solve_clip calls it (unless it follows). Each stretch is solved as a
 // clip of its own from the rest posture, the anchor its first frame (the backward one carrying on
-// the anchor's restart state, the forward one a copy of it): the Vulkan backend solves them so,
+// the anchor's clip state, the forward one a copy of it): the Vulkan backend solves them so,
 // on the GPU, and splices them by the same steps (host/cpu/repair.hpp).
 std::uint32_t repair_clip(const ChainModel& chain, const IkSettings& settings,
                           const glm::dmat4& base, std::span<const glm::dvec3> targets,
