@@ -542,9 +542,9 @@ Descended descend_capped(const ChainModel& chain, const glm::dvec3& aim,
   d.q = start;
   std::array<glm::dvec3, kMaxChainDofs> columns, joints;
   glm::dvec3 effector = detail::forward(chain, d.q.data(), columns.data(), joints.data());
-  double damping = detail::kLambdaMin * reach;
+  double lambda = detail::kLambdaMin * reach;
   d.error = detail::descend(chain, capped, aim, box, anchor, reach, d.q.data(), effector,
-                            columns.data(), joints.data(), restart, damping, d.iterations);
+                            columns.data(), joints.data(), restart, lambda, d.iterations);
   std::array<double, kMaxChainDofs> gradient{};
   const double threshold =
       detail::position_gradient(n, columns.data(), aim - effector, reach, gradient.data());

@@ -557,8 +557,8 @@ T descend_pose(const ChainModel& chain, const IkSettings& settings, const Vec3<T
 }
 
 // The local solve search() runs from each start, at() putting the FK state at q: the
-// position-only descent (the warm start's begins at `warm_lambda` and leaves there the lambda of
-// its last accepted step; a restart's begins at lambda_min) ...
+// position-only descent (the warm start's begins at `warm_lambda`, at least lambda_min, and leaves
+// there the lambda of its last accepted step; a restart's begins at lambda_min) ...
 template <class T>
 struct PositionDescent {
   const ChainModel& chain;
@@ -574,9 +574,11 @@ struct PositionDescent {
 
   void at(const T* q) { effector = forward(chain, q, columns, joints); }
   T run(T* q, bool restart, std::uint32_t& iterations, bool& converged) {
-    T restart_lambda = T(kLambdaMin) * reach;  // a restart's last accepted lambda is not kept
+    const T lambda_min = T(kLambdaMin) * reach;
+    T lambda = restart ? lambda_min : std::max(warm_lambda, lambda_min);
     const T error = descend(chain, settings, aim, box, anchor, reach, q, effector, columns, joints,
-                            restart, restart ? restart_lambda : warm_lambda, iterations);
+                            restart, lambda, iterations);
+    if (!restart) warm_lambda = lambda;
     converged = error <= T(settings.tolerance);
     return error;
   }
@@ -728,10 +730,8 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
   const std::uint32_t starts = step_time > T(0) && settings.repairs > 0 ? 2 : 2 + kIkSeedStarts;
   FrameSolve result;
   if (!oriented) {
-    const T lambda_min = T(kLambdaMin) * reach;
-    PositionDescent<T> descent{
-        chain, settings, aim,     box,    anchor,
-        reach, effector, columns, joints, std::max(T(clip.warm_lambda), lambda_min)};
+    PositionDescent<T> descent{chain, settings, aim,     box,    anchor,
+                               reach, effector, columns, joints, T(clip.warm_lambda)};
     search(chain, settings, box, anchor, retry, starts, q.data(), descent, iterations, clip.budget,
            converged);
     clip.warm_lambda = converged ? 0.0 : double(descent.warm_lambda);
