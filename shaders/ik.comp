@@ -427,8 +427,8 @@ void solve_queue() {
               upper[k] = lr.y;
               if (f > 0u && lane.c.frame_time > 0.0) {
                 const float travel = lr.w * lane.c.frame_time;
-                lower[k] = max(lower[k], q[k] - travel);
-                upper[k] = min(upper[k], q[k] + travel);
+                lower[k] = ik_max(lower[k], q[k] - travel);
+                upper[k] = ik_min(upper[k], q[k] + travel);
               }
               anchor[k] = q[k];
             }
@@ -529,7 +529,7 @@ void solve_queue() {
             ++step;
             ++iterations;
             if (!ORIENTED && take && start == 0u) warm_lambda = lambda;
-            lambda = take ? max(lambda * IK_LAMBDA_SHRINK, lambda_min) : lambda * IK_LAMBDA_GROW;
+            lambda = take ? ik_max(lambda * IK_LAMBDA_SHRINK, lambda_min) : lambda * IK_LAMBDA_GROW;
             // No step reduces the error even this short: a stationary point (or rounding's
             // floor).
             stalled = !take && lambda > lambda_max;

@@ -73,6 +73,14 @@ const uint IK_RESTART_BUDGET = 2048u;
 const float IK_TIE_RELATIVE = 1e-3;
 const float IK_RETRY_TRAVEL = 0.05;
 
+// Float min, max and clamp as a compare and a select: llvmpipe 22.3 builds min and max of 512-bit
+// vectors from two 256-bit halves and a NaN fix-up, about 8 instructions for one (bench_ik per CPU
+// second: friendly 1.04x, hard 1.04x; the same bytes). A NaN `a` or `x` gives the other operand,
+// as the builtins did.
+float ik_min(float a, float b) { return a < b ? a : b; }
+float ik_max(float a, float b) { return a > b ? a : b; }
+float ik_clamp(float x, float lower, float upper) { return ik_min(ik_max(x, lower), upper); }
+
 // DOF k's rotation axis, 0 to 2 (local x, y, z).
 uint ik_axis(uint k) {
 #ifdef IK_AXES
@@ -181,7 +189,7 @@ float ik_seed_start(uint seed, uint k, float lower, float upper) {
 float ik_start_value(uint start, uint k, float lower, float upper) {
   float value =
       start == 1u ? IK_CHAIN.dofs[k].limits_rest.z : ik_seed_start(start - 2u, k, lower, upper);
-  return clamp(value, lower, upper);
+  return ik_clamp(value, lower, upper);
 }
 
 // The elbow hint's term at q (elbow_gradient in C++): swivel[k] = weight d . (axis_k x
@@ -222,8 +230,8 @@ bool ik_stationary_in_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], fl
   bool stationary = true;
   for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
     float projected = gradient[k];
-    if (q[k] <= lower[k]) projected = min(projected, 0.0);
-    if (q[k] >= upper[k]) projected = max(projected, 0.0);
+    if (q[k] <= lower[k]) projected = ik_min(projected, 0.0);
+    if (q[k] >= upper[k]) projected = ik_max(projected, 0.0);
     stationary = stationary && !(abs(projected) > threshold);  // NaN passes, as it did
   }
   return stationary;
@@ -278,7 +286,7 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
   vec3 e = residual;
   if (err > error_clamp) e *= error_clamp / err;
   float damping = lambda_min / lambda;
-  float pull = IK_CHAIN.null_space_gain * min(1.0, err / null_scale) * damping * damping;
+  float pull = IK_CHAIN.null_space_gain * ik_min(1.0, err / null_scale) * damping * damping;
   if (hinted) ik_elbow_gradient(q, swivel);
 
   // The pull's dq, the same in every pass of the freeze loop, computed before it: lavapipe ran it
@@ -326,10 +334,10 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
   float largest = 0.0;
   for (uint k = 0u; k < n; ++k) {
     dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : steps[k];
-    largest = max(largest, abs(dq[k]));
+    largest = ik_max(abs(dq[k]), largest);
   }
   float scale = largest > max_step ? max_step / largest : 1.0;
-  for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
+  for (uint k = 0u; k < n; ++k) trial[k] = ik_clamp(q[k] + scale * dq[k], lower[k], upper[k]);
 }
 
 // IK_LIMIT_BOUND's test at q (blocked_by_box in C++): the projected gradient of
@@ -512,7 +520,7 @@ void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float
   eo *= w;
   float damping = lambda_min / lambda;
   float pull =
-      IK_CHAIN.null_space_gain * min(1.0, residual.weighted / null_scale) * damping * damping;
+      IK_CHAIN.null_space_gain * ik_min(1.0, residual.weighted / null_scale) * damping * damping;
   if (hinted) ik_elbow_gradient(q, swivel);
 
   uint frozen = 0u;  // bit k: DOF k sits on a bound and this iteration's step pushes out
@@ -554,10 +562,10 @@ void ik_pose_trial(bool descending, IkPoseResidual residual, float lambda, float
   float largest = 0.0;
   for (uint k = 0u; k < n; ++k) {
     dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : dot(columns[k], yp) + w * dot(axes[k], yo) + dq[k];
-    largest = max(largest, abs(dq[k]));
+    largest = ik_max(abs(dq[k]), largest);
   }
   float scale = largest > max_step ? max_step / largest : 1.0;
-  for (uint k = 0u; k < n; ++k) trial[k] = clamp(q[k] + scale * dq[k], lower[k], upper[k]);
+  for (uint k = 0u; k < n; ++k) trial[k] = ik_clamp(q[k] + scale * dq[k], lower[k], upper[k]);
 }
 
 #endif
