@@ -224,17 +224,19 @@ void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
 // component of `gradient` is within `threshold`, a DOF on a bound counting only its inward part.
 // Without an early return: lavapipe ran each DOF's return as a masked branch, and the
 // orientation-aware kernel's phase, which tests every finished frame, measured 1.03-1.05x per CPU
-// second without them (bench_ik, 6 pairs; the other jobs 1.00-1.01x, the same bytes).
+// second without them (bench_ik, 6 pairs; the other jobs 1.00-1.01x, the same bytes). The largest
+// component against the threshold: NIR folded the chain of per-DOF tests into float max, which
+// lavapipe splits (ik_max; friendly-orientation 1.03x, hard 1.01x, the same bytes).
 bool ik_stationary_in_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float q[IK_MAX_DOFS],
                           float gradient[IK_MAX_DOFS], float threshold) {
-  bool stationary = true;
+  float largest = 0.0;
   for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
     float projected = gradient[k];
     if (q[k] <= lower[k]) projected = ik_min(projected, 0.0);
     if (q[k] >= upper[k]) projected = ik_max(projected, 0.0);
-    stationary = stationary && !(abs(projected) > threshold);  // NaN passes, as it did
+    largest = ik_max(abs(projected), largest);  // a NaN component passes, as it did
   }
-  return stationary;
+  return !(largest > threshold);
 }
 
 // held_by_box: stationary, and some DOF on a bound pushed outward by more than `threshold`.
