@@ -226,17 +226,19 @@ void ik_elbow_gradient(float q[IK_MAX_DOFS], out float swivel[IK_MAX_DOFS]) {
 // orientation-aware kernel's phase, which tests every finished frame, measured 1.03-1.05x per CPU
 // second without them (bench_ik, 6 pairs; the other jobs 1.00-1.01x, the same bytes). The largest
 // component against the threshold: NIR folded the chain of per-DOF tests into float max, which
-// lavapipe splits (ik_max; friendly-orientation 1.03x, hard 1.01x, the same bytes).
+// lavapipe splits (ik_max; friendly-orientation 1.03x, hard 1.01x, the same bytes). Four running
+// maxima, DOF k in k % 4, so that the chain of dependent selects is a quarter as long (with the
+// same in ik_position_trial: friendly-orientation 1.02x, hard 1.01x, the same bytes).
 bool ik_stationary_in_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], float q[IK_MAX_DOFS],
                           float gradient[IK_MAX_DOFS], float threshold) {
-  float largest = 0.0;
+  vec4 maxima = vec4(0.0);
   for (uint k = 0u; k < IK_DOF_COUNT; ++k) {
     float projected = gradient[k];
     if (q[k] <= lower[k]) projected = ik_min(projected, 0.0);
     if (q[k] >= upper[k]) projected = ik_max(projected, 0.0);
-    largest = ik_max(abs(projected), largest);  // a NaN component passes, as it did
+    maxima[k & 3u] = ik_max(abs(projected), maxima[k & 3u]);  // a NaN component passes, as it did
   }
-  return !(largest > threshold);
+  return !(ik_max(ik_max(maxima.x, maxima.y), ik_max(maxima.z, maxima.w)) > threshold);
 }
 
 // held_by_box: stationary, and some DOF on a bound pushed outward by more than `threshold`.
@@ -333,11 +335,12 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
     frozen |= newly_frozen;
   }
 
-  float largest = 0.0;
+  vec4 maxima = vec4(0.0);  // as in ik_stationary_in_box
   for (uint k = 0u; k < n; ++k) {
     dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : steps[k];
-    largest = ik_max(abs(dq[k]), largest);
+    maxima[k & 3u] = ik_max(abs(dq[k]), maxima[k & 3u]);
   }
+  float largest = ik_max(ik_max(maxima.x, maxima.y), ik_max(maxima.z, maxima.w));
   float scale = largest > max_step ? max_step / largest : 1.0;
   for (uint k = 0u; k < n; ++k) trial[k] = ik_clamp(q[k] + scale * dq[k], lower[k], upper[k]);
 }
