@@ -224,8 +224,8 @@ inline double reference_iterations_per_frame(const JobPlan& plan) {
 
 // Floating-point operations counted from the shader code: every add, subtract, multiply, divide,
 // square root, sine and cosine is one, a fused multiply-add two; min, max, abs, clamp and
-// comparisons are none. The position-only kernel's sine and cosine of a joint come from one
-// polynomial (ik_sin_cos), counted as the two operations it stands for, not its 24.
+// comparisons are none. The kernel's sine and cosine of a joint come from one polynomial
+// (ik_sin_cos), counted as the two operations it stands for, not its 24.
 //
 // Per decoded point (shaders/decode.glsl): origin + X l.x + Y l.y + Z l.z on vec3s: 9 multiplies
 // and 9 adds.

@@ -110,7 +110,6 @@ IkChainGpu ik_chain;
 #define IK_AXES AXES
 #define IK_OFFSETS OFFSETS
 #define IK_HINTED HINTED
-#define IK_DRIVER_TRIG ORIENTED
 #include "ik_solve.glsl"
 
 // The hand targets are decoded here as retarget.comp does (the same float operations, so the same

@@ -12,9 +12,6 @@
 //   DOF from bit 0, in place of the ones in IK_CHAIN.dofs[k].offset_axis.w, and IK_OFFSETS to the
 //   DOFs whose offsets are not zero as a constant (bit k for DOF k): the FK skips the others'.
 //
-//   Optionally #define IK_DRIVER_TRIG to a constant or specialization constant bool: true turns the
-//   FK's joints by the driver's sin and cos instead of ik_sin_cos.
-//
 //   Optionally #define IK_HINTED to a constant or specialization constant bool, whether the chain
 //   has an elbow hint (IK_CHAIN.elbow_kind != 0, read per iteration without it): false compiles
 //   the solve without the hint's code, which lavapipe would otherwise run under an empty mask.
@@ -45,9 +42,6 @@
 #endif
 #ifndef IK_HINTED
 #define IK_HINTED (IK_CHAIN.elbow_kind != 0u)
-#endif
-#ifndef IK_DRIVER_TRIG
-#define IK_DRIVER_TRIG false
 #endif
 
 const uint IK_CONVERGED = 0u;
@@ -104,8 +98,8 @@ bool ik_has_offset(uint k) {
 // [-pi/4, pi/4], near-minimax fits of the relative error made for this kernel; within 1.6 ulp of
 // the true values over |x| <= 7. Lavapipe's sin and cos each reduce the angle and evaluate both
 // polynomials: the pair from one reduction measured 1.11x on bench_ik's friendly job and 1.09x on
-// the hard one per CPU second (3 pairs), and 0.97x on friendly-orientation, which keeps the
-// driver's (IK_DRIVER_TRIG).
+// the hard one per CPU second (3 pairs), and, once min and max were selects (ik_min), 1.09x on
+// friendly-orientation.
 vec2 ik_sin_cos(float x) {
   float k = roundEven(x * 0.63661977);
   float r = ((x - k * 1.5703125) - k * 4.8375129699707031e-4) - k * 7.5497899548918822e-8;
@@ -121,7 +115,7 @@ vec2 ik_sin_cos(float x) {
 // other two columns change) and returns that axis. Branches on the axis are uniform (one chain per
 // dispatch) and keep the column indices constant.
 vec3 ik_turn(inout mat3 r, uint axis, float angle) {
-  vec2 sin_cos = IK_DRIVER_TRIG ? vec2(sin(angle), cos(angle)) : ik_sin_cos(angle);
+  vec2 sin_cos = ik_sin_cos(angle);
   float c = sin_cos.y;
   float s = sin_cos.x;
   if (axis == 0u) {
