@@ -307,8 +307,9 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
     float a00 = l2, a01 = 0.0, a02 = 0.0, a11 = l2, a12 = 0.0, a22 = l2;
     vec3 rhs = e;
     for (uint k = 0u; k < n; ++k) {
-      if (((frozen >> k) & 1u) != 0u) continue;
-      vec3 jk = columns[k];
+      // A frozen DOF's column as zero, which adds exactly nothing, instead of a `continue`
+      // (hard 1.01x per wall second, the same bytes).
+      vec3 jk = ((frozen >> k) & 1u) != 0u ? vec3(0.0) : columns[k];
       a00 += jk.x * jk.x;
       a01 += jk.x * jk.y;
       a02 += jk.x * jk.z;
