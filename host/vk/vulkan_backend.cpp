@@ -868,6 +868,8 @@ struct VulkanBackend::Impl {
       c.frame_time = plan.demo_frame_time[plan.demo_of(clip)];
       const Frame& frame = plan.target_frames[plan.target_of(clip)];
       const std::uint64_t local = plan.demo_first_point[plan.demo_of(clip)];
+      c.targets.reserve(frames);  // growing them took the hard job 2% per wall second
+      c.solves.reserve(frames);
       for (std::uint32_t f = 0; f < frames; ++f) {
         c.targets.push_back(decode(frame, plan.local_points[local + f]));
         c.solves.push_back(
