@@ -71,9 +71,15 @@ const float IK_RETRY_TRAVEL = 0.05;
 // vectors from two 256-bit halves and a NaN fix-up, about 8 instructions for one (bench_ik per CPU
 // second: friendly 1.04x, hard 1.04x; the same bytes). A NaN `a` or `x` gives the other operand,
 // as the builtins did.
-float ik_min(float a, float b) { return a < b ? a : b; }
-float ik_max(float a, float b) { return a > b ? a : b; }
-float ik_clamp(float x, float lower, float upper) { return ik_min(ik_max(x, lower), upper); }
+float ik_min(float a, float b) {
+  return a < b ? a : b;
+}
+float ik_max(float a, float b) {
+  return a > b ? a : b;
+}
+float ik_clamp(float x, float lower, float upper) {
+  return ik_min(ik_max(x, lower), upper);
+}
 
 // DOF k's rotation axis, 0 to 2 (local x, y, z).
 uint ik_axis(uint k) {
