@@ -80,6 +80,10 @@ float ik_max(float a, float b) {
 float ik_clamp(float x, float lower, float upper) {
   return ik_min(ik_max(x, lower), upper);
 }
+// The largest of four running maxima (ik_stationary_in_box).
+float ik_max_of(vec4 maxima) {
+  return ik_max(ik_max(maxima.x, maxima.y), ik_max(maxima.z, maxima.w));
+}
 
 // DOF k's rotation axis, 0 to 2 (local x, y, z).
 uint ik_axis(uint k) {
@@ -238,7 +242,7 @@ bool ik_stationary_in_box(float lower[IK_MAX_DOFS], float upper[IK_MAX_DOFS], fl
     if (q[k] >= upper[k]) projected = ik_max(projected, 0.0);
     maxima[k & 3u] = ik_max(abs(projected), maxima[k & 3u]);  // a NaN component passes, as it did
   }
-  return !(ik_max(ik_max(maxima.x, maxima.y), ik_max(maxima.z, maxima.w)) > threshold);
+  return !(ik_max_of(maxima) > threshold);
 }
 
 // held_by_box: stationary, and some DOF on a bound pushed outward by more than `threshold`.
@@ -341,7 +345,7 @@ void ik_position_trial(bool descending, vec3 residual, float err, float lambda,
     dq[k] = ((frozen >> k) & 1u) != 0u ? 0.0 : steps[k];
     maxima[k & 3u] = ik_max(abs(dq[k]), maxima[k & 3u]);
   }
-  float largest = ik_max(ik_max(maxima.x, maxima.y), ik_max(maxima.z, maxima.w));
+  float largest = ik_max_of(maxima);
   float scale = largest > max_step ? max_step / largest : 1.0;
   for (uint k = 0u; k < n; ++k) trial[k] = ik_clamp(q[k] + scale * dq[k], lower[k], upper[k]);
 }
