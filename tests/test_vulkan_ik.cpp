@@ -66,12 +66,18 @@ constexpr double kResidualSlack = 1e-4;         // metres
 constexpr double kVelocitySlack = 1e-5;         // radians per frame: float rounding of the bound
 constexpr double kOrientationTolerance = 2e-3;  // radians, effector against effector
 constexpr double kOrientationSlack = 1e-3;      // radians
+// metres: a frame's reported error (the kernel's FK, ik_sin_cos's turns, in float) against the
+// same joints' effector in double
+constexpr double kReportedErrorTolerance = 2e-6;
 
 struct Agreement {
   std::uint64_t frames = 0, both_converged = 0, positions_apart = 0, residual_frames = 0,
                 residuals_worse = 0, same_status = 0, outside_limits = 0, velocity_broken = 0;
   // Orientation-aware: frames whose reported orientation error is not the angle of its joints.
   std::uint64_t orientation_reported_wrong = 0;
+  // Frames whose reported error is not its joints' by more than kReportedErrorTolerance.
+  std::uint64_t error_reported_wrong = 0;
+  double max_error_gap = 0.0;
   std::array<std::uint64_t, 4> reference_statuses{}, gpu_statuses{};
   double max_position = 0.0, max_turn = 0.0, worst_residual_excess = -INFINITY;
 
@@ -127,6 +133,9 @@ Agreement compare_with_reference(const JobPlan& plan, const IkOutputs& gpu) {
       a.outside_limits += outside;
       a.velocity_broken += too_fast;
       const glm::dvec3 effector = effector_position(chain, base, q);
+      const double error_gap = std::abs(double(gpu.error[p]) - glm::length(effector - ref.hand[f]));
+      a.max_error_gap = std::isnan(error_gap) ? INFINITY : std::max(a.max_error_gap, error_gap);
+      a.error_reported_wrong += !(error_gap <= kReportedErrorTolerance);
       const std::span<const double> ref_q(ref.joints.data() + f * dofs, dofs);
       // Orientation-aware: the angles to the target of the GPU's and the reference's effectors.
       double turn_gpu = 0.0, turn_ref = 0.0;
@@ -175,6 +184,8 @@ void print_agreement(const std::string& job, const std::string& device, const Ag
             << " m or " << kOrientationTolerance << " rad; " << a.residual_frames
             << " not both converged, GPU error - reference error worst " << a.worst_residual_excess
             << " m, " << a.residuals_worse << " worse by > " << kResidualSlack
+            << " m; reported errors off their joints' by up to " << a.max_error_gap << " m, "
+            << a.error_reported_wrong << " by > " << kReportedErrorTolerance
             << " m; statuses agree on " << 100.0 * a.status_rate()
             << "%; reference / GPU statuses converged " << a.reference_statuses[0] << " / "
             << a.gpu_statuses[0] << ", iteration cap " << a.reference_statuses[1] << " / "
@@ -236,6 +247,7 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
     const Agreement a = compare_with_reference(plan, run_all(backend, plan));
     print_agreement(label, backend.device_name(), a);
     CHECK(a.positions_apart == 0);
+    CHECK(a.error_reported_wrong == 0);
     // --verify's rules (VerifyRules): 99% of the frames not both converged within the epsilon.
     CHECK(a.residuals_worse * 100 <= a.residual_frames);
     CHECK(a.status_rate() >= 0.99);
