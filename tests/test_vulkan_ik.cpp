@@ -218,6 +218,7 @@ TEST_CASE("GPU IK matches the CPU reference on 10^4 clips, within the limits, re
   const Agreement a = compare_with_reference(plan, gpu);
   print_agreement("friendly job", backend.device_name(), a);
   CHECK(a.positions_apart == 0);
+  CHECK(a.error_reported_wrong == 0);
   CHECK(a.residuals_worse == 0);
   CHECK(a.status_rate() >= 0.999);
   CHECK(a.outside_limits == 0);
@@ -304,6 +305,7 @@ TEST_CASE("GPU IK on chains of 2 to 15 DOFs matches the CPU reference on a hard 
     const Agreement a = compare_with_reference(plan, gpu);
     print_agreement(chain + ", object-shoulder", backend.device_name(), a);
     CHECK(a.positions_apart == 0);
+    CHECK(a.error_reported_wrong == 0);
     CHECK(a.residuals_worse * 100 <= a.residual_frames);
     CHECK(a.status_rate() >= 0.99);
     CHECK(a.outside_limits == 0);
@@ -426,6 +428,7 @@ TEST_CASE(
     const Agreement a = compare_with_reference(plan, one);
     print_agreement("default repairs", whole.device_name(), a);
     CHECK(a.positions_apart == 0);
+    CHECK(a.error_reported_wrong == 0);
     CHECK(a.residuals_worse * 100 <= a.residual_frames);
     CHECK(a.status_rate() >= 0.99);
     CHECK(a.outside_limits == 0);
@@ -612,6 +615,7 @@ TEST_CASE("GPU IK solves a clip too long for lavapipe's loop limit in one dispat
   print_agreement("one clip of " + std::to_string(rp.local_points.size()) + " frames",
                   backend.device_name(), a);
   CHECK(a.positions_apart == 0);
+  CHECK(a.error_reported_wrong == 0);
   CHECK(a.residuals_worse == 0);
   CHECK(a.status_rate() >= 0.999);
   CHECK(a.outside_limits == 0);
@@ -731,6 +735,7 @@ TEST_CASE("GPU IK with an elbow hint matches the CPU reference and follows the h
     print_agreement("friendly job, --elbow " + hint.text, backend.device_name(), a);
     INFO(hint.text);
     CHECK(a.positions_apart == 0);
+    CHECK(a.error_reported_wrong == 0);
     CHECK(a.residuals_worse == 0);
     CHECK(a.status_rate() >= 0.999);
     CHECK(a.outside_limits == 0);
@@ -762,6 +767,7 @@ TEST_CASE("GPU IK with an elbow hint matches the CPU reference and follows the h
     const Agreement a = compare_with_reference(plan, run_all(backend, plan));
     print_agreement("object-hand, 30 objects within 0.6 m, --elbow out", backend.device_name(), a);
     CHECK(a.positions_apart == 0);
+    CHECK(a.error_reported_wrong == 0);
     CHECK(a.residuals_worse * 100 <= a.residual_frames);
     CHECK(a.status_rate() >= 0.99);
     CHECK(a.outside_limits == 0);
@@ -795,6 +801,7 @@ TEST_CASE(
                     backend.device_name(), a);
     CHECK(a.both_converged > a.frames / (i == 0 ? 4 : 20));
     CHECK(a.positions_apart == 0);
+    CHECK(a.error_reported_wrong == 0);
     CHECK(a.residuals_worse * 100 <= a.residual_frames);
     CHECK(a.status_rate() >= 0.99);
     CHECK(a.orientation_reported_wrong == 0);
