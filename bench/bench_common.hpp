@@ -164,6 +164,9 @@ struct Timing {
   // The IK kernel's own descent iterations per frame in the last pass (Vulkan only, else 0;
   // VulkanBackend::last_ik_iterations: every start's, repairs' anchors and stretches included).
   double kernel_iterations_per_frame = 0.0;
+  // Vulkan only: the repairs of the last pass, every chunk's summed, and that pass's wall seconds.
+  RepairProfile repairs;
+  double last_wall = 0.0;
 };
 
 // CPU time of the whole process, all threads, in seconds.
@@ -182,9 +185,11 @@ inline Timing time_job(Backend& backend, const JobPlan& plan, int repeats,
   auto* vulkan = dynamic_cast<VulkanBackend*>(&backend);
   std::vector<double> wall, gpu, cpu;
   std::uint64_t iterations = 0;
+  RepairProfile repairs;
   for (int r = -1; r < repeats; ++r) {
     double busy = 0.0, gpu_sum = 0.0, cpu_sum = 0.0;
     iterations = 0;
+    repairs = {};
     for (const ClipRange& range : chunks) {
       const auto start = Clock::now();
       const double cpu_start = process_cpu_seconds();
@@ -194,6 +199,7 @@ inline Timing time_job(Backend& backend, const JobPlan& plan, int repeats,
       if (vulkan != nullptr) {
         gpu_sum += vulkan->last_gpu_seconds().value_or(0.0);
         iterations += vulkan->last_ik_iterations();
+        repairs += vulkan->last_repair_profile();
       }
       if (r == repeats - 1 && inspect) inspect(result);
     }
@@ -203,8 +209,9 @@ inline Timing time_job(Backend& backend, const JobPlan& plan, int repeats,
     cpu.push_back(cpu_sum);
   }
   const std::uint64_t frames = plan.retarget.point_count();
-  return {median(wall), median(gpu), median(cpu),
-          frames > 0 ? double(iterations) / double(frames) : 0.0};
+  return {median(wall), median(gpu),
+          median(cpu),  frames > 0 ? double(iterations) / double(frames) : 0.0,
+          repairs,      wall.empty() ? 0.0 : wall.back()};
 }
 
 // Iterations per frame of the reference solver on `plan` (its first 300 clips): the CPU

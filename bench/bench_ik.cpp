@@ -4,7 +4,9 @@
 // CPU reference's iterations per frame and the lane efficiency they imply on a SIMT device, and
 // the limits (bench_common.hpp): the FP32 peak and, for the position-only jobs, the achieved
 // GFLOP/s by the kernel's FLOP count at the iterations per frame the IK kernel counted (Vulkan:
-// kernel_iterations_per_frame) or the reference's (the CPU backends).
+// kernel_iterations_per_frame) or the reference's (the CPU backends). With repairs, Vulkan's
+// results carry what its repairs did in the last pass and their share of the kernel's iterations
+// and of the wall time ("repairs": VulkanBackend::last_repair_profile, every chunk's).
 //
 //   bench_ik [--clips N] [--repeats R] [--backends a,b,...] [--ik-repairs N]
 //
@@ -153,6 +155,23 @@ void run_job_bench(const std::string& name, const std::string& description, cons
     if (t.gpu > 0.0) {
       job["results"][e.name]["gpu_seconds"] = t.gpu;
       job["results"][e.name]["gpu_frame_solves_per_s"] = frames / t.gpu;
+    }
+    if (t.repairs.clips > 0) {
+      const RepairProfile& r = t.repairs;
+      const double all_iterations = t.kernel_iterations_per_frame * frames;
+      job["results"][e.name]["repairs"] = {
+          {"clips", r.clips},
+          {"rounds", r.rounds},
+          {"anchors", r.anchors},
+          {"anchors_converged", r.anchors_converged},
+          {"splices_kept", r.splices_kept},
+          {"stretch_frames", r.stretch_frames},
+          {"iterations", r.iterations},
+          {"fraction_of_kernel_iterations",
+           all_iterations > 0.0 ? double(r.iterations) / all_iterations : 0.0},
+          {"seconds", r.seconds},
+          {"gpu_seconds", r.gpu_seconds},
+          {"fraction_of_wall", t.last_wall > 0.0 ? r.seconds / t.last_wall : 0.0}};
     }
   }
   for (const bench::NamedBackend& e : backends) {

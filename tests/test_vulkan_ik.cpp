@@ -40,6 +40,7 @@ struct IkOutputs {
   std::vector<std::uint8_t> status;
   std::vector<float> orientation_error;  // orientation-aware jobs only
   std::uint64_t chunks = 0;
+  RepairProfile repairs;  // every chunk's (VulkanBackend::last_repair_profile)
 };
 
 IkOutputs run_all(Backend& backend, const JobPlan& plan) {
@@ -52,6 +53,9 @@ IkOutputs run_all(Backend& backend, const JobPlan& plan) {
     out.status.insert(out.status.end(), r.ik_status.begin(), r.ik_status.end());
     out.orientation_error.insert(out.orientation_error.end(), r.ik_orientation_error.begin(),
                                  r.ik_orientation_error.end());
+    if (const auto* vulkan = dynamic_cast<const VulkanBackend*>(&backend)) {
+      out.repairs += vulkan->last_repair_profile();
+    }
     ++out.chunks;
   }
   return out;
@@ -395,6 +399,45 @@ void check_same_bytes(const IkOutputs& a, const IkOutputs& b) {
   CHECK(same(a.orientation_error, b.orientation_error));
 }
 
+// What the repairs report (VulkanBackend::last_repair_profile) for a job run without repairs, with
+// them in one chunk, and in chunks: the same clips, anchors, splices, stretch frames and
+// iterations however the clips fall into chunks (each clip's repairs are its own), and counts that
+// fit together: every clip under repair solves an anchor, a converged anchor's two stretches
+// cover its clip and one frame more, a kept splice converges at least one more frame.
+void check_repair_profile(const JobPlan& plan, const IkOutputs& forward, const IkOutputs& one,
+                          const IkOutputs& many) {
+  const RepairProfile& r = one.repairs;
+  INFO("repairs: " << r.clips << " clips, " << r.rounds << " rounds, " << r.anchors << " anchors ("
+                   << r.anchors_converged << " converged), " << r.splices_kept << " splices kept, "
+                   << r.stretch_frames << " stretch frames, " << r.iterations << " iterations");
+  CHECK(forward.repairs.clips == 0);
+  CHECK(forward.repairs.rounds == 0);
+  CHECK(forward.repairs.iterations == 0);
+  CHECK(r.clips > 0);
+  CHECK(r.anchors >= r.clips);
+  CHECK(r.anchors_converged <= r.anchors);
+  CHECK(r.splices_kept > 0);
+  CHECK(r.splices_kept <= r.anchors_converged);
+  CHECK(r.rounds >= (r.anchors_converged > 0 ? 2u : 1u));
+  const RetargetPlan& rp = plan.retarget;
+  std::uint32_t shortest = UINT32_MAX, longest = 0;
+  for (std::uint64_t c = 0; c < rp.clip_count(); ++c) {
+    shortest = std::min(shortest, rp.clip_frames(c));
+    longest = std::max(longest, rp.clip_frames(c));
+  }
+  CHECK(r.stretch_frames >= r.anchors_converged * (shortest + 1));
+  CHECK(r.stretch_frames <= r.anchors_converged * (longest + 1));
+  CHECK(r.iterations > 0);
+  CHECK(r.gpu_seconds > 0.0);
+  CHECK(r.seconds >= r.gpu_seconds);
+  CHECK(many.repairs.clips == r.clips);
+  CHECK(many.repairs.anchors == r.anchors);
+  CHECK(many.repairs.anchors_converged == r.anchors_converged);
+  CHECK(many.repairs.splices_kept == r.splices_kept);
+  CHECK(many.repairs.stretch_frames == r.stretch_frames);
+  CHECK(many.repairs.iterations == r.iterations);
+}
+
 TEST_CASE(
     "GPU repairs write the same bytes in one chunk and in chunks of at most 1001 points and with "
     "device-local buffers",
@@ -436,6 +479,7 @@ TEST_CASE(
     CHECK(a.orientation_reported_wrong == 0);
     check_same_bytes(one, many);
     check_same_bytes(one, staged_out);
+    check_repair_profile(plan, forward, one, many);
   }
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }

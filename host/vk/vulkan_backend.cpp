@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <map>
@@ -640,6 +641,7 @@ struct VulkanBackend::Impl {
     }
     gpu_seconds.reset();
     ik_iterations = 0;
+    repair_profile = {};
     if (range.count == 0) return {};
     const std::uint64_t last = range.first + range.count - 1;
     const std::uint64_t base = plan.clip_first_point(range.first);
@@ -824,8 +826,10 @@ struct VulkanBackend::Impl {
         const ChunkResult solved = repairer->run(plan, range, {.hand = false});
         if (gpu_seconds && repairer->last_gpu_seconds()) {
           *gpu_seconds += *repairer->last_gpu_seconds();
+          repair_profile.gpu_seconds += *repairer->last_gpu_seconds();
         }
         ik_iterations += repairer->last_ik_iterations();
+        repair_profile.iterations += repairer->last_ik_iterations();
         const std::uint64_t at = first[begin + range.first];
         const std::uint64_t count = first[begin + range.first + range.count] - at;
         std::copy_n(solved.joints.begin(), count * dofs,
@@ -848,6 +852,7 @@ struct VulkanBackend::Impl {
   // written over the slot's mapped outputs.
   void repair_on_gpu(const JobPlan& job, ClipRange range, std::uint64_t base,
                      const ChunkResult& result) {
+    const auto started = std::chrono::steady_clock::now();
     const RetargetPlan& plan = job.retarget;
     const std::span<std::uint8_t> statuses = chunks->statuses[slot];
     const ChainModel& chain = job.ik->chain;
@@ -882,6 +887,7 @@ struct VulkanBackend::Impl {
       if (with_orientation) clip_orientations(plan, clip, c.orientations);
     }
     if (clips.empty()) return;
+    repair_profile.clips = clips.size();
 
     const double reach = chain_reach(chain);
     const std::vector<double> rest = rest_posture(chain);
@@ -906,13 +912,16 @@ struct VulkanBackend::Impl {
       round.swap(next);
       next.clear();
       const std::vector<std::uint64_t> first = solve_stretches(job, clips, round, postures, solves);
+      ++repair_profile.rounds;
       // An anchor is one frame solved forward; a repair's stretches are a pair, the backward one
       // first.
       for (std::size_t k = 0; k < round.size();) {
         ClipRepair& c = clips[round[k].clip];
         const std::size_t at = round[k].first;
         if (round[k].step > 0) {
+          ++repair_profile.anchors;
           if (solves[first[k]].status == IkStatus::Converged) {
+            ++repair_profile.anchors_converged;
             next.push_back({round[k].clip, at, -1, at + 1});
             next.push_back({round[k].clip, at, 1, c.solves.size() - at});
           } else {
@@ -930,6 +939,7 @@ struct VulkanBackend::Impl {
             return solves[i];
           };
         };
+        repair_profile.stretch_frames += round[k].count + round[k + 1].count;
         const FrameSolve& anchor = solves[first[k]];
         if (anchor.status == IkStatus::Converged &&
             repair::splice(chain, c.frame_time, rest, ClipStart::Rest, c.joints, c.solves, at,
@@ -937,6 +947,7 @@ struct VulkanBackend::Impl {
                            spliced, spliced_solves, from_stretch(k, true),
                            from_stretch(k + 1, false))) {
           c.changed = true;
+          ++repair_profile.splices_kept;
         }
         c.cursor.attempted();
         next_anchor(round[k].clip);
@@ -961,6 +972,8 @@ struct VulkanBackend::Impl {
       }
     }
     host_outputs().flush();  // before the device writes these buffers again
+    repair_profile.seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   }
 
   // Points every slot's descriptor sets at its buffers; needed only after upload() or reserve()
@@ -1118,6 +1131,7 @@ struct VulkanBackend::Impl {
   std::vector<std::uint32_t> ik_order;  // difficulty_order() of the chunk run last
   std::optional<double> gpu_seconds;
   std::uint64_t ik_iterations = 0;                 // last_ik_iterations
+  RepairProfile repair_profile;                    // last_repair_profile
   std::unique_ptr<VulkanBackend> repairer;         // solves repairs' stretches (repair_on_gpu)
   JobPlan stretch_job;                             // the repair round's (stretch_plan)
   std::optional<vkx::MemoryCharge> repair_memory;  // the repairer's part of the memory limit
@@ -1159,6 +1173,10 @@ std::optional<double> VulkanBackend::last_gpu_seconds() const {
 
 std::uint64_t VulkanBackend::last_ik_iterations() const {
   return impl_->ik_iterations;
+}
+
+const RepairProfile& VulkanBackend::last_repair_profile() const {
+  return impl_->repair_profile;
 }
 
 const DeviceInfo& VulkanBackend::device_info() const {

@@ -11,6 +11,37 @@
 
 namespace massreach {
 
+// What the repairs of the last run() did (repair_on_gpu; README "Repairs"), all zero without
+// them: the clips with a frame the forward pass missed, the rounds of GPU jobs, the anchors solved
+// from rest within the limits and how many converged, the splices kept, the frames the stretches
+// solved, and the kernel's iterations, GPU seconds and wall seconds (the host's parts included)
+// that the repairs took.
+struct RepairProfile {
+  std::uint64_t clips = 0;
+  std::uint64_t rounds = 0;
+  std::uint64_t anchors = 0;
+  std::uint64_t anchors_converged = 0;
+  std::uint64_t splices_kept = 0;
+  std::uint64_t stretch_frames = 0;
+  std::uint64_t iterations = 0;
+  double gpu_seconds = 0.0;
+  double seconds = 0.0;
+
+  // Adds up the repairs of several runs (a job's chunks).
+  RepairProfile& operator+=(const RepairProfile& other) {
+    clips += other.clips;
+    rounds += other.rounds;
+    anchors += other.anchors;
+    anchors_converged += other.anchors_converged;
+    splices_kept += other.splices_kept;
+    stretch_frames += other.stretch_frames;
+    iterations += other.iterations;
+    gpu_seconds += other.gpu_seconds;
+    seconds += other.seconds;
+    return *this;
+  }
+};
+
 class VulkanBackend final : public Backend {
  public:
   explicit VulkanBackend(const VulkanOptions& options);
@@ -27,6 +58,8 @@ class VulkanBackend final : public Backend {
   // The IK kernel's descent iterations in the last run(), every start's and its repairs' anchors'
   // and stretches' included (the reference's FrameSolve::iterations, summed, without repairs).
   std::uint64_t last_ik_iterations() const;
+  // The last run()'s repairs; their iterations and GPU seconds are also in the two above.
+  const RepairProfile& last_repair_profile() const;
   const DeviceInfo& device_info() const;
   bool validation_enabled() const;
   std::uint32_t work_group_size() const;
