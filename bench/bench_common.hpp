@@ -209,9 +209,12 @@ inline Timing time_job(Backend& backend, const JobPlan& plan, int repeats,
     cpu.push_back(cpu_sum);
   }
   const std::uint64_t frames = plan.retarget.point_count();
-  return {median(wall), median(gpu),
-          median(cpu),  frames > 0 ? double(iterations) / double(frames) : 0.0,
-          repairs,      wall.empty() ? 0.0 : wall.back()};
+  return {.wall = median(wall),
+          .gpu = median(gpu),
+          .cpu = median(cpu),
+          .kernel_iterations_per_frame = frames > 0 ? double(iterations) / double(frames) : 0.0,
+          .repairs = repairs,
+          .last_wall = wall.empty() ? 0.0 : wall.back()};
 }
 
 // Iterations per frame of the reference solver on `plan` (its first 300 clips): the CPU

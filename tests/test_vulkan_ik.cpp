@@ -400,12 +400,13 @@ void check_same_bytes(const IkOutputs& a, const IkOutputs& b) {
 }
 
 // What the repairs report (VulkanBackend::last_repair_profile) for a job run without repairs, with
-// them in one chunk, and in chunks: the same clips, anchors, splices, stretch frames and
-// iterations however the clips fall into chunks (each clip's repairs are its own), and counts that
-// fit together: every clip under repair solves an anchor, a converged anchor's two stretches
-// cover its clip and one frame more, a kept splice converges at least one more frame.
+// them in one chunk, and again in chunks or with device-local buffers: the same clips, anchors,
+// splices, stretch frames and iterations however the clips fall into chunks (each clip's repairs
+// are its own), and counts that fit together: every clip under repair solves an anchor, a
+// converged anchor's two stretches cover its clip and one frame more, and no more splices are kept
+// than anchors converged.
 void check_repair_profile(const JobPlan& plan, const IkOutputs& forward, const IkOutputs& one,
-                          const IkOutputs& many) {
+                          const std::vector<const IkOutputs*>& again, bool timestamps) {
   const RepairProfile& r = one.repairs;
   INFO("repairs: " << r.clips << " clips, " << r.rounds << " rounds, " << r.anchors << " anchors ("
                    << r.anchors_converged << " converged), " << r.splices_kept << " splices kept, "
@@ -428,14 +429,16 @@ void check_repair_profile(const JobPlan& plan, const IkOutputs& forward, const I
   CHECK(r.stretch_frames >= r.anchors_converged * (shortest + 1));
   CHECK(r.stretch_frames <= r.anchors_converged * (longest + 1));
   CHECK(r.iterations > 0);
-  CHECK(r.gpu_seconds > 0.0);
+  CHECK((r.gpu_seconds > 0.0 || !timestamps));
   CHECK(r.seconds >= r.gpu_seconds);
-  CHECK(many.repairs.clips == r.clips);
-  CHECK(many.repairs.anchors == r.anchors);
-  CHECK(many.repairs.anchors_converged == r.anchors_converged);
-  CHECK(many.repairs.splices_kept == r.splices_kept);
-  CHECK(many.repairs.stretch_frames == r.stretch_frames);
-  CHECK(many.repairs.iterations == r.iterations);
+  for (const IkOutputs* other : again) {
+    CHECK(other->repairs.clips == r.clips);
+    CHECK(other->repairs.anchors == r.anchors);
+    CHECK(other->repairs.anchors_converged == r.anchors_converged);
+    CHECK(other->repairs.splices_kept == r.splices_kept);
+    CHECK(other->repairs.stretch_frames == r.stretch_frames);
+    CHECK(other->repairs.iterations == r.iterations);
+  }
 }
 
 TEST_CASE(
@@ -479,7 +482,8 @@ TEST_CASE(
     CHECK(a.orientation_reported_wrong == 0);
     check_same_bytes(one, many);
     check_same_bytes(one, staged_out);
-    check_repair_profile(plan, forward, one, many);
+    check_repair_profile(plan, forward, one, {&many, &staged_out},
+                         whole.last_gpu_seconds().has_value());
   }
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
