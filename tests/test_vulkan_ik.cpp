@@ -198,6 +198,27 @@ void print_agreement(const std::string& job, const std::string& device, const Ag
             << a.gpu_statuses[3] << "\n";
 }
 
+// The rules every GPU-vs-reference comparison holds: no effectors apart where both converge,
+// every reported error (and orientation error) its joints', the joints inside the limits and the
+// velocity bound; and on friendly jobs (every frame solvable) no residual worse than the
+// reference's and 99.9% of the statuses the same, on hard ones --verify's rules (VerifyRules): 99%
+// of the frames not both converged within the epsilon, 99% of the statuses.
+enum class JobKind { Friendly, Hard };
+void check_agreement(const Agreement& a, JobKind kind) {
+  CHECK(a.positions_apart == 0);
+  CHECK(a.error_reported_wrong == 0);
+  CHECK(a.orientation_reported_wrong == 0);
+  if (kind == JobKind::Friendly) {
+    CHECK(a.residuals_worse == 0);
+    CHECK(a.status_rate() >= 0.999);
+  } else {
+    CHECK(a.residuals_worse * 100 <= a.residual_frames);
+    CHECK(a.status_rate() >= 0.99);
+  }
+  CHECK(a.outside_limits == 0);
+  CHECK(a.velocity_broken == 0);
+}
+
 }  // namespace
 
 TEST_CASE("GPU IK matches the CPU reference on 10^4 clips, within the limits, repeatably",
@@ -221,12 +242,7 @@ TEST_CASE("GPU IK matches the CPU reference on 10^4 clips, within the limits, re
 
   const Agreement a = compare_with_reference(plan, gpu);
   print_agreement("friendly job", backend.device_name(), a);
-  CHECK(a.positions_apart == 0);
-  CHECK(a.error_reported_wrong == 0);
-  CHECK(a.residuals_worse == 0);
-  CHECK(a.status_rate() >= 0.999);
-  CHECK(a.outside_limits == 0);
-  CHECK(a.velocity_broken == 0);
+  check_agreement(a, JobKind::Friendly);
 
   SECTION("a second run on the same device is bit-identical") {
     const IkOutputs again = run_all(backend, plan);
@@ -251,13 +267,7 @@ TEST_CASE("GPU IK against the CPU reference on hard jobs covers every status", "
   const auto check_against_reference = [&](const JobPlan& plan, const std::string& label) {
     const Agreement a = compare_with_reference(plan, run_all(backend, plan));
     print_agreement(label, backend.device_name(), a);
-    CHECK(a.positions_apart == 0);
-    CHECK(a.error_reported_wrong == 0);
-    // --verify's rules (VerifyRules): 99% of the frames not both converged within the epsilon.
-    CHECK(a.residuals_worse * 100 <= a.residual_frames);
-    CHECK(a.status_rate() >= 0.99);
-    CHECK(a.outside_limits == 0);
-    CHECK(a.velocity_broken == 0);
+    check_agreement(a, JobKind::Hard);
     for (std::size_t k = 0; k < 4; ++k) seen[k] += a.reference_statuses[k];
   };
   // The forward pass alone (repairs 0), every status at stake.
@@ -308,12 +318,7 @@ TEST_CASE("GPU IK on chains of 2 to 15 DOFs matches the CPU reference on a hard 
     REQUIRE(gpu.joints.size() == plan.retarget.point_count() * dofs);
     const Agreement a = compare_with_reference(plan, gpu);
     print_agreement(chain + ", object-shoulder", backend.device_name(), a);
-    CHECK(a.positions_apart == 0);
-    CHECK(a.error_reported_wrong == 0);
-    CHECK(a.residuals_worse * 100 <= a.residual_frames);
-    CHECK(a.status_rate() >= 0.99);
-    CHECK(a.outside_limits == 0);
-    CHECK(a.velocity_broken == 0);
+    check_agreement(a, JobKind::Hard);
   }
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
@@ -473,13 +478,7 @@ TEST_CASE(
     // Against the reference by --verify's rules, the repaired frames included.
     const Agreement a = compare_with_reference(plan, one);
     print_agreement("default repairs", whole.device_name(), a);
-    CHECK(a.positions_apart == 0);
-    CHECK(a.error_reported_wrong == 0);
-    CHECK(a.residuals_worse * 100 <= a.residual_frames);
-    CHECK(a.status_rate() >= 0.99);
-    CHECK(a.outside_limits == 0);
-    CHECK(a.velocity_broken == 0);
-    CHECK(a.orientation_reported_wrong == 0);
+    check_agreement(a, JobKind::Hard);
     check_same_bytes(one, many);
     check_same_bytes(one, staged_out);
     check_repair_profile(plan, forward, one, {&many, &staged_out},
@@ -662,12 +661,7 @@ TEST_CASE("GPU IK solves a clip too long for lavapipe's loop limit in one dispat
   const Agreement a = compare_with_reference(plan, gpu);
   print_agreement("one clip of " + std::to_string(rp.local_points.size()) + " frames",
                   backend.device_name(), a);
-  CHECK(a.positions_apart == 0);
-  CHECK(a.error_reported_wrong == 0);
-  CHECK(a.residuals_worse == 0);
-  CHECK(a.status_rate() >= 0.999);
-  CHECK(a.outside_limits == 0);
-  CHECK(a.velocity_broken == 0);
+  check_agreement(a, JobKind::Friendly);
   CHECK(vulkan_validation_messages() - validation_start == 0);
 }
 
@@ -782,12 +776,7 @@ TEST_CASE("GPU IK with an elbow hint matches the CPU reference and follows the h
     const Agreement a = compare_with_reference(plan, gpu);
     print_agreement("friendly job, --elbow " + hint.text, backend.device_name(), a);
     INFO(hint.text);
-    CHECK(a.positions_apart == 0);
-    CHECK(a.error_reported_wrong == 0);
-    CHECK(a.residuals_worse == 0);
-    CHECK(a.status_rate() >= 0.999);
-    CHECK(a.outside_limits == 0);
-    CHECK(a.velocity_broken == 0);
+    check_agreement(a, JobKind::Friendly);
 
     // The GPU's own elbow, against its unhinted solve, moves the asked way.
     const std::uint32_t elbow = plan.ik->settings.elbow.dof;
@@ -814,12 +803,7 @@ TEST_CASE("GPU IK with an elbow hint matches the CPU reference and follows the h
     plan.ik->settings.elbow = make_elbow_hint(plan.ik->chain, "out");
     const Agreement a = compare_with_reference(plan, run_all(backend, plan));
     print_agreement("object-hand, 30 objects within 0.6 m, --elbow out", backend.device_name(), a);
-    CHECK(a.positions_apart == 0);
-    CHECK(a.error_reported_wrong == 0);
-    CHECK(a.residuals_worse * 100 <= a.residual_frames);
-    CHECK(a.status_rate() >= 0.99);
-    CHECK(a.outside_limits == 0);
-    CHECK(a.velocity_broken == 0);
+    check_agreement(a, JobKind::Hard);
     CHECK(a.reference_statuses[std::size_t(IkStatus::LimitBound)] > 0);
   }
   CHECK(vulkan_validation_messages() - validation_start == 0);
@@ -848,13 +832,7 @@ TEST_CASE(
     print_agreement(i == 0 ? "orientation, friendly" : "orientation, object-shoulder within 0.6 m",
                     backend.device_name(), a);
     CHECK(a.both_converged > a.frames / (i == 0 ? 4 : 20));
-    CHECK(a.positions_apart == 0);
-    CHECK(a.error_reported_wrong == 0);
-    CHECK(a.residuals_worse * 100 <= a.residual_frames);
-    CHECK(a.status_rate() >= 0.99);
-    CHECK(a.orientation_reported_wrong == 0);
-    CHECK(a.outside_limits == 0);
-    CHECK(a.velocity_broken == 0);
+    check_agreement(a, JobKind::Hard);
     for (std::size_t k = 0; k < 4; ++k) seen[k] += a.reference_statuses[k];
   }
   for (const std::uint64_t count : seen) CHECK(count > 0);
