@@ -50,6 +50,7 @@ rejects "--frames: 500: the built-in reaches have at most" "$bench/bench_mass_jo
 "$bench/bench_peers" --clips 30 --repeats 1 >"$work/peers.json"
 "$bench/bench_peers" --clips 30 --repeats 1 --jobs hard --ik-repairs 0 >"$work/no-repairs.json"
 "$bench/bench_retarget" --min-points 10000 --max-points 100000 --repeats 1 >"$work/retarget.json"
+"$bench/bench_ik" --clips 60 --repeats 1 --backends vulkan >"$work/ik.json"
 "$python" "$here/scripts/bench_tables.py" --peers "$work/peers.json" \
   --retarget "$work/retarget.json" --no-repairs "$work/no-repairs.json" --clips 30 >"$work/tables.md"
 "$python" "$here/scripts/plot_bench.py" --peers "$work/peers.json" \
@@ -64,6 +65,7 @@ work = sys.argv[1]
 peers = json.load(open(f"{work}/peers.json"))
 no_repairs = json.load(open(f"{work}/no-repairs.json"))
 decode = json.load(open(f"{work}/retarget.json"))
+ik = json.load(open(f"{work}/ik.json"))
 tables = open(f"{work}/tables.md").read()
 failures = []
 
@@ -171,11 +173,30 @@ for job in ("friendly", "hard"):
 decode_rows = [l for l in tables.split("decode, ")[1].splitlines() if l.startswith("| 10^")]
 check(len(decode_rows) == len(decode["sizes"]), "the decode table has a row per batch size")
 
+# bench_ik's repairs (VulkanBackend::last_repair_profile): reported on the hard job, whose clips
+# miss frames, and a part of its kernel iterations and wall time.
+hard = ik["jobs"]["hard"]
+vk = hard["results"]["vulkan"]
+r = vk.get("repairs")
+check(r is not None, "bench_ik's hard job reports no repairs")
+if r is not None:
+    check(r["anchors"] >= r["clips"] > 0, f"hard repairs: {r['anchors']} anchors, {r['clips']} clips")
+    check(r["splices_kept"] <= r["anchors_converged"] <= r["anchors"],
+          f"hard repairs: {r['splices_kept']} kept of {r['anchors_converged']} converged anchors")
+    check(close(r["fraction_of_kernel_iterations"],
+                r["iterations"] / (vk["kernel_iterations_per_frame"] * hard["frames"]), 1e-9),
+          "hard repairs: fraction_of_kernel_iterations is not the quotient of the iterations")
+    for key in ("fraction_of_kernel_iterations", "fraction_of_wall"):
+        check(0.0 < r[key] < 1.0, f"hard repairs: {key} = {r[key]}")
+    check(0.0 < r["gpu_seconds"] <= r["seconds"], f"hard repairs: {r['gpu_seconds']} s on the GPU "
+          f"of {r['seconds']} s")
+
 png = open(f"{work}/bench.png", "rb").read(8)
 check(png == b"\x89PNG\r\n\x1a\n", "plot_bench.py wrote no PNG")
 if failures:
     print("FAIL:\n  " + "\n  ".join(failures))
     print(tables)
     sys.exit(1)
-print(f"benchmarks: options checked, {rows_seen} table rows match their JSON, plot written")
+print(f"benchmarks: options checked, {rows_seen} table rows match their JSON, bench_ik's repairs "
+      "add up, plot written")
 PY
