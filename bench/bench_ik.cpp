@@ -4,9 +4,10 @@
 // CPU reference's iterations per frame and the lane efficiency they imply on a SIMT device, and
 // the limits (bench_common.hpp): the FP32 peak and, for the position-only jobs, the achieved
 // GFLOP/s by the kernel's FLOP count at the iterations per frame the IK kernel counted (Vulkan:
-// kernel_iterations_per_frame) or the reference's (the CPU backends). With repairs, Vulkan's
-// results carry what its repairs did in the last pass and their share of the kernel's iterations
-// and of the wall time ("repairs": VulkanBackend::last_repair_profile, every chunk's).
+// kernel_iterations_per_frame) or the reference's (the CPU backends). Where the repairs ran (a
+// clip missed a frame), Vulkan's results carry what they did in the last pass and their share of
+// the kernel's iterations and of the wall time ("repairs": VulkanBackend::last_repair_profile,
+// every chunk's).
 //
 //   bench_ik [--clips N] [--repeats R] [--backends a,b,...] [--ik-repairs N]
 //
