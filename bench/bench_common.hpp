@@ -217,6 +217,26 @@ inline Timing time_job(Backend& backend, const JobPlan& plan, int repeats,
           .last_wall = wall.empty() ? 0.0 : wall.back()};
 }
 
+// What the last pass's repairs did (Timing::repairs) as the benchmarks write it, with their share
+// of the kernel's iterations and of that pass's wall time; null where no clip missed a frame.
+inline nlohmann::json repairs_json(const Timing& t, std::uint64_t frames) {
+  if (t.repairs.clips == 0) return nullptr;
+  const RepairProfile& r = t.repairs;
+  const double all_iterations = t.kernel_iterations_per_frame * double(frames);
+  return {{"clips", r.clips},
+          {"rounds", r.rounds},
+          {"anchors", r.anchors},
+          {"anchors_converged", r.anchors_converged},
+          {"splices_kept", r.splices_kept},
+          {"stretch_frames", r.stretch_frames},
+          {"iterations", r.iterations},
+          {"fraction_of_kernel_iterations",
+           all_iterations > 0.0 ? double(r.iterations) / all_iterations : 0.0},
+          {"seconds", r.seconds},
+          {"gpu_seconds", r.gpu_seconds},
+          {"fraction_of_wall", t.last_wall > 0.0 ? r.seconds / t.last_wall : 0.0}};
+}
+
 // Iterations per frame of the reference solver on `plan` (its first 300 clips): the CPU
 // reference's FLOP rate is estimated with this count (the Vulkan kernel's with its own,
 // Timing::kernel_iterations_per_frame).

@@ -157,22 +157,9 @@ void run_job_bench(const std::string& name, const std::string& description, cons
       job["results"][e.name]["gpu_seconds"] = t.gpu;
       job["results"][e.name]["gpu_frame_solves_per_s"] = frames / t.gpu;
     }
-    if (t.repairs.clips > 0) {
-      const RepairProfile& r = t.repairs;
-      const double all_iterations = t.kernel_iterations_per_frame * frames;
-      job["results"][e.name]["repairs"] = {
-          {"clips", r.clips},
-          {"rounds", r.rounds},
-          {"anchors", r.anchors},
-          {"anchors_converged", r.anchors_converged},
-          {"splices_kept", r.splices_kept},
-          {"stretch_frames", r.stretch_frames},
-          {"iterations", r.iterations},
-          {"fraction_of_kernel_iterations",
-           all_iterations > 0.0 ? double(r.iterations) / all_iterations : 0.0},
-          {"seconds", r.seconds},
-          {"gpu_seconds", r.gpu_seconds},
-          {"fraction_of_wall", t.last_wall > 0.0 ? r.seconds / t.last_wall : 0.0}};
+    if (nlohmann::json repairs = bench::repairs_json(t, plan.retarget.point_count());
+        !repairs.is_null()) {
+      job["results"][e.name]["repairs"] = std::move(repairs);
     }
   }
   for (const bench::NamedBackend& e : backends) {

@@ -28,7 +28,8 @@
 // solver's joint values (float for Vulkan). "Reachable" frames have the target within the chain's
 // aim radius (0.9999 x reach from the first joint, as IkStatus defines it); "limits-reachable"
 // ones a posture inside the joint limits puts within 1 mm (limits_reachable). A frame converged
-// when the solver says so: massreach's IkStatus::Converged, KDL's E_NOERROR.
+// when the solver says so: massreach's IkStatus::Converged, KDL's E_NOERROR. Where the repairs ran,
+// Vulkan's row carries `repairs` (bench::repairs_json), as in bench_ik.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -326,6 +327,7 @@ struct SolverRun {
   double seconds = 0.0;
   double cpu_seconds = 0.0;  // the whole process, all threads (bench::process_cpu_seconds)
   double kernel_iterations_per_frame = 0.0;  // Vulkan's IK kernel's own (bench::Timing)
+  nlohmann::json repairs;                    // Vulkan's (bench::repairs_json), null elsewhere
   FrameResults results;
 };
 
@@ -345,6 +347,7 @@ SolverRun run_massreach(Backend& backend, const JobPlan& plan, const Targets& t,
   run.seconds = timing.wall;
   run.cpu_seconds = timing.cpu;
   run.kernel_iterations_per_frame = timing.kernel_iterations_per_frame;
+  run.repairs = bench::repairs_json(timing, plan.retarget.point_count());
   return run;
 }
 
@@ -457,6 +460,7 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
   for (const bench::NamedBackend& e : backends) {
     SolverRun run = run_massreach(*e.backend, plan, targets, repeats);
     const double kernel_iterations = run.kernel_iterations_per_frame;
+    nlohmann::json repairs = std::move(run.repairs);
     record(e.name, std::move(run));
     // The FLOP count is massreach's kernel's.
     nlohmann::json& solver = row["solvers"][e.name];
@@ -464,6 +468,7 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
                                   solver["frame_solves_per_cpu_s"].get<double>(), kernel_iterations,
                                   iterations, plan.ik->chain));
     if (kernel_iterations > 0.0) solver["kernel_iterations_per_frame"] = kernel_iterations;
+    if (!repairs.is_null()) solver["repairs"] = std::move(repairs);
   }
   record("kdl-lma-1-thread", run_kdl(KdlSolver::Lma, plan, targets, 1));
   record("kdl-lma-all-threads", run_kdl(KdlSolver::Lma, plan, targets, threads));

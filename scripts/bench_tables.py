@@ -112,7 +112,10 @@ def goals(jobs, no_repairs, decode):
                    f"({100 * v['cpu_time_fraction_of_core_fp32_peak']:.1f}% of a core); "
                    f"reachable within 1 mm {percent(v['reachable_fraction_within_1mm'])}, "
                    f"limits-reachable {percent(v['limits_reachable_fraction_within_1mm'])}; "
-                   f"{v['flops_per_frame']:.0f} FLOPs a frame")
+                   f"{v['flops_per_frame']:.0f} FLOPs a frame"
+                   + (f"; repairs {100 * v['repairs']['fraction_of_wall']:.0f}% of the wall time, "
+                      f"{100 * v['repairs']['fraction_of_kernel_iterations']:.0f}% of the kernel's "
+                      "iterations" if "repairs" in v else ""))
     largest = decode["sizes"][-1]
     v, c = largest["vulkan"], largest["cpu-all-threads"]
     out.append(f"decode at {largest['points']} points: {100 * v['fraction_of_memcpy']:.0f}% of "

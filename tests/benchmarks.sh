@@ -8,6 +8,8 @@
 #  - massreach's and NR_JL's joints stay inside the limits; the limits-reachable frames lie within
 #    reach and hold every frame massreach put within 1 mm, and the search finds the sampled frames
 #    known to be within the limits;
+#  - bench_ik's and bench_peers' hard jobs report repairs that add up, and the --ik-repairs 0 run
+#    none;
 #  - scripts/bench_tables.py prints the JSON's own figures in its tables and goal lines;
 #  - scripts/plot_bench.py writes a PNG.
 #
@@ -173,23 +175,37 @@ for job in ("friendly", "hard"):
 decode_rows = [l for l in tables.split("decode, ")[1].splitlines() if l.startswith("| 10^")]
 check(len(decode_rows) == len(decode["sizes"]), "the decode table has a row per batch size")
 
-# bench_ik's repairs (VulkanBackend::last_repair_profile): reported on the hard job, whose clips
-# miss frames, and a part of its kernel iterations and wall time.
-hard = ik["jobs"]["hard"]
-vk = hard["results"]["vulkan"]
-r = vk.get("repairs")
-check(r is not None, "bench_ik's hard job reports no repairs")
-if r is not None:
-    check(r["anchors"] >= r["clips"] > 0, f"hard repairs: {r['anchors']} anchors, {r['clips']} clips")
+# The repairs (VulkanBackend::last_repair_profile, bench::repairs_json): reported on the hard job,
+# whose clips miss frames, by bench_ik and bench_peers, as a part of its kernel iterations and wall
+# time; absent where the repairs are off.
+def check_repairs(at, vk, frames):
+    r = vk.get("repairs")
+    check(r is not None, f"{at}: no repairs reported")
+    if r is None:
+        return
+    check(r["anchors"] >= r["clips"] > 0, f"{at}: {r['anchors']} anchors, {r['clips']} clips")
     check(r["splices_kept"] <= r["anchors_converged"] <= r["anchors"],
-          f"hard repairs: {r['splices_kept']} kept of {r['anchors_converged']} converged anchors")
+          f"{at}: {r['splices_kept']} kept of {r['anchors_converged']} converged anchors")
     check(close(r["fraction_of_kernel_iterations"],
-                r["iterations"] / (vk["kernel_iterations_per_frame"] * hard["frames"]), 1e-9),
-          "hard repairs: fraction_of_kernel_iterations is not the quotient of the iterations")
+                r["iterations"] / (vk["kernel_iterations_per_frame"] * frames), 1e-9),
+          f"{at}: fraction_of_kernel_iterations is not the quotient of the iterations")
     for key in ("fraction_of_kernel_iterations", "fraction_of_wall"):
-        check(0.0 < r[key] < 1.0, f"hard repairs: {key} = {r[key]}")
-    check(0.0 < r["gpu_seconds"] <= r["seconds"], f"hard repairs: {r['gpu_seconds']} s on the GPU "
-          f"of {r['seconds']} s")
+        check(0.0 < r[key] < 1.0, f"{at}: {key} = {r[key]}")
+    check(0.0 < r["gpu_seconds"] <= r["seconds"],
+          f"{at}: {r['gpu_seconds']} s on the GPU of {r['seconds']} s")
+
+
+hard = ik["jobs"]["hard"]
+check_repairs("bench_ik hard", hard["results"]["vulkan"], hard["frames"])
+peers_hard = peers["jobs"]["hard"]["sizes"][0]
+check_repairs("bench_peers hard", peers_hard["solvers"]["vulkan"], peers_hard["frames"])
+check("repairs" not in no_repairs["jobs"]["hard"]["sizes"][0]["solvers"]["vulkan"],
+      "bench_peers --ik-repairs 0 reports repairs")
+# The hard goal line shows the repairs' share of the wall time (whole percent).
+found = re.search(r"^hard: .*; repairs ([0-9]+)% of the wall time", tables, re.M)
+share = peers_hard["solvers"]["vulkan"].get("repairs", {}).get("fraction_of_wall")
+check(found is not None and share is not None and abs(int(found.group(1)) - 100 * share) <= 0.51,
+      "the hard goal line does not show the repairs' share of the wall time")
 
 png = open(f"{work}/bench.png", "rb").read(8)
 check(png == b"\x89PNG\r\n\x1a\n", "plot_bench.py wrote no PNG")
@@ -197,6 +213,6 @@ if failures:
     print("FAIL:\n  " + "\n  ".join(failures))
     print(tables)
     sys.exit(1)
-print(f"benchmarks: options checked, {rows_seen} table rows match their JSON, bench_ik's repairs "
-      "add up, plot written")
+print(f"benchmarks: options checked, {rows_seen} table rows match their JSON, the repairs add up, "
+      "plot written")
 PY
