@@ -300,7 +300,7 @@ void solve_queue() {
   vec3 aim = vec3(0.0);
   bool beyond = false;
   bool retry = false;
-  uint starts = 2u + IK_SEED_STARTS;  // the frame's: with repairs, 2 within the velocity bound
+  uint starts = 2u;  // the frame's (set at its setup): with repairs, 2 within the velocity bound
   mat3 goal_rotation = mat3(1.0);
   float lower[DOFS];
   float upper[DOFS];
@@ -435,7 +435,7 @@ void solve_queue() {
                                                               IK_RETRY_TRAVEL * ik_chain.reach);
             starts = f > 0u && lane.c.frame_time > 0.0 && push.bounded_seeds == 0u
                          ? 2u
-                         : 2u + IK_SEED_STARTS;
+                         : 2u + (ORIENTED ? IK_SEED_STARTS : IK_POSITION_SEED_STARTS);
             start = 0u;
             best_err = 0.0;
             best_converged = false;

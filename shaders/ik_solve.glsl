@@ -63,6 +63,7 @@ const float IK_MIN_PROGRESS = 0.01;
 // As in massreach/ik.hpp.
 const float IK_STATIONARITY = 3e-3;
 const uint IK_SEED_STARTS = 4u;
+const uint IK_POSITION_SEED_STARTS = 3u;
 const uint IK_RESTART_BUDGET = 2048u;
 const float IK_TIE_RELATIVE = 1e-3;
 const float IK_RETRY_TRAVEL = 0.05;

@@ -15,6 +15,7 @@
 #include <catch2/catch.hpp>
 #include <glm/geometric.hpp>
 #include <glm/gtc/matrix_transform.hpp>
+#include <glm/gtc/quaternion.hpp>
 
 #include "cpu/ik_solver.hpp"
 #include "cpu/repair.hpp"
@@ -516,6 +517,51 @@ TEST_CASE("the rest start is not run again from where the warm start began", "[c
   CHECK(from_elsewhere[1] == posture(rest));
   CHECK(std::equal(from_elsewhere.begin() + 2, from_elsewhere.end(), from_rest.begin() + 1));
   CHECK(budget == full - (1 + kIkSeedStarts) * settings.max_iterations);
+}
+
+TEST_CASE(
+    "a frame within the limits alone restarts from 3 seeds position-only and 4 with orientation",
+    "[cpu][ik]") {
+  // Targets within reach that no start reaches inside the limits (the arm's shoulder flexion and
+  // abduction bounds keep it from reaching up and back): every start runs, and each restart
+  // is charged max_iterations, so the clip's budget tells how many ran. The rest start is charged
+  // as run on a first frame (it repeats the warm start), the seeds after it.
+  const ChainModel chain = human_arm();
+  const glm::dmat4 base = arm_base();
+  const IkSettings settings;
+  const double reach = chain_reach(chain);
+  const glm::dvec3 pivot = glm::dvec3(base * glm::dvec4(chain.dofs[0].offset, 1.0));
+  IkWorkspace ws;
+  std::size_t blocked = 0;
+  for (int i = 0; i < 64; ++i) {
+    const double azimuth = 0.1 * i, elevation = -1.2 + 0.04 * i;
+    const glm::dvec3 direction(std::cos(elevation) * std::sin(azimuth), std::sin(elevation),
+                               std::cos(elevation) * std::cos(azimuth));
+    const glm::dvec3 target = pivot + 0.6 * reach * glm::dvec3(base * glm::dvec4(direction, 0.0));
+    std::vector<double> q = rest_posture(chain);
+    detail::ClipState position_clip;
+    const FrameSolve position =
+        detail::solve<double>(chain, settings, base, target, std::span(q), 0.0, position_clip,
+                              ws.columns.data(), ws.joints.data());
+    if (position.status != IkStatus::LimitBound) continue;
+    ++blocked;
+    CHECK(position_clip.budget ==
+          kIkRestartBudget - (1 + kIkPositionSeedStarts) * settings.max_iterations);
+    // The same frame with an orientation to meet too (the rest posture's, turned half a turn about
+    // the arm's length): still out of the limits' reach, and every start runs.
+    IkSettings oriented = settings;
+    oriented.orientation_weight = 0.3;
+    const glm::dquat turned = glm::angleAxis(3.0, glm::dvec3(0.0, 1.0, 0.0));
+    q = rest_posture(chain);
+    detail::ClipState pose_clip;
+    const FrameSolve pose =
+        detail::solve<double>(chain, oriented, base, target, std::span(q), 0.0, pose_clip,
+                              ws.columns.data(), ws.joints.data(), &turned, ws.axes.data());
+    REQUIRE(pose.status != IkStatus::Converged);
+    CHECK(pose_clip.budget == kIkRestartBudget - (1 + kIkSeedStarts) * settings.max_iterations);
+  }
+  std::printf("limit-bound targets among 64 at 0.6 reach: %zu\n", blocked);
+  CHECK(blocked >= 4);
 }
 
 namespace {

@@ -9,14 +9,15 @@
 //   q     = clamp(q, lower, upper); the box = the limits, narrowed after a clip's first frame to
 //           q +- max_velocity step_time (the velocity bound); anchor = q.
 //   starts, in order: q, rest (charged but not run where it is q), kIkSeedStarts fixed postures
-//   (seed_start), each clamped into the box; each runs `descend` (below) until the aim is within
-//   tolerance; the posture with the smallest error is kept (the earliest on ties within
-//   kIkTieRelative). Restarts only within the aim radius, only while the clip's restart budget
-//   (kIkRestartBudget iterations, each restart charged max_iterations) lasts, and not while the
-//   target is within kIkRetryTravel reach of the last target whose restarts all failed
-//   (ClipState). With repairs (settings.repairs > 0) a frame within the velocity bound
-//   (step_time > 0) restarts from the rest posture alone: its box is a few degrees wide, where the
-//   seeds found little that the repairs, which search within the limits alone, do not.
+//   (seed_start; kIkPositionSeedStarts of them position-only), each clamped into the box; each
+//   runs `descend` (below) until the aim is within tolerance; the posture with the smallest error
+//   is kept (the earliest on ties within kIkTieRelative). Restarts only within the aim radius,
+//   only while the clip's restart budget (kIkRestartBudget iterations, each restart charged
+//   max_iterations) lasts, and not while the target is within kIkRetryTravel reach of the last
+//   target whose restarts all failed (ClipState). With repairs (settings.repairs > 0) a frame
+//   within the velocity bound (step_time > 0) restarts from the rest posture alone: its box is a
+//   few degrees wide, where the seeds found little that the repairs, which search within the
+//   limits alone, do not.
 //   descend: one FK + Jacobian; err = |aim - effector|.
 //   while err > tolerance and iterations < max_iterations, and, in a restart, not stagnant
 //   (every kProgressWindow iterations: err fell by at least kMinProgress of itself since the
@@ -727,7 +728,9 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
   bool held = false;
   // Beyond the aim radius the status is settled, and the warm start stretches the arm.
   const bool retry = !beyond && clip.allows(target, double(reach));
-  const std::uint32_t starts = step_time > T(0) && settings.repairs > 0 ? 2 : 2 + kIkSeedStarts;
+  const std::uint32_t starts = step_time > T(0) && settings.repairs > 0 ? 2
+                               : oriented                               ? 2 + kIkSeedStarts
+                                                                        : 2 + kIkPositionSeedStarts;
   FrameSolve result;
   if (!oriented) {
     PositionDescent<T> descent{chain, settings, aim,     box,    anchor,

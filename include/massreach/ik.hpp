@@ -184,11 +184,11 @@ void position_jacobian(const ChainModel& chain, const glm::dmat4& base, std::spa
 // Solves one frame: q holds the warm start on entry and the solution on return, within the box.
 // step_time > 0: seconds since the arm held q, so each DOF stays within max_velocity x step_time
 // of it (solve_clip's frames after the first); 0: the joint limits only. Starts from q, and when
-// that does not reach the aim, again from the rest posture and kIkSeedStarts fixed postures, all
-// clamped into the box (a restart ends early once it stops making progress), keeping the posture
-// with the smallest error; with repairs (settings.repairs > 0) and step_time > 0, from the rest
-// posture alone (IkSettings::repairs). `base` must be rigid (rotation and translation): the solve
-// runs in the base frame.
+// that does not reach the aim, again from the rest posture and kIkSeedStarts fixed postures
+// (kIkPositionSeedStarts position-only), all clamped into the box (a restart ends early once it
+// stops making progress), keeping the posture with the smallest error; with repairs
+// (settings.repairs > 0) and step_time > 0, from the rest posture alone (IkSettings::repairs).
+// `base` must be rigid (rotation and translation): the solve runs in the base frame.
 FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, const glm::dmat4& base,
                        const glm::dvec3& target, std::span<double> q, IkWorkspace& ws,
                        double step_time = 0.0);
@@ -202,8 +202,11 @@ FrameSolve solve_frame(const ChainModel& chain, const IkSettings& settings, cons
 // position-only descent ends (README, "The virtual human and IK": 3e-3 took 7% of a hard job's
 // iterations off 1e-3's; 1e-2 ends descents short of a straight arm's full stretch).
 inline constexpr double kIkStationarity = 3e-3;
-// The fixed postures a frame is retried from after its warm start and the rest posture.
+// The fixed postures a frame is retried from after its warm start and the rest posture: the
+// orientation-aware solve's, and the position-only solve's, which rarely converges from the
+// fourth (README, "The virtual human and IK").
 inline constexpr std::uint32_t kIkSeedStarts = 4;
+inline constexpr std::uint32_t kIkPositionSeedStarts = 3;
 // Iterations one clip's restarts may take in all (solve_clip; solve_frame alone has no cap):
 // bounded work per clip, as on the GPU, where lavapipe ends every loop of an invocation after
 // 65535 iterations in all. Each restart is charged max_iterations, whatever it took, so the
