@@ -7,8 +7,9 @@
 Prints, as Markdown: bench_peers' friendly and hard jobs at --clips clips (the hard table with the
 --no-repairs run's massreach rows beside the default's), the decode table of bench_retarget, and
 the issue-12 goal figures (ratios to KDL LMA on one thread, to the CPU reference on all threads,
-fractions of the FP32 peak and of memcpy). Every figure is read from the JSON, none computed from
-another run.
+fractions of the FP32 peak and of memcpy, and the repairs' share of the hard job's wall time and
+kernel iterations where Vulkan's row reports them). Every figure is read from the JSON, none
+computed from another run.
 """
 import argparse
 import json
