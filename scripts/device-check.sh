@@ -84,6 +84,10 @@ say "kernel $(uname -r), $(nproc) cores, $(ldd --version 2>&1 | head -1)"
 
 for f in "$pack"/debs/*.deb; do dpkg-deb -x "$f" "$work/root"; done
 export LD_LIBRARY_PATH="$work/root/usr/lib/x86_64-linux-gnu${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+# The driver's manifest names its library (libGLX_nvidia.so.0) for the loader to find by name.
+for d in /usr/local/nvidia/lib64 /usr/local/nvidia/lib; do
+  [[ -d "$d" && ":$LD_LIBRARY_PATH:" != *":$d:"* ]] && LD_LIBRARY_PATH="$LD_LIBRARY_PATH:$d"
+done
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-$work/xdg}
 mkdir -p "$XDG_RUNTIME_DIR"
 if ! ls /usr/share/vulkan/icd.d/*nvidia* /etc/vulkan/icd.d/*nvidia* >/dev/null 2>&1; then
@@ -101,6 +105,9 @@ say "== devices"
 if ! step devices 60 "$pack/massreach" devices; then
   say "massreach devices failed: the driver exposes no usable Vulkan device here"
   tail -5 "$work/logs/devices.err" | tee -a "$summary"
+  # What the loader tried, for the note (in the tarball).
+  VK_LOADER_DEBUG=all timeout 60 "$pack/massreach" devices >"$work/logs/loader-debug" 2>&1
+  ls -lR /usr/local/nvidia /usr/share/vulkan /etc/vulkan >"$work/logs/vulkan-files" 2>&1
   finish
 fi
 tee -a "$summary" <"$work/logs/devices"
