@@ -455,12 +455,12 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
                             {"frame_solves_per_s", rate},
                             {"cpu_seconds", run.cpu_seconds},
                             {"frame_solves_per_cpu_s", double(frames) / run.cpu_seconds}};
+    if (!run.repairs.is_null()) row["solvers"][name]["repairs"] = std::move(run.repairs);
     results.emplace_back(name, std::move(run.results));
   };
   for (const bench::NamedBackend& e : backends) {
     SolverRun run = run_massreach(*e.backend, plan, targets, repeats);
     const double kernel_iterations = run.kernel_iterations_per_frame;
-    nlohmann::json repairs = std::move(run.repairs);
     record(e.name, std::move(run));
     // The FLOP count is massreach's kernel's.
     nlohmann::json& solver = row["solvers"][e.name];
@@ -468,7 +468,6 @@ nlohmann::json run_job(const JobPlan& plan, const std::vector<bench::NamedBacken
                                   solver["frame_solves_per_cpu_s"].get<double>(), kernel_iterations,
                                   iterations, plan.ik->chain));
     if (kernel_iterations > 0.0) solver["kernel_iterations_per_frame"] = kernel_iterations;
-    if (!repairs.is_null()) solver["repairs"] = std::move(repairs);
   }
   record("kdl-lma-1-thread", run_kdl(KdlSolver::Lma, plan, targets, 1));
   record("kdl-lma-all-threads", run_kdl(KdlSolver::Lma, plan, targets, threads));

@@ -522,13 +522,17 @@ TEST_CASE("the rest start is not run again from where the warm start began", "[c
 TEST_CASE(
     "a frame within the limits alone restarts from 3 seeds position-only and 4 with orientation",
     "[cpu][ik]") {
-  // Targets within reach that no start reaches inside the limits (the arm's shoulder flexion and
-  // abduction bounds keep it from reaching up and back): every start runs, and each restart
-  // is charged max_iterations, so the clip's budget tells how many ran. The rest start is charged
-  // as run on a first frame (it repeats the warm start), the seeds after it.
+  // Targets within reach, on a spiral at 0.6 reach, whose position-only solve ends limit-bound: no
+  // start reaches them inside the limits, so every start runs, and each restart is charged
+  // max_iterations: the clip's budget tells how many ran. The rest start is charged as run on a
+  // first frame (it repeats the warm start), the seeds after it.
   const ChainModel chain = human_arm();
   const glm::dmat4 base = arm_base();
   const IkSettings settings;
+  IkSettings oriented = settings;
+  oriented.orientation_weight = 0.3;
+  // A world orientation to meet too: 3 rad about +Y.
+  const glm::dquat turned = glm::angleAxis(3.0, glm::dvec3(0.0, 1.0, 0.0));
   const double reach = chain_reach(chain);
   const glm::dvec3 pivot = glm::dvec3(base * glm::dvec4(chain.dofs[0].offset, 1.0));
   IkWorkspace ws;
@@ -547,11 +551,8 @@ TEST_CASE(
     ++blocked;
     CHECK(position_clip.budget ==
           kIkRestartBudget - (1 + kIkPositionSeedStarts) * settings.max_iterations);
-    // The same frame with an orientation to meet too (the rest posture's, turned half a turn about
-    // the arm's length): still out of the limits' reach, and every start runs.
-    IkSettings oriented = settings;
-    oriented.orientation_weight = 0.3;
-    const glm::dquat turned = glm::angleAxis(3.0, glm::dvec3(0.0, 1.0, 0.0));
+    // The same frame orientation-aware: its position is still out of the limits' reach, so it
+    // does not converge either, and every start runs.
     q = rest_posture(chain);
     detail::ClipState pose_clip;
     const FrameSolve pose =

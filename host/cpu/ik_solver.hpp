@@ -728,9 +728,9 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
   bool held = false;
   // Beyond the aim radius the status is settled, and the warm start stretches the arm.
   const bool retry = !beyond && clip.allows(target, double(reach));
-  const std::uint32_t starts = step_time > T(0) && settings.repairs > 0 ? 2
-                               : oriented                               ? 2 + kIkSeedStarts
-                                                                        : 2 + kIkPositionSeedStarts;
+  const std::uint32_t starts = step_time > T(0) && settings.repairs > 0
+                                   ? 2
+                                   : 2 + (oriented ? kIkSeedStarts : kIkPositionSeedStarts);
   FrameSolve result;
   if (!oriented) {
     PositionDescent<T> descent{chain, settings, aim,     box,    anchor,
