@@ -227,6 +227,7 @@ inline nlohmann::json repairs_json(const Timing& t, std::uint64_t frames) {
           {"rounds", r.rounds},
           {"anchors", r.anchors},
           {"anchors_converged", r.anchors_converged},
+          {"anchors_ruled_out", r.anchors_ruled_out},
           {"splices_kept", r.splices_kept},
           {"stretch_frames", r.stretch_frames},
           {"iterations", r.iterations},

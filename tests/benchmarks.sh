@@ -183,7 +183,11 @@ def check_repairs(at, vk, frames):
     check(r is not None, f"{at}: no repairs reported")
     if r is None:
         return
-    check(r["anchors"] >= r["clips"] > 0, f"{at}: {r['anchors']} anchors, {r['clips']} clips")
+    # Every clip under repair solves an anchor or rules one out (the reach map), and the hard
+    # job's targets beyond the limits' reach give the map some to rule out.
+    check(r["anchors"] + r["anchors_ruled_out"] >= r["clips"] > 0,
+          f"{at}: {r['anchors']} anchors and {r['anchors_ruled_out']} ruled out, {r['clips']} clips")
+    check(r["anchors_ruled_out"] > 0, f"{at}: the reach map ruled out no anchor")
     check(r["splices_kept"] <= r["anchors_converged"] <= r["anchors"],
           f"{at}: {r['splices_kept']} kept of {r['anchors_converged']} converged anchors")
     check(close(r["fraction_of_kernel_iterations"],

@@ -68,7 +68,9 @@ TEST_CASE(
 TEST_CASE("difficulty_order puts the costly clips of a hard job together", "[cpu][ik]") {
   // One demo's clips against objects within 0.6 m of the shoulder: the third of them it ranks
   // most difficult (first) takes far more reference iterations per frame than the third it ranks
-  // least (last).
+  // least (last), and the middle third lies between. (More than 3x before the repairs ruled out
+  // anchors by the reach map, which the most difficult clips' repairs try most: 5.2 against 1.7
+  // iterations per frame then, 4.2 now.)
   const JobPlan plan = spread_reach_plan(60, FrameKind::ObjectShoulder, 0.6, 31);
   const ClipRange range{0, 60};
   std::vector<std::uint32_t> order;
@@ -85,9 +87,13 @@ TEST_CASE("difficulty_order puts the costly clips of a hard job together", "[cpu
     return double(iterations) / double(frames);
   };
   const double hard = iterations_per_frame(0, 20);
+  const double middle = iterations_per_frame(20, 40);
   const double easy = iterations_per_frame(40, 60);
-  INFO("reference iterations per frame: least difficult third " << easy << ", most " << hard);
-  CHECK(hard > 3.0 * easy);
+  INFO("reference iterations per frame: least difficult third " << easy << ", middle " << middle
+                                                                << ", most " << hard);
+  CHECK(hard > 2.0 * easy);
+  CHECK(hard > middle);
+  CHECK(middle > easy);
 }
 
 TEST_CASE("difficulty_order keeps the chunk order without IK and for a single clip", "[cpu]") {

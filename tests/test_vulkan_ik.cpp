@@ -407,20 +407,22 @@ void check_same_bytes(const IkOutputs& a, const IkOutputs& b) {
 // What the repairs report (VulkanBackend::last_repair_profile) for a job run without repairs, with
 // them in one chunk, and again in chunks or with device-local buffers: the same clips, anchors,
 // splices, stretch frames and iterations however the clips fall into chunks (each clip's repairs
-// are its own), and counts that fit together: every clip under repair solves an anchor, a
+// are its own), and counts that fit together: every clip under repair solves an anchor or rules
+// one out by the reach map, a
 // converged anchor's two stretches cover its clip and one frame more, and no more splices are kept
 // than anchors converged.
 void check_repair_profile(const JobPlan& plan, const IkOutputs& forward, const IkOutputs& one,
                           const std::vector<const IkOutputs*>& again, bool timestamps) {
   const RepairProfile& r = one.repairs;
   INFO("repairs: " << r.clips << " clips, " << r.rounds << " rounds, " << r.anchors << " anchors ("
-                   << r.anchors_converged << " converged), " << r.splices_kept << " splices kept, "
-                   << r.stretch_frames << " stretch frames, " << r.iterations << " iterations");
+                   << r.anchors_converged << " converged, " << r.anchors_ruled_out
+                   << " ruled out), " << r.splices_kept << " splices kept, " << r.stretch_frames
+                   << " stretch frames, " << r.iterations << " iterations");
   CHECK(forward.repairs.clips == 0);
   CHECK(forward.repairs.rounds == 0);
   CHECK(forward.repairs.iterations == 0);
   CHECK(r.clips > 0);
-  CHECK(r.anchors >= r.clips);
+  CHECK(r.anchors + r.anchors_ruled_out >= r.clips);
   CHECK(r.anchors_converged <= r.anchors);
   CHECK(r.splices_kept > 0);
   CHECK(r.splices_kept <= r.anchors_converged);
@@ -440,6 +442,7 @@ void check_repair_profile(const JobPlan& plan, const IkOutputs& forward, const I
     CHECK(other->repairs.clips == r.clips);
     CHECK(other->repairs.anchors == r.anchors);
     CHECK(other->repairs.anchors_converged == r.anchors_converged);
+    CHECK(other->repairs.anchors_ruled_out == r.anchors_ruled_out);
     CHECK(other->repairs.splices_kept == r.splices_kept);
     CHECK(other->repairs.stretch_frames == r.stretch_frames);
     CHECK(other->repairs.iterations == r.iterations);

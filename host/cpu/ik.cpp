@@ -2,6 +2,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -187,6 +188,13 @@ std::uint32_t repair_clip(const ChainModel& chain, const IkSettings& settings,
   if (oriented && orientations.size() != frames) {
     throw Error("repair_clip: orientation-aware IK needs one orientation target per frame");
   }
+  // The reach map is fetched only for a clip with a frame to repair (Cursor: never the first):
+  // a job that misses none builds none.
+  if (std::none_of(solves.begin() + std::ptrdiff_t(std::min<std::size_t>(frames, 1)), solves.end(),
+                   [](const FrameSolve& s) { return repair::missed(s.status); })) {
+    return 0;
+  }
+  const std::shared_ptr<const ReachMap> map = reach_map(chain);
   const auto solve_at = [&](std::size_t f, std::span<double> q, double step_time,
                             detail::ClipState& clip_state) {
     return detail::solve<double>(chain, settings, base, targets[f], q, step_time, clip_state,
@@ -201,7 +209,7 @@ std::uint32_t repair_clip(const ChainModel& chain, const IkSettings& settings,
   repair::Cursor cursor;
   std::uint32_t kept = 0;
   for (std::size_t at;
-       (at = cursor.candidate(targets, solves, settings.repairs, reach)) < frames;) {
+       (at = cursor.candidate(targets, solves, settings.repairs, reach, *map, base)) < frames;) {
     // Each stretch is a clip of its own solved from rest, the anchor its first frame: the
     // backward one goes on with the anchor's ClipState, the forward one with a copy of it.
     std::copy(rest.begin(), rest.end(), anchor.begin());

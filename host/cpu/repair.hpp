@@ -10,6 +10,7 @@
 
 #include <glm/geometric.hpp>
 
+#include "cpu/reach_map.hpp"
 #include "massreach/ik.hpp"
 
 namespace massreach::repair {
@@ -29,19 +30,30 @@ inline bool within_bound(const ChainModel& chain, double frame_time, std::span<c
 }
 
 // Which frame of a clip to repair next: the missed frames in order, past the pause after an
-// anchor that did not converge, while the budget lasts.
+// anchor that did not converge, while the budget lasts. A missed frame whose target the reach map
+// finds no sampled effector position near is ruled out as an anchor unsolved, and pauses the
+// repairs as a failed anchor does.
 struct Cursor {
   std::size_t next = 1;
   std::uint32_t tried = 0;
   bool has_failed = false;
   glm::dvec3 failed_target{0.0};
+  std::uint64_t ruled_out = 0;
 
-  // The next frame to repair, or solves.size() when there is none.
+  // The next frame to repair, or solves.size() when there is none. `base` is the clip's chain
+  // base (the reach map's frame).
   std::size_t candidate(std::span<const glm::dvec3> targets, std::span<const FrameSolve> solves,
-                        std::uint32_t budget, double reach) {
+                        std::uint32_t budget, double reach, const ReachMap& map,
+                        const glm::dmat4& base) {
     for (; next < solves.size() && tried < budget; ++next) {
       if (!missed(solves[next].status)) continue;
       if (has_failed && glm::length(targets[next] - failed_target) <= kIkRetryTravel * reach) {
+        continue;
+      }
+      if (!map.near(base, targets[next])) {
+        has_failed = true;
+        failed_target = targets[next];
+        ++ruled_out;
         continue;
       }
       return next;

@@ -891,6 +891,7 @@ struct VulkanBackend::Impl {
 
     const double reach = chain_reach(chain);
     const std::vector<double> rest = rest_posture(chain);
+    const std::shared_ptr<const ReachMap> map = reach_map(chain);
     std::vector<double> spliced;
     std::vector<FrameSolve> spliced_solves;
     // Each round solves one step of every clip with a repair under way: the anchor of its next
@@ -904,7 +905,7 @@ struct VulkanBackend::Impl {
     const auto next_anchor = [&](std::size_t i) {
       ClipRepair& c = clips[i];
       const std::size_t at =
-          c.cursor.candidate(c.targets, c.solves, job.ik->settings.repairs, reach);
+          c.cursor.candidate(c.targets, c.solves, job.ik->settings.repairs, reach, *map, c.base);
       if (at < c.solves.size()) next.push_back({i, at, 1, 1});
     };
     for (std::size_t i = 0; i < clips.size(); ++i) next_anchor(i);
@@ -955,6 +956,7 @@ struct VulkanBackend::Impl {
       }
     }
 
+    for (const ClipRepair& c : clips) repair_profile.anchors_ruled_out += c.cursor.ruled_out;
     // The spliced clips over the slot's outputs, which the result's spans show.
     auto* joints = reinterpret_cast<float*>(mapped(kOutJoints));
     auto* errors = reinterpret_cast<float*>(mapped(kOutErrors));

@@ -13,7 +13,8 @@ namespace massreach {
 
 // What the repairs of the last run() did (repair_on_gpu; README "Repairs"), all zero without
 // them: the clips with a frame the forward pass missed, the rounds of GPU jobs, the anchors solved
-// from rest within the limits and how many converged, the splices kept, the frames the stretches
+// from rest within the limits and how many converged, the missed frames the reach map ruled out as
+// anchors (unsolved; repair::Cursor), the splices kept, the frames the stretches
 // solved, and the kernel's iterations, GPU seconds and wall seconds (the host's parts included)
 // that the repairs took.
 struct RepairProfile {
@@ -21,6 +22,7 @@ struct RepairProfile {
   std::uint64_t rounds = 0;
   std::uint64_t anchors = 0;
   std::uint64_t anchors_converged = 0;
+  std::uint64_t anchors_ruled_out = 0;
   std::uint64_t splices_kept = 0;
   std::uint64_t stretch_frames = 0;
   std::uint64_t iterations = 0;
@@ -33,6 +35,7 @@ struct RepairProfile {
     rounds += other.rounds;
     anchors += other.anchors;
     anchors_converged += other.anchors_converged;
+    anchors_ruled_out += other.anchors_ruled_out;
     splices_kept += other.splices_kept;
     stretch_frames += other.stretch_frames;
     iterations += other.iterations;

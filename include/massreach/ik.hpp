@@ -276,7 +276,9 @@ void solve_clip_following_next(const ChainModel& chain, const IkSettings& settin
 // spliced clip replaces the
 // old one only when more of its frames converge, so the velocity bound still holds at every frame.
 // A frame F that does not converge from rest pauses repairs until the target has moved
-// kIkRetryTravel x chain_reach from F's; at most settings.repairs splices are tried per clip. The
+// kIkRetryTravel x chain_reach from F's; so does one whose target lies where the chain's reach map
+// (host/cpu/reach_map.hpp) finds no sampled effector position near, without being solved. At
+// most settings.repairs splices are tried per clip. The
 // iterations of work the final postures do not show (attempts not kept, frames replaced) are added
 // to the frame that was repaired, so a clip's iterations still sum to all the work done. Returns
 // how many splices were kept. solve_clip calls it (unless it follows). Each stretch is solved as a
