@@ -25,9 +25,10 @@ step "build" build build
 step "format" bash scripts/check-format.sh
 step "tests" run_tests build
 if [ "${MASSREACH_CI_SANITIZE:-1}" != 0 ]; then
-  # Every leak fails (lavapipe and LLVM report none: nothing is suppressed; the suite runs without
-  # the validation layer here, see tests/CMakeLists.txt); UBSan findings stop the test that hit
-  # them.
+  # Every leak fails (nothing is suppressed; the suite runs without the validation layer here, see
+  # tests/CMakeLists.txt, and the sanitized build keeps the Vulkan drivers loaded to the end, see
+  # host/vk/context.cpp, since one of lavapipe's allocations shows as leaked once it is unloaded);
+  # UBSan findings stop the test that hit them.
   export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0"
   export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1"
   step "sanitizer build" build build-sanitize -DMASSREACH_SANITIZE=ON -DMASSREACH_BENCH=OFF

@@ -1,6 +1,7 @@
 #include "vk/context.hpp"
 
 #include <dlfcn.h>
+#include <link.h>
 
 #include <algorithm>
 #include <array>
@@ -10,12 +11,38 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <string>
+#include <string_view>
+#include <vector>
 
 namespace massreach {
 
 namespace {
 
 std::atomic<std::uint64_t> g_validation_messages{0};
+
+#if defined(__SANITIZE_ADDRESS__)
+// Mesa's lavapipe keeps a one-time allocation (its CPU topology) in a static of its own and never
+// frees it. Once the loader unloads the driver at exit, LeakSanitizer no longer sees that static
+// and reports the allocation as leaked, from an unnamed module that no suppression can match. So
+// the sanitized build keeps every loaded Vulkan driver mapped to the end: real leaks, ours or the
+// drivers' while loaded, are still reported.
+void keep_drivers_loaded() {
+  std::vector<std::string> drivers;
+  dl_iterate_phdr(
+      [](dl_phdr_info* info, std::size_t, void* found) {
+        const std::string_view name = info->dlpi_name != nullptr ? info->dlpi_name : "";
+        if (name.find("/libvulkan_") != std::string_view::npos) {
+          static_cast<std::vector<std::string>*>(found)->emplace_back(name);
+        }
+        return 0;
+      },
+      &drivers);
+  // Not inside the iteration, which holds the dynamic linker's lock.
+  for (const std::string& driver : drivers)
+    dlopen(driver.c_str(), RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+}
+#endif
 
 // Only the layer's validation (and performance) messages arrive here: the messenger does not
 // subscribe to general messages, which are the loader's notices, not findings.
@@ -284,6 +311,9 @@ Instance::Instance(const VulkanOptions& options) : context_(library_.get_instanc
   };
   try {
     instance_ = vk::raii::Instance(context_, create_info);
+#if defined(__SANITIZE_ADDRESS__)
+    keep_drivers_loaded();
+#endif
   } catch (const vk::IncompatibleDriverError& e) {
     throw VulkanUnavailable(std::string("no Vulkan 1.1 driver (vkCreateInstance: ") + e.what() +
                             ")");
