@@ -85,8 +85,9 @@ bool ReachMap::near(const glm::dmat4& base, const glm::dvec3& target) const {
     for (int dy = -1; dy <= 1; ++dy) {
       for (int dx = -1; dx <= 1; ++dx) {
         const glm::dvec3 c = index + glm::dvec3(dx, dy, dz);
-        if (glm::any(glm::lessThan(c, glm::dvec3(0.0))) ||
-            glm::any(glm::greaterThanEqual(c, glm::dvec3(cells_)))) {
+        // Written so that a cell outside the grid (or a non-finite target) is skipped.
+        if (!glm::all(glm::greaterThanEqual(c, glm::dvec3(0.0))) ||
+            !glm::all(glm::lessThan(c, glm::dvec3(cells_)))) {
           continue;
         }
         if (occupied_[(std::size_t(c.z) * std::size_t(cells_) + std::size_t(c.y)) *

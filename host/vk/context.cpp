@@ -22,11 +22,11 @@ namespace {
 std::atomic<std::uint64_t> g_validation_messages{0};
 
 #if defined(__SANITIZE_ADDRESS__)
-// Mesa's lavapipe keeps a one-time allocation (its CPU topology) in a static of its own and never
-// frees it. Once the loader unloads the driver at exit, LeakSanitizer no longer sees that static
-// and reports the allocation as leaked, from an unnamed module that no suppression can match. So
-// the sanitized build keeps every loaded Vulkan driver mapped to the end: real leaks, ours or the
-// drivers' while loaded, are still reported.
+// Mesa's lavapipe (22.3, on some CPUs) keeps a 128-byte allocation made once at start-up in a
+// static of its own. Once the loader unloads the driver at exit, LeakSanitizer no longer sees that
+// static and reports the allocation as leaked, from an unnamed module that no suppression can
+// match. So the sanitized build keeps every loaded Vulkan driver mapped to the end: real leaks,
+// ours or the drivers' while loaded, are still reported.
 void keep_drivers_loaded() {
   std::vector<std::string> drivers;
   dl_iterate_phdr(
