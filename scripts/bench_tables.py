@@ -8,7 +8,8 @@ Prints, as Markdown: bench_peers' friendly and hard jobs at --clips clips (the h
 --no-repairs run's massreach rows beside the default's), the decode table of bench_retarget, and
 the issue-12 goal figures (ratios to KDL LMA on one thread, to the CPU reference on all threads,
 fractions of the FP32 peak and of memcpy, and the repairs' share of the hard job's wall time and
-kernel iterations where Vulkan's row reports them). Every figure is read from the JSON, none
+kernel iterations with the anchors the reach map ruled out, where Vulkan's row reports them).
+Every figure is read from the JSON, none
 computed from another run.
 """
 import argparse
@@ -116,7 +117,9 @@ def goals(jobs, no_repairs, decode):
                    f"{v['flops_per_frame']:.0f} FLOPs a frame"
                    + (f"; repairs {100 * v['repairs']['fraction_of_wall']:.0f}% of the wall time, "
                       f"{100 * v['repairs']['fraction_of_kernel_iterations']:.0f}% of the kernel's "
-                      "iterations" if "repairs" in v else ""))
+                      f"iterations, {v['repairs']['anchors_ruled_out']} of "
+                      f"{v['repairs']['anchors'] + v['repairs']['anchors_ruled_out']} anchors "
+                      "ruled out by the reach map" if "repairs" in v else ""))
     largest = decode["sizes"][-1]
     v, c = largest["vulkan"], largest["cpu-all-threads"]
     out.append(f"decode at {largest['points']} points: {100 * v['fraction_of_memcpy']:.0f}% of "

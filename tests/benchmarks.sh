@@ -210,6 +210,12 @@ found = re.search(r"^hard: .*; repairs ([0-9]+)% of the wall time", tables, re.M
 share = peers_hard["solvers"]["vulkan"].get("repairs", {}).get("fraction_of_wall")
 check(found is not None and share is not None and abs(int(found.group(1)) - 100 * share) <= 0.51,
       "the hard goal line does not show the repairs' share of the wall time")
+# ... and how many anchors the reach map ruled out, of all it considered.
+found = re.search(r"^hard: .*, ([0-9]+) of ([0-9]+) anchors ruled out by the reach map", tables, re.M)
+r = peers_hard["solvers"]["vulkan"].get("repairs", {})
+check(found is not None and r and int(found.group(1)) == r["anchors_ruled_out"] and
+      int(found.group(2)) == r["anchors"] + r["anchors_ruled_out"],
+      "the hard goal line does not show the anchors the reach map ruled out")
 
 png = open(f"{work}/bench.png", "rb").read(8)
 check(png == b"\x89PNG\r\n\x1a\n", "plot_bench.py wrote no PNG")
