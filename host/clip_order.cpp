@@ -43,9 +43,7 @@ void difficulty_order(const JobPlan& plan, ClipRange range, std::vector<std::uin
     if (frames > 0) {
       const glm::dvec3 world =
           decode(retarget.target_frames[target], retarget.local_points[first_point + frames - 1]);
-      // The base is rigid (IkPlan): its inverse is the transposed rotation.
-      const glm::dmat4& base = plan.ik->target_base[target];
-      const glm::dvec3 local = glm::transpose(glm::dmat3(base)) * (world - glm::dvec3(base[3]));
+      const glm::dvec3 local = in_base_frame(plan.ik->target_base[target], world);
       const glm::dvec3 from_pivot = local - pivot;
       const double distance = glm::length(from_pivot);
       if (distance > 0.0) key = -glm::dot(from_pivot, centre_direction) / distance;

@@ -9,8 +9,7 @@ Prints, as Markdown: bench_peers' friendly and hard jobs at --clips clips (the h
 the issue-12 goal figures (ratios to KDL LMA on one thread, to the CPU reference on all threads,
 fractions of the FP32 peak and of memcpy, and the repairs' share of the hard job's wall time and
 kernel iterations with the anchors the reach map ruled out, where Vulkan's row reports them).
-Every figure is read from the JSON, none
-computed from another run.
+Every figure is read from the JSON, none computed from another run.
 """
 import argparse
 import json

@@ -15,6 +15,22 @@
 
 using namespace massreach;
 
+namespace {
+
+// Calls visit(offset) for each point of a grid around the chain's first joint, a tenth of its reach
+// apart, out to 1.2 reach along each axis (the chain's base frame, offsets from the joint).
+template <class Visit>
+void around_first_joint(const ChainModel& chain, const Visit& visit) {
+  const double step = chain_reach(chain) / 10.0;
+  for (int i = -12; i <= 12; ++i) {
+    for (int j = -12; j <= 12; ++j) {
+      for (int k = -12; k <= 12; ++k) visit(glm::dvec3(i, j, k) * step);
+    }
+  }
+}
+
+}  // namespace
+
 TEST_CASE("the reach map rules out only targets that no start reaches within the limits",
           "[cpu][ik]") {
   // Every other frame of a hard job's clips (objects within 0.6 m of the shoulder: many frames
@@ -70,21 +86,36 @@ TEST_CASE("the reach map follows the chain's limits and is kept for the same cha
   const double reach = chain_reach(chain);
   const glm::dmat4 base(1.0);
   std::uint64_t near_wide = 0, near_narrow = 0, beyond_near = 0;
-  for (int i = -12; i <= 12; ++i) {
-    for (int j = -12; j <= 12; ++j) {
-      for (int k = -12; k <= 12; ++k) {
-        const glm::dvec3 offset = glm::dvec3(i, j, k) * (reach / 10.0);
-        const glm::dvec3 target = chain.dofs[0].offset + offset;
-        const bool w = wide->near(base, target), n = narrow->near(base, target);
-        near_wide += w;
-        near_narrow += n;
-        beyond_near +=
-            (w || n) && glm::length(offset) > (1.0 + 2.0 * std::sqrt(3.0) * kReachMapCell) * reach;
-      }
-    }
-  }
+  around_first_joint(chain, [&](const glm::dvec3& offset) {
+    const glm::dvec3 target = chain.dofs[0].offset + offset;
+    const bool w = wide->near(base, target), n = narrow->near(base, target);
+    near_wide += w;
+    near_narrow += n;
+    beyond_near +=
+        (w || n) && glm::length(offset) > (1.0 + 2.0 * std::sqrt(3.0) * kReachMapCell) * reach;
+  });
   INFO("near the wide map " << near_wide << ", the narrow one " << near_narrow);
   CHECK(near_narrow > 0);
   CHECK(near_narrow < near_wide);
   CHECK(beyond_near == 0);
+}
+
+TEST_CASE("the reach map is the same on any number of threads", "[cpu][ik]") {
+  // Its postures come from a counter, not a generator each thread steps: built on 1 thread and on
+  // 3, every target of a grid around the shoulder (near and not) gets the same answer.
+  const ChainModel chain = spread_reach_plan(1, FrameKind::ObjectShoulder, 0.6, 3).ik->chain;
+  const ReachMap one(chain, 1), three(chain, 3);
+  const glm::dmat4 base(1.0);
+  std::uint64_t near = 0, differ = 0, targets = 0;
+  around_first_joint(chain, [&](const glm::dvec3& offset) {
+    const glm::dvec3 target = chain.dofs[0].offset + offset;
+    const bool a = one.near(base, target);
+    near += a;
+    differ += a != three.near(base, target);
+    ++targets;
+  });
+  INFO(near << " of " << targets << " targets near");
+  CHECK(near > 0);
+  CHECK(near < targets);
+  CHECK(differ == 0);
 }

@@ -696,7 +696,7 @@ FrameSolve solve(const ChainModel& chain, const IkSettings& settings, const glm:
   }
 
   const glm::dmat3 base_rotation(base);
-  const Vec3<T> goal(glm::transpose(base_rotation) * (target - glm::dvec3(base[3])));
+  const Vec3<T> goal(in_base_frame(base, target));
   const T reach = T(chain_reach(chain));
   const T tolerance = T(settings.tolerance);
 

@@ -40,7 +40,7 @@ std::vector<double> map_key(const ChainModel& chain) {
 
 }  // namespace
 
-ReachMap::ReachMap(const ChainModel& chain) {
+ReachMap::ReachMap(const ChainModel& chain, unsigned threads) {
   const double reach = chain_reach(chain);
   cell_ = kReachMapCell * reach;
   // The effector stays within reach of the first joint: a cell's margin on each side.
@@ -51,7 +51,7 @@ ReachMap::ReachMap(const ChainModel& chain) {
   const std::size_t n = chain.dofs.size();
   std::vector<std::int64_t> cell_of(kReachMapSamples);
   parallel_for(
-      kReachMapSamples, resolve_thread_count(0), [&](std::uint64_t begin, std::uint64_t end) {
+      kReachMapSamples, resolve_thread_count(threads), [&](std::uint64_t begin, std::uint64_t end) {
         std::array<double, kMaxChainDofs> q{};
         for (std::uint64_t i = begin; i < end; ++i) {
           for (std::size_t k = 0; k < n; ++k) {
@@ -63,14 +63,8 @@ ReachMap::ReachMap(const ChainModel& chain) {
                        ? dof.upper
                        : dof.lower + uniform(counter + 1) * (dof.upper - dof.lower);
           }
-          const glm::dvec3 at =
-              (detail::forward<double>(chain, q.data(), nullptr, nullptr) - corner_) / cell_;
-          const glm::dvec3 index = glm::floor(at);
-          const bool inside = glm::all(glm::greaterThanEqual(index, glm::dvec3(0.0))) &&
-                              glm::all(glm::lessThan(index, glm::dvec3(cells_)));
-          cell_of[i] = inside ? (std::int64_t(index.z) * cells_ + std::int64_t(index.y)) * cells_ +
-                                    std::int64_t(index.x)
-                              : -1;
+          cell_of[i] = offset(glm::floor(
+              (detail::forward<double>(chain, q.data(), nullptr, nullptr) - corner_) / cell_));
         }
       });
   for (const std::int64_t c : cell_of) {
@@ -78,23 +72,22 @@ ReachMap::ReachMap(const ChainModel& chain) {
   }
 }
 
+std::int64_t ReachMap::offset(const glm::dvec3& index) const {
+  // Written so that a non-finite index, which compares false, is outside too.
+  const bool inside = glm::all(glm::greaterThanEqual(index, glm::dvec3(0.0))) &&
+                      glm::all(glm::lessThan(index, glm::dvec3(cells_)));
+  return inside ? (std::int64_t(index.z) * cells_ + std::int64_t(index.y)) * cells_ +
+                      std::int64_t(index.x)
+                : -1;
+}
+
 bool ReachMap::near(const glm::dmat4& base, const glm::dvec3& target) const {
-  const glm::dvec3 local = glm::transpose(glm::dmat3(base)) * (target - glm::dvec3(base[3]));
-  const glm::dvec3 index = glm::floor((local - corner_) / cell_);
+  const glm::dvec3 index = glm::floor((in_base_frame(base, target) - corner_) / cell_);
   for (int dz = -1; dz <= 1; ++dz) {
     for (int dy = -1; dy <= 1; ++dy) {
       for (int dx = -1; dx <= 1; ++dx) {
-        const glm::dvec3 c = index + glm::dvec3(dx, dy, dz);
-        // Written so that a cell outside the grid (or a non-finite target) is skipped.
-        if (!glm::all(glm::greaterThanEqual(c, glm::dvec3(0.0))) ||
-            !glm::all(glm::lessThan(c, glm::dvec3(cells_)))) {
-          continue;
-        }
-        if (occupied_[(std::size_t(c.z) * std::size_t(cells_) + std::size_t(c.y)) *
-                          std::size_t(cells_) +
-                      std::size_t(c.x)]) {
-          return true;
-        }
+        const std::int64_t at = offset(index + glm::dvec3(dx, dy, dz));
+        if (at >= 0 && occupied_[std::size_t(at)]) return true;
       }
     }
   }

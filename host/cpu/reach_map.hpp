@@ -24,7 +24,8 @@ inline constexpr double kReachMapOnLimit = 0.2;
 
 class ReachMap {
  public:
-  explicit ReachMap(const ChainModel& chain);
+  // Sampled on `threads` threads (0: all); the map is the same on any number.
+  explicit ReachMap(const ChainModel& chain, unsigned threads = 0);
 
   // Whether some sampled effector position lies in the cell of `target` (world frame; `base` is the
   // chain's base, as in IkPlan::target_base) or in one of the 26 around it. A target for which
@@ -32,6 +33,10 @@ class ReachMap {
   bool near(const glm::dmat4& base, const glm::dvec3& target) const;
 
  private:
+  // Where cell `index` (its integer coordinates, as doubles) lies in occupied_, or -1 outside the
+  // grid (a non-finite index too).
+  std::int64_t offset(const glm::dvec3& index) const;
+
   glm::dvec3 corner_{0.0};  // of the grid, in the chain's base frame
   double cell_ = 0.0;
   int cells_ = 0;  // along each axis

@@ -762,11 +762,10 @@ struct VulkanBackend::Impl {
     const bool with_orientation = oriented(job);
     for (const Stretch& stretch : stretches) {
       const ClipRepair& c = clips[stretch.clip];
-      const glm::dmat3 to_base = glm::transpose(glm::dmat3(c.base));
       const glm::dquat turn_to_base = glm::conjugate(glm::quat_cast(glm::dmat3(c.base)));
       for (std::size_t i = 0; i < stretch.count; ++i) {
         const std::size_t f = stretch.first + std::size_t(std::ptrdiff_t(i) * stretch.step);
-        glm::dvec3 local = to_base * (c.targets[f] - glm::dvec3(c.base[3]));
+        glm::dvec3 local = in_base_frame(c.base, c.targets[f]);
         local.z = -local.z;
         rp.local_points.push_back(local);
         if (with_orientation) {

@@ -9,7 +9,9 @@
 #include <vector>
 
 #include <glm/gtc/quaternion.hpp>
+#include <glm/mat3x3.hpp>
 #include <glm/mat4x4.hpp>
+#include <glm/matrix.hpp>
 #include <glm/vec3.hpp>
 
 #include "massreach/job.hpp"
@@ -65,6 +67,12 @@ glm::dmat4 actor_root(const glm::dvec3& position, const glm::dquat& orientation)
 
 // World transform of the chain's parent frame for an actor pose: actor_root * base_in_root.
 glm::dmat4 chain_base(const ChainModel& chain, const Actor& actor);
+
+// A world point in the frame of a chain base (rigid, as chain_base() gives it and
+// IkPlan::target_base holds it: its inverse is the transposed rotation), where the solver works.
+inline glm::dvec3 in_base_frame(const glm::dmat4& base, const glm::dvec3& world) {
+  return glm::transpose(glm::dmat3(base)) * (world - glm::dvec3(base[3]));
+}
 
 // Every DOF at its rest value: the pose each clip's first frame starts from.
 std::vector<double> rest_posture(const ChainModel& chain);
